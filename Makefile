@@ -1,0 +1,48 @@
+# The two commands a newcomer needs: `make demo` and `make test`.
+# Each installs missing Debian packages, configures and builds, then runs.
+PRESET ?= release
+BUILD_DIR := build/$(PRESET)
+JOBS ?= $(shell nproc)
+
+.PHONY: all deps configure build demo test asan-test install examples bench format clean
+
+all: build
+
+deps:
+	@scripts/install-deps.sh
+
+$(BUILD_DIR)/build.ninja: | deps
+	cmake --preset $(PRESET)
+
+configure: deps $(BUILD_DIR)/build.ninja
+
+build: configure
+	cmake --build --preset $(PRESET) -j $(JOBS)
+
+demo: build
+	$(BUILD_DIR)/apps/mirrorcal demo --out-dir $(BUILD_DIR)/demo
+
+test: build
+	ctest --preset $(PRESET) -j $(JOBS)
+
+asan-test:
+	$(MAKE) test PRESET=asan
+
+install: build
+	cmake --install $(BUILD_DIR)
+
+# Builds examples/consumer against the installed package, as an outside project would.
+examples: install
+	cmake -S examples/consumer -B $(BUILD_DIR)/consumer -G Ninja \
+	  -DCMAKE_PREFIX_PATH=$(abspath $(BUILD_DIR)/install)
+	cmake --build $(BUILD_DIR)/consumer
+	$(BUILD_DIR)/consumer/consumer
+
+bench: build
+	$(BUILD_DIR)/bench/bench_geometry
+
+format:
+	find geometry solvers calib datasets apps tests bench examples -name '*.[ch]pp' | xargs clang-format -i
+
+clean:
+	rm -rf build

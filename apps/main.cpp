@@ -1,0 +1,30 @@
+// mirrorcal: see and calibrate around a robot arm with a depth sensor, a tilt unit and a mirror.
+// Results go to stdout, logs to stderr (wired here: library code only logs through the hook).
+#include <iostream>
+
+#include "commands.hpp"
+#include "mirrorcal/geometry/error.hpp"
+
+int main(int argc, char** argv) {
+  mirrorcal::SetLogSink([](mirrorcal::LogLevel level, const std::string& msg) {
+    static const char* kNames[] = {"debug", "info", "warning", "error"};
+    std::cerr << "[" << kNames[static_cast<int>(level)] << "] " << msg << "\n";
+  });
+  CLI::App app{"mirrorcal: mirror-assisted depth sensing and unattended mirror calibration"};
+  app.set_version_flag("--version", std::string("mirrorcal ") + MIRRORCAL_VERSION);
+  app.require_subcommand(1);
+  int exit_code = 0;
+  mirrorcal::apps::RegisterDemo(app, exit_code);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const mirrorcal::InputError& e) {
+    std::cerr << "mirrorcal: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "mirrorcal: internal error: " << e.what() << "\n";
+    return 3;
+  }
+  return exit_code;
+}

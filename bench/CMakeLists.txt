@@ -1,0 +1,12 @@
+# Benchmarks: Google Benchmark next to kernels; whole-pipeline benchmarks are apps that print
+# their configuration, the baseline and the ratio measured in the same run.
+find_package(benchmark REQUIRED)
+
+function(mirrorcal_add_bench name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} benchmark::benchmark)
+  mirrorcal_warnings(${name})
+endfunction()
+
+mirrorcal_add_bench(bench_geometry SOURCES bench_geometry.cpp DEPS mirrorcal::geometry)

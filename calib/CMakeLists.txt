@@ -1,0 +1,1 @@
+# mirrorcal::calib — added by the calibration issue

@@ -1,0 +1,7 @@
+# A minimal outside project that uses an installed mirrorcal through find_package, exactly as a
+# user would. CI builds it against `cmake --install` output to prove the package config works.
+cmake_minimum_required(VERSION 3.25)
+project(mirrorcal_consumer LANGUAGES C CXX)
+find_package(mirrorcal 0.1 REQUIRED)
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE mirrorcal::geometry)

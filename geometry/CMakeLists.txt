@@ -1,0 +1,10 @@
+mirrorcal_add_library(geometry
+  SOURCES
+    src/aiming.cpp
+    src/error.cpp
+    src/frames.cpp
+    src/manifold.cpp
+    src/metrics.cpp
+    src/mirror.cpp
+    src/tilt.cpp
+  PUBLIC_DEPS Eigen3::Eigen)

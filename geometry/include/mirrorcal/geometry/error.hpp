@@ -1,0 +1,62 @@
+#pragma once
+/// @file error.hpp
+/// mirrorcal's single error policy (see docs/conventions.md):
+///  - programmer errors (violated preconditions) fail MIRRORCAL_CHECK, which throws
+///    mirrorcal::LogicError with the source location;
+///  - bad configuration or input is rejected at the API boundary with mirrorcal::InputError,
+///    which names the file (or "<options>") and the field;
+///  - numerical failure is a status in a Summary / result struct, never an exception and never a
+///    silent identity.
+/// Library code never prints: it logs through SetLogSink(), which apps wire to stderr.
+
+#include <functional>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+namespace mirrorcal {
+
+/// A violated precondition: a bug in the caller.
+class LogicError : public std::logic_error {
+ public:
+  using std::logic_error::logic_error;
+};
+
+/// Bad user input or configuration. `source()` is the file path (or "<options>", "<cli>"),
+/// `field()` the offending key or field path, e.g. "scans[2].tilt_rad".
+class InputError : public std::runtime_error {
+ public:
+  InputError(std::string source, std::string field, const std::string& message)
+      : std::runtime_error(source + ": field '" + field + "': " + message),
+        source_(std::move(source)),
+        field_(std::move(field)) {}
+  const std::string& source() const { return source_; }
+  const std::string& field() const { return field_; }
+
+ private:
+  std::string source_;
+  std::string field_;
+};
+
+enum class LogLevel { kDebug = 0, kInfo = 1, kWarning = 2, kError = 3 };
+
+/// The one logging hook. The default sink discards everything (library code never prints).
+using LogSink = std::function<void(LogLevel, const std::string&)>;
+void SetLogSink(LogSink sink);
+void Log(LogLevel level, const std::string& message);
+
+namespace internal {
+[[noreturn]] void CheckFailed(const char* expr, const char* file, int line, const std::string& msg);
+}  // namespace internal
+
+}  // namespace mirrorcal
+
+#define MIRRORCAL_CHECK(cond, msg)                                                  \
+  do {                                                                              \
+    if (!(cond)) {                                                                  \
+      std::ostringstream mirrorcal_check_os_;                                       \
+      mirrorcal_check_os_ << msg;                                                   \
+      ::mirrorcal::internal::CheckFailed(#cond, __FILE__, __LINE__,                 \
+                                         mirrorcal_check_os_.str());                \
+    }                                                                               \
+  } while (false)

@@ -1,0 +1,1 @@
+# mirrorcal::solvers — added by the calibration issue

@@ -10,3 +10,8 @@ function(mirrorcal_add_bench name)
 endfunction()
 
 mirrorcal_add_bench(bench_geometry SOURCES bench_geometry.cpp DEPS mirrorcal::geometry)
+find_package(benchmark REQUIRED)
+
+add_executable(bench_simulator bench_simulator.cpp)
+target_link_libraries(bench_simulator PRIVATE mirrorcal::datasets benchmark::benchmark)
+mirrorcal_warnings(bench_simulator)

@@ -1,0 +1,46 @@
+#pragma once
+/// @file kdtree.hpp
+/// Nearest-neighbour search over a 3-D point set (FLANN's single kd-tree behind a pimpl, so no
+/// FLANN header reaches users). Exact search (no approximation), deterministic, and safe to query
+/// from several threads at once.
+
+#include <memory>
+#include <vector>
+
+#include "mirrorcal/geometry/types.hpp"
+
+namespace mirrorcal::solvers {
+
+class KdTree {
+ public:
+  /// Builds the tree over the columns of `points` (copied). Non-finite columns are skipped but
+  /// keep their indices (they are never returned).
+  explicit KdTree(const Points3& points, int leaf_size = 10);
+  ~KdTree();
+  KdTree(KdTree&&) noexcept;
+  KdTree& operator=(KdTree&&) noexcept;
+  KdTree(const KdTree&) = delete;
+  KdTree& operator=(const KdTree&) = delete;
+
+  /// Number of indexed (finite) points.
+  int size() const;
+  const Points3& points() const;
+
+  /// Nearest point: returns its column index and writes the squared distance (m^2); -1 when
+  /// the tree is empty.
+  int Nearest(const Vec3& query, double* squared_distance) const;
+
+  /// Up to k nearest neighbours, sorted by distance. Indices are columns of points().
+  void KNearest(const Vec3& query, int k, std::vector<int>* indices,
+                std::vector<double>* squared_distances) const;
+
+  /// All neighbours within `radius` (metres), sorted by distance.
+  void Radius(const Vec3& query, double radius, std::vector<int>* indices,
+              std::vector<double>* squared_distances) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mirrorcal::solvers

@@ -1,0 +1,137 @@
+#include "mirrorcal/solvers/cloud.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <unordered_map>
+
+#include "mirrorcal/geometry/error.hpp"
+
+namespace mirrorcal::solvers {
+
+Points3 FiniteColumns(const Points3& points, std::vector<int>* kept_indices) {
+  std::vector<int> keep;
+  keep.reserve(points.cols());
+  for (Eigen::Index i = 0; i < points.cols(); ++i)
+    if (points.col(i).allFinite()) keep.push_back(static_cast<int>(i));
+  Points3 out(3, keep.size());
+  for (std::size_t j = 0; j < keep.size(); ++j) out.col(j) = points.col(keep[j]);
+  if (kept_indices) *kept_indices = std::move(keep);
+  return out;
+}
+
+namespace {
+
+// 21 bits per axis (+-1M voxels) packed into one 64-bit key.
+std::uint64_t VoxelKey(const Vec3& p, double voxel_m) {
+  const auto q = [voxel_m](double v) {
+    return static_cast<std::uint64_t>(static_cast<std::int64_t>(std::floor(v / voxel_m)) +
+                                      (1 << 20)) &
+           0x1FFFFFu;
+  };
+  return (q(p.x()) << 42) | (q(p.y()) << 21) | q(p.z());
+}
+
+// Groups the finite columns by voxel; returns (key, member columns) sorted by key, so that the
+// output order is deterministic.
+std::vector<std::pair<std::uint64_t, std::vector<int>>> GroupByVoxel(const Points3& points,
+                                                                     double voxel_m) {
+  MIRRORCAL_CHECK(voxel_m > 0.0, "voxel_m must be positive, got " << voxel_m);
+  std::unordered_map<std::uint64_t, std::vector<int>> grid;
+  grid.reserve(points.cols() / 4 + 16);
+  for (Eigen::Index i = 0; i < points.cols(); ++i) {
+    const Vec3 p = points.col(i);
+    if (!p.allFinite()) continue;
+    grid[VoxelKey(p, voxel_m)].push_back(static_cast<int>(i));
+  }
+  std::vector<std::pair<std::uint64_t, std::vector<int>>> cells(grid.begin(), grid.end());
+  std::sort(cells.begin(), cells.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  return cells;
+}
+
+}  // namespace
+
+Points3 VoxelDownsample(const Points3& points, double voxel_m) {
+  const auto cells = GroupByVoxel(points, voxel_m);
+  Points3 out(3, cells.size());
+  for (std::size_t j = 0; j < cells.size(); ++j) {
+    Vec3 sum = Vec3::Zero();
+    for (int i : cells[j].second) sum += points.col(i);
+    out.col(j) = sum / static_cast<double>(cells[j].second.size());
+  }
+  return out;
+}
+
+Points3 VoxelRepresentatives(const Points3& points, double voxel_m) {
+  const auto cells = GroupByVoxel(points, voxel_m);
+  Points3 out(3, cells.size());
+  for (std::size_t j = 0; j < cells.size(); ++j) {
+    Vec3 sum = Vec3::Zero();
+    for (int i : cells[j].second) sum += points.col(i);
+    const Vec3 centroid = sum / static_cast<double>(cells[j].second.size());
+    int best = cells[j].second.front();
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (int i : cells[j].second) {
+      const double d2 = (points.col(i) - centroid).squaredNorm();
+      if (d2 < best_d2) best_d2 = d2, best = i;
+    }
+    out.col(j) = points.col(best);
+  }
+  return out;
+}
+
+Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
+                        std::vector<double>* planarity, Points3* projected) {
+  MIRRORCAL_CHECK(k >= 3, "k must be >= 3");
+  Points3 normals(3, points.cols());
+  if (planarity) planarity->assign(points.cols(), 1.0);
+  if (projected) *projected = points;
+  std::vector<int> idx;
+  std::vector<double> d2;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) {
+    normals.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+    const Vec3 p = points.col(i);
+    if (!p.allFinite()) continue;
+    tree.KNearest(p, k, &idx, &d2);
+    if (idx.size() < 3) continue;
+    Vec3 mean = Vec3::Zero();
+    for (int j : idx) mean += tree.points().col(j);
+    mean /= static_cast<double>(idx.size());
+    Mat3 C = Mat3::Zero();
+    for (int j : idx) {
+      const Vec3 q = tree.points().col(j) - mean;
+      C += q * q.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+    Vec3 n = eig.eigenvectors().col(0);
+    if (n.dot(viewpoint - p) < 0.0) n = -n;
+    normals.col(i) = n;
+    if (projected) projected->col(i) = p - n.dot(p - mean) * n;
+    if (planarity) {
+      const double sum = eig.eigenvalues().sum();
+      (*planarity)[i] = sum > 0.0 ? eig.eigenvalues()(0) / sum : 1.0;
+    }
+  }
+  return normals;
+}
+
+RobustStats ComputeStats(std::vector<double> values) {
+  RobustStats s;
+  s.count = static_cast<int>(values.size());
+  if (values.empty()) return s;
+  double sq = 0.0;
+  for (double v : values) sq += v * v;
+  s.rms = std::sqrt(sq / values.size());
+  auto at = [&values](double q) {
+    const std::size_t k = std::min(values.size() - 1, static_cast<std::size_t>(q * values.size()));
+    std::nth_element(values.begin(), values.begin() + k, values.end());
+    return values[k];
+  };
+  s.median = at(0.5);
+  s.p95 = at(0.95);
+  return s;
+}
+
+}  // namespace mirrorcal::solvers

@@ -13,10 +13,26 @@ function(mirrorcal_add_gtest name)
     MIRRORCAL_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/datasets/testdata"
     MIRRORCAL_TEST_TMP_DIR="${CMAKE_CURRENT_BINARY_DIR}/tmp")
   mirrorcal_warnings(${name})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60)
 endfunction()
 
 mirrorcal_add_gtest(geometry_test
   SOURCES geometry/mirror_test.cpp geometry/tilt_test.cpp geometry/manifold_test.cpp
           geometry/aiming_test.cpp geometry/metrics_test.cpp
   DEPS mirrorcal::geometry)
+
+mirrorcal_add_gtest(capture_io_test
+  SOURCES datasets/capture_io_test.cpp
+  DEPS mirrorcal::datasets)
+
+mirrorcal_add_gtest(datasets_test
+  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp
+  DEPS mirrorcal::datasets)
+
+mirrorcal_add_gtest(solvers_test
+  SOURCES solvers/features_test.cpp solvers/ransac_test.cpp
+  DEPS mirrorcal::solvers)
+
+mirrorcal_add_gtest(calib_test
+  SOURCES calib/calibrate_test.cpp
+  DEPS mirrorcal::calib)

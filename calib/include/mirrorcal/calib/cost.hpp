@@ -1,0 +1,81 @@
+#pragma once
+/// @file cost.hpp
+/// Ceres cost functors of the joint calibration, public so that tests can check their
+/// automatic Jacobians against numeric ones. Including this header pulls in Ceres.
+///
+/// Virtual point v seen at tilt theta, matched to the direct-scan point q with normal n_q:
+///   e = n_q . (H_m(n, d) H_S(theta, r) v - q),
+/// with H_S v = (c v_x - s v_z - r s,  v_y,  s v_x + c v_z - r (1 - c))  (paper's H_S), and
+/// H_m x = x - 2 (n.x + d) n (Householder reflection; n on SphereManifold<3>).
+/// A point p seen directly at tilt theta: e = n_q . (H_S(theta, r) p - q); it constrains r
+/// without the mirror.
+
+#include <ceres/autodiff_cost_function.h>
+
+#include <cmath>
+
+#include "mirrorcal/geometry/types.hpp"
+
+namespace mirrorcal::calib {
+
+namespace cost_internal {
+template <typename T>
+void TiltApply(double c, double s, const T& r, const Vec3& v, T out[3]) {
+  out[0] = T(c * v.x() - s * v.z()) - r * s;
+  out[1] = T(v.y());
+  out[2] = T(s * v.x() + c * v.z()) - r * (1.0 - c);
+}
+}  // namespace cost_internal
+
+struct VirtualPointCost {
+  VirtualPointCost(const Vec3& v, double theta, const Vec3& q, const Vec3& nq)
+      : v_(v), c_(std::cos(theta)), s_(std::sin(theta)), q_(q), nq_(nq) {}
+
+  template <typename T>
+  bool operator()(const T* n, const T* d, const T* r, T* residual) const {
+    T x[3];
+    cost_internal::TiltApply(c_, s_, r[0], v_, x);
+    const T sd = n[0] * x[0] + n[1] * x[1] + n[2] * x[2] + d[0];
+    T e = T(0.0);
+    for (int k = 0; k < 3; ++k) e += nq_[k] * (x[k] - 2.0 * sd * n[k] - q_[k]);
+    residual[0] = e;
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Vec3& v, double theta, const Vec3& q, const Vec3& nq) {
+    return new ceres::AutoDiffCostFunction<VirtualPointCost, 1, 3, 1, 1>(
+        new VirtualPointCost(v, theta, q, nq));
+  }
+
+ private:
+  Vec3 v_;
+  double c_, s_;
+  Vec3 q_, nq_;
+};
+
+struct TiltedDirectPointCost {
+  TiltedDirectPointCost(const Vec3& p, double theta, const Vec3& q, const Vec3& nq)
+      : p_(p), c_(std::cos(theta)), s_(std::sin(theta)), q_(q), nq_(nq) {}
+
+  template <typename T>
+  bool operator()(const T* r, T* residual) const {
+    T x[3];
+    cost_internal::TiltApply(c_, s_, r[0], p_, x);
+    T e = T(0.0);
+    for (int k = 0; k < 3; ++k) e += nq_[k] * (x[k] - q_[k]);
+    residual[0] = e;
+    return true;
+  }
+
+  static ceres::CostFunction* Create(const Vec3& p, double theta, const Vec3& q, const Vec3& nq) {
+    return new ceres::AutoDiffCostFunction<TiltedDirectPointCost, 1, 1>(
+        new TiltedDirectPointCost(p, theta, q, nq));
+  }
+
+ private:
+  Vec3 p_;
+  double c_, s_;
+  Vec3 q_, nq_;
+};
+
+}  // namespace mirrorcal::calib

@@ -1,0 +1,295 @@
+#include "mirrorcal/calib/calibrate.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <sstream>
+
+#include "internal.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/manifold.hpp"
+#include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/reflection_icp.hpp"
+
+namespace mirrorcal::calib {
+
+const char* ToString(Method m) { return m == Method::kRigid ? "rigid" : "constrained"; }
+const char* ToString(PointSelection s) {
+  return s == PointSelection::kRobotOnly ? "robot-only" : "static-surfaces";
+}
+Method ParseMethod(const std::string& s, const std::string& field) {
+  if (s == "constrained") return Method::kConstrained;
+  if (s == "rigid") return Method::kRigid;
+  throw InputError("<cli>", field, "unknown method '" + s + "' (expected constrained or rigid)");
+}
+PointSelection ParseSelection(const std::string& s, const std::string& field) {
+  if (s == "static-surfaces" || s == "static") return PointSelection::kStaticSurfaces;
+  if (s == "robot-only" || s == "robot") return PointSelection::kRobotOnly;
+  throw InputError("<cli>", field,
+                   "unknown point selection '" + s + "' (expected static-surfaces or robot-only)");
+}
+
+std::string CalibrationOptions::Validate() const {
+  std::ostringstream os;
+  auto positive = [&os](double v, const char* name) {
+    if (!(v > 0.0) && os.tellp() == 0) os << name << ": must be > 0 (got " << v << ")";
+  };
+  positive(split_margin_m, "split_margin_m");
+  positive(robot_height_threshold_m, "robot_height_threshold_m");
+  positive(max_range_m, "max_range_m");
+  positive(target_voxel_m, "target_voxel_m");
+  positive(source_voxel_m, "source_voxel_m");
+  positive(fpfh_voxel_m, "fpfh_voxel_m");
+  positive(fpfh_radius_m, "fpfh_radius_m");
+  positive(ransac_inlier_m, "ransac_inlier_m");
+  positive(max_displacement_rad, "max_displacement_rad");
+  positive(max_shift_m, "max_shift_m");
+  positive(icp_initial_gate_m, "icp_initial_gate_m");
+  positive(min_gate_m, "min_gate_m");
+  positive(huber_m, "huber_m");
+  positive(radius_max_std_m, "radius_max_std_m");
+  positive(max_residual_rms_m, "max_residual_rms_m");
+  if (os.tellp() != 0) return os.str();
+  if (!(max_planarity > 0.0 && max_planarity <= 1.0 / 3.0))
+    return "max_planarity: must be in (0, 1/3]";
+  if (normal_neighbours < 3) return "normal_neighbours: must be >= 3";
+  if (ransac_iterations < 1) return "ransac_iterations: must be >= 1";
+  if (max_outer_iterations < 1) return "max_outer_iterations: must be >= 1";
+  if (ceres_max_iterations < 1) return "ceres_max_iterations: must be >= 1";
+  if (threads < 1) return "threads: must be >= 1";
+  if (min_overlap_points < 10) return "min_overlap_points: must be >= 10";
+  if (!(min_inlier_ratio >= 0.0 && min_inlier_ratio < 1.0)) return "min_inlier_ratio: must be in [0, 1)";
+  if (min_gate_m > icp_initial_gate_m) return "min_gate_m: must not exceed icp_initial_gate_m";
+  return "";
+}
+
+namespace {
+
+using internal::Pair;
+using internal::Prepared;
+using internal::State;
+
+constexpr double kMaxNormalAngle = 0.7;  // rad, normal-compatibility test of the associations
+
+CalibrationSummary Fail(CalibrationSummary s, const std::string& termination,
+                        const std::string& reason) {
+  s.success = false;
+  s.termination = termination;
+  s.failure_reason = reason;
+  return s;
+}
+
+// Residual statistics and the robust scale of the pairs under a state.
+solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pairs,
+                               const State& state) {
+  std::vector<double> abs_res;
+  abs_res.reserve(pairs.size());
+  for (const Pair& p : pairs) abs_res.push_back(std::abs(internal::Residual(prep, p, state)));
+  return solvers::ComputeStats(std::move(abs_res));
+}
+
+void RefineConstrained(const Prepared& prep, const CalibrationProblem& problem,
+                       const CalibrationOptions& o, CalibrationSummary* out) {
+  const double r_prior = problem.nominal_tilt.radius();
+  State state{out->initial_plane, r_prior};
+
+  // Stage 4: reflection ICP on all virtual points (r at its prior), to enter the basin of the
+  // joint problem with a correct association.
+  {
+    std::vector<Points3> pts, nrm;
+    Eigen::Index total = 0;
+    for (const auto& s : prep.sources) {
+      if (!s.via_mirror) continue;
+      const Mat4 H_S = geometry::TiltTransform(s.tilt_rad, r_prior);
+      pts.push_back(Apply(H_S, s.points));
+      nrm.push_back(H_S.topLeftCorner<3, 3>() * s.normals);
+      total += s.points.cols();
+    }
+    Points3 P(3, total), N(3, total);
+    Eigen::Index at = 0;
+    for (std::size_t k = 0; k < pts.size(); ++k) {
+      P.middleCols(at, pts[k].cols()) = pts[k];
+      N.middleCols(at, nrm[k].cols()) = nrm[k];
+      at += pts[k].cols();
+    }
+    solvers::ReflectionIcpOptions io;
+    io.initial_gate_m = o.icp_initial_gate_m;
+    io.min_gate_m = o.min_gate_m;
+    io.huber_m = o.huber_m;
+    io.max_normal_angle_rad = kMaxNormalAngle;
+    io.min_correspondences = o.min_overlap_points;
+    const solvers::ReflectionIcpSummary icp =
+        solvers::ReflectionIcp(P, N, *prep.tree, prep.target_normals, state.plane, io);
+    out->icp_iterations = icp.iterations;
+    if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
+        icp.termination == solvers::Termination::kNumericalFailure) {
+      *out = Fail(*out, "no_overlap", "ICP refinement: " + icp.message);
+      return;
+    }
+    state.plane = icp.plane;
+  }
+
+  // Stage 5: joint Ceres solves, re-associating in between with a shrinking gate.
+  double gate = std::max(o.min_gate_m, 0.5 * o.icp_initial_gate_m);
+  std::vector<Pair> pairs;
+  bool estimate_r = o.estimate_radius;
+  for (int outer = 0; outer < o.max_outer_iterations; ++outer) {
+    int matched = 0, total = 0;
+    pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
+    if (outer == 0) out->overlap = total > 0 ? double(matched) / total : 0.0;
+    if (matched < o.min_overlap_points) {
+      std::ostringstream os;
+      os << "only " << matched << " virtual points overlap the direct view within "
+         << gate * 1e3 << " mm (need " << o.min_overlap_points << ")";
+      *out = Fail(*out, "no_overlap", os.str());
+      return;
+    }
+    const internal::NlsResult nls = internal::SolveJoint(prep, pairs, state, estimate_r, o);
+    out->outer_iterations = outer + 1;
+    out->ceres_iterations += nls.iterations;
+    if (outer == 0) out->initial_cost = nls.initial_cost;
+    out->final_cost = nls.final_cost;
+    if (!nls.usable) {
+      *out = Fail(*out, "no_convergence", "Ceres: " + nls.message);
+      return;
+    }
+    const double moved = geometry::PlaneMinus(nls.state.plane, state.plane).norm() +
+                         std::abs(nls.state.r - state.r);
+    state = nls.state;
+    const solvers::RobustStats st = PairStats(prep, pairs, state);
+    gate = std::clamp(4.0 * 1.4826 * st.median, o.min_gate_m, gate);
+    if (moved < 1e-7 && outer > 0) break;
+  }
+
+  // Stage 6: covariance and the observability of r. With one tilt angle (or too little seen
+  // directly in the tilted views) r trades off against the mirror offset; its std then exceeds
+  // radius_max_std_m and r is held at its prior rather than returning noise.
+  int matched = 0, total = 0;
+  pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
+  solvers::RobustStats st = PairStats(prep, pairs, state);
+  double sigma = 1.4826 * st.median;
+  internal::Covariance cov =
+      internal::ComputeCovariance(prep, pairs, state, estimate_r, sigma * sigma, o);
+  out->radius_observable = cov.ok && std::sqrt(cov.tangent(3, 3)) <= o.radius_max_std_m;
+  if (estimate_r && !out->radius_observable) {
+    std::ostringstream os;
+    os << "tilt radius unobservable (std " << (cov.ok ? std::sqrt(cov.tangent(3, 3)) * 1e3 : NAN)
+       << " mm > " << o.radius_max_std_m * 1e3 << " mm): holding r at its prior "
+       << r_prior * 1e3 << " mm";
+    Log(LogLevel::kWarning, os.str());
+    estimate_r = false;
+    state.r = r_prior;
+    const internal::NlsResult nls = internal::SolveJoint(prep, pairs, state, false, o);
+    out->ceres_iterations += nls.iterations;
+    if (!nls.usable) {
+      *out = Fail(*out, "no_convergence", "Ceres (r held): " + nls.message);
+      return;
+    }
+    out->final_cost = nls.final_cost;
+    state = nls.state;
+    pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
+    st = PairStats(prep, pairs, state);
+    sigma = 1.4826 * st.median;
+    cov = internal::ComputeCovariance(prep, pairs, state, false, sigma * sigma, o);
+  }
+  out->radius_estimated = estimate_r;
+  out->plane = state.plane.Canonical();
+  out->tilt_radius_m = state.r;
+  if (cov.ok) {
+    // Canonicalisation may flip (n, d): flip the covariance's n/d rows with them.
+    if (state.plane.d < 0.0) {
+      Eigen::Matrix<double, 5, 5> F = Eigen::Matrix<double, 5, 5>::Identity();
+      F.topLeftCorner<4, 4>() *= -1.0;
+      cov.ambient = F * cov.ambient * F;
+    }
+    out->covariance_tangent = cov.tangent;
+    out->covariance = cov.ambient;
+    out->normal_std_rad = std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1));
+    out->offset_std_m = std::sqrt(cov.tangent(2, 2));
+    out->radius_std_m = estimate_r ? std::sqrt(cov.tangent(3, 3)) : 0.0;
+  }
+  out->residual_rms_m = st.rms;
+  out->residual_median_m = st.median;
+  out->residual_p95_m = st.p95;
+  out->inliers = static_cast<int>(pairs.size());
+  out->inlier_ratio = total > 0 ? double(matched) / total : 0.0;
+  out->success = true;
+  out->termination = "converged";
+  if (!cov.ok) {
+    *out = Fail(*out, "degenerate_geometry",
+                "the covariance of (n, d) could not be computed: the overlap does not constrain "
+                "the mirror");
+  }
+}
+
+}  // namespace
+
+CalibrationSummary Calibrate(const CalibrationProblem& problem, const CalibrationOptions& o) {
+  if (const std::string err = o.Validate(); !err.empty()) {
+    const auto colon = err.find(':');
+    throw InputError("<options>", err.substr(0, colon), err.substr(colon + 2));
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  CalibrationSummary out;
+  out.method = o.method;
+  out.selection = o.selection;
+  out.plane = problem.nominal_mirror.plane().Canonical();
+  out.initial_plane = out.plane;
+  out.tilt_radius_m = problem.nominal_tilt.radius();
+  auto finish = [&](CalibrationSummary s) {
+    s.H_real_virtual = geometry::ReflectionMatrix(s.plane);
+    s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return s;
+  };
+
+  if (problem.reflection_scans.empty())
+    return finish(Fail(out, "no_data", "no reflection scan given"));
+  if (solvers::FiniteColumns(problem.direct_points_base).cols() == 0)
+    return finish(Fail(out, "no_data", "the direct scan has no valid point"));
+
+  // The paper's method selects the robot by a height threshold in both views.
+  CalibrationOptions eff = o;
+  if (o.method == Method::kRigid) eff.selection = PointSelection::kRobotOnly;
+  out.selection = eff.selection;
+  const Prepared prep = internal::Prepare(problem, eff);
+  out.points = prep.counts;
+  if (prep.counts.target < o.min_overlap_points) {
+    std::ostringstream os;
+    os << "the direct scan keeps only " << prep.counts.target << " points after selection";
+    return finish(Fail(out, "no_overlap", os.str()));
+  }
+  if (prep.counts.virtual_selected < o.min_overlap_points) {
+    std::ostringstream os;
+    os << "only " << prep.counts.virtual_selected
+       << " points seen through the mirror after selection (need " << o.min_overlap_points
+       << "): is the mirror covered, or the tilt wrong?";
+    return finish(Fail(out, "no_overlap", os.str()));
+  }
+
+  if (o.method == Method::kRigid) {
+    internal::CalibrateRigid(prep, problem, eff, &out);
+    return finish(out);
+  }
+
+  if (o.use_ransac) {
+    const internal::InitResult init = internal::RansacInitialise(prep, problem, o);
+    if (!init.ok) return finish(Fail(out, "initialisation_failed", init.message));
+    out.initial_plane = init.plane;
+    out.ransac_inliers = init.inliers;
+  }
+  RefineConstrained(prep, problem, o, &out);
+  if (out.success && out.residual_rms_m > o.max_residual_rms_m) {
+    std::ostringstream os;
+    os << "residual RMS " << out.residual_rms_m * 1e3 << " mm exceeds the limit "
+       << o.max_residual_rms_m * 1e3 << " mm";
+    out = Fail(out, "residual_too_high", os.str());
+  }
+  if (out.success && out.inlier_ratio < o.min_inlier_ratio) {
+    std::ostringstream os;
+    os << "only " << out.inlier_ratio * 100 << "% of the virtual points match the direct view "
+       << "(need " << o.min_inlier_ratio * 100 << "%)";
+    out = Fail(out, "no_overlap", os.str());
+  }
+  return finish(out);
+}
+
+}  // namespace mirrorcal::calib

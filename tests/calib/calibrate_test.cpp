@@ -1,0 +1,163 @@
+#include "mirrorcal/calib/calibrate.hpp"
+
+#include <gtest/gtest.h>
+
+#include <sstream>
+
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+#include "synthetic_scene.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+// Everything a failing assertion should show about a run.
+std::string Describe(const CalibrationSummary& s) {
+  std::ostringstream os;
+  os << "[" << s.termination << "] " << s.failure_reason << " | points: virtual "
+     << s.points.virtual_raw << " -> " << s.points.virtual_selected << ", tilted-direct "
+     << s.points.tilted_direct_raw << " -> " << s.points.tilted_direct_selected << ", target "
+     << s.points.target << ", ambiguous " << s.points.ambiguous << " | ransac inliers "
+     << s.ransac_inliers << ", icp it " << s.icp_iterations << ", outer " << s.outer_iterations
+     << ", inliers " << s.inliers << " (" << s.inlier_ratio << "), rms " << s.residual_rms_m * 1e3
+     << " mm, r " << s.tilt_radius_m * 1e3 << " mm, std: normal " << s.normal_std_rad / kDeg
+     << " deg, d " << s.offset_std_m * 1e3 << " mm, r " << s.radius_std_m * 1e3 << " mm, corr(d,r) "
+     << s.covariance_tangent(2, 3) / std::sqrt(s.covariance_tangent(2, 2) * s.covariance_tangent(3, 3));
+  return os.str();
+}
+
+struct Case {
+  double horiz_deg, vert_deg, shift_m, true_r, sigma_m;
+};
+
+CalibrationSummary RunCase(const Case& c, CalibrationOptions o, test::SyntheticCell* cell_out = nullptr,
+                       int n_tilts = 2) {
+  test::SyntheticCell cell = test::MakeSyntheticCell();
+  const geometry::MirrorRectangle nominal = cell.true_mirror;
+  cell.true_mirror = test::Displace(nominal, c.horiz_deg, c.vert_deg, c.shift_m);
+  cell.true_r = c.true_r;
+  std::vector<double> tilts = {45 * kDeg, 56 * kDeg};
+  tilts.resize(n_tilts);
+  CalibrationProblem pb = test::MakeProblem(cell, tilts, c.sigma_m, 7);
+  pb.nominal_mirror = nominal;
+  if (cell_out) *cell_out = cell;
+  return Calibrate(pb, o);
+}
+
+TEST(Calibrate, RecoversPlaneAndRadiusNoiseless) {
+  test::SyntheticCell cell;
+  const CalibrationSummary s = RunCase({3.0, -2.0, 0.02, 0.063, 0.0}, {}, &cell);
+  ASSERT_TRUE(s.success) << Describe(s);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
+  EXPECT_LT(e.rotation_rad, 0.01 * kDeg);
+  EXPECT_LT(e.translation_m, 0.0005);
+  EXPECT_TRUE(s.radius_estimated);
+  EXPECT_NEAR(s.tilt_radius_m, 0.063, 0.0005);
+}
+
+TEST(Calibrate, RecoversPlaneAndRadiusWithNoise) {
+  // 2 mm noise along every ray. The synthetic cell is dominated by horizontal surfaces, which
+  // leave the mirror's rotation about the vertical weakly constrained, hence the looser bounds
+  // than on the simulated cell (docs/accuracy.md).
+  test::SyntheticCell cell;
+  const CalibrationSummary s = RunCase({-4.0, 2.5, -0.015, 0.058, 0.002}, {}, &cell);
+  ASSERT_TRUE(s.success) << Describe(s);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
+  EXPECT_LT(e.rotation_rad, 0.1 * kDeg) << Describe(s);
+  EXPECT_LT(e.translation_m, 0.002) << Describe(s);
+  EXPECT_NEAR(s.tilt_radius_m, 0.058, 0.001) << Describe(s);
+  EXPECT_GT(s.normal_std_rad, 0.0) << Describe(s);
+  EXPECT_GT(s.radius_std_m, 0.0);
+  EXPECT_GT(s.residual_rms_m, 0.0005);  // the noise shows in the residuals
+  EXPECT_LT(s.residual_rms_m, 0.004);
+}
+
+TEST(Calibrate, ConvergesFromLargeDisplacementThroughRansac) {
+  for (const Case& c : {Case{15.0, 0.0, 0.05, 0.06, 0.001}, Case{-15.0, 5.0, -0.05, 0.06, 0.001},
+                        Case{5.0, -15.0, 0.03, 0.06, 0.001}}) {
+    test::SyntheticCell cell;
+    const CalibrationSummary s = RunCase(c, {}, &cell);
+    ASSERT_TRUE(s.success) << Describe(s) << " (case " << c.horiz_deg << ", " << c.vert_deg << ")";
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
+    EXPECT_LT(e.rotation_rad, 0.05 * kDeg) << c.horiz_deg << " " << c.vert_deg;
+    EXPECT_LT(e.translation_m, 0.002) << c.horiz_deg << " " << c.vert_deg;
+  }
+}
+
+TEST(Calibrate, SingleTiltHoldsRadiusAtPriorWhenUnobservable) {
+  CalibrationOptions o;
+  o.use_direct_in_tilted = false;  // nothing but the mirror view: r trades off against d
+  test::SyntheticCell cell;
+  const CalibrationSummary s = RunCase({2.0, 1.0, 0.01, 0.06, 0.002}, o, &cell, 1);
+  ASSERT_TRUE(s.success) << Describe(s);
+  EXPECT_FALSE(s.radius_estimated) << Describe(s);
+  EXPECT_FALSE(s.radius_observable);
+  EXPECT_DOUBLE_EQ(s.tilt_radius_m, 0.06);
+}
+
+TEST(Calibrate, RigidMethodRecoversSmallDisplacement) {
+  CalibrationOptions o;
+  o.method = Method::kRigid;
+  test::SyntheticCell cell;
+  const CalibrationSummary s = RunCase({2.0, 1.0, 0.01, 0.06, 0.0}, o, &cell);
+  ASSERT_TRUE(s.success) << Describe(s);
+  EXPECT_EQ(s.selection, PointSelection::kRobotOnly);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
+  EXPECT_LT(e.rotation_rad, 0.5 * kDeg);
+  EXPECT_LT(e.translation_m, 0.02);
+}
+
+TEST(Calibrate, FailsWithReasonWhenMirrorIsCovered) {
+  test::SyntheticCell cell = test::MakeSyntheticCell();
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  pb.nominal_mirror = cell.true_mirror;
+  // Covering the mirror: drop every point seen through it.
+  pb.reflection_scans[0].points_tilted.resize(3, 0);
+  const CalibrationSummary s = Calibrate(pb);
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.termination, "no_overlap");
+  EXPECT_NE(s.failure_reason.find("mirror"), std::string::npos);
+}
+
+TEST(Calibrate, FailsOnEmptyDirectScanAndNoReflectionScan) {
+  test::SyntheticCell cell = test::MakeSyntheticCell();
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  pb.nominal_mirror = cell.true_mirror;
+  CalibrationProblem no_direct = pb;
+  no_direct.direct_points_base = Points3::Constant(3, 10, std::nan(""));
+  EXPECT_EQ(Calibrate(no_direct).termination, "no_data");
+  CalibrationProblem no_refl = pb;
+  no_refl.reflection_scans.clear();
+  EXPECT_EQ(Calibrate(no_refl).termination, "no_data");
+}
+
+TEST(Calibrate, FailsWhenViewsDoNotOverlap) {
+  test::SyntheticCell cell = test::MakeSyntheticCell();
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  pb.nominal_mirror = cell.true_mirror;
+  // A direct scan of somewhere else entirely.
+  pb.direct_points_base.colwise() += Vec3(5.0, 5.0, 0.0);
+  const CalibrationSummary s = Calibrate(pb);
+  EXPECT_FALSE(s.success);
+  EXPECT_FALSE(s.failure_reason.empty());
+}
+
+TEST(CalibrationOptions, ValidateNamesTheField) {
+  CalibrationOptions o;
+  EXPECT_EQ(o.Validate(), "");
+  o.huber_m = -1;
+  EXPECT_EQ(o.Validate().rfind("huber_m", 0), 0u);
+  test::SyntheticCell cell = test::MakeSyntheticCell(0.05);
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  try {
+    Calibrate(pb, o);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "huber_m");
+  }
+}
+
+}  // namespace
+}  // namespace mirrorcal::calib

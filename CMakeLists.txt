@@ -29,6 +29,7 @@ add_subdirectory(geometry)
 add_subdirectory(datasets)
 add_subdirectory(solvers)
 add_subdirectory(calib)
+add_subdirectory(pipeline)
 
 if(MIRRORCAL_BUILD_APPS)
   add_subdirectory(apps)

@@ -15,6 +15,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   int exit_code = 0;
   mirrorcal::apps::RegisterDemo(app, exit_code);
+  mirrorcal::apps::RegisterSimulate(app, exit_code);
+  mirrorcal::apps::RegisterDataset(app, exit_code);
+  mirrorcal::apps::RegisterPoseSearch(app, exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -36,3 +36,16 @@ mirrorcal_add_gtest(solvers_test
 mirrorcal_add_gtest(calib_test
   SOURCES calib/calibrate_test.cpp
   DEPS mirrorcal::calib)
+
+mirrorcal_add_gtest(pose_search_test
+  SOURCES pipeline/pose_search_test.cpp
+  DEPS mirrorcal::pipeline)
+
+# pipeline: eval-set generator, fused clouds, and `mirrorcal simulate` argument parsing (the
+# parser lives in apps/cmd_simulate.cpp, compiled in here so the test calls it directly).
+find_package(CLI11 REQUIRED)
+mirrorcal_add_gtest(pipeline_test
+  SOURCES pipeline/eval_set_test.cpp pipeline/fusion_test.cpp pipeline/simulate_args_test.cpp
+          ${PROJECT_SOURCE_DIR}/apps/cmd_simulate.cpp
+  DEPS mirrorcal::pipeline CLI11::CLI11 yaml-cpp)
+target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)

@@ -36,10 +36,10 @@ std::string CalibrationOptions::Validate() const {
   positive(split_margin_m, "split_margin_m");
   positive(robot_height_threshold_m, "robot_height_threshold_m");
   positive(max_range_m, "max_range_m");
-  positive(target_voxel_m, "target_voxel_m");
-  positive(source_voxel_m, "source_voxel_m");
   positive(fpfh_voxel_m, "fpfh_voxel_m");
   positive(fpfh_radius_m, "fpfh_radius_m");
+  positive(rigid_fpfh_voxel_m, "rigid_fpfh_voxel_m");
+  positive(rigid_fpfh_radius_m, "rigid_fpfh_radius_m");
   positive(ransac_inlier_m, "ransac_inlier_m");
   positive(max_displacement_rad, "max_displacement_rad");
   positive(max_shift_m, "max_shift_m");
@@ -49,8 +49,13 @@ std::string CalibrationOptions::Validate() const {
   positive(radius_max_std_m, "radius_max_std_m");
   positive(max_residual_rms_m, "max_residual_rms_m");
   if (os.tellp() != 0) return os.str();
-  if (!(max_planarity > 0.0 && max_planarity <= 1.0 / 3.0))
-    return "max_planarity: must be in (0, 1/3]";
+  if (!(normal_radius_m > 0.0)) return "normal_radius_m: must be > 0";
+  if (!(max_normal_spread_m > 0.0)) return "max_normal_spread_m: must be > 0";
+  if (max_target_points < 100) return "max_target_points: must be >= 100";
+  if (max_source_points < 100) return "max_source_points: must be >= 100";
+  if (max_structure_points < 100) return "max_structure_points: must be >= 100";
+  if (coarse_budget_divisor < 1) return "coarse_budget_divisor: must be >= 1";
+  if (!(floor_band_m > 0.0)) return "floor_band_m: must be > 0";
   if (normal_neighbours < 3) return "normal_neighbours: must be >= 3";
   if (ransac_iterations < 1) return "ransac_iterations: must be >= 1";
   if (max_outer_iterations < 1) return "max_outer_iterations: must be >= 1";
@@ -70,6 +75,23 @@ using internal::State;
 
 constexpr double kMaxNormalAngle = 0.7;  // rad, normal-compatibility test of the associations
 
+// Logs the wall time of a stage at debug level when it goes out of scope.
+class StageTimer {
+ public:
+  explicit StageTimer(const char* name) : name_(name), t0_(std::chrono::steady_clock::now()) {}
+  ~StageTimer() {
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0_).count();
+    std::ostringstream os;
+    os << "calibrate: " << name_ << " " << ms << " ms";
+    Log(LogLevel::kDebug, os.str());
+  }
+
+ private:
+  const char* name_;
+  std::chrono::steady_clock::time_point t0_;
+};
+
 CalibrationSummary Fail(CalibrationSummary s, const std::string& termination,
                         const std::string& reason) {
   s.success = false;
@@ -87,7 +109,7 @@ solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pa
   return solvers::ComputeStats(std::move(abs_res));
 }
 
-void RefineConstrained(const Prepared& prep, const CalibrationProblem& problem,
+void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem,
                        const CalibrationOptions& o, CalibrationSummary* out) {
   const double r_prior = problem.nominal_tilt.radius();
   State state{out->initial_plane, r_prior};
@@ -97,7 +119,7 @@ void RefineConstrained(const Prepared& prep, const CalibrationProblem& problem,
   {
     std::vector<Points3> pts, nrm;
     Eigen::Index total = 0;
-    for (const auto& s : prep.sources) {
+    for (const auto& s : coarse.sources) {
       if (!s.via_mirror) continue;
       const Mat4 H_S = geometry::TiltTransform(s.tilt_rad, r_prior);
       pts.push_back(Apply(H_S, s.points));
@@ -117,8 +139,9 @@ void RefineConstrained(const Prepared& prep, const CalibrationProblem& problem,
     io.huber_m = o.huber_m;
     io.max_normal_angle_rad = kMaxNormalAngle;
     io.min_correspondences = o.min_overlap_points;
+    StageTimer timer("reflection ICP");
     const solvers::ReflectionIcpSummary icp =
-        solvers::ReflectionIcp(P, N, *prep.tree, prep.target_normals, state.plane, io);
+        solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, state.plane, io);
     out->icp_iterations = icp.iterations;
     if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
         icp.termination == solvers::Termination::kNumericalFailure) {
@@ -128,10 +151,20 @@ void RefineConstrained(const Prepared& prep, const CalibrationProblem& problem,
     state.plane = icp.plane;
   }
 
+  // Re-select with the ICP estimate: heights of virtual points are now accurate to millimetres,
+  // so the floor and the structure above it can be subsampled separately.
+  Prepared prep;
+  {
+    StageTimer timer("re-select");
+    prep = internal::Prepare(problem, o, &state);
+  }
+  out->points = prep.counts;
+
   // Stage 5: joint Ceres solves, re-associating in between with a shrinking gate.
   double gate = std::max(o.min_gate_m, 0.5 * o.icp_initial_gate_m);
   std::vector<Pair> pairs;
   bool estimate_r = o.estimate_radius;
+  StageTimer nls_timer("joint NLS and covariance");
   for (int outer = 0; outer < o.max_outer_iterations; ++outer) {
     int matched = 0, total = 0;
     pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
@@ -248,9 +281,29 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem, const Calibratio
 
   // The paper's method selects the robot by a height threshold in both views.
   CalibrationOptions eff = o;
-  if (o.method == Method::kRigid) eff.selection = PointSelection::kRobotOnly;
+  if (o.method == Method::kRigid) {
+    eff.selection = PointSelection::kRobotOnly;
+    eff.fpfh_voxel_m = o.rigid_fpfh_voxel_m;
+    eff.fpfh_radius_m = o.rigid_fpfh_radius_m;
+  }
   out.selection = eff.selection;
-  const Prepared prep = internal::Prepare(problem, eff);
+  // Coarse pass for the initialisation and ICP (the rigid method uses it throughout, at full
+  // budget: it has no second pass).
+  CalibrationOptions coarse = eff;
+  if (o.method == Method::kConstrained) {
+    // The robot-only choice applies to the joint solve, whose selection uses the ICP estimate:
+    // with a mirror displaced by degrees, heights pre-reflected with the nominal mirror are off
+    // by decimetres and a height threshold would select the wrong points.
+    coarse.selection = PointSelection::kStaticSurfaces;
+    coarse.max_target_points /= o.coarse_budget_divisor;
+    coarse.max_source_points /= o.coarse_budget_divisor;
+    coarse.max_structure_points /= o.coarse_budget_divisor;
+  }
+  Prepared prep;
+  {
+    StageTimer timer("select");
+    prep = internal::Prepare(problem, coarse);
+  }
   out.points = prep.counts;
   if (prep.counts.target < o.min_overlap_points) {
     std::ostringstream os;
@@ -267,16 +320,24 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem, const Calibratio
 
   if (o.method == Method::kRigid) {
     internal::CalibrateRigid(prep, problem, eff, &out);
-    return finish(out);
+  } else {
+    if (o.use_ransac) {
+      StageTimer timer("RANSAC initialisation");
+      const internal::InitResult init = internal::RansacInitialise(prep, problem, o);
+      if (!init.ok) return finish(Fail(out, "initialisation_failed", init.message));
+      out.initial_plane = init.plane;
+      out.ransac_inliers = init.inliers;
+    }
+    RefineConstrained(prep, problem, o, &out);
   }
-
-  if (o.use_ransac) {
-    const internal::InitResult init = internal::RansacInitialise(prep, problem, o);
-    if (!init.ok) return finish(Fail(out, "initialisation_failed", init.message));
-    out.initial_plane = init.plane;
-    out.ransac_inliers = init.inliers;
+  // The same acceptance gates for both methods: a result is only a success when enough of the
+  // virtual points land on the direct surface, closely enough.
+  if (out.success && out.inliers < o.min_overlap_points) {
+    std::ostringstream os;
+    os << "only " << out.inliers << " point pairs support the result (need "
+       << o.min_overlap_points << ")";
+    out = Fail(out, "no_overlap", os.str());
   }
-  RefineConstrained(prep, problem, o, &out);
   if (out.success && out.residual_rms_m > o.max_residual_rms_m) {
     std::ostringstream os;
     os << "residual RMS " << out.residual_rms_m * 1e3 << " mm exceeds the limit "

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/calib/cost.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
 
 namespace mirrorcal::calib::internal {
@@ -17,10 +18,13 @@ struct Source {
   Points3 normals;   ///< S(theta), oriented toward the sensor; NaN where unknown
 };
 
+struct State;
+
 /// Stages 1-2: everything the estimators need, downsampled and with normals.
 struct Prepared {
   Points3 target;          ///< direct scan, frame B
   Points3 target_normals;
+  std::vector<LocalSurface> surfaces;  ///< tangent plane of the direct surface at each target point
   std::unique_ptr<solvers::KdTree> tree;
   std::vector<Source> sources;  ///< virtual ones and tilted-direct ones
   PointCounts counts;
@@ -28,7 +32,9 @@ struct Prepared {
 
 /// Splits, downsamples, selects and computes normals. Throws nothing; empty clouds are
 /// reported through counts (the caller turns them into a failed summary).
-Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& options);
+/// `estimate` (optional) replaces the nominal mirror and radius for the floor/structure split.
+Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& options,
+                 const State* estimate = nullptr);
 
 /// Current estimate of the joint model.
 struct State {
@@ -43,8 +49,7 @@ Mat4 SourceToReal(const Source& s, const State& state);
 struct Pair {
   int source = 0;     ///< index into Prepared::sources
   Vec3 p;             ///< source point in S(theta)
-  Vec3 q;             ///< target point (B)
-  Vec3 nq;            ///< target normal (B)
+  int target = 0;     ///< index into Prepared::target / surfaces
 };
 
 /// Associates every source point with the target under `state` (gate, normal test).
@@ -52,7 +57,7 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
                                double max_normal_angle_rad, int* matched_virtual,
                                int* total_virtual);
 
-/// Point-to-plane residual of a pair under a state (metres).
+/// Point-to-surface residual of a pair under a state (metres).
 double Residual(const Prepared& prep, const Pair& pair, const State& state);
 
 struct NlsResult {

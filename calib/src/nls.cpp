@@ -22,11 +22,12 @@ void BuildProblem(const Prepared& prep, const std::vector<Pair>& pairs, Blocks* 
   for (const Pair& pr : pairs) {
     const Source& s = prep.sources[pr.source];
     if (s.via_mirror) {
-      problem->AddResidualBlock(VirtualPointCost::Create(pr.p, s.tilt_rad, pr.q, pr.nq), loss,
-                                b->n, b->d, b->r);
+      problem->AddResidualBlock(
+          VirtualPointCost::Create(pr.p, s.tilt_rad, prep.surfaces[pr.target]), loss, b->n, b->d,
+          b->r);
     } else {
-      problem->AddResidualBlock(TiltedDirectPointCost::Create(pr.p, s.tilt_rad, pr.q, pr.nq),
-                                loss, b->r);
+      problem->AddResidualBlock(
+          TiltedDirectPointCost::Create(pr.p, s.tilt_rad, prep.surfaces[pr.target]), loss, b->r);
     }
   }
   if (problem->HasParameterBlock(b->n)) {

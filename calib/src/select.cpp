@@ -13,13 +13,13 @@ namespace {
 // flatter than this from the origin cannot be matched in the direct scan.
 constexpr double kMinDirectViewAngleRad = 25.0 * M_PI / 180.0;
 
-// Keeps the columns whose neighbourhood is planar: point-to-plane residuals are only meaningful
-// there, and the normals at edges and corners (which mix two faces) bias the fit.
-void KeepPlanar(Points3* points, Points3* normals, const std::vector<double>& planarity,
-                double max_planarity) {
+// Keeps the columns whose neighbourhood is a surface: point-to-plane residuals are only
+// meaningful there, and the normals at edges and corners (which mix two faces) bias the fit.
+void KeepPlanar(Points3* points, Points3* normals, const std::vector<double>& spread,
+                double max_spread) {
   Eigen::Index m = 0;
   for (Eigen::Index i = 0; i < points->cols(); ++i) {
-    if (!(planarity[i] <= max_planarity) || !normals->col(i).allFinite()) continue;
+    if (!(spread[i] <= max_spread) || !normals->col(i).allFinite()) continue;
     points->col(m) = points->col(i);
     normals->col(m) = normals->col(i);
     ++m;
@@ -28,17 +28,56 @@ void KeepPlanar(Points3* points, Points3* normals, const std::vector<double>& pl
   normals->conservativeResize(3, m);
 }
 
-Source MakeSource(const Points3& points, double tilt, bool via_mirror, const CalibrationOptions& o) {
+Points3 Gather(const Points3& P, const std::vector<int>& idx) {
+  Points3 out(3, idx.size());
+  for (std::size_t j = 0; j < idx.size(); ++j) out.col(j) = P.col(idx[j]);
+  return out;
+}
+
+// Subsamples the floor and the structure above it (robot, boxes) separately: the floor fixes
+// only the mirror's tilt about its horizontal axis, while the mirror's offset and its rotation
+// about the vertical come from the far fewer structure points, which are all kept (up to
+// max_structure). `heights` are the points' heights above the floor (metres).
+Points3 SubsampleFloorAndStructure(const Points3& points, const std::vector<double>& heights,
+                                   double floor_band_m, Eigen::Index max_floor,
+                                   Eigen::Index max_structure) {
+  std::vector<int> floor, structure;
+  for (Eigen::Index i = 0; i < points.cols(); ++i)
+    (std::abs(heights[i]) < floor_band_m ? floor : structure).push_back(static_cast<int>(i));
+  const Points3 f = solvers::StrideSubsample(Gather(points, floor), max_floor);
+  const Points3 st = solvers::StrideSubsample(Gather(points, structure), max_structure);
+  Points3 out(3, f.cols() + st.cols());
+  out << f, st;
+  return out;
+}
+
+// Normals of `points` on a fixed metric scale, computed against a voxel-decimated copy of the
+// full cloud they were subsampled from (the normal of a neighbourhood does not need every
+// sample, and k nearest neighbours of the full-density structure would span only the noise).
+// Oriented toward the origin of the cloud's frame (the sensor).
+Points3 SurfaceNormals(const Points3& points, const Points3& full, const CalibrationOptions& o,
+                       std::vector<double>* spread) {
+  const Points3 reference = solvers::VoxelDownsample(full, o.normal_radius_m / 3.0);
+  const solvers::KdTree tree(reference);
+  return solvers::EstimateNormalsRadius(points, tree, o.normal_radius_m, 32, Vec3::Zero(), spread);
+}
+
+Source MakeSource(const Points3& points, const std::vector<double>& heights, double tilt,
+                  bool via_mirror, const CalibrationOptions& o) {
   Source s;
   s.tilt_rad = tilt;
   s.via_mirror = via_mirror;
-  s.points = solvers::VoxelRepresentatives(points, o.source_voxel_m);
+  if (points.cols() == 0) {
+    s.points.resize(3, 0);
+    s.normals.resize(3, 0);
+    return s;
+  }
+  s.points = SubsampleFloorAndStructure(points, heights, o.floor_band_m, o.max_source_points,
+                                        o.max_structure_points);
   if (s.points.cols() >= 3) {
-    const solvers::KdTree tree(s.points);
-    std::vector<double> planarity;
-    s.normals =
-        solvers::EstimateNormals(s.points, tree, o.normal_neighbours, Vec3::Zero(), &planarity);
-    KeepPlanar(&s.points, &s.normals, planarity, o.max_planarity);
+    std::vector<double> spread;
+    s.normals = SurfaceNormals(s.points, points, o, &spread);
+    KeepPlanar(&s.points, &s.normals, spread, o.max_normal_spread_m);
   } else {
     s.points.resize(3, 0);
     s.normals.resize(3, 0);
@@ -46,18 +85,16 @@ Source MakeSource(const Points3& points, double tilt, bool via_mirror, const Cal
   return s;
 }
 
-Points3 Gather(const Points3& P, const std::vector<int>& idx) {
-  Points3 out(3, idx.size());
-  for (std::size_t j = 0; j < idx.size(); ++j) out.col(j) = P.col(idx[j]);
-  return out;
-}
-
 }  // namespace
 
-Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o) {
+Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o,
+                 const State* estimate) {
   Prepared prep;
-  const double r0 = problem.nominal_tilt.radius();
+  const double r0 = estimate ? estimate->r : problem.nominal_tilt.radius();
   const Mat4 H_nominal = geometry::ReflectionMatrix(problem.nominal_mirror.plane());
+  // Heights of virtual points for the floor/structure split: with the current estimate when
+  // there is one (mm-accurate after ICP), else with the nominal mirror.
+  const Mat4 H_height = estimate ? geometry::ReflectionMatrix(estimate->plane) : H_nominal;
   const bool robot_only = o.selection == PointSelection::kRobotOnly;
   auto height = [&](const Vec3& X_B) { return problem.floor_z_base_m - X_B.z(); };
 
@@ -71,19 +108,24 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o)
       if (robot_only && height(p) < o.robot_height_threshold_m) continue;
       keep.push_back(static_cast<int>(i));
     }
-    prep.target = solvers::VoxelRepresentatives(Gather(D, keep), o.target_voxel_m);
+    const Points3 kept = Gather(D, keep);
+    std::vector<double> h(kept.cols());
+    for (Eigen::Index i = 0; i < kept.cols(); ++i) h[i] = height(kept.col(i));
+    prep.target = SubsampleFloorAndStructure(kept, h, o.floor_band_m, o.max_target_points,
+                                             2 * o.max_structure_points);
     if (prep.target.cols() >= 3) {
-      const solvers::KdTree tree(prep.target);
-      std::vector<double> planarity;
-      prep.target_normals = solvers::EstimateNormals(prep.target, tree, o.normal_neighbours,
-                                                     Vec3::Zero(), &planarity);
-      KeepPlanar(&prep.target, &prep.target_normals, planarity, o.max_planarity);
+      std::vector<double> spread;
+      prep.target_normals = SurfaceNormals(prep.target, kept, o, &spread);
+      KeepPlanar(&prep.target, &prep.target_normals, spread, o.max_normal_spread_m);
     } else {
       prep.target.resize(3, 0);
       prep.target_normals.resize(3, 0);
     }
     prep.counts.target = static_cast<int>(prep.target.cols());
     prep.tree = std::make_unique<solvers::KdTree>(prep.target);
+    prep.surfaces.resize(prep.target.cols());
+    for (Eigen::Index i = 0; i < prep.target.cols(); ++i)
+      prep.surfaces[i] = LocalSurface{prep.target.col(i), prep.target_normals.col(i)};
   }
 
   // Stage 1: a point seen at tilt theta is virtual when the ray from the tilted optical centre
@@ -93,6 +135,7 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o)
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
     std::vector<int> virt, direct;
+    std::vector<double> h_virt, h_direct;
     for (Eigen::Index i = 0; i < scan.points_tilted.cols(); ++i) {
       const Vec3 p = scan.points_tilted.col(i);
       if (!p.allFinite() || p.norm() > o.max_range_m) continue;
@@ -103,7 +146,10 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o)
       const auto outer = problem.nominal_mirror.IntersectRay(C, dir, o.split_margin_m);
       if (!outer || *outer >= len) {
         // Clear of the grown rectangle: seen directly.
-        if (!robot_only || height(X) >= o.robot_height_threshold_m) direct.push_back(int(i));
+        if (!robot_only || height(X) >= o.robot_height_threshold_m) {
+          direct.push_back(static_cast<int>(i));
+          h_direct.push_back(height(X));
+        }
         continue;
       }
       const auto inner = problem.nominal_mirror.IntersectRay(C, dir, -o.split_margin_m);
@@ -112,16 +158,17 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o)
         continue;
       }
       // Stage 2 (robot-only): height of the point pre-reflected with the nominal mirror.
-      if (robot_only && height(Apply(H_nominal, X)) < o.robot_height_threshold_m) continue;
+      if (robot_only && height(Apply(H_height, X)) < o.robot_height_threshold_m) continue;
       virt.push_back(static_cast<int>(i));
+      h_virt.push_back(height(Apply(H_height, X)));
     }
     prep.counts.virtual_raw += static_cast<int>(virt.size());
     prep.counts.tilted_direct_raw += static_cast<int>(direct.size());
-    Source vs = MakeSource(Gather(scan.points_tilted, virt), scan.tilt_rad, true, o);
+    Source vs = MakeSource(Gather(scan.points_tilted, virt), h_virt, scan.tilt_rad, true, o);
     prep.counts.virtual_selected += static_cast<int>(vs.points.cols());
     prep.sources.push_back(std::move(vs));
     if (o.use_direct_in_tilted && o.method == Method::kConstrained) {
-      Source ds = MakeSource(Gather(scan.points_tilted, direct), scan.tilt_rad, false, o);
+      Source ds = MakeSource(Gather(scan.points_tilted, direct), h_direct, scan.tilt_rad, false, o);
       prep.counts.tilted_direct_selected += static_cast<int>(ds.points.cols());
       prep.sources.push_back(std::move(ds));
     }
@@ -155,8 +202,7 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
       if (s.via_mirror) ++tv;
       if (match[i] < 0) continue;
       if (s.via_mirror) ++mv;
-      pairs.push_back(Pair{static_cast<int>(k), s.points.col(i), prep.target.col(match[i]),
-                           prep.target_normals.col(match[i])});
+      pairs.push_back(Pair{static_cast<int>(k), s.points.col(i), match[i]});
     }
   }
   if (matched_virtual) *matched_virtual = mv;
@@ -165,8 +211,8 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
 }
 
 double Residual(const Prepared& prep, const Pair& pair, const State& state) {
-  const Mat4 T = SourceToReal(prep.sources[pair.source], state);
-  return pair.nq.dot(Apply(T, pair.p) - pair.q);
+  const Vec3 x = Apply(SourceToReal(prep.sources[pair.source], state), pair.p);
+  return prep.surfaces[pair.target].Residual(x.data());
 }
 
 }  // namespace mirrorcal::calib::internal

@@ -64,6 +64,16 @@ Points3 VoxelDownsample(const Points3& points, double voxel_m) {
   return out;
 }
 
+Points3 StrideSubsample(const Points3& points, Eigen::Index max_points) {
+  MIRRORCAL_CHECK(max_points > 0, "max_points must be positive");
+  std::vector<int> finite;
+  const Points3 all = FiniteColumns(points, &finite);
+  const Eigen::Index stride = std::max<Eigen::Index>(1, (all.cols() + max_points - 1) / max_points);
+  Points3 out(3, (all.cols() + stride - 1) / stride);
+  for (Eigen::Index j = 0; j < out.cols(); ++j) out.col(j) = all.col(j * stride);
+  return out;
+}
+
 Points3 VoxelRepresentatives(const Points3& points, double voxel_m) {
   const auto cells = GroupByVoxel(points, voxel_m);
   Points3 out(3, cells.size());
@@ -113,6 +123,39 @@ Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const 
       const double sum = eig.eigenvalues().sum();
       (*planarity)[i] = sum > 0.0 ? eig.eigenvalues()(0) / sum : 1.0;
     }
+  }
+  return normals;
+}
+
+Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double radius_m,
+                              int max_neighbours, const Vec3& viewpoint,
+                              std::vector<double>* normal_std) {
+  MIRRORCAL_CHECK(radius_m > 0.0 && max_neighbours >= 5, "radius_m > 0 and max_neighbours >= 5");
+  Points3 normals(3, points.cols());
+  normal_std->assign(points.cols(), std::numeric_limits<double>::infinity());
+  std::vector<int> idx;
+  std::vector<double> d2;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) {
+    normals.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+    const Vec3 p = points.col(i);
+    if (!p.allFinite()) continue;
+    tree.KNearest(p, max_neighbours, &idx, &d2);
+    std::size_t m = 0;
+    while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
+    if (m < 5) continue;
+    Vec3 mean = Vec3::Zero();
+    for (std::size_t j = 0; j < m; ++j) mean += tree.points().col(idx[j]);
+    mean /= static_cast<double>(m);
+    Mat3 C = Mat3::Zero();
+    for (std::size_t j = 0; j < m; ++j) {
+      const Vec3 q = tree.points().col(idx[j]) - mean;
+      C += q * q.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+    Vec3 n = eig.eigenvectors().col(0);
+    if (n.dot(viewpoint - p) < 0.0) n = -n;
+    normals.col(i) = n;
+    (*normal_std)[i] = std::sqrt(std::max(0.0, eig.eigenvalues()(0)) / static_cast<double>(m));
   }
   return normals;
 }

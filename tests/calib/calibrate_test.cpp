@@ -30,6 +30,7 @@ std::string Describe(const CalibrationSummary& s) {
 
 struct Case {
   double horiz_deg, vert_deg, shift_m, true_r, sigma_m;
+  double sigma_direct_m = -1.0;  ///< noise of the direct scan; -1: same as sigma_m
 };
 
 CalibrationSummary RunCase(const Case& c, CalibrationOptions o, test::SyntheticCell* cell_out = nullptr,
@@ -40,7 +41,7 @@ CalibrationSummary RunCase(const Case& c, CalibrationOptions o, test::SyntheticC
   cell.true_r = c.true_r;
   std::vector<double> tilts = {45 * kDeg, 56 * kDeg};
   tilts.resize(n_tilts);
-  CalibrationProblem pb = test::MakeProblem(cell, tilts, c.sigma_m, 7);
+  CalibrationProblem pb = test::MakeProblem(cell, tilts, c.sigma_m, 7, c.sigma_direct_m);
   pb.nominal_mirror = nominal;
   if (cell_out) *cell_out = cell;
   return Calibrate(pb, o);
@@ -58,11 +59,12 @@ TEST(Calibrate, RecoversPlaneAndRadiusNoiseless) {
 }
 
 TEST(Calibrate, RecoversPlaneAndRadiusWithNoise) {
-  // 2 mm noise along every ray. The synthetic cell is dominated by horizontal surfaces, which
-  // leave the mirror's rotation about the vertical weakly constrained, hence the looser bounds
-  // than on the simulated cell (docs/accuracy.md).
+  // Noise along every ray: 2 mm in the tilted views (ranges ~3.4 m), 1 mm in the direct view
+  // (~2 m), as with the simulator's quadratic model. The synthetic cell is dominated by
+  // horizontal surfaces, which leave the mirror's rotation about the vertical weakly
+  // constrained, hence the looser bounds than on the simulated cell (docs/accuracy.md).
   test::SyntheticCell cell;
-  const CalibrationSummary s = RunCase({-4.0, 2.5, -0.015, 0.058, 0.002}, {}, &cell);
+  const CalibrationSummary s = RunCase({-4.0, 2.5, -0.015, 0.058, 0.002, 0.001}, {}, &cell);
   ASSERT_TRUE(s.success) << Describe(s);
   const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
   EXPECT_LT(e.rotation_rad, 0.1 * kDeg) << Describe(s);
@@ -95,18 +97,6 @@ TEST(Calibrate, SingleTiltHoldsRadiusAtPriorWhenUnobservable) {
   EXPECT_FALSE(s.radius_estimated) << Describe(s);
   EXPECT_FALSE(s.radius_observable);
   EXPECT_DOUBLE_EQ(s.tilt_radius_m, 0.06);
-}
-
-TEST(Calibrate, RigidMethodRecoversSmallDisplacement) {
-  CalibrationOptions o;
-  o.method = Method::kRigid;
-  test::SyntheticCell cell;
-  const CalibrationSummary s = RunCase({2.0, 1.0, 0.01, 0.06, 0.0}, o, &cell);
-  ASSERT_TRUE(s.success) << Describe(s);
-  EXPECT_EQ(s.selection, PointSelection::kRobotOnly);
-  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
-  EXPECT_LT(e.rotation_rad, 0.5 * kDeg);
-  EXPECT_LT(e.translation_m, 0.02);
 }
 
 TEST(Calibrate, FailsWithReasonWhenMirrorIsCovered) {

@@ -106,6 +106,11 @@ inline geometry::MirrorRectangle Displace(const geometry::MirrorRectangle& m, do
   return out;
 }
 
+// No return below ~11.5 degrees between ray and surface (sin = 0.2). Laxer than the
+// simulator's 30 degrees, so that this small scene keeps enough overlap at 15 degree
+// displacements.
+constexpr double kMinGrazingSin = 0.2;
+
 inline double NoiseAlongRay(std::mt19937_64& rng, double sigma) {
   return sigma > 0 ? std::normal_distribution<double>(0.0, sigma)(rng) : 0.0;
 }
@@ -124,7 +129,7 @@ inline calib::CalibrationProblem MakeProblem(const SyntheticCell& cell,
   std::vector<Vec3> direct;
   for (const auto& s : cell.surface) {
     const Vec3 ray = s.X;  // sensor at the origin
-    if (s.n.dot(-ray) <= 0.2 * ray.norm()) continue;  // facing, and not grazing
+    if (s.n.dot(-ray) <= kMinGrazingSin * ray.norm()) continue;  // facing, and not grazing
     if (cell.true_mirror.IntersectRay(Vec3::Zero(), ray.normalized(), 0.0).value_or(1e9) <
         ray.norm())
       continue;
@@ -147,14 +152,14 @@ inline calib::CalibrationProblem MakeProblem(const SyntheticCell& cell,
       const Vec3 nv = s.n - 2.0 * mirror.n.dot(s.n) * mirror.n;
       Vec3 ray = Xv - C;
       const auto hit = cell.true_mirror.IntersectRay(C, ray.normalized(), 0.0);
-      if (hit && *hit < ray.norm() && nv.dot(-ray) > 0.2 * ray.norm() &&
+      if (hit && *hit < ray.norm() && nv.dot(-ray) > kMinGrazingSin * ray.norm() &&
           axis.dot(ray.normalized()) > max_off_axis && geometry::Reflect(mirror, C).x() < s.X.x() + 10) {
         const Vec3 noisy = Xv + ray.normalized() * NoiseAlongRay(rng, sigma_m);
         pts.push_back(Apply(T_tilted_base, noisy));
       }
       // Directly, where the ray does not meet the mirror.
       ray = s.X - C;
-      if (s.n.dot(-ray) > 0.2 * ray.norm() && axis.dot(ray.normalized()) > max_off_axis &&
+      if (s.n.dot(-ray) > kMinGrazingSin * ray.norm() && axis.dot(ray.normalized()) > max_off_axis &&
           !cell.true_mirror.IntersectRay(C, ray.normalized(), 0.0)) {
         const Vec3 noisy = s.X + ray.normalized() * NoiseAlongRay(rng, sigma_m);
         pts.push_back(Apply(T_tilted_base, noisy));

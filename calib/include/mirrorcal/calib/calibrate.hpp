@@ -69,17 +69,27 @@ struct CalibrationOptions {
   double split_margin_m = 0.06;         ///< ambiguous band around the nominal mirror edges (m)
   double robot_height_threshold_m = 0.06;  ///< robot-only selection: height above floor (m)
   double max_range_m = 6.0;             ///< ignore returns farther than this (m)
-  double target_voxel_m = 0.008;        ///< voxel of the direct (target) cloud (m)
-  double source_voxel_m = 0.015;        ///< voxel of the virtual / tilted-direct clouds (m)
-  int normal_neighbours = 12;           ///< k for PCA normals
-  /// Points whose neighbourhood's surface variation lambda_min / sum(lambda) exceeds this are
-  /// dropped (edges, corners, clutter): point-to-plane residuals need a plane.
-  double max_planarity = 0.02;
+  /// Point budgets after subsampling (every k-th point, which keeps the noise zero-mean):
+  int max_target_points = 30000;        ///< floor points of the direct (target) cloud
+  int max_source_points = 8000;         ///< floor points per virtual / tilted-direct cloud
+  int max_structure_points = 15000;     ///< points above the floor per source cloud (target: 2x)
+  /// Budget divisor of the coarse first pass that feeds RANSAC and ICP (its estimate then
+  /// selects the points of the joint solve).
+  int coarse_budget_divisor = 4;
+  double floor_band_m = 0.02;           ///< |height| below this counts as floor (m)
+  int normal_neighbours = 12;           ///< k for PCA normals of the feature clouds
+  double normal_radius_m = 0.025;       ///< support radius of the residuals' normals (m)
+  /// Points whose neighbourhood spreads more than this along its normal are dropped (edges,
+  /// corners, clutter; ~radius/4 across an edge, ~sigma on a noisy plane) (m).
+  double max_normal_spread_m = 0.005;
 
   // Stage 3: RANSAC initialisation
   bool use_ransac = true;               ///< false: start from the nominal mirror
   double fpfh_voxel_m = 0.03;           ///< cloud resolution for features (m)
   double fpfh_radius_m = 0.15;          ///< FPFH support radius (m)
+  /// The rigid method matches robot-only clouds, small and smooth: finer features.
+  double rigid_fpfh_voxel_m = 0.015;    ///< (m)
+  double rigid_fpfh_radius_m = 0.06;    ///< (m)
   int ransac_iterations = 3000;
   double ransac_inlier_m = 0.03;        ///< RANSAC inlier distance (m)
   double max_displacement_rad = 0.5;    ///< prior: hypotheses farther from nominal are rejected

@@ -18,6 +18,12 @@ Points3 FiniteColumns(const Points3& points, std::vector<int>* kept_indices = nu
 /// Non-finite columns are ignored. `voxel_m` must be > 0.
 Points3 VoxelDownsample(const Points3& points, double voxel_m);
 
+/// Every k-th finite column, with k chosen so that at most `max_points` remain (all of them if
+/// there are fewer). Unlike voxel grids this selection does not depend on the noisy positions,
+/// so it leaves the noise zero-mean: a voxel grid cutting a noisy plane keeps one sample from
+/// each thin tail slab as well as from the bulk, a bias along the normal of up to ~0.1 sigma.
+Points3 StrideSubsample(const Points3& points, Eigen::Index max_points);
+
 /// Like VoxelDownsample, but keeps per voxel the input point nearest to the voxel's centroid:
 /// an actual surface sample. Centroids of a curved surface lie inside it (by ~s^2 / (8 R) for
 /// voxel s and radius R: 0.6 mm for a 15 mm voxel on a 50 mm link), which biases point-to-plane
@@ -34,6 +40,17 @@ Points3 VoxelRepresentatives(const Points3& points, double voxel_m);
 /// error along the normal is ~sigma / sqrt(k) instead of sigma.
 Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
                         std::vector<double>* planarity = nullptr, Points3* projected = nullptr);
+
+/// Normals by PCA over the neighbours within `radius_m` (metres) — a fixed metric scale, so
+/// that the result does not depend on the sampling density (k nearest neighbours at full
+/// resolution span only a few millimetres, where the noise dominates). At most
+/// `max_neighbours` of them are used (the nearest). `normal_std` receives
+/// sqrt(lambda_min / count): the spread along the normal (metres), ~sigma on a noisy plane and
+/// ~radius / 4 across an edge. Columns with fewer than 5 neighbours get a NaN normal and an
+/// infinite spread.
+Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double radius_m,
+                              int max_neighbours, const Vec3& viewpoint,
+                              std::vector<double>* normal_std);
 
 /// Robust statistics of a set of non-negative values (e.g. absolute residuals).
 struct RobustStats {

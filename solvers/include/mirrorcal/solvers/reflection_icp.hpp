@@ -23,8 +23,8 @@ struct ReflectionIcpOptions {
   double gate_residual_factor = 4.0; ///< gate = max(min_gate, factor * robust residual scale)
   double huber_m = 0.004;            ///< Huber kernel threshold (m)
   double max_normal_angle_rad = 0.6; ///< reject pairs whose normals disagree by more (rad)
-  double convergence_rotation_rad = 1e-7;  ///< stop when the normal moves less than this
-  double convergence_offset_m = 1e-7;      ///< and the offset less than this (m)
+  double convergence_rotation_rad = 1e-6;  ///< stop when the normal moves less than this
+  double convergence_offset_m = 1e-6;      ///< and the offset less than this (m)
   int min_correspondences = 30;
 
   /// Empty when valid, else "<field>: <reason>".

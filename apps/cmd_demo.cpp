@@ -1,123 +1,152 @@
-// `mirrorcal demo`: the geometry walkthrough of the default cell. It states the cell, aims the
-// tilt unit at an occluded floor target through the mirror, and checks every step numerically
-// (the virtual target lands on the optical axis, the ray passes through the mirror rectangle,
-// the reflected path length equals the range to the virtual point).
+// `mirrorcal demo`: the main job on the embedded simulated cell (the digital twin).
+// The mirror has been knocked out of place by a few degrees; the cell is captured (one direct and
+// two reflection scans), the mirror plane and tilt radius are calibrated from the nominal model,
+// and the errors before and after are printed against the simulator's truth. Writes the capture,
+// the calibration file and before/after fused clouds (PLY) into --out-dir.
+#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iomanip>
 #include <iostream>
 
 #include "commands.hpp"
-#include "mirrorcal/geometry/aiming.hpp"
-#include "mirrorcal/geometry/frames.hpp"
+#include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
+#include "mirrorcal/pipeline/calibration_file.hpp"
+#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/pipeline/fusion.hpp"
 
 namespace mirrorcal::apps {
 namespace {
 
-using mirrorcal::Mat4;
-using mirrorcal::Vec3;
+constexpr double kDeg = M_PI / 180.0;
 
-constexpr double kDeg = 180.0 / M_PI;
+struct DemoArgs {
+  std::string out_dir = "demo-out";
+  double rot_h_deg = 2.5;
+  double rot_v_deg = -1.5;
+  double shift_mm = 12.0;
+  std::uint64_t seed = 1;
+};
 
-void PrintMatrix(const char* name, const Mat4& M) {
-  std::cout << name << " =\n";
-  const Eigen::IOFormat fmt(6, 0, ", ", "\n", "    [", "]");
-  const Mat4 clean = (M.array().abs() < 1e-15).select(0.0, M);  // no "-0" in the printout
-  std::cout << clean.format(fmt) << "\n";
+// Mean and 95th percentile of |z| in W of the points seen via the mirror that the truth says are
+// on the floor: how far the fused floor is from where it really is.
+std::pair<double, double> FloorError(const pipeline::FusedCloud& cloud,
+                                     const datasets::Capture& capture) {
+  std::vector<double> z;
+  for (std::size_t i = 0; i < cloud.source.size(); ++i) {
+    if (cloud.source[i] != pipeline::PointSource::kViaMirror) continue;
+    const auto& truth = capture.truth[cloud.scan_index[i]];
+    if (truth.label[cloud.point_index[i]] != 0) continue;
+    z.push_back(std::abs(cloud.points(2, i)));
+  }
+  if (z.empty()) return {NAN, NAN};
+  double sum = 0.0;
+  for (double v : z) sum += v;
+  std::sort(z.begin(), z.end());
+  return {sum / z.size(), z[static_cast<std::size_t>(0.95 * (z.size() - 1))]};
 }
 
-void PrintPoint(const char* name, const Vec3& p) {
-  std::cout << std::fixed << std::setprecision(4) << name << " = (" << p.x() << ", " << p.y()
-            << ", " << p.z() << ") m\n";
+void Row(const char* name, double before, double after, const char* unit) {
+  std::cout << "  " << std::left << std::setw(34) << name << std::right << std::setw(12)
+            << before << std::setw(12) << after << "  " << unit << "\n";
 }
 
-int RunGeometryWalkthrough(double target_x, double target_y) {
-  // The default cell (paper setup): sensor 2.1 m above the floor looking down, mirror plane
-  // x = -1.2 m in B (vertical, facing the cell), tilt radius r = 0.06 m.
-  const double height = 2.1, r = 0.06;
-  const geometry::Plane mirror{Vec3::UnitX(), 1.2};
-  geometry::MirrorRectangle rect;
-  rect.center = Vec3(-1.2, 0.0, height - 1.0);  // centre 1.0 m above the floor
-  rect.normal = mirror.n;
-  rect.u = Vec3::UnitY();
-  geometry::TiltUnitModel tilt = geometry::TiltUnitModel::Paper(r);
-  tilt.resolution_rad = 0.01286 / kDeg;  // FLIR PTU-E46 step
+int RunDemo(const DemoArgs& a) {
+  namespace fs = std::filesystem;
+  fs::create_directories(a.out_dir);
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::MirrorDisplacement disp;
+  disp.rot_horizontal_rad = a.rot_h_deg * kDeg;
+  disp.rot_vertical_rad = a.rot_v_deg * kDeg;
+  disp.translation_m = a.shift_mm * 1e-3 * cell.mirrors[0].normal;
 
-  std::cout << "mirrorcal geometry walkthrough (default cell)\n"
-            << "  base frame B: sensor optical frame at zero tilt (x right, y down, z to floor)\n"
-            << "  sensor height " << height << " m, tilt radius r = " << r << " m\n"
-            << "  mirror plane n.x + d = 0 with n = (1, 0, 0), d = 1.2 m  (x = -1.2 m)\n"
-            << "  mirror rectangle 0.9 m x 1.2 m, centre 1.0 m above the floor\n\n";
+  std::cout << std::fixed << std::setprecision(3)
+            << "mirrorcal demo: unattended mirror recalibration on the simulated cell\n"
+            << "  cell: default (sensor 2.1 m above the floor, tilt radius 0.06 m, mirror 0.9 x "
+               "1.2 m at x = -1.2 m, COBOTTA arm, 4 boxes)\n"
+            << "  the mirror was displaced by " << a.rot_h_deg << " deg about its horizontal axis, "
+            << a.rot_v_deg << " deg about its vertical axis and " << a.shift_mm
+            << " mm along its normal; nobody knows by how much\n";
 
-  const Mat4 H_m = geometry::ReflectionMatrix(mirror);
-  PrintMatrix("H_m (H_real_virtual, Householder reflection; paper's row 1 col 3 typo fixed)", H_m);
-  std::cout << "  det = " << H_m.topLeftCorner<3, 3>().determinant()
-            << ", |H_m H_m - I| = " << (H_m * H_m - Mat4::Identity()).norm() << "\n\n";
+  // 1. Capture: one direct and two reflection scans aimed at the area under the arm.
+  const pipeline::SimulatedCalibration sim = pipeline::SimulateCalibration(cell, disp, {}, a.seed);
+  const std::string capture_dir = (fs::path(a.out_dir) / "capture").string();
+  datasets::SaveOptions save;
+  save.overwrite = true;
+  datasets::SaveCapture(sim.capture, capture_dir, save);
+  const std::string cell_path = (fs::path(a.out_dir) / "cell.yaml").string();
+  datasets::SaveCell(cell, cell_path);  // the nominal cell: what the calibration starts from
+  std::cout << "  captured " << sim.capture.scans.size() << " scans at tilts";
+  for (const auto& s : sim.capture.scans) std::cout << " " << std::setprecision(2) << s.tilt_rad / kDeg;
+  std::cout << " deg -> " << capture_dir << "\n";
 
-  const Vec3 X_t(target_x, target_y, height);
-  PrintPoint("target under the arm, on the floor, X_t (B)", X_t);
-  const Vec3 X_tv = geometry::VirtualTarget(mirror, X_t);
-  PrintPoint("virtual target X_tv = H_m^-1 X_t  (B)     ", X_tv);
-
-  const auto theta = geometry::AimTiltAngle(tilt, X_tv);
-  if (!theta) {
-    std::cout << "no tilt angle aims at the virtual target\n";
+  // 2. Calibrate from the nominal model.
+  const calib::CalibrationProblem problem = pipeline::MakeCalibrationProblem(cell, {sim.capture});
+  const calib::CalibrationSummary s = calib::Calibrate(problem);
+  if (!s.success) {
+    std::cout << "  calibration FAILED (" << s.termination << "): " << s.failure_reason << "\n";
     return 1;
   }
-  const double theta_q = tilt.Quantize(*theta);
-  const double approx = std::atan2(-X_tv.x(), X_tv.z());
-  std::cout << std::setprecision(4) << "reflection tilt theta = atan2(-x_v, z_v + r) = "
-            << *theta * kDeg << " deg (commanded, quantised to the PTU step: " << theta_q * kDeg
-            << " deg)\n"
-            << "  the small-offset approximation atan(-x_v / z_v) would give " << approx * kDeg
-            << " deg (" << std::abs(approx - *theta) * kDeg * 3600.0 << " arcsec off)\n";
+  pipeline::CalibrationProvenance prov;
+  prov.mirrorcal_version = MIRRORCAL_VERSION;
+  prov.created_utc = pipeline::UtcNow();
+  prov.cell = cell_path;
+  prov.captures = {capture_dir};
+  prov.capture_hashes = {datasets::HashCapture(capture_dir)};
+  const std::string calib_path = (fs::path(a.out_dir) / "calibration.yaml").string();
+  pipeline::WriteFileAtomically(calib_path, pipeline::CalibrationToYaml(s, prov));
 
-  const Mat4 H_S = tilt.TBaseTilted(theta_q);
-  PrintMatrix("H_S(theta, r) (T_base_tilted)", H_S);
-  const Vec3 X_S = Apply(InverseOrthogonal(H_S), X_tv);
-  std::cout << std::scientific << std::setprecision(2)
-            << "  X_tv in S(theta): x_S = " << X_S.x() << " m (on the optical axis; "
-            << "quantisation leaves this residue), z_S = " << std::fixed << std::setprecision(4)
-            << X_S.z() << " m\n";
+  // 3. Errors against the simulator's truth, before (nominal) and after.
+  const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
+  const geometry::MirrorError e0 = geometry::ComputeMirrorError(nominal, sim.true_plane);
+  const geometry::MirrorError e1 = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+  const double r0 = problem.nominal_tilt.radius();
+  std::cout << "\n  error against the simulator's truth        before       after\n"
+            << std::setprecision(4);
+  Row("rotational error of H_m", e0.rotation_rad / kDeg, e1.rotation_rad / kDeg, "deg");
+  Row("translational error of H_m", e0.translation_m * 1e3, e1.translation_m * 1e3, "mm");
+  Row("mirror normal angle", e0.normal_angle_rad / kDeg, e1.normal_angle_rad / kDeg, "deg");
+  Row("mirror offset", e0.offset_m * 1e3, e1.offset_m * 1e3, "mm");
+  Row("tilt radius r", std::abs(r0 - sim.true_radius_m) * 1e3,
+      std::abs(s.tilt_radius_m - sim.true_radius_m) * 1e3, "mm");
+  std::cout << std::setprecision(4) << "  reported std after: normal " << s.normal_std_rad / kDeg
+            << " deg, offset " << s.offset_std_m * 1e3 << " mm, r " << s.radius_std_m * 1e3
+            << " mm; residual rms " << std::setprecision(2) << s.residual_rms_m * 1e3 << " mm, "
+            << s.inliers << " inliers, " << s.seconds << " s\n";
 
-  const double D = geometry::ReflectRangeFactor(theta_q);
-  std::cout << "range factor D_reflect = 1 / cos(theta) = " << D << "\n";
-
-  const geometry::MirrorRayCheck ray = geometry::CheckReflectionRay(tilt, theta_q, rect, X_tv);
-  PrintPoint("reflection ray hits the mirror at (B)", ray.hit_point);
-  std::cout << "  inside the mirror rectangle: " << (ray.hits ? "yes" : "NO")
-            << ", incidence " << ray.incidence_rad * kDeg << " deg, optical path "
-            << ray.path_length_m << " m (direct range to the floor straight below: " << height
-            << " m)\n";
-
-  const auto direct = geometry::AimTiltAngle(tilt, X_t);
-  std::cout << "direct-sensing tilt for the same target: " << (direct ? *direct * kDeg : NAN)
-            << " deg (the arm occludes it from here)\n";
-
-  // What a 1 degree mirror displacement does: the error metrics every study reports.
-  const Vec3 n_disp = Eigen::AngleAxisd(1.0 / kDeg, Vec3::UnitY()) * mirror.n;
-  const geometry::Plane displaced{n_disp, -n_disp.dot(rect.center)};
-  const geometry::MirrorError e = geometry::ComputeMirrorError(displaced, mirror);
-  const Vec3 X_wrong = geometry::Reflect(displaced, X_tv);
-  std::cout << "\nif the mirror tilts by 1.0 deg about its horizontal axis and nobody recalibrates:\n"
-            << "  rotational error of H_m " << e.rotation_rad * kDeg << " deg, translational "
-            << e.translation_m * 1e3 << " mm, normal " << e.normal_angle_rad * kDeg
-            << " deg, offset " << e.offset_m * 1e3 << " mm\n"
-            << "  the target maps " << (X_wrong - X_t).norm() * 1e3
-            << " mm away from where it really is\n";
-  return ray.hits ? 0 : 1;
+  // 4. Fused clouds: what the cell looks like with the nominal and with the calibrated mirror.
+  const pipeline::FusedCloud before = pipeline::FuseToWorld(cell, sim.capture, nominal, r0);
+  const pipeline::FusedCloud after =
+      pipeline::FuseToWorld(cell, sim.capture, s.plane, s.tilt_radius_m);
+  const std::string ply0 = (fs::path(a.out_dir) / "fused_before.ply").string();
+  const std::string ply1 = (fs::path(a.out_dir) / "fused_after.ply").string();
+  pipeline::WriteFusedPly(ply0, before);
+  pipeline::WriteFusedPly(ply1, after);
+  const auto f0 = FloorError(before, sim.capture);
+  const auto f1 = FloorError(after, sim.capture);
+  std::cout << std::setprecision(2)
+            << "\n  floor seen through the mirror, height error in the fused cloud (world z):\n"
+            << "    before: mean " << f0.first * 1e3 << " mm, p95 " << f0.second * 1e3 << " mm\n"
+            << "    after:  mean " << f1.first * 1e3 << " mm, p95 " << f1.second * 1e3
+            << " mm (sensor noise at ~3.4 m: "
+            << cell.sensor.Sigma(3.4) * 1e3 << " mm)\n"
+            << "\n  wrote " << calib_path << "\n        " << ply0 << " (nominal mirror)\n        "
+            << ply1 << " (calibrated; open both in CloudCompare or MeshLab)\n";
+  return 0;
 }
 
 }  // namespace
 
 void RegisterDemo(CLI::App& app, int& exit_code) {
-  auto* cmd = app.add_subcommand("demo", "Run the main demonstration on the default cell");
-  static double target_x = 0.25, target_y = 0.0;
-  static std::string out_dir = "demo-out";
-  cmd->add_option("--target-x", target_x, "Target x in the base frame (m)");
-  cmd->add_option("--target-y", target_y, "Target y in the base frame (m)");
-  cmd->add_option("--out-dir", out_dir, "Directory for demo outputs");
-  cmd->callback([&exit_code] { exit_code = RunGeometryWalkthrough(target_x, target_y); });
+  auto* cmd = app.add_subcommand("demo", "Run the main job on the simulated cell");
+  static DemoArgs args;
+  cmd->add_option("--out-dir", args.out_dir, "Directory for the demo's outputs");
+  cmd->add_option("--mirror-rot-h-deg", args.rot_h_deg, "Displacement about the horizontal axis");
+  cmd->add_option("--mirror-rot-v-deg", args.rot_v_deg, "Displacement about the vertical axis");
+  cmd->add_option("--mirror-shift-mm", args.shift_mm, "Shift along the mirror normal (mm)");
+  cmd->add_option("--seed", args.seed, "Sensor noise seed");
+  cmd->callback([&exit_code] { exit_code = RunDemo(args); });
 }
 
 }  // namespace mirrorcal::apps

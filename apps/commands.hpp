@@ -10,11 +10,16 @@
 
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
+#include "mirrorcal/pipeline/study.hpp"
 
 namespace mirrorcal::apps {
 
-/// Registers `mirrorcal demo`.
+/// Registers `mirrorcal demo` (the main job on the simulated cell).
 void RegisterDemo(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal geometry` (the geometry walkthrough of the default cell).
+void RegisterGeometry(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal calibrate`.
+void RegisterCalibrate(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal pose-search`.
 void RegisterPoseSearch(CLI::App& app, int& exit_code);
 
@@ -43,5 +48,35 @@ struct SimulateRequest {
 SimulateRequest ParseSimulateArgs(const std::vector<std::string>& args);
 /// Renders and writes the capture, prints the summary to stdout; returns the exit code.
 int RunSimulate(const SimulateRequest& request);
+
+/// Registers `mirrorcal study` (poses, mirror-angle, merge; cmd_study.cpp).
+void RegisterStudy(CLI::App& app, int& exit_code);
+
+/// `mirrorcal study ...` after parsing and validation (cmd_study.cpp).
+struct StudyRequest {
+  enum class Action { kRun, kMerge, kHelp };
+  Action action = Action::kRun;
+  pipeline::StudyOptions options;   ///< kRun: kind from the subcommand, shard from --shard
+  datasets::CellConfig cell;        ///< kRun: --cell or the built-in default
+  std::string cell_source;
+  std::string out_dir;              ///< --out
+  std::vector<std::string> shard_dirs;  ///< kMerge: the positional directories
+  bool plot = false;                ///< --plot
+  std::string python;               ///< --python (empty: search)
+  bool progress = true;             ///< false with --no-progress (also off without a terminal)
+  bool verbose = false;             ///< --verbose: print the calibrations' warnings
+  std::string help_text;            ///< kHelp
+};
+/// Parses the arguments after `study` (starting with the subcommand). Every problem throws
+/// mirrorcal::InputError("<cli>", "--flag", ...) naming the flag ("<args>" for CLI11's own
+/// errors, whose message names the flag).
+StudyRequest ParseStudyArgs(const std::vector<std::string>& args);
+/// Runs or merges, prints the tables to stdout, writes --out; returns the exit code.
+int RunStudyRequest(const StudyRequest& request);
+/// tools/plot_study.py (env MIRRORCAL_PLOT_SCRIPT overrides the build-time path).
+std::string PlotScriptPath();
+/// The first interpreter that imports matplotlib: `preferred` only when given, else env
+/// MIRRORCAL_PYTHON, the build-time MIRRORCAL_PYTHON, /usr/bin/python3, python3. "" if none.
+std::string FindPlotPython(const std::string& preferred = "");
 
 }  // namespace mirrorcal::apps

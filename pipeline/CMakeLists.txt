@@ -2,6 +2,7 @@
 # from captures, simulated calibration runs, calibration files, fused clouds).
 mirrorcal_add_library(pipeline
   SOURCES
+    src/calibration_file.cpp
     src/capture_problem.cpp
     src/eval_set.cpp
     src/fusion.cpp
@@ -13,3 +14,8 @@ mirrorcal_add_library(pipeline
 find_package(NLopt REQUIRED)
 target_sources(mirrorcal_pipeline PRIVATE src/sensing_backend.cpp src/pose_search.cpp)
 target_link_libraries(mirrorcal_pipeline PRIVATE NLopt::nlopt)
+
+# Pose-selection and mirror-angle studies (study.hpp, docs/studies.md).
+find_package(Threads REQUIRED)
+target_sources(mirrorcal_pipeline PRIVATE src/study.cpp)
+target_link_libraries(mirrorcal_pipeline PRIVATE Threads::Threads)

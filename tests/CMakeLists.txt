@@ -46,6 +46,12 @@ mirrorcal_add_gtest(pose_search_test
 find_package(CLI11 REQUIRED)
 mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/eval_set_test.cpp pipeline/fusion_test.cpp pipeline/simulate_args_test.cpp
+          pipeline/calibration_file_test.cpp pipeline/calibration_sim_test.cpp
           ${PROJECT_SOURCE_DIR}/apps/cmd_simulate.cpp
   DEPS mirrorcal::pipeline CLI11::CLI11 yaml-cpp)
 target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+
+# The command-line tool end to end (simulate -> calibrate, failure keeps the output file).
+add_test(NAME cli.calibrate
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
+          ${CMAKE_CURRENT_BINARY_DIR}/tmp)

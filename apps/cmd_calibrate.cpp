@@ -1,0 +1,142 @@
+// `mirrorcal calibrate`: estimates the mirror plane and the tilt radius from captures.
+// Results go to stdout (a one-screen summary, or JSON with --json), logs to stderr. A failed
+// calibration exits 1 with the reason and never creates or touches the output file; bad input
+// exits 2 (main.cpp) naming the file and the field.
+#include <cmath>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+
+#include "commands.hpp"
+#include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/cell.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/pipeline/calibration_file.hpp"
+#include "mirrorcal/pipeline/capture_problem.hpp"
+
+namespace mirrorcal::apps {
+namespace {
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+struct CalibrateArgs {
+  std::string cell;
+  std::vector<std::string> captures;
+  std::string out;
+  bool json = false;
+  std::string method = "constrained";
+  std::string selection = "static-surfaces";
+  int mirror = 0;
+  std::string sensor = "main";
+  int threads = 1;
+  std::uint64_t seed = 1;
+  double max_residual_mm = 10.0;
+};
+
+void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationProvenance& p,
+                const std::string& out) {
+  std::ostringstream os;
+  os << std::fixed;
+  os << "mirrorcal calibrate: " << (s.success ? "OK" : "FAILED") << " (" << s.termination
+     << ")\n";
+  if (!s.success) {
+    os << "  reason: " << s.failure_reason << "\n  output file not written\n";
+    std::cout << os.str();
+    return;
+  }
+  os << "  method " << calib::ToString(s.method) << ", points " << calib::ToString(s.selection)
+     << ", " << p.captures.size() << " capture(s)\n"
+     << std::setprecision(6) << "  mirror plane (base frame): n = (" << s.plane.n.x() << ", "
+     << s.plane.n.y() << ", " << s.plane.n.z() << "), d = " << std::setprecision(5)
+     << s.plane.d << " m\n"
+     << std::setprecision(4) << "    normal std " << s.normal_std_rad * kRadToDeg
+     << " deg, offset std " << s.offset_std_m * 1e3 << " mm\n";
+  os << "  tilt radius r = " << s.tilt_radius_m * 1e3 << " mm";
+  if (s.radius_estimated) {
+    os << " (std " << s.radius_std_m * 1e3 << " mm)\n";
+  } else {
+    os << " (held at its prior: not observable from these scans)\n";
+  }
+  os << "  H_real_virtual =\n";
+  for (int r = 0; r < 4; ++r) {
+    os << "    [";
+    for (int c = 0; c < 4; ++c) os << (c ? ", " : "") << std::setw(10) << std::setprecision(6)
+                                   << s.H_real_virtual(r, c);
+    os << "]\n";
+  }
+  os << std::setprecision(3) << "  residuals: rms " << s.residual_rms_m * 1e3 << " mm, median "
+     << s.residual_median_m * 1e3 << " mm, p95 " << s.residual_p95_m * 1e3 << " mm\n"
+     << "  inliers " << s.inliers << " (" << std::setprecision(1) << s.inlier_ratio * 100
+     << "% of the virtual points), overlap " << s.overlap * 100 << "%\n"
+     << "  iterations: ICP " << s.icp_iterations << ", joint solves " << s.outer_iterations
+     << " (Ceres " << s.ceres_iterations << "), " << std::setprecision(2) << s.seconds << " s\n"
+     << "  written: " << out << "\n";
+  std::cout << os.str();
+}
+
+int RunCalibrate(const CalibrateArgs& a) {
+  if (a.captures.empty()) throw InputError("<cli>", "--capture", "at least one capture is needed");
+  const datasets::CellConfig cell = datasets::LoadCell(a.cell);
+  pipeline::CalibrationProvenance prov;
+  prov.mirrorcal_version = MIRRORCAL_VERSION;
+  prov.created_utc = pipeline::UtcNow();
+  prov.cell = a.cell;
+  prov.mirror_index = a.mirror;
+  prov.sensor_id = a.sensor;
+  std::vector<datasets::Capture> captures;
+  for (const std::string& dir : a.captures) {
+    captures.push_back(datasets::LoadCapture(dir));
+    prov.captures.push_back(dir);
+    prov.capture_hashes.push_back(datasets::HashCapture(dir));
+    Log(LogLevel::kInfo, "loaded " + dir + " (" + std::to_string(captures.back().scans.size()) +
+                             " scans, " + prov.capture_hashes.back() + ")");
+  }
+  const calib::CalibrationProblem problem =
+      pipeline::MakeCalibrationProblem(cell, captures, a.mirror, a.sensor, a.captures.front());
+  calib::CalibrationOptions o;
+  o.method = calib::ParseMethod(a.method, "--method");
+  o.selection = calib::ParseSelection(a.selection, "--selection");
+  o.threads = a.threads;
+  o.seed = a.seed;
+  o.max_residual_rms_m = a.max_residual_mm * 1e-3;
+  if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
+  if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");
+  const calib::CalibrationSummary s = calib::Calibrate(problem, o);
+  if (s.success) pipeline::WriteFileAtomically(a.out, pipeline::CalibrationToYaml(s, prov));
+  if (a.json) {
+    std::cout << pipeline::CalibrationToJson(s, prov) << "\n";
+  } else {
+    PrintHuman(s, prov, a.out);
+  }
+  if (!s.success) {
+    std::cerr << "mirrorcal calibrate: failed (" << s.termination << "): " << s.failure_reason
+              << "\n";
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+
+void RegisterCalibrate(CLI::App& app, int& exit_code) {
+  auto* cmd = app.add_subcommand(
+      "calibrate", "Estimate the mirror plane and tilt radius from direct and reflection scans");
+  static CalibrateArgs args;
+  cmd->add_option("--cell", args.cell, "Cell file (YAML, docs/cell.md)")->required();
+  cmd->add_option("--capture", args.captures, "Capture directory (repeatable, docs/formats.md)")
+      ->required();
+  cmd->add_option("--out", args.out, "Calibration file to write (YAML, docs/formats.md)")
+      ->required();
+  cmd->add_flag("--json", args.json, "Print the result as JSON instead of the summary");
+  cmd->add_option("--method", args.method, "constrained (default) or rigid (the paper's)");
+  cmd->add_option("--selection", args.selection, "static-surfaces (default) or robot-only");
+  cmd->add_option("--mirror", args.mirror, "Index of the mirror in the cell file");
+  cmd->add_option("--sensor", args.sensor, "Sensor id of the scans to use");
+  cmd->add_option("--threads", args.threads, "Solver threads (results do not depend on it)");
+  cmd->add_option("--seed", args.seed, "Seed of the RANSAC initialisation");
+  cmd->add_option("--max-residual-mm", args.max_residual_mm,
+                  "Fail when the residual RMS exceeds this (mm)");
+  cmd->callback([&exit_code] { exit_code = RunCalibrate(args); });
+}
+
+}  // namespace mirrorcal::apps

@@ -1,0 +1,121 @@
+// `mirrorcal geometry`: the geometry walkthrough of the default cell. It states the cell, aims the
+// tilt unit at an occluded floor target through the mirror, and checks every step numerically
+// (the virtual target lands on the optical axis, the ray passes through the mirror rectangle,
+// the reflected path length equals the range to the virtual point).
+#include <cmath>
+#include <iomanip>
+#include <iostream>
+
+#include "commands.hpp"
+#include "mirrorcal/geometry/aiming.hpp"
+#include "mirrorcal/geometry/frames.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+
+namespace mirrorcal::apps {
+namespace {
+
+using mirrorcal::Mat4;
+using mirrorcal::Vec3;
+
+constexpr double kDeg = 180.0 / M_PI;
+
+void PrintMatrix(const char* name, const Mat4& M) {
+  std::cout << name << " =\n";
+  const Eigen::IOFormat fmt(6, 0, ", ", "\n", "    [", "]");
+  const Mat4 clean = (M.array().abs() < 1e-15).select(0.0, M);  // no "-0" in the printout
+  std::cout << clean.format(fmt) << "\n";
+}
+
+void PrintPoint(const char* name, const Vec3& p) {
+  std::cout << std::fixed << std::setprecision(4) << name << " = (" << p.x() << ", " << p.y()
+            << ", " << p.z() << ") m\n";
+}
+
+int RunGeometryWalkthrough(double target_x, double target_y) {
+  // The default cell (paper setup): sensor 2.1 m above the floor looking down, mirror plane
+  // x = -1.2 m in B (vertical, facing the cell), tilt radius r = 0.06 m.
+  const double height = 2.1, r = 0.06;
+  const geometry::Plane mirror{Vec3::UnitX(), 1.2};
+  geometry::MirrorRectangle rect;
+  rect.center = Vec3(-1.2, 0.0, height - 1.0);  // centre 1.0 m above the floor
+  rect.normal = mirror.n;
+  rect.u = Vec3::UnitY();
+  geometry::TiltUnitModel tilt = geometry::TiltUnitModel::Paper(r);
+  tilt.resolution_rad = 0.01286 / kDeg;  // FLIR PTU-E46 step
+
+  std::cout << "mirrorcal geometry walkthrough (default cell)\n"
+            << "  base frame B: sensor optical frame at zero tilt (x right, y down, z to floor)\n"
+            << "  sensor height " << height << " m, tilt radius r = " << r << " m\n"
+            << "  mirror plane n.x + d = 0 with n = (1, 0, 0), d = 1.2 m  (x = -1.2 m)\n"
+            << "  mirror rectangle 0.9 m x 1.2 m, centre 1.0 m above the floor\n\n";
+
+  const Mat4 H_m = geometry::ReflectionMatrix(mirror);
+  PrintMatrix("H_m (H_real_virtual, Householder reflection; paper's row 1 col 3 typo fixed)", H_m);
+  std::cout << "  det = " << H_m.topLeftCorner<3, 3>().determinant()
+            << ", |H_m H_m - I| = " << (H_m * H_m - Mat4::Identity()).norm() << "\n\n";
+
+  const Vec3 X_t(target_x, target_y, height);
+  PrintPoint("target under the arm, on the floor, X_t (B)", X_t);
+  const Vec3 X_tv = geometry::VirtualTarget(mirror, X_t);
+  PrintPoint("virtual target X_tv = H_m^-1 X_t  (B)     ", X_tv);
+
+  const auto theta = geometry::AimTiltAngle(tilt, X_tv);
+  if (!theta) {
+    std::cout << "no tilt angle aims at the virtual target\n";
+    return 1;
+  }
+  const double theta_q = tilt.Quantize(*theta);
+  const double approx = std::atan2(-X_tv.x(), X_tv.z());
+  std::cout << std::setprecision(4) << "reflection tilt theta = atan2(-x_v, z_v + r) = "
+            << *theta * kDeg << " deg (commanded, quantised to the PTU step: " << theta_q * kDeg
+            << " deg)\n"
+            << "  the small-offset approximation atan(-x_v / z_v) would give " << approx * kDeg
+            << " deg (" << std::abs(approx - *theta) * kDeg * 3600.0 << " arcsec off)\n";
+
+  const Mat4 H_S = tilt.TBaseTilted(theta_q);
+  PrintMatrix("H_S(theta, r) (T_base_tilted)", H_S);
+  const Vec3 X_S = Apply(InverseOrthogonal(H_S), X_tv);
+  std::cout << std::scientific << std::setprecision(2)
+            << "  X_tv in S(theta): x_S = " << X_S.x() << " m (on the optical axis; "
+            << "quantisation leaves this residue), z_S = " << std::fixed << std::setprecision(4)
+            << X_S.z() << " m\n";
+
+  const double D = geometry::ReflectRangeFactor(theta_q);
+  std::cout << "range factor D_reflect = 1 / cos(theta) = " << D << "\n";
+
+  const geometry::MirrorRayCheck ray = geometry::CheckReflectionRay(tilt, theta_q, rect, X_tv);
+  PrintPoint("reflection ray hits the mirror at (B)", ray.hit_point);
+  std::cout << "  inside the mirror rectangle: " << (ray.hits ? "yes" : "NO")
+            << ", incidence " << ray.incidence_rad * kDeg << " deg, optical path "
+            << ray.path_length_m << " m (direct range to the floor straight below: " << height
+            << " m)\n";
+
+  const auto direct = geometry::AimTiltAngle(tilt, X_t);
+  std::cout << "direct-sensing tilt for the same target: " << (direct ? *direct * kDeg : NAN)
+            << " deg (the arm occludes it from here)\n";
+
+  // What a 1 degree mirror displacement does: the error metrics every study reports.
+  const Vec3 n_disp = Eigen::AngleAxisd(1.0 / kDeg, Vec3::UnitY()) * mirror.n;
+  const geometry::Plane displaced{n_disp, -n_disp.dot(rect.center)};
+  const geometry::MirrorError e = geometry::ComputeMirrorError(displaced, mirror);
+  const Vec3 X_wrong = geometry::Reflect(displaced, X_tv);
+  std::cout << "\nif the mirror tilts by 1.0 deg about its horizontal axis and nobody recalibrates:\n"
+            << "  rotational error of H_m " << e.rotation_rad * kDeg << " deg, translational "
+            << e.translation_m * 1e3 << " mm, normal " << e.normal_angle_rad * kDeg
+            << " deg, offset " << e.offset_m * 1e3 << " mm\n"
+            << "  the target maps " << (X_wrong - X_t).norm() * 1e3
+            << " mm away from where it really is\n";
+  return ray.hits ? 0 : 1;
+}
+
+}  // namespace
+
+void RegisterGeometry(CLI::App& app, int& exit_code) {
+  auto* cmd = app.add_subcommand("geometry", "Walk through the geometry of the default cell");
+  static double target_x = 0.25, target_y = 0.0;
+  cmd->add_option("--target-x", target_x, "Target x in the base frame (m)");
+  cmd->add_option("--target-y", target_y, "Target y in the base frame (m)");
+  cmd->callback([&exit_code] { exit_code = RunGeometryWalkthrough(target_x, target_y); });
+}
+
+}  // namespace mirrorcal::apps

@@ -1,0 +1,60 @@
+#pragma once
+/// @file calibration_file.hpp
+/// The calibration file written by `mirrorcal calibrate` (YAML, documented in docs/formats.md)
+/// and its JSON twin for `--json`. SI units inside the file's numeric fields unless the key
+/// names the unit (`*_mm`, `*_deg`).
+
+#include <string>
+#include <vector>
+
+#include "mirrorcal/calib/calibrate.hpp"
+
+namespace mirrorcal::pipeline {
+
+inline constexpr const char* kCalibrationSchema = "mirrorcal-calibration";
+inline constexpr int kCalibrationSchemaVersion = 1;
+
+/// Where a calibration came from.
+struct CalibrationProvenance {
+  std::string mirrorcal_version;
+  std::string created_utc;                 ///< ISO-8601, e.g. 2026-12-12T10:22:00Z
+  std::string cell;                        ///< path of the cell file (or "<built-in default>")
+  std::vector<std::string> captures;       ///< capture directories
+  std::vector<std::string> capture_hashes; ///< datasets::HashCapture of each, same order
+  int mirror_index = 0;
+  std::string sensor_id = "main";
+};
+
+/// The current UTC time as ISO-8601 with a Z suffix.
+std::string UtcNow();
+
+/// The YAML document of a successful calibration.
+std::string CalibrationToYaml(const calib::CalibrationSummary& summary,
+                              const CalibrationProvenance& provenance);
+
+/// The same content as JSON (one object), also for failed calibrations (then with
+/// "success": false and the failure reason, and no mirror estimate).
+std::string CalibrationToJson(const calib::CalibrationSummary& summary,
+                              const CalibrationProvenance& provenance);
+
+/// Writes `text` to `path` atomically: a temporary file beside it, flushed, then renamed over the
+/// target, so a crash never leaves a half-written calibration and a failed write leaves the
+/// previous file as it was. Throws InputError(path, "<file>") when it cannot be written.
+void WriteFileAtomically(const std::string& path, const std::string& text);
+
+/// A calibration read back from its file (what downstream users need).
+struct LoadedCalibration {
+  std::string method;
+  geometry::Plane plane;
+  Mat4 H_real_virtual = Mat4::Identity();
+  double tilt_radius_m = 0.0;
+  double encoder_zero_offset_rad = 0.0;
+  std::string created_utc;
+};
+
+/// Reads and validates a calibration file: schema and version, finite values, a unit normal,
+/// H_real_virtual consistent with (n, d) within 1e-6. Throws InputError naming the file and the
+/// field.
+LoadedCalibration LoadCalibrationFile(const std::string& path);
+
+}  // namespace mirrorcal::pipeline

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# End-to-end checks of `mirrorcal simulate` + `mirrorcal calibrate` through the real binary:
+#  1. a good capture calibrates (exit 0), writes a calibration file that names its inputs, and
+#     the estimate is within 0.05 deg of the simulator's truth;
+#  2. a capture whose reflection scan does not see the mirror fails (exit 1) with a reason, and
+#     an existing output file is left byte-identical;
+#  3. a missing capture is an input error (exit 2) naming the file, output untouched.
+# Usage: calibrate_cli_test.sh MIRRORCAL_BINARY WORK_DIR
+set -euo pipefail
+bin=$1
+work=$2/calibrate_cli_$$
+rm -rf "$work" && mkdir -p "$work"
+trap 'rm -rf "$work"' EXIT
+
+"$bin" simulate --out "$work/good" --seed 3 --mirror-rot-h-deg 2 --mirror-rot-v-deg -1 \
+  --tilts auto --decimation 2 > "$work/sim.log"
+"$bin" calibrate --cell "$work/good/cell.yaml" --capture "$work/good" --out "$work/calib.yaml" \
+  --json > "$work/good.json"
+grep -q '"success": true' "$work/good.json"
+grep -q '^schema: mirrorcal-calibration' "$work/calib.yaml"
+grep -q 'hash: fnv1a64:' "$work/calib.yaml"
+
+# Compare the estimate with the simulator's truth (simulation_truth.yaml).
+/usr/bin/env python3 - "$work/calib.yaml" "$work/good/simulation_truth.yaml" <<'PY'
+import math, re, sys
+def normal_and_offset(path, nkey, dkey):
+    text = open(path).read()
+    n = [float(v) for v in re.search(nkey + r":\s*\[([^\]]+)\]", text).group(1).split(",")]
+    d = float(re.search(dkey + r":\s*([-0-9.e+]+)", text).group(1))
+    return n, d
+n_est, d_est = normal_and_offset(sys.argv[1], "normal", "offset_m")
+text = open(sys.argv[2]).read()
+n_true = [float(v) for v in re.search(r"\bn:\s*\[([^\]]+)\]", text).group(1).split(",")]
+d_true = float(re.search(r"\bd_m:\s*([-0-9.e+]+)", text).group(1))
+dot = sum(a * b for a, b in zip(n_est, n_true))
+if dot < 0:
+    dot, d_true = -dot, -d_true
+angle = math.degrees(math.acos(min(1.0, dot)))
+print(f"normal angle error {angle:.4f} deg, offset error {abs(d_est - d_true) * 1e3:.3f} mm")
+assert angle < 0.05, angle
+assert abs(d_est - d_true) < 0.002, d_est - d_true
+PY
+
+# 2. The sensor tilted away from the mirror: no virtual points. The old file must survive.
+cp "$work/calib.yaml" "$work/before.yaml"
+"$bin" simulate --out "$work/nomirror" --seed 3 --tilts-deg 0,-35 --decimation 2 > /dev/null
+set +e
+"$bin" calibrate --cell "$work/nomirror/cell.yaml" --capture "$work/nomirror" \
+  --out "$work/calib.yaml" > "$work/fail.out" 2> "$work/fail.err"
+rc=$?
+set -e
+[ "$rc" -eq 1 ] || { echo "expected exit 1, got $rc"; cat "$work/fail.err"; exit 1; }
+grep -q "FAILED" "$work/fail.out"
+grep -q "mirror" "$work/fail.err"
+cmp "$work/calib.yaml" "$work/before.yaml"
+
+# 3. A missing capture directory: input error naming it, nothing written.
+set +e
+"$bin" calibrate --cell "$work/good/cell.yaml" --capture "$work/missing" \
+  --out "$work/new.yaml" 2> "$work/missing.err"
+rc=$?
+set -e
+[ "$rc" -eq 2 ] || { echo "expected exit 2, got $rc"; exit 1; }
+grep -q "$work/missing" "$work/missing.err"
+[ ! -e "$work/new.yaml" ]
+echo "calibrate CLI checks passed"

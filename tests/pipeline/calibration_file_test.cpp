@@ -1,0 +1,114 @@
+#include "mirrorcal/pipeline/calibration_file.hpp"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "mirrorcal/geometry/error.hpp"
+
+namespace mirrorcal::pipeline {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path Tmp(const std::string& name) {
+  const fs::path dir = fs::path(MIRRORCAL_TEST_TMP_DIR) / ("calibration_file-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  return dir / name;
+}
+
+calib::CalibrationSummary Example() {
+  calib::CalibrationSummary s;
+  s.success = true;
+  s.termination = "converged";
+  s.plane = geometry::MakePlane(Vec3(0.998, -0.02, -0.05), 1.23);
+  s.H_real_virtual = geometry::ReflectionMatrix(s.plane);
+  s.tilt_radius_m = 0.0612;
+  s.radius_estimated = true;
+  s.normal_std_rad = 1e-4;
+  s.covariance = Eigen::Matrix<double, 5, 5>::Identity() * 1e-9;
+  return s;
+}
+
+CalibrationProvenance Prov() {
+  CalibrationProvenance p;
+  p.mirrorcal_version = "test";
+  p.created_utc = "2026-12-12T00:00:00Z";
+  p.cell = "cell.yaml";
+  p.captures = {"cap"};
+  p.capture_hashes = {"fnv1a64:0123456789abcdef"};
+  return p;
+}
+
+std::string Slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+TEST(CalibrationFile, RoundTripsExactly) {
+  const fs::path path = Tmp("ok.yaml");
+  WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
+  const LoadedCalibration c = LoadCalibrationFile(path.string());
+  EXPECT_EQ(c.method, "constrained");
+  EXPECT_EQ(c.plane.n, Example().plane.n);  // 17 significant digits: bit-exact
+  EXPECT_EQ(c.plane.d, Example().plane.d);
+  EXPECT_EQ(c.tilt_radius_m, 0.0612);
+  EXPECT_LT((c.H_real_virtual - Example().H_real_virtual).norm(), 1e-15);
+}
+
+TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
+  const std::string good = CalibrationToYaml(Example(), Prov());
+  struct Bad {
+    std::string from, to, field;
+  };
+  for (const Bad& b : {Bad{"schema: mirrorcal-calibration", "schema: other", "schema"},
+                       Bad{"schema_version: 1", "schema_version: 7", "schema_version"},
+                       Bad{"offset_m: ", "offset_m: .nan #", "mirror.offset_m"},
+                       Bad{"radius_m: ", "radius_m: -3 #", "tilt_unit.radius_m"},
+                       Bad{"normal: [", "normal: [2, ", "mirror.normal"}}) {
+    std::string text = good;
+    const auto at = text.find(b.from);
+    ASSERT_NE(at, std::string::npos) << b.from;
+    text.replace(at, b.from.size(), b.to);
+    const fs::path path = Tmp("bad.yaml");
+    WriteFileAtomically(path.string(), text);
+    try {
+      LoadCalibrationFile(path.string());
+      FAIL() << "accepted " << b.to;
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.field(), b.field) << e.what();
+      EXPECT_EQ(e.source(), path.string());
+    }
+  }
+  EXPECT_THROW(LoadCalibrationFile(Tmp("missing.yaml").string()), InputError);
+}
+
+TEST(CalibrationFile, AtomicWriteReplacesOrKeepsTheOldFile) {
+  const fs::path path = Tmp("atomic.yaml");
+  WriteFileAtomically(path.string(), "first\n");
+  WriteFileAtomically(path.string(), "second\n");
+  EXPECT_EQ(Slurp(path), "second\n");
+  // A directory that does not exist: an error naming the file, nothing created.
+  const fs::path nowhere = Tmp("no/such/dir/x.yaml");
+  EXPECT_THROW(WriteFileAtomically(nowhere.string(), "x"), InputError);
+  EXPECT_FALSE(fs::exists(nowhere));
+}
+
+TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {
+  calib::CalibrationSummary s;
+  s.success = false;
+  s.termination = "no_overlap";
+  s.failure_reason = "only 3 \"points\"";
+  const std::string j = CalibrationToJson(s, Prov());
+  EXPECT_NE(j.find("\"success\": false"), std::string::npos);
+  EXPECT_NE(j.find("only 3 \\\"points\\\""), std::string::npos);
+  EXPECT_EQ(j.find("\"mirror\""), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mirrorcal::pipeline

@@ -1,0 +1,112 @@
+// Calibration on the simulated cell (the digital twin) against its ground truth, at half
+// resolution to keep the suite fast. The full-resolution acceptance protocol is
+// bench/bench_calibration (docs/accuracy.md).
+#include <gtest/gtest.h>
+
+#include "mirrorcal/geometry/metrics.hpp"
+#include "mirrorcal/pipeline/capture_problem.hpp"
+
+namespace mirrorcal::pipeline {
+namespace {
+
+constexpr double kDeg = M_PI / 180.0;
+
+struct SimRun {
+  SimulatedCalibration sim;
+  calib::CalibrationProblem problem;
+};
+
+SimRun Simulate(double rot_h_deg, double rot_v_deg, double shift_m, std::uint64_t seed) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = rot_h_deg * kDeg;
+  d.rot_vertical_rad = rot_v_deg * kDeg;
+  d.translation_m = shift_m * cell.mirrors[0].normal;
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  SimRun run{SimulateCalibration(cell, d, {}, seed, ro), {}};
+  run.problem = MakeCalibrationProblem(cell, {run.sim.capture});
+  return run;
+}
+
+TEST(CalibrationOnSimulator, ConstrainedRecoversDisplacedMirror) {
+  for (const auto& [h, v, t] : {std::tuple{3.0, 0.0, 0.01}, std::tuple{-8.0, 4.0, -0.02}}) {
+    const SimRun run = Simulate(h, v, t, 5);
+    const calib::CalibrationSummary s = calib::Calibrate(run.problem);
+    ASSERT_TRUE(s.success) << s.failure_reason;
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
+    EXPECT_LT(e.rotation_rad, 0.06 * kDeg) << h << " " << v;
+    EXPECT_LT(e.translation_m, 0.0015) << h << " " << v;
+    EXPECT_NEAR(s.tilt_radius_m, run.sim.true_radius_m, 0.0005);
+    // The nominal model was far off: the calibration did the work.
+    EXPECT_GT(geometry::ComputeMirrorError(run.problem.nominal_mirror.plane(), run.sim.true_plane)
+                  .rotation_rad,
+              4.0 * kDeg);
+  }
+}
+
+TEST(CalibrationOnSimulator, RobotOnlyPointsStillCalibrate) {
+  const SimRun run = Simulate(3.0, -1.0, 0.01, 6);
+  calib::CalibrationOptions o;
+  o.selection = calib::PointSelection::kRobotOnly;
+  const calib::CalibrationSummary s = calib::Calibrate(run.problem, o);
+  ASSERT_TRUE(s.success) << s.failure_reason;
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
+  EXPECT_LT(e.rotation_rad, 0.1 * kDeg);
+  EXPECT_LT(e.translation_m, 0.003);
+}
+
+TEST(CalibrationOnSimulator, RigidMethodIsRightOrSaysItFailed) {
+  // The paper's method: a success must be near the truth (its accuracy is ~0.1-0.5 deg); when
+  // it cannot register the robot it must report a failure, never a silent wrong mirror.
+  int successes = 0;
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    const SimRun run = Simulate(1.0, 0.0, 0.005, seed);
+    calib::CalibrationOptions o;
+    o.method = calib::Method::kRigid;
+    const calib::CalibrationSummary s = calib::Calibrate(run.problem, o);
+    if (!s.success) {
+      EXPECT_FALSE(s.failure_reason.empty());
+      continue;
+    }
+    ++successes;
+    EXPECT_EQ(s.selection, calib::PointSelection::kRobotOnly);
+    EXPECT_FALSE(s.radius_estimated);
+    EXPECT_LT(geometry::ComputeMirrorError(s.plane, run.sim.true_plane).rotation_rad, 1.0 * kDeg);
+  }
+  EXPECT_GE(successes, 1);
+}
+
+TEST(CalibrationOnSimulator, SameResultWithOneOrTwoThreads) {
+  const SimRun run = Simulate(2.0, 1.0, 0.0, 7);
+  calib::CalibrationOptions o1, o2;
+  o1.threads = 1;
+  o2.threads = 2;
+  const calib::CalibrationSummary a = calib::Calibrate(run.problem, o1);
+  const calib::CalibrationSummary b = calib::Calibrate(run.problem, o2);
+  ASSERT_TRUE(a.success && b.success);
+  EXPECT_EQ(a.plane.n, b.plane.n);
+  EXPECT_EQ(a.plane.d, b.plane.d);
+  EXPECT_EQ(a.tilt_radius_m, b.tilt_radius_m);
+}
+
+TEST(CalibrationOnSimulator, CoveredMirrorFailsWithReason) {
+  SimRun run = Simulate(2.0, 0.0, 0.0, 8);
+  // Cover the mirror: the reflection scans keep only what they see beside it.
+  for (auto& scan : run.problem.reflection_scans) {
+    const Mat4 T = geometry::TiltTransform(scan.tilt_rad, 0.06);
+    const Vec3 C = T.topRightCorner<3, 1>();
+    for (Eigen::Index i = 0; i < scan.points_tilted.cols(); ++i) {
+      const Vec3 X = Apply(T, Vec3(scan.points_tilted.col(i)));
+      if (!X.allFinite()) continue;
+      const auto hit = run.problem.nominal_mirror.IntersectRay(C, (X - C).normalized(), 0.3);
+      if (hit && *hit < (X - C).norm()) scan.points_tilted.col(i).setConstant(NAN);
+    }
+  }
+  const calib::CalibrationSummary s = calib::Calibrate(run.problem);
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.termination, "no_overlap");
+}
+
+}  // namespace
+}  // namespace mirrorcal::pipeline

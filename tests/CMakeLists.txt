@@ -34,7 +34,7 @@ mirrorcal_add_gtest(solvers_test
   DEPS mirrorcal::solvers)
 
 mirrorcal_add_gtest(calib_test
-  SOURCES calib/calibrate_test.cpp
+  SOURCES calib/calibrate_test.cpp calib/cost_test.cpp
   DEPS mirrorcal::calib)
 
 mirrorcal_add_gtest(pose_search_test

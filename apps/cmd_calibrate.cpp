@@ -31,6 +31,7 @@ struct CalibrateArgs {
   int threads = 1;
   std::uint64_t seed = 1;
   double max_residual_mm = 10.0;
+  bool estimate_encoder_offset = false;
 };
 
 void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationProvenance& p,
@@ -56,6 +57,10 @@ void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationP
     os << " (std " << s.radius_std_m * 1e3 << " mm)\n";
   } else {
     os << " (held at its prior: not observable from these scans)\n";
+  }
+  if (s.encoder_offset_estimated) {
+    os << std::setprecision(4) << "  encoder zero offset " << s.encoder_offset_rad * kRadToDeg
+       << " deg (std " << s.encoder_offset_std_rad * kRadToDeg << " deg)\n";
   }
   os << "  H_real_virtual =\n";
   for (int r = 0; r < 4; ++r) {
@@ -99,6 +104,7 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.threads = a.threads;
   o.seed = a.seed;
   o.max_residual_rms_m = a.max_residual_mm * 1e-3;
+  o.estimate_encoder_offset = a.estimate_encoder_offset;
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
   if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
@@ -136,6 +142,8 @@ void RegisterCalibrate(CLI::App& app, int& exit_code) {
   cmd->add_option("--seed", args.seed, "Seed of the RANSAC initialisation");
   cmd->add_option("--max-residual-mm", args.max_residual_mm,
                   "Fail when the residual RMS exceeds this (mm)");
+  cmd->add_flag("--estimate-encoder-offset", args.estimate_encoder_offset,
+                "Also estimate the tilt encoder's zero offset (from the floor in the direct scan)");
   cmd->callback([&exit_code] { exit_code = RunCalibrate(args); });
 }
 

@@ -1,5 +1,6 @@
 #include "mirrorcal/calib/calibrate.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -256,13 +257,93 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
 
 }  // namespace
 
-CalibrationSummary Calibrate(const CalibrationProblem& problem, const CalibrationOptions& o) {
+EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
+  EncoderOffsetEstimate out;
+  const Points3& D = problem.direct_points_base;
+  auto fit = [&](auto keep, Vec3* mean, Vec3* normal, double* spread_x2, int* count) {
+    Vec3 m = Vec3::Zero();
+    int n = 0;
+    for (Eigen::Index i = 0; i < D.cols(); ++i)
+      if (D.col(i).allFinite() && keep(Vec3(D.col(i)))) m += D.col(i), ++n;
+    if (n < 100) return false;
+    m /= n;
+    Mat3 C = Mat3::Zero();
+    double sx2 = 0.0;
+    for (Eigen::Index i = 0; i < D.cols(); ++i) {
+      if (!D.col(i).allFinite() || !keep(Vec3(D.col(i)))) continue;
+      const Vec3 q = D.col(i) - m;
+      C += q * q.transpose();
+      sx2 += q.x() * q.x();
+    }
+    Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+    Vec3 nn = eig.eigenvectors().col(0);
+    if (nn.z() > 0.0) nn = -nn;  // toward the sensor
+    *mean = m;
+    *normal = nn;
+    *spread_x2 = sx2;
+    *count = n;
+    return true;
+  };
+  Vec3 mean, normal;
+  double sx2 = 0.0;
+  int n = 0;
+  const double floor_z = problem.floor_z_base_m;
+  if (!fit([&](const Vec3& p) { return std::abs(p.z() - floor_z) < 0.05; }, &mean, &normal, &sx2,
+           &n)) {
+    out.message = "fewer than 100 direct-scan points within 5 cm of the nominal floor";
+    return out;
+  }
+  const Vec3 mean0 = mean, normal0 = normal;
+  if (!fit([&](const Vec3& p) { return std::abs(normal0.dot(p - mean0)) < 0.01; }, &mean, &normal,
+           &sx2, &n)) {
+    out.message = "the floor could not be refitted";
+    return out;
+  }
+  std::vector<double> res;
+  for (Eigen::Index i = 0; i < D.cols(); ++i) {
+    if (!D.col(i).allFinite()) continue;
+    const double e = normal.dot(D.col(i) - mean);
+    if (std::abs(e) < 0.01) res.push_back(std::abs(e));
+  }
+  const double sigma = 1.4826 * solvers::ComputeStats(res).median;
+  out.ok = true;
+  out.floor_points = n;
+  out.offset_rad = std::atan2(-normal.x(), -normal.z());
+  out.std_rad = sx2 > 0.0 ? sigma / std::sqrt(sx2) : INFINITY;
+  return out;
+}
+
+CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const CalibrationOptions& o) {
   if (const std::string err = o.Validate(); !err.empty()) {
     const auto colon = err.find(':');
     throw InputError("<options>", err.substr(0, colon), err.substr(colon + 2));
   }
   const auto t0 = std::chrono::steady_clock::now();
   CalibrationSummary out;
+  // With an encoder offset delta the direct scan is really at tilt delta and every reflection
+  // scan at theta_i + delta: correct the inputs once, then calibrate in the true base frame.
+  CalibrationProblem corrected;
+  const CalibrationProblem* problem_ptr = &problem_in;
+  if (o.estimate_encoder_offset && !problem_in.reflection_scans.empty()) {
+    const EncoderOffsetEstimate enc = EstimateEncoderOffset(problem_in);
+    if (!enc.ok) {
+      out.termination = "no_data";
+      out.failure_reason = "encoder offset: " + enc.message;
+      out.plane = problem_in.nominal_mirror.plane().Canonical();
+      out.H_real_virtual = geometry::ReflectionMatrix(out.plane);
+      return out;
+    }
+    corrected = problem_in;
+    const double r0 = problem_in.nominal_tilt.radius();
+    corrected.direct_points_base =
+        Apply(geometry::TiltTransform(enc.offset_rad, r0), problem_in.direct_points_base);
+    for (auto& scan : corrected.reflection_scans) scan.tilt_rad += enc.offset_rad;
+    problem_ptr = &corrected;
+    out.encoder_offset_estimated = true;
+    out.encoder_offset_rad = enc.offset_rad;
+    out.encoder_offset_std_rad = enc.std_rad;
+  }
+  const CalibrationProblem& problem = *problem_ptr;
   out.method = o.method;
   out.selection = o.selection;
   out.plane = problem.nominal_mirror.plane().Canonical();

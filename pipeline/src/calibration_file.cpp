@@ -119,14 +119,15 @@ std::string CalibrationToYaml(const calib::CalibrationSummary& s,
   out << YAML::Key << "radius_m" << YAML::Value << s.tilt_radius_m;
   out << YAML::Key << "radius_estimated" << YAML::Value << s.radius_estimated;
   out << YAML::Key << "radius_observable" << YAML::Value << s.radius_observable;
-  out << YAML::Key << "encoder_zero_offset_rad" << YAML::Value << 0.0;
+  out << YAML::Key << "encoder_zero_offset_rad" << YAML::Value << s.encoder_offset_rad;
+  out << YAML::Key << "encoder_zero_offset_estimated" << YAML::Value << s.encoder_offset_estimated;
   out << YAML::EndMap;
 
   out << YAML::Key << "uncertainty" << YAML::Value << YAML::BeginMap;
   out << YAML::Key << "normal_std_deg" << YAML::Value << s.normal_std_rad * kRadToDeg;
   out << YAML::Key << "offset_std_mm" << YAML::Value << s.offset_std_m * 1e3;
   out << YAML::Key << "radius_std_mm" << YAML::Value << s.radius_std_m * 1e3;
-  out << YAML::Key << "encoder_zero_offset_std_rad" << YAML::Value << 0.0;
+  out << YAML::Key << "encoder_zero_offset_std_rad" << YAML::Value << s.encoder_offset_std_rad;
   out << YAML::Key << "covariance_order" << YAML::Value << YAML::Flow << YAML::BeginSeq << "n_x"
       << "n_y" << "n_z" << "d_m" << "r_m" << YAML::EndSeq;
   out << YAML::Key << "covariance" << YAML::Value;
@@ -193,7 +194,9 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
        << ", \"tilt_unit\": {\"radius_m\": " << Num(s.tilt_radius_m)
        << ", \"radius_estimated\": " << (s.radius_estimated ? "true" : "false")
        << ", \"radius_observable\": " << (s.radius_observable ? "true" : "false")
-       << ", \"encoder_zero_offset_rad\": 0}"
+       << ", \"encoder_zero_offset_rad\": " << Num(s.encoder_offset_rad)
+       << ", \"encoder_zero_offset_estimated\": " << (s.encoder_offset_estimated ? "true" : "false")
+       << ", \"encoder_zero_offset_std_rad\": " << Num(s.encoder_offset_std_rad) << "}"
        << ", \"uncertainty\": {\"normal_std_deg\": " << Num(s.normal_std_rad * kRadToDeg)
        << ", \"offset_std_mm\": " << Num(s.offset_std_m * 1e3)
        << ", \"radius_std_mm\": " << Num(s.radius_std_m * 1e3)

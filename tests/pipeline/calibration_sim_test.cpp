@@ -110,3 +110,50 @@ TEST(CalibrationOnSimulator, CoveredMirrorFailsWithReason) {
 
 }  // namespace
 }  // namespace mirrorcal::pipeline
+
+namespace mirrorcal::pipeline {
+namespace {
+
+TEST(CalibrationOnSimulator, EncoderOffsetFromTheFloor) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.tilt.zero_offset_rad = 0.3 * kDeg;  // the truth; the nominal model says 0
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 2.0 * kDeg;
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const SimulatedCalibration sim = SimulateCalibration(cell, d, {}, 9, ro);
+  datasets::CellConfig nominal = cell;
+  nominal.tilt.zero_offset_rad = 0.0;
+  const calib::CalibrationProblem pb = MakeCalibrationProblem(nominal, {sim.capture});
+
+  const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);
+  ASSERT_TRUE(enc.ok) << enc.message;
+  EXPECT_NEAR(enc.offset_rad, 0.3 * kDeg, 0.01 * kDeg);
+  EXPECT_GT(enc.std_rad, 0.0);
+  EXPECT_LT(std::abs(enc.offset_rad - 0.3 * kDeg), 5.0 * enc.std_rad + 1e-5);
+
+  calib::CalibrationOptions with;
+  with.estimate_encoder_offset = true;
+  const calib::CalibrationSummary a = calib::Calibrate(pb, with);
+  ASSERT_TRUE(a.success) << a.failure_reason;
+  EXPECT_TRUE(a.encoder_offset_estimated);
+  EXPECT_NEAR(a.encoder_offset_rad, 0.3 * kDeg, 0.01 * kDeg);
+  const double err_with = geometry::ComputeMirrorError(a.plane, sim.true_plane).rotation_rad;
+  EXPECT_LT(err_with, 0.06 * kDeg);
+  // Ignoring the offset leaves the mirror rotated with the whole reconstruction.
+  const calib::CalibrationSummary b = calib::Calibrate(pb);
+  ASSERT_TRUE(b.success) << b.failure_reason;
+  EXPECT_GT(geometry::ComputeMirrorError(b.plane, sim.true_plane).rotation_rad, 0.2 * kDeg);
+}
+
+TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {
+  calib::CalibrationProblem pb;
+  pb.direct_points_base = Points3::Constant(3, 50, 1.0);
+  pb.reflection_scans.push_back({0.8, Points3::Constant(3, 10, 1.0)});
+  const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);
+  EXPECT_FALSE(enc.ok);
+  EXPECT_NE(enc.message.find("floor"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mirrorcal::pipeline

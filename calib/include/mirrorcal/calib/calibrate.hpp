@@ -64,6 +64,9 @@ struct CalibrationOptions {
   PointSelection selection = PointSelection::kStaticSurfaces;
   bool estimate_radius = true;          ///< estimate r (held at its prior if unobservable)
   bool use_direct_in_tilted = true;     ///< use points seen directly in tilted views (constrain r)
+  /// Estimate the tilt encoder's zero offset from the floor seen in the direct scan (see
+  /// EstimateEncoderOffset); off: the offset is the nominal 0.
+  bool estimate_encoder_offset = false;
 
   // Stage 1-2: splitting and selection
   double split_margin_m = 0.06;         ///< ambiguous band around the nominal mirror edges (m)
@@ -166,7 +169,30 @@ struct CalibrationSummary {
   std::string termination;              ///< e.g. "converged", "no_overlap", "residual_too_high"
   double seconds = 0.0;                 ///< wall time of Calibrate (informational)
   geometry::Plane initial_plane;        ///< after RANSAC (before ICP)
+
+  bool encoder_offset_estimated = false;
+  double encoder_offset_rad = 0.0;      ///< physical tilt = commanded + offset
+  double encoder_offset_std_rad = 0.0;
 };
+
+/// Result of EstimateEncoderOffset.
+struct EncoderOffsetEstimate {
+  bool ok = false;
+  std::string message;
+  double offset_rad = 0.0;
+  double std_rad = 0.0;
+  int floor_points = 0;
+};
+
+/// The tilt encoder's zero offset delta (physical = commanded + delta). Relative data cannot see
+/// it: every scan, the direct one at commanded 0 included, turns by the same delta. The floor
+/// can: the base frame B is defined by the mount so that the floor is the plane
+/// z_B = floor_z_base_m with normal (0, 0, -1). With the direct scan really at tilt delta, the
+/// floor normal fitted in it is n_S = R_y(delta) (0, 0, -1) = (-sin delta, 0, -cos delta), so
+/// delta = atan2(-n_S.x, -n_S.z). The plane is fitted by PCA to the points within 5 cm of the
+/// nominal floor, refitted on those within 1 cm of the first fit; its std follows from the
+/// residual spread and the extent of the floor along x.
+EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem);
 
 /// Runs the pipeline. Throws InputError only for invalid options; every data or numerical
 /// failure is a summary with success = false and a reason.

@@ -15,3 +15,9 @@ find_package(benchmark REQUIRED)
 add_executable(bench_simulator bench_simulator.cpp)
 target_link_libraries(bench_simulator PRIVATE mirrorcal::datasets benchmark::benchmark)
 mirrorcal_warnings(bench_simulator)
+
+# Whole-pipeline calibration benchmark (an app, not Google Benchmark): the acceptance protocol
+# of docs/accuracy.md; prints its configuration, the paper's method as baseline and the ratios.
+add_executable(bench_calibration bench_calibration.cpp)
+target_link_libraries(bench_calibration PRIVATE mirrorcal::pipeline)
+mirrorcal_warnings(bench_calibration)

@@ -30,7 +30,7 @@ mirrorcal_add_gtest(datasets_test
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test
-  SOURCES solvers/features_test.cpp solvers/ransac_test.cpp
+  SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
   DEPS mirrorcal::solvers)
 
 mirrorcal_add_gtest(calib_test
@@ -55,3 +55,18 @@ target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)
+
+# Studies: sharding/merging, seeds, figures (tools/plot_study.py) and `mirrorcal study` argument
+# parsing (apps/cmd_study.cpp compiled in, as pipeline_test does with cmd_simulate.cpp).
+find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT MIRRORCAL_TEST_PLOT_PYTHON)
+  set(MIRRORCAL_TEST_PLOT_PYTHON "")
+endif()
+mirrorcal_add_gtest(study_test
+  SOURCES pipeline/study_test.cpp ${PROJECT_SOURCE_DIR}/apps/cmd_study.cpp
+  DEPS mirrorcal::pipeline CLI11::CLI11)
+target_include_directories(study_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+target_compile_definitions(study_test PRIVATE
+  MIRRORCAL_TEST_PYTHON="${MIRRORCAL_TEST_PLOT_PYTHON}"
+  MIRRORCAL_PYTHON="${MIRRORCAL_TEST_PLOT_PYTHON}"
+  MIRRORCAL_PLOT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/plot_study.py")

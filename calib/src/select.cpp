@@ -15,7 +15,7 @@ constexpr double kMinDirectViewAngleRad = 25.0 * M_PI / 180.0;
 
 // Keeps the columns whose neighbourhood is a surface: point-to-plane residuals are only
 // meaningful there, and the normals at edges and corners (which mix two faces) bias the fit.
-void KeepPlanar(Points3* points, Points3* normals, const std::vector<double>& spread,
+void KeepSurfacePoints(Points3* points, Points3* normals, const std::vector<double>& spread,
                 double max_spread) {
   Eigen::Index m = 0;
   for (Eigen::Index i = 0; i < points->cols(); ++i) {
@@ -77,7 +77,7 @@ Source MakeSource(const Points3& points, const std::vector<double>& heights, dou
   if (s.points.cols() >= 3) {
     std::vector<double> spread;
     s.normals = SurfaceNormals(s.points, points, o, &spread);
-    KeepPlanar(&s.points, &s.normals, spread, o.max_normal_spread_m);
+    KeepSurfacePoints(&s.points, &s.normals, spread, o.max_normal_spread_m);
   } else {
     s.points.resize(3, 0);
     s.normals.resize(3, 0);
@@ -116,7 +116,7 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o,
     if (prep.target.cols() >= 3) {
       std::vector<double> spread;
       prep.target_normals = SurfaceNormals(prep.target, kept, o, &spread);
-      KeepPlanar(&prep.target, &prep.target_normals, spread, o.max_normal_spread_m);
+      KeepSurfacePoints(&prep.target, &prep.target_normals, spread, o.max_normal_spread_m);
     } else {
       prep.target.resize(3, 0);
       prep.target_normals.resize(3, 0);

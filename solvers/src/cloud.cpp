@@ -74,55 +74,45 @@ Points3 StrideSubsample(const Points3& points, Eigen::Index max_points) {
   return out;
 }
 
-Points3 VoxelRepresentatives(const Points3& points, double voxel_m) {
-  const auto cells = GroupByVoxel(points, voxel_m);
-  Points3 out(3, cells.size());
-  for (std::size_t j = 0; j < cells.size(); ++j) {
-    Vec3 sum = Vec3::Zero();
-    for (int i : cells[j].second) sum += points.col(i);
-    const Vec3 centroid = sum / static_cast<double>(cells[j].second.size());
-    int best = cells[j].second.front();
-    double best_d2 = std::numeric_limits<double>::infinity();
-    for (int i : cells[j].second) {
-      const double d2 = (points.col(i) - centroid).squaredNorm();
-      if (d2 < best_d2) best_d2 = d2, best = i;
-    }
-    out.col(j) = points.col(best);
+namespace {
+
+// PCA of the first `m` neighbours of a point: the normal (eigenvector of the smallest
+// eigenvalue, oriented toward the viewpoint) and the eigenvalues, ascending.
+void FitNeighbourhood(const KdTree& tree, const std::vector<int>& idx, std::size_t m,
+                      const Vec3& p, const Vec3& viewpoint, Vec3* normal, Vec3* eigenvalues) {
+  Vec3 mean = Vec3::Zero();
+  for (std::size_t j = 0; j < m; ++j) mean += tree.points().col(idx[j]);
+  mean /= static_cast<double>(m);
+  Mat3 C = Mat3::Zero();
+  for (std::size_t j = 0; j < m; ++j) {
+    const Vec3 q = tree.points().col(idx[j]) - mean;
+    C += q * q.transpose();
   }
-  return out;
+  Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+  *normal = eig.eigenvectors().col(0);
+  if (normal->dot(viewpoint - p) < 0.0) *normal = -*normal;
+  *eigenvalues = eig.eigenvalues();
 }
 
+}  // namespace
+
 Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
-                        std::vector<double>* planarity, Points3* projected) {
+                        std::vector<double>* planarity) {
   MIRRORCAL_CHECK(k >= 3, "k must be >= 3");
-  Points3 normals(3, points.cols());
+  Points3 normals =
+      Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   if (planarity) planarity->assign(points.cols(), 1.0);
-  if (projected) *projected = points;
   std::vector<int> idx;
   std::vector<double> d2;
   for (Eigen::Index i = 0; i < points.cols(); ++i) {
-    normals.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
     const Vec3 p = points.col(i);
     if (!p.allFinite()) continue;
     tree.KNearest(p, k, &idx, &d2);
     if (idx.size() < 3) continue;
-    Vec3 mean = Vec3::Zero();
-    for (int j : idx) mean += tree.points().col(j);
-    mean /= static_cast<double>(idx.size());
-    Mat3 C = Mat3::Zero();
-    for (int j : idx) {
-      const Vec3 q = tree.points().col(j) - mean;
-      C += q * q.transpose();
-    }
-    Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
-    Vec3 n = eig.eigenvectors().col(0);
-    if (n.dot(viewpoint - p) < 0.0) n = -n;
+    Vec3 n, ev;
+    FitNeighbourhood(tree, idx, idx.size(), p, viewpoint, &n, &ev);
     normals.col(i) = n;
-    if (projected) projected->col(i) = p - n.dot(p - mean) * n;
-    if (planarity) {
-      const double sum = eig.eigenvalues().sum();
-      (*planarity)[i] = sum > 0.0 ? eig.eigenvalues()(0) / sum : 1.0;
-    }
+    if (planarity) (*planarity)[i] = ev.sum() > 0.0 ? ev(0) / ev.sum() : 1.0;
   }
   return normals;
 }
@@ -131,31 +121,22 @@ Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double 
                               int max_neighbours, const Vec3& viewpoint,
                               std::vector<double>* normal_std) {
   MIRRORCAL_CHECK(radius_m > 0.0 && max_neighbours >= 5, "radius_m > 0 and max_neighbours >= 5");
-  Points3 normals(3, points.cols());
+  Points3 normals =
+      Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   normal_std->assign(points.cols(), std::numeric_limits<double>::infinity());
   std::vector<int> idx;
   std::vector<double> d2;
   for (Eigen::Index i = 0; i < points.cols(); ++i) {
-    normals.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
     const Vec3 p = points.col(i);
     if (!p.allFinite()) continue;
     tree.KNearest(p, max_neighbours, &idx, &d2);
     std::size_t m = 0;
     while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
     if (m < 5) continue;
-    Vec3 mean = Vec3::Zero();
-    for (std::size_t j = 0; j < m; ++j) mean += tree.points().col(idx[j]);
-    mean /= static_cast<double>(m);
-    Mat3 C = Mat3::Zero();
-    for (std::size_t j = 0; j < m; ++j) {
-      const Vec3 q = tree.points().col(idx[j]) - mean;
-      C += q * q.transpose();
-    }
-    Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
-    Vec3 n = eig.eigenvectors().col(0);
-    if (n.dot(viewpoint - p) < 0.0) n = -n;
+    Vec3 n, ev;
+    FitNeighbourhood(tree, idx, m, p, viewpoint, &n, &ev);
     normals.col(i) = n;
-    (*normal_std)[i] = std::sqrt(std::max(0.0, eig.eigenvalues()(0)) / static_cast<double>(m));
+    (*normal_std)[i] = std::sqrt(std::max(0.0, ev(0)) / static_cast<double>(m));
   }
   return normals;
 }

@@ -24,22 +24,13 @@ Points3 VoxelDownsample(const Points3& points, double voxel_m);
 /// each thin tail slab as well as from the bulk, a bias along the normal of up to ~0.1 sigma.
 Points3 StrideSubsample(const Points3& points, Eigen::Index max_points);
 
-/// Like VoxelDownsample, but keeps per voxel the input point nearest to the voxel's centroid:
-/// an actual surface sample. Centroids of a curved surface lie inside it (by ~s^2 / (8 R) for
-/// voxel s and radius R: 0.6 mm for a 15 mm voxel on a 50 mm link), which biases point-to-plane
-/// fits; representatives do not.
-Points3 VoxelRepresentatives(const Points3& points, double voxel_m);
-
 /// Surface normals by PCA over the k nearest neighbours (the eigenvector of the smallest
 /// eigenvalue of the neighbourhood covariance), oriented toward `viewpoint`. `planarity` (if
 /// given) receives lambda_min / (lambda_0 + lambda_1 + lambda_2), the surface variation of Pauly
 /// et al. 2002: ~0 on planes, 1/3 for isotropic clutter. Columns with fewer than 3 neighbours
 /// get a NaN normal.
-/// `projected` (if given) receives each point projected onto its fitted local plane (the
-/// neighbourhood centroid plus the point's in-plane offset): a denoised surface sample whose
-/// error along the normal is ~sigma / sqrt(k) instead of sigma.
 Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
-                        std::vector<double>* planarity = nullptr, Points3* projected = nullptr);
+                        std::vector<double>* planarity = nullptr);
 
 /// Normals by PCA over the neighbours within `radius_m` (metres) — a fixed metric scale, so
 /// that the result does not depend on the sampling density (k nearest neighbours at full

@@ -1,0 +1,99 @@
+// Nearest-neighbour search against brute force, and the point-cloud utilities the calibration
+// relies on (stride subsampling, metric-scale normals and their spread).
+#include "mirrorcal/solvers/cloud.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+
+#include "mirrorcal/solvers/kdtree.hpp"
+
+namespace mirrorcal::solvers {
+namespace {
+
+Points3 RandomCloud(int n, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Points3 P(3, n);
+  for (int i = 0; i < n; ++i) P.col(i) = Vec3(u(rng), u(rng), u(rng));
+  return P;
+}
+
+TEST(KdTree, MatchesBruteForce) {
+  Points3 P = RandomCloud(2000, 1);
+  P.col(17).setConstant(NAN);  // skipped, never returned
+  const KdTree tree(P);
+  EXPECT_EQ(tree.size(), 1999);
+  const Points3 Q = RandomCloud(200, 2);
+  std::vector<int> idx;
+  std::vector<double> d2;
+  for (Eigen::Index q = 0; q < Q.cols(); ++q) {
+    std::vector<std::pair<double, int>> all;
+    for (Eigen::Index i = 0; i < P.cols(); ++i)
+      if (P.col(i).allFinite()) all.emplace_back((P.col(i) - Q.col(q)).squaredNorm(), int(i));
+    std::sort(all.begin(), all.end());
+    double best = 0.0;
+    EXPECT_EQ(tree.Nearest(Q.col(q), &best), all[0].second);
+    EXPECT_NEAR(best, all[0].first, 1e-12);
+    tree.KNearest(Q.col(q), 5, &idx, &d2);
+    ASSERT_EQ(idx.size(), 5u);
+    for (int k = 0; k < 5; ++k) EXPECT_NEAR(d2[k], all[k].first, 1e-9);
+    tree.Radius(Q.col(q), 0.2, &idx, &d2);
+    const auto within = std::count_if(all.begin(), all.end(),
+                                      [](const auto& a) { return a.first <= 0.04; });
+    EXPECT_NEAR(static_cast<double>(idx.size()), static_cast<double>(within), 1.0);
+  }
+  const KdTree empty(Points3(3, 0));
+  double d = 0.0;
+  EXPECT_EQ(empty.Nearest(Vec3::Zero(), &d), -1);
+}
+
+TEST(StrideSubsample, KeepsBudgetAndOrderAndSkipsNonFinite) {
+  Points3 P = RandomCloud(1000, 3);
+  P.col(0).setConstant(NAN);
+  const Points3 S = StrideSubsample(P, 100);
+  EXPECT_LE(S.cols(), 100);
+  EXPECT_GE(S.cols(), 90);
+  EXPECT_TRUE(S.allFinite());
+  EXPECT_EQ(StrideSubsample(P, 5000).cols(), 999);
+  EXPECT_EQ(S.col(0), P.col(1));
+}
+
+TEST(EstimateNormalsRadius, PlaneNormalAndSpreadMatchTheNoise) {
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> noise(0.0, 0.001);
+  Points3 P(3, 0);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 100; ++i)
+    for (int j = 0; j < 100; ++j) pts.emplace_back(0.004 * i, 0.004 * j, 2.0 + noise(rng));
+  P.resize(3, pts.size());
+  for (std::size_t i = 0; i < pts.size(); ++i) P.col(i) = pts[i];
+  const KdTree tree(P);
+  std::vector<double> spread;
+  const Points3 N = EstimateNormalsRadius(P, tree, 0.025, 64, Vec3(0.2, 0.2, 0.0), &spread);
+  const Eigen::Index c = 50 * 100 + 50;
+  EXPECT_GT(N.col(c).dot(Vec3(0, 0, -1)), 0.999);  // faces the viewpoint
+  EXPECT_NEAR(spread[c], 0.001, 0.0003);
+}
+
+TEST(EstimateNormalsRadius, EdgesSpreadFarMoreThanPlanes) {
+  // Two faces of a box meeting at x = 0, sampled every 8 mm like the voxel-decimated
+  // reference the calibration computes normals against: a point on the edge mixes both.
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 20; ++i)
+    for (int j = 0; j < 20; ++j) {
+      pts.emplace_back(-0.008 * i, 0.008 * j, 0.0);  // top face
+      pts.emplace_back(0.0, 0.008 * j, 0.008 * i);   // side face
+    }
+  Points3 P(3, pts.size());
+  for (std::size_t i = 0; i < pts.size(); ++i) P.col(i) = pts[i];
+  const KdTree tree(P);
+  std::vector<double> spread;
+  EstimateNormalsRadius(P, tree, 0.025, 64, Vec3(-1, 0, -1), &spread);
+  EXPECT_GT(spread[(0 * 20 + 10) * 2], 0.004);   // on the edge (i = 0, j = 10)
+  EXPECT_LT(spread[(15 * 20 + 10) * 2], 1e-9);   // 12 cm inside the top face
+}
+
+}  // namespace
+}  // namespace mirrorcal::solvers

@@ -62,8 +62,7 @@ struct StudyFlags {
 
 void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
   c->add_option("--cell", f.cell, "Cell file (default: the built-in default cell)");
-  c->add_option("--out", f.out, "Output directory (results.csv, summary.csv, figures)")
-      ->required();
+  c->add_option("--out", f.out, "Output directory (results.csv, summary.csv, figures)")->required();
   c->add_option("--seed", f.seed, "Study seed: every run's seeds are hashes of it and the run");
   c->add_option("--runs", f.runs, "Repetitions (sensor-noise seeds) per pose/angle/method [10]");
   c->add_option("--decimation", f.decimation,
@@ -71,7 +70,8 @@ void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
   c->add_option("--search-decimation", f.search_decimation,
                 "Decimation of N_points and the pose searches [4]");
   c->add_option("--tilts", f.tilts, "Reflection scans per capture [2]");
-  c->add_option("--methods", f.methods, "rigid, constrained-robot, constrained [rigid,constrained-robot]")
+  c->add_option("--methods", f.methods,
+                "rigid, constrained-robot, constrained [rigid,constrained-robot]")
       ->delimiter(',');
   c->add_option("--poses", f.poses,
                 angles ? "Poses swept [pose4,alg1]" : "Poses studied [pose1..pose5 + searches]")
@@ -316,9 +316,9 @@ int RunStudyRequest(const StudyRequest& r) {
   const bool tty = r.progress && isatty(STDERR_FILENO);
   // Hundreds of calibrations repeat the same warnings ("tilt radius unobservable"): count them
   // unless --verbose; errors still print.
-  std::atomic<int> warnings{0};
+  static std::atomic<int> warnings{0};
   if (!r.verbose) {
-    SetLogSink([&warnings](LogLevel level, const std::string& msg) {
+    SetLogSink([](LogLevel level, const std::string& msg) {
       if (level == LogLevel::kWarning) ++warnings;
       if (level == LogLevel::kError) std::cerr << "\n[error] " << msg << "\n";
     });
@@ -327,16 +327,16 @@ int RunStudyRequest(const StudyRequest& r) {
   auto elapsed = [t0] {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   };
-  double runs_t0 = -1.0;
+  double runs_t0 = 0.0;  // when the runs started (after the poses were found)
   pipeline::StudyProgress progress;
   if (tty) {
     progress = [&](int done, int total, const std::string& what) {
       if (done < 0) {
+        runs_t0 = elapsed();
         std::cerr << "\r\033[K[study] poses: " << what << " found (" << Clock(elapsed()) << ")"
                   << std::flush;
         return;
       }
-      if (runs_t0 < 0) runs_t0 = elapsed();
       const double rate = (elapsed() - runs_t0) / std::max(1, done);
       std::cerr << "\r\033[K[study] runs " << done << "/" << total << " ("
                 << (100 * done / std::max(1, total)) << "%), elapsed " << Clock(elapsed())
@@ -347,8 +347,8 @@ int RunStudyRequest(const StudyRequest& r) {
   const pipeline::StudyOptions& o = r.options;
   std::cout << "study " << pipeline::ToString(o.kind) << ": cell '" << r.cell.name << "' ("
             << r.cell_source << "), seed " << o.seed << ", " << o.runs << " runs, decimation "
-            << o.decimation << " (search " << o.search_decimation << "), shard "
-            << o.shard_index << "/" << o.shard_count << ", " << o.jobs << " job(s)\n";
+            << o.decimation << " (search " << o.search_decimation << "), shard " << o.shard_index
+            << "/" << o.shard_count << ", " << o.jobs << " job(s)\n";
   const pipeline::StudyResult res = pipeline::RunStudy(r.cell, o, progress);
   if (tty && res.records.empty()) std::cerr << "\n";
   pipeline::WriteStudy(res, r.out_dir);
@@ -358,8 +358,7 @@ int RunStudyRequest(const StudyRequest& r) {
             << pipeline::FormatPoseTable(res) << "\n"
             << pipeline::FormatSummaryTable(res) << "\n"
             << res.records.size() << " of " << res.planned_runs << " planned runs (" << failed
-            << " failed), " << Clock(res.seconds) << " wall time; written to " << r.out_dir
-            << "\n";
+            << " failed), " << Clock(res.seconds) << " wall time; written to " << r.out_dir << "\n";
   if (warnings > 0)
     std::cout << warnings << " calibration warnings not shown (--verbose shows them)\n";
   if (o.shard_count == 1) ReportFigures(r, r.out_dir, exit_code);
@@ -370,6 +369,7 @@ void RegisterStudy(CLI::App& app, int& exit_code) {
   auto* cmd = app.add_subcommand(
       "study", "Calibration studies: `study poses|mirror-angle|merge ...` (see study --help)");
   cmd->prefix_command();
+  cmd->set_help_flag();  // `study --help` goes to ParseStudyArgs, which lists the subcommands
   cmd->callback([cmd, &exit_code] {
     std::vector<std::string> args = cmd->remaining();
     exit_code = RunStudyRequest(ParseStudyArgs(args));

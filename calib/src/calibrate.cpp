@@ -140,16 +140,48 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
     io.huber_m = o.huber_m;
     io.max_normal_angle_rad = kMaxNormalAngle;
     io.min_correspondences = o.min_overlap_points;
+    io.threads = o.threads;
     StageTimer timer("reflection ICP");
-    const solvers::ReflectionIcpSummary icp =
-        solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, state.plane, io);
-    out->icp_iterations = icp.iterations;
-    if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
-        icp.termination == solvers::Termination::kNumericalFailure) {
-      *out = Fail(*out, "no_overlap", "ICP refinement: " + icp.message);
+    // Multi-start. Horizontal surfaces (floor, box tops) dominate the points and are blind to a
+    // shift of a vertical mirror along its normal, so the cost has local minima a few cm apart
+    // in d; RANSAC, which counts mostly floor inliers, can start in the wrong one. ICP runs from
+    // the RANSAC plane and from the nominal plane, and the result that brings more of the
+    // structure above the floor (which does see the shift) within 1 cm of the direct surface wins.
+    std::vector<geometry::Plane> starts = {state.plane};
+    const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
+    if (geometry::PlaneMinus(nominal, state.plane).norm() > 1e-9) starts.push_back(nominal);
+    const double floor_z = problem.floor_z_base_m;
+    solvers::ReflectionIcpSummary best;
+    int best_score = -1;
+    std::string last_message;
+    for (const geometry::Plane& start : starts) {
+      const solvers::ReflectionIcpSummary icp =
+          solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, start, io);
+      out->icp_iterations += icp.iterations;
+      if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
+          icp.termination == solvers::Termination::kNumericalFailure) {
+        last_message = icp.message;
+        continue;
+      }
+      const Mat4 H = geometry::ReflectionMatrix(icp.plane);
+      const Points3 X = Apply(H, P);
+      const Points3 NX = H.topLeftCorner<3, 3>() * N;
+      const std::vector<int> match = solvers::Associate(
+          X, NX, *coarse.tree, coarse.target_normals, 0.01, kMaxNormalAngle, o.threads);
+      int score = 0;
+      for (Eigen::Index i = 0; i < X.cols(); ++i)
+        score += match[i] >= 0 && floor_z - X(2, i) > o.floor_band_m;
+      std::ostringstream os;
+      os << "ICP start " << (&start == &starts.front() ? "RANSAC" : "nominal") << ": "
+         << score << " structure points within 1 cm";
+      Log(LogLevel::kDebug, os.str());
+      if (score > best_score) best_score = score, best = icp;
+    }
+    if (best_score < 0) {
+      *out = Fail(*out, "no_overlap", "ICP refinement: " + last_message);
       return;
     }
-    state.plane = icp.plane;
+    state.plane = best.plane;
   }
 
   // Re-select with the ICP estimate: heights of virtual points are now accurate to millimetres,

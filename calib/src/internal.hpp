@@ -28,6 +28,7 @@ struct Prepared {
   std::unique_ptr<solvers::KdTree> tree;
   std::vector<Source> sources;  ///< virtual ones and tilted-direct ones
   PointCounts counts;
+  int threads = 1;              ///< for the association loops (results do not depend on it)
 };
 
 /// Splits, downsamples, selects and computes normals. Throws nothing; empty clouds are

@@ -59,7 +59,8 @@ Points3 SurfaceNormals(const Points3& points, const Points3& full, const Calibra
                        std::vector<double>* spread) {
   const Points3 reference = solvers::VoxelDownsample(full, o.normal_radius_m / 3.0);
   const solvers::KdTree tree(reference);
-  return solvers::EstimateNormalsRadius(points, tree, o.normal_radius_m, 32, Vec3::Zero(), spread);
+  return solvers::EstimateNormalsRadius(points, tree, o.normal_radius_m, 24, Vec3::Zero(), spread,
+                                        o.threads);
 }
 
 Source MakeSource(const Points3& points, const std::vector<double>& heights, double tilt,
@@ -90,6 +91,7 @@ Source MakeSource(const Points3& points, const std::vector<double>& heights, dou
 Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o,
                  const State* estimate) {
   Prepared prep;
+  prep.threads = o.threads;
   const double r0 = estimate ? estimate->r : problem.nominal_tilt.radius();
   const Mat4 H_nominal = geometry::ReflectionMatrix(problem.nominal_mirror.plane());
   // Heights of virtual points for the floor/structure split: with the current estimate when
@@ -192,7 +194,8 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
     const Points3 X = Apply(T, s.points);
     const Points3 N = T.topLeftCorner<3, 3>() * s.normals;
     const std::vector<int> match =
-        solvers::Associate(X, N, *prep.tree, prep.target_normals, gate_m, max_normal_angle_rad);
+        solvers::Associate(X, N, *prep.tree, prep.target_normals, gate_m, max_normal_angle_rad,
+                           prep.threads);
     for (Eigen::Index i = 0; i < X.cols(); ++i) {
       // Only surfaces the direct sensor (at the origin of B) sees at a non-grazing angle can be
       // in the target. Faces seen only through the mirror (e.g. box sides facing it) otherwise

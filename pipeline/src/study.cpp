@@ -214,8 +214,8 @@ void StudyOptions::Validate() const {
   require(nlopt_max_evaluations >= 2, "nlopt_max_evaluations", "must be >= 2");
   const std::string c = counting.Validate();
   require(c.empty(), "counting", c);
-  require(std::isfinite(displacement_deg) && std::abs(displacement_deg) <= 30.0,
-          "displacement_deg", "must be in [-30, 30] degrees");
+  require(std::isfinite(displacement_deg) && std::abs(displacement_deg) <= 30.0, "displacement_deg",
+          "must be in [-30, 30] degrees");
   require(!angles_deg.empty(), "angles_deg", "must hold at least one angle");
   for (std::size_t i = 0; i < angles_deg.size(); ++i) {
     require(std::isfinite(angles_deg[i]) && std::abs(angles_deg[i]) <= 30.0, "angles_deg",
@@ -266,8 +266,8 @@ std::string StudyOptions::ConfigText() const {
 
 // ---------------------------------------------------------------------------------------------
 
-std::vector<StudyPose> ResolveStudyPoses(const datasets::CellConfig& cell_in,
-                                         const StudyOptions& o, const StudyProgress& progress) {
+std::vector<StudyPose> ResolveStudyPoses(const datasets::CellConfig& cell_in, const StudyOptions& o,
+                                         const StudyProgress& progress) {
   o.Validate();
   if (cell_in.robots.empty()) throw InputError("<cell>", "robots", "the cell has no robot");
   if (cell_in.mirrors.empty()) throw InputError("<cell>", "mirrors", "the cell has no mirror");
@@ -408,8 +408,8 @@ bool InShard(const StudyRun& run, int shard_index, int shard_count) {
 }
 
 std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
-                                           const StudyOptions& o,
-                                           const std::vector<StudyRun>& runs, double n_points) {
+                                           const StudyOptions& o, const std::vector<StudyRun>& runs,
+                                           double n_points) {
   MIRRORCAL_CHECK(!runs.empty(), "empty group");
   for (const StudyRun& r : runs)
     MIRRORCAL_CHECK(r.group == runs[0].group && r.capture_seed == runs[0].capture_seed,
@@ -462,8 +462,8 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
       const calib::CalibrationSummary s = calib::Calibrate(*problem, co);
       const geometry::MirrorError err = geometry::ComputeMirrorError(s.plane, sim->true_plane);
       rec.success = s.success;
-      rec.termination = Clean(s.termination.empty() ? (s.success ? "converged" : "failed")
-                                                    : s.termination);
+      rec.termination =
+          Clean(s.termination.empty() ? (s.success ? "converged" : "failed") : s.termination);
       rec.failure_reason = Clean(s.failure_reason);
       rec.rotation_deg = Round(err.rotation_rad / kDeg, 6);
       rec.translation_mm = Round(err.translation_m * 1e3, 6);
@@ -654,13 +654,12 @@ std::string ResultsCsv(const StudyResult& r) {
     const StudyRun& u = x.run;
     os << u.index << "," << u.id << "," << ToString(r.options.kind) << "," << u.pose << ","
        << JointsDeg(u.joints_rad) << "," << Fmt(u.angle_deg, 3) << "," << u.method << ","
-       << u.repetition << "," << r.options.seed << "," << u.capture_seed << "," << u.run_seed
-       << "," << r.options.decimation << "," << Fmt(x.n_points, 1) << "," << Bool(x.success)
-       << "," << x.termination << "," << Bool(x.converged) << "," << Fmt(x.rotation_deg, 6) << ","
+       << u.repetition << "," << r.options.seed << "," << u.capture_seed << "," << u.run_seed << ","
+       << r.options.decimation << "," << Fmt(x.n_points, 1) << "," << Bool(x.success) << ","
+       << x.termination << "," << Bool(x.converged) << "," << Fmt(x.rotation_deg, 6) << ","
        << Fmt(x.translation_mm, 6) << "," << Fmt(x.normal_deg, 6) << "," << Fmt(x.offset_mm, 6)
-       << "," << Fmt(x.radius_mm, 6) << "," << Fmt(x.radius_error_mm, 6) << ","
-       << x.virtual_points << "," << x.inliers << "," << Fmt(x.residual_rms_mm, 6) << ","
-       << x.failure_reason << "\n";
+       << "," << Fmt(x.radius_mm, 6) << "," << Fmt(x.radius_error_mm, 6) << "," << x.virtual_points
+       << "," << x.inliers << "," << Fmt(x.residual_rms_mm, 6) << "," << x.failure_reason << "\n";
   }
   return os.str();
 }
@@ -698,12 +697,12 @@ std::string PosesCsv(const StudyResult& r) {
     const InformationPrediction& i = p.information;
     os << p.name << "," << p.source << "," << JointsDeg(p.joints_rad) << ","
        << Fmt(p.points.n_points, 1) << "," << p.points.direct << "," << p.points.reflect << ","
-       << r.options.search_decimation << "," << i.overlap_points << ","
-       << Fmt(i.log_det, 4) << "," << Fmt(i.invertible ? i.normal_std_rad / kDeg : NAN, 6)
-       << "," << Fmt(i.invertible ? i.offset_std_m * 1e3 : NAN, 6) << ","
+       << r.options.search_decimation << "," << i.overlap_points << "," << Fmt(i.log_det, 4) << ","
+       << Fmt(i.invertible ? i.normal_std_rad / kDeg : NAN, 6) << ","
+       << Fmt(i.invertible ? i.offset_std_m * 1e3 : NAN, 6) << ","
        << Fmt(i.invertible ? i.radius_std_m * 1e3 : NAN, 6) << ","
-       << Fmt(p.floor_clearance_m * 1e3, 1) << "," << p.captures_spent << ","
-       << p.model_evaluations << "," << p.attempts << "\n";
+       << Fmt(p.floor_clearance_m * 1e3, 1) << "," << p.captures_spent << "," << p.model_evaluations
+       << "," << p.attempts << "\n";
   }
   return os.str();
 }
@@ -712,12 +711,12 @@ std::string SummaryCsv(const StudyResult& r) {
   std::ostringstream os;
   os << kSummaryHeader << "\n";
   for (const StudySummaryRow& s : SummarizeStudy(r)) {
-    os << ToString(r.options.kind) << "," << s.pose << "," << Fmt(s.angle_deg, 3) << ","
-       << s.method << "," << Fmt(s.n_points, 1) << "," << s.runs << "," << s.successes << ","
-       << s.converged << "," << Fmt(s.convergence_rate, 3) << ","
-       << Fmt(s.rotation_mean_deg, 6) << "," << Fmt(s.rotation_median_deg, 6) << ","
-       << Fmt(s.rotation_max_deg, 6) << "," << Fmt(s.translation_mean_mm, 6) << ","
-       << Fmt(s.translation_median_mm, 6) << "," << Fmt(s.translation_max_mm, 6) << "\n";
+    os << ToString(r.options.kind) << "," << s.pose << "," << Fmt(s.angle_deg, 3) << "," << s.method
+       << "," << Fmt(s.n_points, 1) << "," << s.runs << "," << s.successes << "," << s.converged
+       << "," << Fmt(s.convergence_rate, 3) << "," << Fmt(s.rotation_mean_deg, 6) << ","
+       << Fmt(s.rotation_median_deg, 6) << "," << Fmt(s.rotation_max_deg, 6) << ","
+       << Fmt(s.translation_mean_mm, 6) << "," << Fmt(s.translation_median_mm, 6) << ","
+       << Fmt(s.translation_max_mm, 6) << "\n";
   }
   return os.str();
 }
@@ -853,8 +852,8 @@ StudyResult ReadStudy(const std::string& dir) {
     while (std::getline(is, line)) {
       if (line.rfind("planned_runs=", 0) == 0) r.planned_runs = std::atoi(line.c_str() + 13);
       if (line.rfind("shard=", 0) == 0 &&
-          std::sscanf(line.c_str() + 6, "%d/%d", &r.options.shard_index,
-                      &r.options.shard_count) != 2)
+          std::sscanf(line.c_str() + 6, "%d/%d", &r.options.shard_index, &r.options.shard_count) !=
+              2)
         throw InputError((d / "shard.txt").string(), "shard", "malformed");
     }
   }
@@ -982,8 +981,8 @@ std::string FormatSummaryTable(const StudyResult& r) {
   std::ostringstream os;
   char buf[512];
   std::snprintf(buf, sizeof buf, "%-13s %7s %-18s %9s %4s %4s %4s  %-26s  %-26s\n", "pose",
-                "mirror", "method", "N_points", "runs", "ok", "conv",
-                "rotation deg mean/med/max", "translation mm mean/med/max");
+                "mirror", "method", "N_points", "runs", "ok", "conv", "rotation deg mean/med/max",
+                "translation mm mean/med/max");
   os << buf;
   for (const StudySummaryRow& s : SummarizeStudy(r)) {
     std::snprintf(buf, sizeof buf,

@@ -7,6 +7,7 @@
 #include <unordered_map>
 
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/solvers/parallel.hpp"
 
 namespace mirrorcal::solvers {
 
@@ -119,25 +120,27 @@ Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const 
 
 Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double radius_m,
                               int max_neighbours, const Vec3& viewpoint,
-                              std::vector<double>* normal_std) {
+                              std::vector<double>* normal_std, int threads) {
   MIRRORCAL_CHECK(radius_m > 0.0 && max_neighbours >= 5, "radius_m > 0 and max_neighbours >= 5");
   Points3 normals =
       Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   normal_std->assign(points.cols(), std::numeric_limits<double>::infinity());
-  std::vector<int> idx;
-  std::vector<double> d2;
-  for (Eigen::Index i = 0; i < points.cols(); ++i) {
-    const Vec3 p = points.col(i);
-    if (!p.allFinite()) continue;
-    tree.KNearest(p, max_neighbours, &idx, &d2);
-    std::size_t m = 0;
-    while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
-    if (m < 5) continue;
-    Vec3 n, ev;
-    FitNeighbourhood(tree, idx, m, p, viewpoint, &n, &ev);
-    normals.col(i) = n;
-    (*normal_std)[i] = std::sqrt(std::max(0.0, ev(0)) / static_cast<double>(m));
-  }
+  ParallelFor(points.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
+    std::vector<int> idx;
+    std::vector<double> d2;
+    for (Eigen::Index i = begin; i < end; ++i) {
+      const Vec3 p = points.col(i);
+      if (!p.allFinite()) continue;
+      tree.KNearest(p, max_neighbours, &idx, &d2);
+      std::size_t m = 0;
+      while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
+      if (m < 5) continue;
+      Vec3 n, ev;
+      FitNeighbourhood(tree, idx, m, p, viewpoint, &n, &ev);
+      normals.col(i) = n;
+      (*normal_std)[i] = std::sqrt(std::max(0.0, ev(0)) / static_cast<double>(m));
+    }
+  });
   return normals;
 }
 

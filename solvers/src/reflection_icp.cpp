@@ -7,6 +7,7 @@
 
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/parallel.hpp"
 
 namespace mirrorcal::solvers {
 
@@ -21,6 +22,7 @@ std::string ReflectionIcpOptions::Validate() const {
   else if (!(max_normal_angle_rad > 0.0) || max_normal_angle_rad > M_PI)
     os << "max_normal_angle_rad: must be in (0, pi]";
   else if (min_correspondences < 3) os << "min_correspondences: must be >= 3";
+  else if (threads < 1) os << "threads: must be >= 1";
   return os.str();
 }
 
@@ -36,23 +38,25 @@ const char* ToString(Termination t) {
 
 std::vector<int> Associate(const Points3& mapped_source, const Points3& mapped_source_normals,
                            const KdTree& target, const Points3& target_normals, double gate_m,
-                           double max_normal_angle_rad) {
+                           double max_normal_angle_rad, int threads) {
   const double gate2 = gate_m * gate_m;
   const double min_cos = std::cos(max_normal_angle_rad);
   const bool check_normals = mapped_source_normals.cols() == mapped_source.cols();
   std::vector<int> match(mapped_source.cols(), -1);
-  for (Eigen::Index i = 0; i < mapped_source.cols(); ++i) {
-    double d2 = 0.0;
-    const int j = target.Nearest(mapped_source.col(i), &d2);
-    if (j < 0 || d2 > gate2) continue;
-    const Vec3 nt = target_normals.col(j);
-    if (!nt.allFinite()) continue;
-    if (check_normals) {
-      const Vec3 ns = mapped_source_normals.col(i);
-      if (ns.allFinite() && ns.dot(nt) < min_cos) continue;
+  ParallelFor(mapped_source.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
+    for (Eigen::Index i = begin; i < end; ++i) {
+      double d2 = 0.0;
+      const int j = target.Nearest(mapped_source.col(i), &d2);
+      if (j < 0 || d2 > gate2) continue;
+      const Vec3 nt = target_normals.col(j);
+      if (!nt.allFinite()) continue;
+      if (check_normals) {
+        const Vec3 ns = mapped_source_normals.col(i);
+        if (ns.allFinite() && ns.dot(nt) < min_cos) continue;
+      }
+      match[i] = j;
     }
-    match[i] = j;
-  }
+  });
   return match;
 }
 
@@ -76,8 +80,8 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
     Points3 mapped_normals;
     if (source_normals.cols() == source.cols())
       mapped_normals = H.topLeftCorner<3, 3>() * source_normals;
-    const std::vector<int> match =
-        Associate(mapped, mapped_normals, target, target_normals, gate, options.max_normal_angle_rad);
+    const std::vector<int> match = Associate(mapped, mapped_normals, target, target_normals, gate,
+                                             options.max_normal_angle_rad, options.threads);
 
     // Gauss-Newton on the 3-vector update delta = (dn (2), dd). Reflection of v:
     //   f(n, d) = v - 2 (n.v + d) n,  df/dn = -2 (n v^T + (n.v + d) I),  df/dd = -2 n,

@@ -104,7 +104,7 @@ struct CalibrationOptions {
   double huber_m = 0.004;               ///< Huber threshold of the residuals (m)
   int max_outer_iterations = 6;         ///< association / Ceres solve rounds
   int ceres_max_iterations = 30;
-  int threads = 1;                      ///< Ceres threads; results do not depend on it
+  int threads = 2;                      ///< worker threads; results do not depend on it
 
   // Stage 6: gates
   /// r counts as unobservable (and is held at its prior) when its std exceeds this: 3 sigma
@@ -112,7 +112,10 @@ struct CalibrationOptions {
   double radius_max_std_m = 0.00015;
   int min_overlap_points = 150;         ///< fewer matched virtual points: fail (no overlap)
   double max_residual_rms_m = 0.010;    ///< larger final RMS: fail (m)
-  double min_inlier_ratio = 0.15;       ///< fewer inliers among selected points: fail
+  /// Fewer matched virtual points among the selected ones: fail. Only a coarse gate: how many
+  /// virtual points have a direct counterpart depends on the scene's occlusions (60-95%), so it
+  /// cannot tell a wrong local minimum (~60-75% on the simulated cell) from a right solution.
+  double min_inlier_ratio = 0.15;
 
   std::uint64_t seed = 1;
 

@@ -56,17 +56,17 @@ bool IsSearchPoseName(const std::string& name);
 
 struct StudyOptions {
   StudyKind kind = StudyKind::kPoses;
-  std::uint64_t seed = 1;            ///< study seed; every random choice derives from it
-  int runs = 10;                     ///< repetitions (noise seeds) per pose, angle and method
+  std::uint64_t seed = 1;  ///< study seed; every random choice derives from it
+  int runs = 10;           ///< repetitions (noise seeds) per pose, angle and method
   /// Calibration captures render every n-th pixel (1 = full resolution, ~2 s per run; 2 keeps
   /// a quarter of the points at ~0.5 s per run).
   int decimation = 2;
-  int search_decimation = 4;         ///< N_points, information and the pose searches
-  int reflection_tilts = 2;          ///< reflection scans per capture (AutoReflectionTilts)
+  int search_decimation = 4;  ///< N_points, information and the pose searches
+  int reflection_tilts = 2;   ///< reflection scans per capture (AutoReflectionTilts)
   std::vector<std::string> methods = {"rigid", "constrained-robot"};
 
   // Poses
-  int random_poses = 5;              ///< Pose 1..N, sorted by N_points (ascending)
+  int random_poses = 5;  ///< Pose 1..N, sorted by N_points (ascending)
   /// Poses study with empty `poses`: the searches appended after the random poses.
   std::vector<std::string> searches = {"alg1", "nlopt-points", "nlopt-info"};
   /// The poses studied, in order ("pose1".., "alg1", "nlopt-points", "nlopt-info"). Empty =
@@ -76,11 +76,11 @@ struct StudyOptions {
   /// A random pose needs this many reflected robot points (N_reflect at search_decimation)
   /// to count as "visible through the mirror".
   int min_reflect_points = 20;
-  double floor_margin_m = 0.02;      ///< required FloorClearance of random poses (m)
-  int max_pose_attempts = 2000;      ///< random candidates per pose before giving up
-  int alg1_samples = 10;             ///< Algorithm 1: angles per joint (paper: 10)
-  int nlopt_max_evaluations = 200;   ///< nlopt-points / nlopt-info objective evaluations
-  PointCountOptions counting;        ///< N_points definition (alpha 2, 50 mm threshold)
+  double floor_margin_m = 0.02;     ///< required FloorClearance of random poses (m)
+  int max_pose_attempts = 2000;     ///< random candidates per pose before giving up
+  int alg1_samples = 10;            ///< Algorithm 1: angles per joint (paper: 10)
+  int nlopt_max_evaluations = 200;  ///< nlopt-points / nlopt-info objective evaluations
+  PointCountOptions counting;       ///< N_points definition (alpha 2, 50 mm threshold)
 
   // Mirror displacement
   /// Poses study: the fixed true rotation of the mirror about its horizontal axis (degrees,
@@ -90,14 +90,14 @@ struct StudyOptions {
   std::vector<double> angles_deg = {-5, -4, -3, -2, -1, 0, 1, 2, 3, 4, 5};
 
   // Convergence (summaries)
-  double converge_rotation_deg = 0.5;  ///< converged: success and rotation error below (deg)
+  double converge_rotation_deg = 0.5;     ///< converged: success and rotation error below (deg)
   double converge_translation_mm = 10.0;  ///< ... and translation error below (mm)
 
   // Execution (do not change the results)
-  int shard_index = 1;               ///< K of --shard K/N, 1-based
-  int shard_count = 1;               ///< N
-  int jobs = 1;                      ///< capture groups calibrated concurrently
-  int render_threads = 2;            ///< simulator threads per render
+  int shard_index = 1;     ///< K of --shard K/N, 1-based
+  int shard_count = 1;     ///< N
+  int jobs = 1;            ///< capture groups calibrated concurrently
+  int render_threads = 2;  ///< simulator threads per render
 
   /// Throws InputError("<options>", field, ...) naming the first field out of range.
   void Validate() const;
@@ -110,51 +110,51 @@ struct StudyOptions {
 
 /// One pose of a study.
 struct StudyPose {
-  std::string name;                  ///< "pose1".., "alg1", "nlopt-points", "nlopt-info"
-  std::string source;                ///< "random" or the search method
+  std::string name;    ///< "pose1".., "alg1", "nlopt-points", "nlopt-info"
+  std::string source;  ///< "random" or the search method
   std::vector<double> joints_rad;
-  PointCount points;                 ///< at search_decimation, nominal mirror
-  InformationPrediction information; ///< predicted (full resolution) from the same scan pair
+  PointCount points;                  ///< at search_decimation, nominal mirror
+  InformationPrediction information;  ///< predicted (full resolution) from the same scan pair
   double floor_clearance_m = 0.0;
-  int captures_spent = 0;            ///< searches: Sense() calls on the cell (Algorithm 1)
-  int model_evaluations = 0;         ///< searches: Sense() calls on the digital twin
-  int attempts = 0;                  ///< random poses: candidates drawn
-  double seconds = 0.0;              ///< wall time to find it (informational; timings.csv)
+  int captures_spent = 0;     ///< searches: Sense() calls on the cell (Algorithm 1)
+  int model_evaluations = 0;  ///< searches: Sense() calls on the digital twin
+  int attempts = 0;           ///< random poses: candidates drawn
+  double seconds = 0.0;       ///< wall time to find it (informational; timings.csv)
 };
 
 /// One planned run.
 struct StudyRun {
-  int index = 0;                     ///< position in the unsharded plan (canonical order)
-  int group = 0;                     ///< capture group (pose, angle, repetition)
-  std::string id;                    ///< "<pose>/<angle>/<method>/r<rep>", readable
+  int index = 0;   ///< position in the unsharded plan (canonical order)
+  int group = 0;   ///< capture group (pose, angle, repetition)
+  std::string id;  ///< "<pose>/<angle>/<method>/r<rep>", readable
   std::string pose;
   std::vector<double> joints_rad;
-  double angle_deg = 0.0;            ///< true mirror rotation about its horizontal axis
+  double angle_deg = 0.0;  ///< true mirror rotation about its horizontal axis
   std::string method;
-  int repetition = 0;                ///< 0-based
-  std::uint64_t capture_seed = 0;    ///< sensor noise seed: hash(study seed, joints, angle, rep)
-  std::uint64_t run_seed = 0;        ///< calibration seed: hash(capture seed, method)
+  int repetition = 0;              ///< 0-based
+  std::uint64_t capture_seed = 0;  ///< sensor noise seed: hash(study seed, joints, angle, rep)
+  std::uint64_t run_seed = 0;      ///< calibration seed: hash(capture seed, method)
 };
 
 /// The outcome of one run. Numbers are rounded to the precision they are written with, so a
 /// record read back from results.csv equals the record written.
 struct StudyRecord {
   StudyRun run;
-  double n_points = 0.0;             ///< of the pose (StudyPose::points)
+  double n_points = 0.0;  ///< of the pose (StudyPose::points)
   bool success = false;
   std::string termination;
-  std::string failure_reason;        ///< calib::CalibrationSummary::failure_reason (no commas)
-  double rotation_deg = 0.0;         ///< geometry::ComputeMirrorError, E = H_est^-1 H_true
+  std::string failure_reason;  ///< calib::CalibrationSummary::failure_reason (no commas)
+  double rotation_deg = 0.0;   ///< geometry::ComputeMirrorError, E = H_est^-1 H_true
   double translation_mm = 0.0;
   double normal_deg = 0.0;
   double offset_mm = 0.0;
-  double radius_mm = 0.0;            ///< estimated tilt radius r
-  double radius_error_mm = 0.0;      ///< r - r_true
-  int virtual_points = 0;            ///< selected virtual points
+  double radius_mm = 0.0;        ///< estimated tilt radius r
+  double radius_error_mm = 0.0;  ///< r - r_true
+  int virtual_points = 0;        ///< selected virtual points
   int inliers = 0;
   double residual_rms_mm = 0.0;
-  bool converged = false;            ///< success and below both convergence thresholds
-  double seconds = 0.0;              ///< wall time (informational; timings.csv only)
+  bool converged = false;  ///< success and below both convergence thresholds
+  double seconds = 0.0;    ///< wall time (informational; timings.csv only)
 };
 
 /// Statistics of the runs of one (pose, angle, method).
@@ -166,7 +166,7 @@ struct StudySummaryRow {
   int runs = 0;
   int successes = 0;
   int converged = 0;
-  double convergence_rate = 0.0;     ///< converged / runs
+  double convergence_rate = 0.0;  ///< converged / runs
   /// Over successful runs (NaN when there is none).
   double rotation_mean_deg = 0.0, rotation_median_deg = 0.0, rotation_max_deg = 0.0;
   double translation_mean_mm = 0.0, translation_median_mm = 0.0, translation_max_mm = 0.0;

@@ -38,10 +38,10 @@ Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const 
 /// `max_neighbours` of them are used (the nearest). `normal_std` receives
 /// sqrt(lambda_min / count): the spread along the normal (metres), ~sigma on a noisy plane and
 /// ~radius / 4 across an edge. Columns with fewer than 5 neighbours get a NaN normal and an
-/// infinite spread.
+/// infinite spread. `threads` splits the points (the result does not depend on it).
 Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double radius_m,
                               int max_neighbours, const Vec3& viewpoint,
-                              std::vector<double>* normal_std);
+                              std::vector<double>* normal_std, int threads = 1);
 
 /// Robust statistics of a set of non-negative values (e.g. absolute residuals).
 struct RobustStats {

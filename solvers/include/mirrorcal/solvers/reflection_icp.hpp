@@ -26,6 +26,7 @@ struct ReflectionIcpOptions {
   double convergence_rotation_rad = 1e-6;  ///< stop when the normal moves less than this
   double convergence_offset_m = 1e-6;      ///< and the offset less than this (m)
   int min_correspondences = 30;
+  int threads = 1;                   ///< association threads (results do not depend on it)
 
   /// Empty when valid, else "<field>: <reason>".
   std::string Validate() const;
@@ -58,8 +59,9 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
 /// One association step shared by the ICP and the joint calibration: for every source point
 /// (already mapped to real space, with its mapped normal or NaN), the nearest target point
 /// within `gate_m` whose normal is compatible. Returns target indices, -1 for no match.
+/// `threads` splits the source points (the result does not depend on it).
 std::vector<int> Associate(const Points3& mapped_source, const Points3& mapped_source_normals,
                            const KdTree& target, const Points3& target_normals, double gate_m,
-                           double max_normal_angle_rad);
+                           double max_normal_angle_rad, int threads = 1);
 
 }  // namespace mirrorcal::solvers

@@ -8,6 +8,12 @@ function(mirrorcal_warnings target)
   if(MIRRORCAL_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()
+  # GCC 12 reports -Wmaybe-uninitialized false positives inside libstdc++ (std::regex,
+  # std::function) when the sanitizers change inlining; keep the sanitizer build's -Werror for
+  # everything else.
+  if(CMAKE_CXX_FLAGS MATCHES "-fsanitize" AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(${target} PRIVATE -Wno-maybe-uninitialized)
+  endif()
 endfunction()
 
 # mirrorcal_add_library(<folder-name> SOURCES ... PUBLIC_DEPS ... PRIVATE_DEPS ...)

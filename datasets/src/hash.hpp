@@ -7,16 +7,12 @@
 #include <cmath>
 #include <cstdint>
 
+#include "mirrorcal/datasets/random.hpp"
+
 namespace mirrorcal::datasets::internal {
 
-inline std::uint64_t Mix64(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-inline std::uint64_t HashCombine(std::uint64_t a, std::uint64_t b) { return Mix64(a ^ Mix64(b)); }
+using datasets::HashCombine;
+using datasets::Mix64;
 
 // Uniform in (0, 1): the top 53 bits, offset by half an ulp so that log(u) is finite.
 inline double ToUniform(std::uint64_t h) {

@@ -1,3 +1,4 @@
+#include "mirrorcal/datasets/random.hpp"
 #include "mirrorcal/pipeline/eval_set.hpp"
 
 #include <yaml-cpp/yaml.h>
@@ -22,13 +23,8 @@ constexpr double kDeg = M_PI / 180.0;
 
 // Counter-based randomness (SplitMix64 finaliser, Steele, Lea, Flood 2014): every draw is a pure
 // function of (seed, stream ids, counter), independent of the standard library.
-std::uint64_t Mix64(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-std::uint64_t Key(std::uint64_t a, std::uint64_t b) { return Mix64(a ^ Mix64(b)); }
+using datasets::Mix64;
+std::uint64_t Key(std::uint64_t a, std::uint64_t b) { return datasets::HashCombine(a, b); }
 std::uint64_t Key(std::uint64_t a, std::uint64_t b, std::uint64_t c) { return Key(Key(a, b), c); }
 std::uint64_t Key(std::uint64_t a, std::uint64_t b, std::uint64_t c, std::uint64_t d) {
   return Key(Key(a, b, c), d);

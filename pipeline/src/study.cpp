@@ -1,4 +1,5 @@
 // Pose-selection and mirror-angle studies (study.hpp, docs/studies.md).
+#include "mirrorcal/datasets/random.hpp"
 #include "mirrorcal/pipeline/study.hpp"
 
 #include <algorithm>
@@ -31,13 +32,8 @@ constexpr const char* kOpt = "<options>";
 
 // Counter-based hashing (SplitMix64 finaliser, Steele, Lea, Flood 2014) over FNV-1a of names:
 // a run's seeds are pure functions of the study seed and the run's parameters.
-std::uint64_t Mix64(std::uint64_t z) {
-  z += 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-std::uint64_t Key(std::uint64_t a, std::uint64_t b) { return Mix64(a ^ Mix64(b)); }
+using datasets::Mix64;
+std::uint64_t Key(std::uint64_t a, std::uint64_t b) { return datasets::HashCombine(a, b); }
 std::uint64_t Fnv1a(const std::string& s) {
   std::uint64_t h = 0xcbf29ce484222325ULL;
   for (unsigned char c : s) {

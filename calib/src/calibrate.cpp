@@ -41,6 +41,7 @@ std::string CalibrationOptions::Validate() const {
   positive(fpfh_radius_m, "fpfh_radius_m");
   positive(rigid_fpfh_voxel_m, "rigid_fpfh_voxel_m");
   positive(rigid_fpfh_radius_m, "rigid_fpfh_radius_m");
+  positive(rigid_icp_initial_gate_m, "rigid_icp_initial_gate_m");
   positive(ransac_inlier_m, "ransac_inlier_m");
   positive(max_displacement_rad, "max_displacement_rad");
   positive(max_shift_m, "max_shift_m");

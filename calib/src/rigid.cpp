@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "features_common.hpp"
+#include "mirrorcal/geometry/error.hpp"
 #include "internal.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/solvers/rigid_icp.hpp"
@@ -46,22 +47,46 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   ro.max_iterations = std::max(o.ransac_iterations, 10000);
   ro.inlier_threshold_m = o.ransac_inlier_m;
   const solvers::RigidRansacResult rr = solvers::RigidRansac(src.points, tgt.points, matches, ro);
-  if (!rr.success) {
-    fail("initialisation_failed", "rigid RANSAC: " + rr.failure_reason);
-    return;
-  }
-  out->ransac_inliers = rr.inlier_count;
+  out->ransac_inliers = rr.success ? rr.inlier_count : 0;
   solvers::RigidIcpOptions io;
-  io.max_correspondence_distance_m = o.icp_initial_gate_m;
+  // The pre-reflected robot is off by ~2 x (mirror angle) x (distance to the mirror): ~10 cm
+  // per degree-and-a-half at 1.5 m, so the rigid ICP starts with a wide gate.
+  io.max_correspondence_distance_m = o.rigid_icp_initial_gate_m;
   io.min_correspondence_distance_m = o.min_gate_m;
   io.kernel_scale_m = o.huber_m;
-  const solvers::RigidIcpResult icp =
-      solvers::RigidIcp(X, prep.target, prep.target_normals, rr.T_target_source, io);
-  out->icp_iterations = icp.iterations;
-  if (icp.termination == solvers::IcpTermination::kTooFewCorrespondences ||
-      icp.termination == solvers::IcpTermination::kDegenerate ||
-      icp.termination == solvers::IcpTermination::kInvalidInput) {
-    fail("no_convergence", std::string("rigid ICP: ") + icp.message);
+  // ICP from the RANSAC transform and from the identity (the nominal pre-reflection itself, the
+  // natural start for a displacement of a degree or two); the result with more pairs within the
+  // final gate wins. On the small, smooth robot-only clouds FPFH RANSAC alone often lands far off.
+  std::vector<Mat4> starts = {Mat4::Identity()};
+  if (rr.success) starts.insert(starts.begin(), rr.T_target_source);
+  solvers::RigidIcpResult icp;
+  bool have = false;
+  int best_support = -1;
+  std::string last;
+  for (const Mat4& start : starts) {
+    const solvers::RigidIcpResult r = solvers::RigidIcp(X, prep.target, prep.target_normals, start, io);
+    out->icp_iterations += r.iterations;
+    if (r.termination == solvers::IcpTermination::kTooFewCorrespondences ||
+        r.termination == solvers::IcpTermination::kDegenerate ||
+        r.termination == solvers::IcpTermination::kInvalidInput) {
+      last = r.message;
+      Log(LogLevel::kDebug, "rigid ICP start failed: " + r.message);
+      continue;
+    }
+    // Support of the candidate as a mirror: virtual points within 1 cm of the direct surface
+    // after projecting T H_nominal to the nearest pure reflection.
+    const auto cand = geometry::NearestReflection(r.T_target_source * H_nominal);
+    if (!cand) continue;
+    int matched = 0, all = 0;
+    AssociateAll(prep, State{cand->plane, r0}, 0.01, 0.7, &matched, &all);
+    Log(LogLevel::kDebug, "rigid ICP start " + std::string(&start == &starts.back() ? "identity" : "RANSAC") +
+                              ": support " + std::to_string(matched) + ", pairs " +
+                              std::to_string(r.inlier_count) + ", " + r.message);
+    if (!have || matched > best_support) icp = r, have = true, best_support = matched;
+  }
+  if (!have) {
+    fail("no_convergence", std::string("rigid ICP: ") + last +
+                               (rr.success ? "" : " (RANSAC: " + rr.failure_reason + ")"));
     return;
   }
   const auto proj = geometry::NearestReflection(icp.T_target_source * H_nominal);

@@ -93,6 +93,7 @@ struct CalibrationOptions {
   /// The rigid method matches robot-only clouds, small and smooth: finer features.
   double rigid_fpfh_voxel_m = 0.015;    ///< (m)
   double rigid_fpfh_radius_m = 0.06;    ///< (m)
+  double rigid_icp_initial_gate_m = 0.15;  ///< first correspondence gate of the rigid ICP (m)
   int ransac_iterations = 3000;
   double ransac_inlier_m = 0.03;        ///< RANSAC inlier distance (m)
   double max_displacement_rad = 0.5;    ///< prior: hypotheses farther from nominal are rejected

@@ -11,7 +11,7 @@ all: build
 deps:
 	@scripts/install-deps.sh
 
-$(BUILD_DIR)/build.ninja: | deps
+$(BUILD_DIR)/build.ninja: CMakePresets.json | deps
 	cmake --preset $(PRESET)
 
 configure: deps $(BUILD_DIR)/build.ninja

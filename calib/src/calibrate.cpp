@@ -148,23 +148,12 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
     // in d; RANSAC, which counts mostly floor inliers, can start in the wrong one. ICP runs from
     // the RANSAC plane and from the nominal plane, and the result that brings more of the
     // structure above the floor (which does see the shift) within 1 cm of the direct surface wins.
-    std::vector<geometry::Plane> starts = {state.plane};
     const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
-    if (geometry::PlaneMinus(nominal, state.plane).norm() > 1e-9) starts.push_back(nominal);
     const double floor_z = problem.floor_z_base_m;
-    solvers::ReflectionIcpSummary best;
-    int best_score = -1;
-    std::string last_message;
-    for (const geometry::Plane& start : starts) {
-      const solvers::ReflectionIcpSummary icp =
-          solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, start, io);
-      out->icp_iterations += icp.iterations;
-      if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
-          icp.termination == solvers::Termination::kNumericalFailure) {
-        last_message = icp.message;
-        continue;
-      }
-      const Mat4 H = geometry::ReflectionMatrix(icp.plane);
+    // Structure support of a plane: virtual points above the floor that land within 1 cm of the
+    // direct surface with a compatible normal.
+    auto support = [&](const geometry::Plane& plane) {
+      const Mat4 H = geometry::ReflectionMatrix(plane);
       const Points3 X = Apply(H, P);
       const Points3 NX = H.topLeftCorner<3, 3>() * N;
       const std::vector<int> match = solvers::Associate(
@@ -172,11 +161,47 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
       int score = 0;
       for (Eigen::Index i = 0; i < X.cols(); ++i)
         score += match[i] >= 0 && floor_z - X(2, i) > o.floor_band_m;
+      return score;
+    };
+    solvers::ReflectionIcpSummary best;
+    int best_score = -1;
+    std::string last_message;
+    auto try_start = [&](const geometry::Plane& start, const char* name) {
+      const solvers::ReflectionIcpSummary icp =
+          solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, start, io);
+      out->icp_iterations += icp.iterations;
+      if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
+          icp.termination == solvers::Termination::kNumericalFailure) {
+        last_message = icp.message;
+        return;
+      }
+      const int score = support(icp.plane);
       std::ostringstream os;
-      os << "ICP start " << (&start == &starts.front() ? "RANSAC" : "nominal") << ": "
-         << score << " structure points within 1 cm";
+      os << "ICP start " << name << ": " << score << " structure points within 1 cm";
       Log(LogLevel::kDebug, os.str());
       if (score > best_score) best_score = score, best = icp;
+    };
+    try_start(state.plane, "RANSAC");
+    if (geometry::PlaneMinus(nominal, state.plane).norm() > 1e-9) try_start(nominal, "nominal");
+    // The neighbouring minima sit a few cm apart along the normal or a few degrees about the
+    // mirror's vertical axis (both leave the floor in place): probe the support there
+    // (association only, about the mirror centre) and polish from a probe that beats the best.
+    if (best_score >= 0) {
+      geometry::Plane probe_best = best.plane;
+      int probe_score = best_score;
+      const Vec3 centre = best.plane.Project(problem.nominal_mirror.center);
+      const Vec3 vertical = problem.nominal_mirror.v().normalized();
+      auto probe = [&](const geometry::Plane& p) {
+        const int score = support(p);
+        if (score > probe_score) probe_score = score, probe_best = p;
+      };
+      for (const double shift : {-0.08, -0.06, -0.04, -0.02, 0.02, 0.04, 0.06, 0.08})
+        probe(geometry::Plane{best.plane.n, best.plane.d + shift});
+      for (const double deg : {-6.0, -4.5, -3.0, -1.5, 1.5, 3.0, 4.5, 6.0}) {
+        const Vec3 n = Eigen::AngleAxisd(deg * M_PI / 180.0, vertical) * best.plane.n;
+        probe(geometry::Plane{n, -n.dot(centre)});
+      }
+      if (probe_score > best_score) try_start(probe_best, "probe");
     }
     if (best_score < 0) {
       *out = Fail(*out, "no_overlap", "ICP refinement: " + last_message);

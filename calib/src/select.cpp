@@ -63,26 +63,29 @@ Points3 SurfaceNormals(const Points3& points, const Points3& full, const Calibra
                                         o.threads);
 }
 
+// The samples of a cloud the estimators use: floor and structure subsampled separately, normals
+// on the metric scale, edges and clutter dropped.
+void SurfaceSamples(const Points3& full, const std::vector<double>& heights, Eigen::Index max_floor,
+                    Eigen::Index max_structure, const CalibrationOptions& o, Points3* points,
+                    Points3* normals) {
+  *points = SubsampleFloorAndStructure(full, heights, o.floor_band_m, max_floor, max_structure);
+  if (points->cols() < 3) {
+    points->resize(3, 0);
+    normals->resize(3, 0);
+    return;
+  }
+  std::vector<double> spread;
+  *normals = SurfaceNormals(*points, full, o, &spread);
+  KeepSurfacePoints(points, normals, spread, o.max_normal_spread_m);
+}
+
 Source MakeSource(const Points3& points, const std::vector<double>& heights, double tilt,
                   bool via_mirror, const CalibrationOptions& o) {
   Source s;
   s.tilt_rad = tilt;
   s.via_mirror = via_mirror;
-  if (points.cols() == 0) {
-    s.points.resize(3, 0);
-    s.normals.resize(3, 0);
-    return s;
-  }
-  s.points = SubsampleFloorAndStructure(points, heights, o.floor_band_m, o.max_source_points,
-                                        o.max_structure_points);
-  if (s.points.cols() >= 3) {
-    std::vector<double> spread;
-    s.normals = SurfaceNormals(s.points, points, o, &spread);
-    KeepSurfacePoints(&s.points, &s.normals, spread, o.max_normal_spread_m);
-  } else {
-    s.points.resize(3, 0);
-    s.normals.resize(3, 0);
-  }
+  SurfaceSamples(points, heights, o.max_source_points, o.max_structure_points, o, &s.points,
+                 &s.normals);
   return s;
 }
 
@@ -113,16 +116,8 @@ Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o,
     const Points3 kept = Gather(D, keep);
     std::vector<double> h(kept.cols());
     for (Eigen::Index i = 0; i < kept.cols(); ++i) h[i] = height(kept.col(i));
-    prep.target = SubsampleFloorAndStructure(kept, h, o.floor_band_m, o.max_target_points,
-                                             2 * o.max_structure_points);
-    if (prep.target.cols() >= 3) {
-      std::vector<double> spread;
-      prep.target_normals = SurfaceNormals(prep.target, kept, o, &spread);
-      KeepSurfacePoints(&prep.target, &prep.target_normals, spread, o.max_normal_spread_m);
-    } else {
-      prep.target.resize(3, 0);
-      prep.target_normals.resize(3, 0);
-    }
+    SurfaceSamples(kept, h, o.max_target_points, 2 * o.max_structure_points, o, &prep.target,
+                   &prep.target_normals);
     prep.counts.target = static_cast<int>(prep.target.cols());
     prep.tree = std::make_unique<solvers::KdTree>(prep.target);
     prep.surfaces.resize(prep.target.cols());

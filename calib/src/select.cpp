@@ -57,7 +57,10 @@ Points3 SubsampleFloorAndStructure(const Points3& points, const std::vector<doub
 // Oriented toward the origin of the cloud's frame (the sensor).
 Points3 SurfaceNormals(const Points3& points, const Points3& full, const CalibrationOptions& o,
                        std::vector<double>* spread) {
-  const Points3 reference = solvers::VoxelDownsample(full, o.normal_radius_m / 3.0);
+  // A few hundred thousand samples fill the reference voxels as well as all of them (at 2 m a
+  // full-resolution scan samples every ~2 mm; the voxels are ~8 mm).
+  const Points3 reference =
+      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0);
   const solvers::KdTree tree(reference);
   return solvers::EstimateNormalsRadius(points, tree, o.normal_radius_m, 24, Vec3::Zero(), spread,
                                         o.threads);

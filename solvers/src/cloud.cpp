@@ -34,34 +34,31 @@ std::uint64_t VoxelKey(const Vec3& p, double voxel_m) {
   return (q(p.x()) << 42) | (q(p.y()) << 21) | q(p.z());
 }
 
-// Groups the finite columns by voxel; returns (key, member columns) sorted by key, so that the
-// output order is deterministic.
-std::vector<std::pair<std::uint64_t, std::vector<int>>> GroupByVoxel(const Points3& points,
-                                                                     double voxel_m) {
+}  // namespace
+
+Points3 VoxelDownsample(const Points3& points, double voxel_m) {
   MIRRORCAL_CHECK(voxel_m > 0.0, "voxel_m must be positive, got " << voxel_m);
-  std::unordered_map<std::uint64_t, std::vector<int>> grid;
+  struct Acc {
+    Vec3 sum = Vec3::Zero();
+    int n = 0;
+  };
+  std::unordered_map<std::uint64_t, Acc> grid;
   grid.reserve(points.cols() / 4 + 16);
   for (Eigen::Index i = 0; i < points.cols(); ++i) {
     const Vec3 p = points.col(i);
     if (!p.allFinite()) continue;
-    grid[VoxelKey(p, voxel_m)].push_back(static_cast<int>(i));
+    Acc& a = grid[VoxelKey(p, voxel_m)];
+    a.sum += p;
+    ++a.n;
   }
-  std::vector<std::pair<std::uint64_t, std::vector<int>>> cells(grid.begin(), grid.end());
+  // Sorted by key, so that the output order is deterministic.
+  std::vector<std::pair<std::uint64_t, Vec3>> cells;
+  cells.reserve(grid.size());
+  for (const auto& [key, acc] : grid) cells.emplace_back(key, acc.sum / acc.n);
   std::sort(cells.begin(), cells.end(),
             [](const auto& a, const auto& b) { return a.first < b.first; });
-  return cells;
-}
-
-}  // namespace
-
-Points3 VoxelDownsample(const Points3& points, double voxel_m) {
-  const auto cells = GroupByVoxel(points, voxel_m);
   Points3 out(3, cells.size());
-  for (std::size_t j = 0; j < cells.size(); ++j) {
-    Vec3 sum = Vec3::Zero();
-    for (int i : cells[j].second) sum += points.col(i);
-    out.col(j) = sum / static_cast<double>(cells[j].second.size());
-  }
+  for (std::size_t j = 0; j < cells.size(); ++j) out.col(j) = cells[j].second;
   return out;
 }
 

@@ -119,22 +119,8 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
   // Stage 4: reflection ICP on all virtual points (r at its prior), to enter the basin of the
   // joint problem with a correct association.
   {
-    std::vector<Points3> pts, nrm;
-    Eigen::Index total = 0;
-    for (const auto& s : coarse.sources) {
-      if (!s.via_mirror) continue;
-      const Mat4 H_S = geometry::TiltTransform(s.tilt_rad, r_prior);
-      pts.push_back(Apply(H_S, s.points));
-      nrm.push_back(H_S.topLeftCorner<3, 3>() * s.normals);
-      total += s.points.cols();
-    }
-    Points3 P(3, total), N(3, total);
-    Eigen::Index at = 0;
-    for (std::size_t k = 0; k < pts.size(); ++k) {
-      P.middleCols(at, pts[k].cols()) = pts[k];
-      N.middleCols(at, nrm[k].cols()) = nrm[k];
-      at += pts[k].cols();
-    }
+    Points3 N;
+    const Points3 P = internal::StackVirtual(coarse, r_prior, Mat4::Identity(), &N);
     solvers::ReflectionIcpOptions io;
     io.initial_gate_m = o.icp_initial_gate_m;
     io.min_gate_m = o.min_gate_m;

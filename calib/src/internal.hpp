@@ -46,6 +46,12 @@ struct State {
 /// Maps a source cloud to real space with the state: H_m H_S v (virtual) or H_S p (direct).
 Mat4 SourceToReal(const Source& s, const State& state);
 
+/// The virtual sources of all tilts stacked into one cloud: T_left * H_S(theta, r) v for each
+/// source point (frame B when T_left = I). `normals`, if given, receives the normals rotated
+/// alike.
+Points3 StackVirtual(const Prepared& prep, double r, const Mat4& T_left,
+                     Points3* normals = nullptr);
+
 /// A point-to-plane pair for the joint solve.
 struct Pair {
   int source = 0;     ///< index into Prepared::sources

@@ -41,15 +41,7 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
   const Mat4 H_nominal = geometry::ReflectionMatrix(nominal);
 
   // Virtual points in B (v_B = H_S v), all tilts stacked.
-  Eigen::Index total = 0;
-  for (const auto& s : prep.sources) total += s.via_mirror ? s.points.cols() : 0;
-  Points3 v_B(3, total);
-  Eigen::Index at = 0;
-  for (const auto& s : prep.sources) {
-    if (!s.via_mirror) continue;
-    v_B.middleCols(at, s.points.cols()) = Apply(geometry::TiltTransform(s.tilt_rad, r0), s.points);
-    at += s.points.cols();
-  }
+  const Points3 v_B = StackVirtual(prep, r0, Mat4::Identity());
   // Features of the pre-reflected virtual cloud; its normals face the virtual sensor, i.e. the
   // reflection of the (zero-tilt) optical centre.
   const Vec3 virtual_sensor = geometry::Reflect(nominal, Vec3::Zero());

@@ -25,16 +25,7 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
     out->failure_reason = reason;
   };
 
-  Eigen::Index total = 0;
-  for (const auto& s : prep.sources) total += s.via_mirror ? s.points.cols() : 0;
-  Points3 X(3, total);  // pre-reflected virtual points: H_nominal H_S v
-  Eigen::Index at = 0;
-  for (const auto& s : prep.sources) {
-    if (!s.via_mirror) continue;
-    X.middleCols(at, s.points.cols()) =
-        Apply(H_nominal * geometry::TiltTransform(s.tilt_rad, r0), s.points);
-    at += s.points.cols();
-  }
+  const Points3 X = StackVirtual(prep, r0, H_nominal);  // pre-reflected: H_nominal H_S v
   const FeatureCloud src = MakeFeatureCloud(X, geometry::Reflect(nominal, Vec3::Zero()), o);
   const FeatureCloud tgt = MakeFeatureCloud(prep.target, Vec3::Zero(), o);
   const solvers::Correspondences matches = MatchClouds(src, tgt);

@@ -181,6 +181,22 @@ Mat4 SourceToReal(const Source& s, const State& state) {
   return s.via_mirror ? Mat4(geometry::ReflectionMatrix(state.plane) * H_S) : H_S;
 }
 
+Points3 StackVirtual(const Prepared& prep, double r, const Mat4& T_left, Points3* normals) {
+  Eigen::Index total = 0;
+  for (const auto& s : prep.sources) total += s.via_mirror ? s.points.cols() : 0;
+  Points3 P(3, total);
+  if (normals) normals->resize(3, total);
+  Eigen::Index at = 0;
+  for (const auto& s : prep.sources) {
+    if (!s.via_mirror) continue;
+    const Mat4 T = T_left * geometry::TiltTransform(s.tilt_rad, r);
+    P.middleCols(at, s.points.cols()) = Apply(T, s.points);
+    if (normals) normals->middleCols(at, s.points.cols()) = T.topLeftCorner<3, 3>() * s.normals;
+    at += s.points.cols();
+  }
+  return P;
+}
+
 std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double gate_m,
                                double max_normal_angle_rad, int* matched_virtual,
                                int* total_virtual) {

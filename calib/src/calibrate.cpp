@@ -74,25 +74,9 @@ namespace {
 using internal::Pair;
 using internal::Prepared;
 using internal::State;
+using internal::StageTimer;
 
 constexpr double kMaxNormalAngle = 0.7;  // rad, normal-compatibility test of the associations
-
-// Logs the wall time of a stage at debug level when it goes out of scope.
-class StageTimer {
- public:
-  explicit StageTimer(const char* name) : name_(name), t0_(std::chrono::steady_clock::now()) {}
-  ~StageTimer() {
-    const double ms =
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0_).count();
-    std::ostringstream os;
-    os << "calibrate: " << name_ << " " << ms << " ms";
-    Log(LogLevel::kDebug, os.str());
-  }
-
- private:
-  const char* name_;
-  std::chrono::steady_clock::time_point t0_;
-};
 
 CalibrationSummary Fail(CalibrationSummary s, const std::string& termination,
                         const std::string& reason) {
@@ -111,7 +95,8 @@ solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pa
   return solvers::ComputeStats(std::move(abs_res));
 }
 
-void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem,
+void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
+                       const CalibrationProblem& problem,
                        const CalibrationOptions& o, CalibrationSummary* out) {
   const double r_prior = problem.nominal_tilt.radius();
   State state{out->initial_plane, r_prior};
@@ -143,7 +128,7 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
       const Points3 X = Apply(H, P);
       const Points3 NX = H.topLeftCorner<3, 3>() * N;
       const std::vector<int> match = solvers::Associate(
-          X, NX, *coarse.tree, coarse.target_normals, 0.01, kMaxNormalAngle, o.threads);
+          X, NX, coarse.tree(), coarse.target_normals(), 0.01, kMaxNormalAngle, o.threads);
       int score = 0;
       for (Eigen::Index i = 0; i < X.cols(); ++i)
         score += match[i] >= 0 && floor_z - X(2, i) > o.floor_band_m;
@@ -154,7 +139,7 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
     std::string last_message;
     auto try_start = [&](const geometry::Plane& start, const char* name) {
       const solvers::ReflectionIcpSummary icp =
-          solvers::ReflectionIcp(P, N, *coarse.tree, coarse.target_normals, start, io);
+          solvers::ReflectionIcp(P, N, coarse.tree(), coarse.target_normals(), start, io);
       out->icp_iterations += icp.iterations;
       if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
           icp.termination == solvers::Termination::kNumericalFailure) {
@@ -201,7 +186,7 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
   Prepared prep;
   {
     StageTimer timer("re-select");
-    prep = internal::Prepare(problem, o, &state);
+    prep = internal::Prepare(scene, problem, o, &state);
   }
   out->points = prep.counts;
 
@@ -244,9 +229,7 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
   int matched = 0, total = 0;
   pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
   solvers::RobustStats st = PairStats(prep, pairs, state);
-  double sigma = 1.4826 * st.median;
-  internal::Covariance cov =
-      internal::ComputeCovariance(prep, pairs, state, estimate_r, sigma * sigma, o);
+  internal::Covariance cov = internal::ComputeCovariance(prep, pairs, state, estimate_r, o);
   out->radius_observable = cov.ok && std::sqrt(cov.tangent(3, 3)) <= o.radius_max_std_m;
   if (estimate_r && !out->radius_observable) {
     std::ostringstream os;
@@ -266,8 +249,7 @@ void RefineConstrained(const Prepared& coarse, const CalibrationProblem& problem
     state = nls.state;
     pairs = internal::AssociateAll(prep, state, gate, kMaxNormalAngle, &matched, &total);
     st = PairStats(prep, pairs, state);
-    sigma = 1.4826 * st.median;
-    cov = internal::ComputeCovariance(prep, pairs, state, false, sigma * sigma, o);
+    cov = internal::ComputeCovariance(prep, pairs, state, false, o);
   }
   out->radius_estimated = estimate_r;
   out->plane = state.plane.Canonical();
@@ -401,7 +383,10 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
 
   if (problem.reflection_scans.empty())
     return finish(Fail(out, "no_data", "no reflection scan given"));
-  if (solvers::FiniteColumns(problem.direct_points_base).cols() == 0)
+  const Points3& D = problem.direct_points_base;
+  bool any_finite = false;
+  for (Eigen::Index i = 0; i < D.cols() && !any_finite; ++i) any_finite = D.col(i).allFinite();
+  if (!any_finite)
     return finish(Fail(out, "no_data", "the direct scan has no valid point"));
 
   // The paper's method selects the robot by a height threshold in both views.
@@ -424,10 +409,15 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     coarse.max_source_points /= o.coarse_budget_divisor;
     coarse.max_structure_points /= o.coarse_budget_divisor;
   }
+  internal::Scene scene;
   Prepared prep;
   {
     StageTimer timer("select");
-    prep = internal::Prepare(problem, coarse);
+    {
+      StageTimer t("split");
+      scene = internal::SplitScans(problem, eff);
+    }
+    prep = internal::Prepare(scene, problem, coarse);
   }
   out.points = prep.counts;
   if (prep.counts.target < o.min_overlap_points) {
@@ -453,7 +443,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       out.initial_plane = init.plane;
       out.ransac_inliers = init.inliers;
     }
-    RefineConstrained(prep, problem, o, &out);
+    RefineConstrained(prep, scene, problem, o, &out);
   }
   // The same acceptance gates for both methods: a result is only a success when enough of the
   // virtual points land on the direct surface, closely enough.

@@ -1,14 +1,35 @@
 #pragma once
 // Internal pieces of the calibration pipeline, shared by calibrate.cpp, select.cpp, nls.cpp and
 // rigid.cpp. Not installed.
+#include <chrono>
 #include <memory>
+#include <sstream>
 #include <vector>
 
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/calib/cost.hpp"
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
 
 namespace mirrorcal::calib::internal {
+
+// Logs the wall time of a stage at debug level when it goes out of scope.
+class StageTimer {
+ public:
+  explicit StageTimer(const char* name) : name_(name), t0_(std::chrono::steady_clock::now()) {}
+  ~StageTimer() {
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0_).count();
+    std::ostringstream os;
+    os << "calibrate: " << name_ << " " << ms << " ms";
+    Log(LogLevel::kDebug, os.str());
+  }
+
+ private:
+  const char* name_;
+  std::chrono::steady_clock::time_point t0_;
+};
+
 
 /// One downsampled source cloud from a tilted scan, in its own frame S(theta).
 struct Source {
@@ -20,21 +41,58 @@ struct Source {
 
 struct State;
 
+/// The direct scan's samples the virtual points are matched against (frame B).
+struct TargetSamples {
+  Points3 points;
+  Points3 normals;
+  std::vector<LocalSurface> surfaces;  ///< tangent plane of the direct surface at each point
+  std::shared_ptr<const solvers::KdTree> tree;
+};
+
+/// One reflection scan split at the nominal mirror rectangle (stage 1), frame S(theta).
+struct SplitScan {
+  double tilt_rad = 0.0;
+  Points3 virtual_points;  ///< rays through the rectangle shrunk by the margin
+  Points3 direct_points;   ///< rays clear of the rectangle grown by the margin
+  /// Voxel-decimated copies the normals are computed against (null when empty / unused).
+  std::shared_ptr<const solvers::KdTree> virtual_reference, direct_reference;
+};
+
+/// What does not depend on the estimate, computed once per calibration and shared by both
+/// selection passes: the split, the normals' reference clouds and the target samples.
+struct Scene {
+  const Points3* direct = nullptr;  ///< the problem's direct scan, frame B (not owned)
+  std::shared_ptr<const solvers::KdTree> direct_reference;
+  std::vector<SplitScan> scans;
+  int ambiguous = 0;
+  /// Budgets of the target samples (floor, structure), from the options given to SplitScans:
+  /// the coarse pass shares the full-budget target (only its sources are thinned).
+  Eigen::Index target_floor_budget = 0, target_structure_budget = 0;
+  /// Target samples per selection ([0] static surfaces, [1] robot only), filled on first use.
+  std::shared_ptr<const TargetSamples> target[2];
+};
+
+/// Stage 1: the split and the reference clouds (select.cpp).
+Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& options);
+
 /// Stages 1-2: everything the estimators need, downsampled and with normals.
 struct Prepared {
-  Points3 target;          ///< direct scan, frame B
-  Points3 target_normals;
-  std::vector<LocalSurface> surfaces;  ///< tangent plane of the direct surface at each target point
-  std::unique_ptr<solvers::KdTree> tree;
+  std::shared_ptr<const TargetSamples> target_samples;
   std::vector<Source> sources;  ///< virtual ones and tilted-direct ones
   PointCounts counts;
   int threads = 1;              ///< for the association loops (results do not depend on it)
+
+  const Points3& target() const { return target_samples->points; }
+  const Points3& target_normals() const { return target_samples->normals; }
+  const LocalSurface& surface(int i) const { return target_samples->surfaces[i]; }
+  const solvers::KdTree& tree() const { return *target_samples->tree; }
 };
 
-/// Splits, downsamples, selects and computes normals. Throws nothing; empty clouds are
-/// reported through counts (the caller turns them into a failed summary).
-/// `estimate` (optional) replaces the nominal mirror and radius for the floor/structure split.
-Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& options,
+/// Stage 2: selects, subsamples and computes normals of the scene's clouds for `options`
+/// (selection and source budgets). The target samples are cached in `scene` per selection. `estimate` (optional) replaces the nominal mirror for
+/// the floor/structure split of the virtual points. Throws nothing; empty clouds are reported
+/// through counts (the caller turns them into a failed summary).
+Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const CalibrationOptions& options,
                  const State* estimate = nullptr);
 
 /// Current estimate of the joint model.
@@ -82,14 +140,16 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
 
 struct Covariance {
   bool ok = false;
-  Eigen::Matrix4d tangent = Eigen::Matrix4d::Zero();      // (dn1, dn2, d, r)
+  Eigen::Matrix4d tangent = Eigen::Matrix4d::Zero();      // (dn1, dn2 [rad], d, r)
   Eigen::Matrix<double, 5, 5> ambient = Eigen::Matrix<double, 5, 5>::Zero();  // (n, d, r)
 };
 
-/// Stage 6: covariance of (n, d, r) at `state` from the pairs' Jacobians, scaled by the robust
-/// residual variance sigma2 (m^2). r's rows are zero when it is held.
+/// Stage 6: covariance of (n, d, r) at `state`: Ceres' (J^T J)^-1, corrected by a
+/// cluster-robust (sandwich) estimate of the residuals' covariance with one cluster per target
+/// sample (nls.cpp). Tangent coordinates of the normal are in radians. r's rows are zero when
+/// it is held.
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius, double sigma2,
+                             const State& state, bool estimate_radius,
                              const CalibrationOptions& options);
 
 }  // namespace mirrorcal::calib::internal

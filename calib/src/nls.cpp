@@ -17,18 +17,21 @@ struct Blocks {
 };
 
 void BuildProblem(const Prepared& prep, const std::vector<Pair>& pairs, Blocks* b,
-                  bool estimate_radius, const CalibrationOptions& o, ceres::Problem* problem) {
+                  bool estimate_radius, const CalibrationOptions& o, ceres::Problem* problem,
+                  std::vector<ceres::ResidualBlockId>* ids = nullptr) {
+  if (ids) ids->reserve(pairs.size());
   ceres::LossFunction* loss = new ceres::HuberLoss(o.huber_m);  // shared, owned by problem
   for (const Pair& pr : pairs) {
     const Source& s = prep.sources[pr.source];
-    if (s.via_mirror) {
-      problem->AddResidualBlock(
-          VirtualPointCost::Create(pr.p, s.tilt_rad, prep.surfaces[pr.target]), loss, b->n, b->d,
-          b->r);
-    } else {
-      problem->AddResidualBlock(
-          TiltedDirectPointCost::Create(pr.p, s.tilt_rad, prep.surfaces[pr.target]), loss, b->r);
-    }
+    const ceres::ResidualBlockId id =
+        s.via_mirror
+            ? problem->AddResidualBlock(
+                  VirtualPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target)), loss, b->n,
+                  b->d, b->r)
+            : problem->AddResidualBlock(
+                  TiltedDirectPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target)), loss,
+                  b->r);
+    if (ids) ids->push_back(id);
   }
   if (problem->HasParameterBlock(b->n)) {
     problem->SetManifold(b->n, new ceres::SphereManifold<3>());
@@ -75,41 +78,68 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
 }
 
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius, double sigma2,
+                             const State& state, bool estimate_radius,
                              const CalibrationOptions& o) {
   Covariance out;
   Blocks b{{state.plane.n.x(), state.plane.n.y(), state.plane.n.z()}, {state.plane.d}, {state.r}};
   ceres::Problem::Options popt;
   popt.loss_function_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(popt);
-  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem);
+  std::vector<ceres::ResidualBlockId> ids;
+  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem, &ids);
   if (!problem.HasParameterBlock(b.n)) return out;
+  std::vector<double*> blocks = {b.n, b.d};
+  if (estimate_radius) blocks.push_back(b.r);
+  const int k = estimate_radius ? 4 : 3;  // tangent dimension: 2 (n) + 1 (d) [+ 1 (r)]
+
+  // Bread: (J^T J)^-1 in the tangent space, from Ceres (pseudo-inverse, so that a degenerate
+  // direction shows as a huge variance instead of failing).
   ceres::Covariance::Options copt;
   copt.algorithm_type = ceres::DENSE_SVD;
-  copt.null_space_rank = -1;  // pseudo-inverse: a degenerate direction shows as huge variance
+  copt.null_space_rank = -1;
   copt.num_threads = 1;
   ceres::Covariance cov(copt);
-  std::vector<const double*> blocks = {b.n, b.d};
-  if (estimate_radius) blocks.push_back(b.r);
-  if (!cov.Compute(blocks, &problem)) return out;
-  // Ceres returns (J^T J)^-1 for unit-variance residuals; scale by the residual variance.
-  if (estimate_radius) {
-    Eigen::Matrix4d t;
-    Eigen::Matrix<double, 5, 5, Eigen::RowMajor> a;
-    Eigen::Matrix4d t_row;
-    Eigen::Matrix<double, 4, 4, Eigen::RowMajor> tr;
-    cov.GetCovarianceMatrixInTangentSpace(blocks, tr.data());
-    cov.GetCovarianceMatrix(blocks, a.data());
-    out.tangent = sigma2 * Eigen::Matrix4d(tr);
-    out.ambient = sigma2 * Eigen::Matrix<double, 5, 5>(a);
-  } else {
-    Eigen::Matrix<double, 3, 3, Eigen::RowMajor> tr;
-    Eigen::Matrix<double, 4, 4, Eigen::RowMajor> a;
-    cov.GetCovarianceMatrixInTangentSpace(blocks, tr.data());
-    cov.GetCovarianceMatrix(blocks, a.data());
-    out.tangent.topLeftCorner<3, 3>() = sigma2 * Eigen::Matrix3d(tr);
-    out.ambient.topLeftCorner<4, 4>() = sigma2 * Eigen::Matrix4d(a);
-  }
+  std::vector<const double*> cblocks(blocks.begin(), blocks.end());
+  if (!cov.Compute(cblocks, &problem)) return out;
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> tmp(k, k);
+  cov.GetCovarianceMatrixInTangentSpace(cblocks, tmp.data());
+  const Eigen::MatrixXd bread = tmp;
+
+  // Meat: the residuals are not independent. Virtual points of the two tilts, and tilted-direct
+  // points, often pair with the same direct-scan sample and share its noise, so the classical
+  // sigma^2 (J^T J)^-1 understates the spread of d and r (by ~2x on the default cell, measured
+  // against the spread over noise seeds). A cluster-robust (sandwich) estimate with one cluster
+  // per target sample, sum_c g_c g_c^T with g_c = sum_{i in c} J_i^T e_i, covers both that and
+  // range-dependent noise. Jacobians and residuals are the robustified ones, like the bread's.
+  ceres::Problem::EvaluateOptions eo;
+  eo.parameter_blocks = blocks;
+  eo.residual_blocks = ids;
+  eo.apply_loss_function = true;
+  eo.num_threads = 1;
+  std::vector<double> e;
+  ceres::CRSMatrix J;
+  if (!problem.Evaluate(eo, nullptr, &e, nullptr, &J) || J.num_cols != k) return out;
+  std::vector<Eigen::Vector4d> g(prep.target().cols(), Eigen::Vector4d::Zero());
+  for (int row = 0; row < J.num_rows; ++row)
+    for (int q = J.rows[row]; q < J.rows[row + 1]; ++q)
+      g[pairs[row].target](J.cols[q]) += J.values[q] * e[row];
+  Eigen::Matrix4d meat = Eigen::Matrix4d::Zero();
+  for (const Eigen::Vector4d& gc : g) meat.noalias() += gc * gc.transpose();
+  const Eigen::MatrixXd sandwich = bread * meat.topLeftCorner(k, k) * bread;
+
+  // Ceres' SphereManifold moves the point by half the tangent step's norm (its Plus is the
+  // quaternion-style exponential), so its tangent coordinates are twice the normal's rotation
+  // angle: halve them, so that the reported tangent covariance is in radians of the normal.
+  Eigen::VectorXd scale = Eigen::VectorXd::Ones(k);
+  scale.head<2>().setConstant(0.5);
+  out.tangent.topLeftCorner(k, k) = scale.asDiagonal() * sandwich * scale.asDiagonal();
+  // Ambient form: n = Plus(n0, delta) to first order, J_plus (3x2) from the same manifold.
+  Eigen::Matrix<double, 3, 2, Eigen::RowMajor> Jp;
+  ceres::SphereManifold<3>().PlusJacobian(b.n, Jp.data());
+  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(k + 1, k);
+  P.topLeftCorner<3, 2>() = Jp;
+  P.bottomRightCorner(k - 2, k - 2).setIdentity();
+  out.ambient.topLeftCorner(k + 1, k + 1) = P * sandwich * P.transpose();
   out.ok = out.tangent.allFinite() && out.ambient.allFinite();
   return out;
 }

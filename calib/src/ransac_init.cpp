@@ -46,7 +46,7 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
   // reflection of the (zero-tilt) optical centre.
   const Vec3 virtual_sensor = geometry::Reflect(nominal, Vec3::Zero());
   FeatureCloud src = MakeFeatureCloud(Apply(H_nominal, v_B), virtual_sensor, o);
-  const FeatureCloud tgt = MakeFeatureCloud(prep.target, Vec3::Zero(), o);
+  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), o);
   const solvers::Correspondences matches = MatchClouds(src, tgt);
   if (matches.size() < 3) {
     std::ostringstream os;

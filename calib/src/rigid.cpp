@@ -27,7 +27,7 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
 
   const Points3 X = StackVirtual(prep, r0, H_nominal);  // pre-reflected: H_nominal H_S v
   const FeatureCloud src = MakeFeatureCloud(X, geometry::Reflect(nominal, Vec3::Zero()), o);
-  const FeatureCloud tgt = MakeFeatureCloud(prep.target, Vec3::Zero(), o);
+  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), o);
   const solvers::Correspondences matches = MatchClouds(src, tgt);
   if (matches.size() < 3) {
     fail("initialisation_failed", "rigid RANSAC: too few feature matches");
@@ -55,7 +55,7 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   int best_support = -1;
   std::string last;
   for (const Mat4& start : starts) {
-    const solvers::RigidIcpResult r = solvers::RigidIcp(X, prep.target, prep.target_normals, start, io);
+    const solvers::RigidIcpResult r = solvers::RigidIcp(X, prep.target(), prep.target_normals(), start, io);
     out->icp_iterations += r.iterations;
     if (r.termination == solvers::IcpTermination::kTooFewCorrespondences ||
         r.termination == solvers::IcpTermination::kDegenerate ||

@@ -1,9 +1,11 @@
 // Stages 1-2 of the calibration: split the tilted scans at the nominal mirror rectangle, select
 // the points that constrain the mirror, downsample, estimate normals.
 #include <cmath>
+#include <limits>
 
 #include "internal.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/parallel.hpp"
 #include "mirrorcal/solvers/reflection_icp.hpp"
 
 namespace mirrorcal::calib::internal {
@@ -28,147 +30,229 @@ void KeepSurfacePoints(Points3* points, Points3* normals, const std::vector<doub
   normals->conservativeResize(3, m);
 }
 
+// Subsamples the floor and the structure above it (robot, boxes) separately: the floor fixes
+// only the mirror's tilt about its horizontal axis, while the mirror's offset and its rotation
+// about the vertical come from the far fewer structure points, which are all kept (up to
+// max_structure). `heights` are the points' heights above the floor (metres); a NaN height
+// excludes the point. Every k-th point of each group (no voxel grid: it would bias the noise,
+// see StrideSubsample). Returns the picked columns, floor first.
+std::vector<int> FloorAndStructureIndices(const Points3& points, const std::vector<double>& heights,
+                                          double floor_band_m, Eigen::Index max_floor,
+                                          Eigen::Index max_structure) {
+  Eigen::Index n_floor = 0, n_structure = 0;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) {
+    if (std::isnan(heights[i]) || !points.col(i).allFinite()) continue;
+    ++(std::abs(heights[i]) < floor_band_m ? n_floor : n_structure);
+  }
+  auto stride = [](Eigen::Index n, Eigen::Index budget) {
+    return std::max<Eigen::Index>(1, (n + budget - 1) / budget);
+  };
+  const Eigen::Index s_floor = stride(n_floor, max_floor);
+  const Eigen::Index s_structure = stride(n_structure, max_structure);
+  std::vector<int> floor, structure;
+  floor.reserve(n_floor / s_floor + 1);
+  structure.reserve(n_structure / s_structure + 1);
+  Eigen::Index seen_floor = 0, seen_structure = 0;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) {
+    if (std::isnan(heights[i]) || !points.col(i).allFinite()) continue;
+    if (std::abs(heights[i]) < floor_band_m) {
+      if (seen_floor++ % s_floor == 0) floor.push_back(static_cast<int>(i));
+    } else if (seen_structure++ % s_structure == 0) {
+      structure.push_back(static_cast<int>(i));
+    }
+  }
+  floor.insert(floor.end(), structure.begin(), structure.end());
+  return floor;
+}
+
 Points3 Gather(const Points3& P, const std::vector<int>& idx) {
   Points3 out(3, idx.size());
   for (std::size_t j = 0; j < idx.size(); ++j) out.col(j) = P.col(idx[j]);
   return out;
 }
 
-// Subsamples the floor and the structure above it (robot, boxes) separately: the floor fixes
-// only the mirror's tilt about its horizontal axis, while the mirror's offset and its rotation
-// about the vertical come from the far fewer structure points, which are all kept (up to
-// max_structure). `heights` are the points' heights above the floor (metres).
-Points3 SubsampleFloorAndStructure(const Points3& points, const std::vector<double>& heights,
-                                   double floor_band_m, Eigen::Index max_floor,
-                                   Eigen::Index max_structure) {
-  std::vector<int> floor, structure;
-  for (Eigen::Index i = 0; i < points.cols(); ++i)
-    (std::abs(heights[i]) < floor_band_m ? floor : structure).push_back(static_cast<int>(i));
-  const Points3 f = solvers::StrideSubsample(Gather(points, floor), max_floor);
-  const Points3 st = solvers::StrideSubsample(Gather(points, structure), max_structure);
-  Points3 out(3, f.cols() + st.cols());
-  out << f, st;
-  return out;
-}
-
-// Normals of `points` on a fixed metric scale, computed against a voxel-decimated copy of the
-// full cloud they were subsampled from (the normal of a neighbourhood does not need every
-// sample, and k nearest neighbours of the full-density structure would span only the noise).
-// Oriented toward the origin of the cloud's frame (the sensor).
-Points3 SurfaceNormals(const Points3& points, const Points3& full, const CalibrationOptions& o,
-                       std::vector<double>* spread) {
-  // A few hundred thousand samples fill the reference voxels as well as all of them (at 2 m a
-  // full-resolution scan samples every ~2 mm; the voxels are ~8 mm).
-  const Points3 reference =
-      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0);
-  const solvers::KdTree tree(reference);
-  return solvers::EstimateNormalsRadius(points, tree, o.normal_radius_m, 24, Vec3::Zero(), spread,
-                                        o.threads);
+// The cloud the normals are computed against: a voxel-decimated copy of the full cloud the
+// samples come from (the normal of a neighbourhood does not need every sample, and k nearest
+// neighbours of the full-density structure would span only the noise). A few hundred thousand
+// samples fill the voxels as well as all of them (at 2 m a full-resolution scan samples every
+// ~2 mm; the voxels are ~8 mm).
+std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
+                                                        const CalibrationOptions& o) {
+  if (full.cols() == 0) return nullptr;
+  return std::make_shared<const solvers::KdTree>(
+      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0));
 }
 
 // The samples of a cloud the estimators use: floor and structure subsampled separately, normals
-// on the metric scale, edges and clutter dropped.
-void SurfaceSamples(const Points3& full, const std::vector<double>& heights, Eigen::Index max_floor,
+// on the metric scale (oriented toward the origin of the cloud's frame, the sensor), edges and
+// clutter dropped.
+void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
+                    const solvers::KdTree* reference, Eigen::Index max_floor,
                     Eigen::Index max_structure, const CalibrationOptions& o, Points3* points,
                     Points3* normals) {
-  *points = SubsampleFloorAndStructure(full, heights, o.floor_band_m, max_floor, max_structure);
-  if (points->cols() < 3) {
+  *points = Gather(full, FloorAndStructureIndices(full, heights, o.floor_band_m, max_floor,
+                                                  max_structure));
+  if (points->cols() < 3 || reference == nullptr) {
     points->resize(3, 0);
     normals->resize(3, 0);
     return;
   }
   std::vector<double> spread;
-  *normals = SurfaceNormals(*points, full, o, &spread);
+  *normals = solvers::EstimateNormalsRadius(*points, *reference, o.normal_radius_m, 24,
+                                            Vec3::Zero(), &spread, o.threads);
   KeepSurfacePoints(points, normals, spread, o.max_normal_spread_m);
-}
-
-Source MakeSource(const Points3& points, const std::vector<double>& heights, double tilt,
-                  bool via_mirror, const CalibrationOptions& o) {
-  Source s;
-  s.tilt_rad = tilt;
-  s.via_mirror = via_mirror;
-  SurfaceSamples(points, heights, o.max_source_points, o.max_structure_points, o, &s.points,
-                 &s.normals);
-  return s;
 }
 
 }  // namespace
 
-Prepared Prepare(const CalibrationProblem& problem, const CalibrationOptions& o,
-                 const State* estimate) {
-  Prepared prep;
-  prep.threads = o.threads;
-  const double r0 = estimate ? estimate->r : problem.nominal_tilt.radius();
-  const Mat4 H_nominal = geometry::ReflectionMatrix(problem.nominal_mirror.plane());
-  // Heights of virtual points for the floor/structure split: with the current estimate when
-  // there is one (mm-accurate after ICP), else with the nominal mirror.
-  const Mat4 H_height = estimate ? geometry::ReflectionMatrix(estimate->plane) : H_nominal;
-  const bool robot_only = o.selection == PointSelection::kRobotOnly;
-  auto height = [&](const Vec3& X_B) { return problem.floor_z_base_m - X_B.z(); };
-
-  // Target: the direct scan, downsampled; robot-only keeps what rises above the threshold.
-  {
-    std::vector<int> keep;
-    const Points3& D = problem.direct_points_base;
-    for (Eigen::Index i = 0; i < D.cols(); ++i) {
-      const Vec3 p = D.col(i);
-      if (!p.allFinite() || p.norm() > o.max_range_m) continue;
-      if (robot_only && height(p) < o.robot_height_threshold_m) continue;
-      keep.push_back(static_cast<int>(i));
-    }
-    const Points3 kept = Gather(D, keep);
-    std::vector<double> h(kept.cols());
-    for (Eigen::Index i = 0; i < kept.cols(); ++i) h[i] = height(kept.col(i));
-    SurfaceSamples(kept, h, o.max_target_points, 2 * o.max_structure_points, o, &prep.target,
-                   &prep.target_normals);
-    prep.counts.target = static_cast<int>(prep.target.cols());
-    prep.tree = std::make_unique<solvers::KdTree>(prep.target);
-    prep.surfaces.resize(prep.target.cols());
-    for (Eigen::Index i = 0; i < prep.target.cols(); ++i)
-      prep.surfaces[i] = LocalSurface{prep.target.col(i), prep.target_normals.col(i)};
-  }
-
+Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o) {
+  Scene scene;
+  scene.direct = &problem.direct_points_base;
+  scene.target_floor_budget = o.max_target_points;
+  scene.target_structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  scene.scans.resize(problem.reflection_scans.size());
+  std::vector<int> ambiguous(problem.reflection_scans.size(), 0);
   // Stage 1: a point seen at tilt theta is virtual when the ray from the tilted optical centre
   // to it crosses the nominal mirror rectangle before reaching it. Rays within split_margin_m of
-  // the rectangle's edges are ambiguous under a displaced mirror and dropped.
-  for (const auto& scan : problem.reflection_scans) {
+  // the rectangle's edges are ambiguous under a displaced mirror and dropped. The split uses the
+  // nominal radius: r is known to well under the margin.
+  const double r0 = problem.nominal_tilt.radius();
+  auto split_scan = [&](std::size_t k) {
+    const auto& scan = problem.reflection_scans[k];
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
-    std::vector<int> virt, direct;
-    std::vector<double> h_virt, h_direct;
-    for (Eigen::Index i = 0; i < scan.points_tilted.cols(); ++i) {
-      const Vec3 p = scan.points_tilted.col(i);
+    const Points3& P = scan.points_tilted;
+    std::vector<signed char> kind(P.cols(), 0);  // 0 dropped, 1 virtual, 2 direct
+    Eigen::Index n_virtual = 0, n_direct = 0;
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      const Vec3 p = P.col(i);
       if (!p.allFinite() || p.norm() > o.max_range_m) continue;
-      const Vec3 X = Apply(T_base_tilted, p);
-      const Vec3 ray = X - C;
+      const Vec3 ray = Apply(T_base_tilted, p) - C;
       const double len = ray.norm();
       const Vec3 dir = ray / len;
       const auto outer = problem.nominal_mirror.IntersectRay(C, dir, o.split_margin_m);
       if (!outer || *outer >= len) {
-        // Clear of the grown rectangle: seen directly.
-        if (!robot_only || height(X) >= o.robot_height_threshold_m) {
-          direct.push_back(static_cast<int>(i));
-          h_direct.push_back(height(X));
-        }
+        kind[i] = 2;  // clear of the grown rectangle: seen directly
+        ++n_direct;
         continue;
       }
       const auto inner = problem.nominal_mirror.IntersectRay(C, dir, -o.split_margin_m);
       if (!inner || *inner >= len) {
-        ++prep.counts.ambiguous;
+        ++ambiguous[k];
         continue;
       }
-      // Stage 2 (robot-only): height of the point pre-reflected with the nominal mirror.
-      if (robot_only && height(Apply(H_height, X)) < o.robot_height_threshold_m) continue;
-      virt.push_back(static_cast<int>(i));
-      h_virt.push_back(height(Apply(H_height, X)));
+      kind[i] = 1;
+      ++n_virtual;
     }
-    prep.counts.virtual_raw += static_cast<int>(virt.size());
-    prep.counts.tilted_direct_raw += static_cast<int>(direct.size());
-    Source vs = MakeSource(Gather(scan.points_tilted, virt), h_virt, scan.tilt_rad, true, o);
+    SplitScan& split = scene.scans[k];
+    split.tilt_rad = scan.tilt_rad;
+    split.virtual_points.resize(3, n_virtual);
+    split.direct_points.resize(3, n_direct);
+    n_virtual = n_direct = 0;
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      if (kind[i] == 1) split.virtual_points.col(n_virtual++) = P.col(i);
+      if (kind[i] == 2) split.direct_points.col(n_direct++) = P.col(i);
+    }
+    split.virtual_reference = NormalReference(split.virtual_points, o);
+    if (o.use_direct_in_tilted && o.method == Method::kConstrained)
+      split.direct_reference = NormalReference(split.direct_points, o);
+  };
+  // One task per scan plus the direct scan's reference; independent, so the result does not
+  // depend on the thread count.
+  const int n_scans = static_cast<int>(scene.scans.size());
+  solvers::ParallelTasks(n_scans + 1, o.threads, [&](int task) {
+    if (task == n_scans)
+      scene.direct_reference = NormalReference(problem.direct_points_base, o);
+    else
+      split_scan(static_cast<std::size_t>(task));
+  });
+  for (const int a : ambiguous) scene.ambiguous += a;
+  return scene;
+}
+
+Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const CalibrationOptions& o,
+                 const State* estimate) {
+  Prepared prep;
+  prep.threads = o.threads;
+  prep.counts.ambiguous = scene.ambiguous;
+  const double r0 = problem.nominal_tilt.radius();
+  // Heights of virtual points for the floor/structure split: with the current estimate when
+  // there is one (mm-accurate after ICP), else with the nominal mirror.
+  const Mat4 H_height = geometry::ReflectionMatrix(
+      estimate ? estimate->plane : problem.nominal_mirror.plane());
+  const bool robot_only = o.selection == PointSelection::kRobotOnly;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  // Height above the floor, NaN when the robot-only selection (stage 2) drops the point.
+  auto height = [&](const Vec3& X_B) {
+    const double h = problem.floor_z_base_m - X_B.z();
+    return robot_only && h < o.robot_height_threshold_m ? nan : h;
+  };
+
+  // Target: the direct scan, downsampled. It does not depend on the estimate: computed once per
+  // selection at the scene's budgets and shared by both passes; a pass with smaller target
+  // budgets (the coarse one) takes every k-th of those samples, with their normals. (A dense
+  // target slows the early ICP iterations, whose queries lie centimetres off the surface.)
+  std::shared_ptr<const TargetSamples>& cached = scene.target[robot_only ? 1 : 0];
+  auto finish = [](std::shared_ptr<TargetSamples> t) {
+    t->tree = std::make_shared<const solvers::KdTree>(t->points);
+    t->surfaces.resize(t->points.cols());
+    for (Eigen::Index i = 0; i < t->points.cols(); ++i)
+      t->surfaces[i] = LocalSurface{t->points.col(i), t->normals.col(i)};
+    return std::shared_ptr<const TargetSamples>(std::move(t));
+  };
+  if (!cached) {
+    StageTimer timer("target samples");
+    auto t = std::make_shared<TargetSamples>();
+    // Out-of-range and non-finite points get a NaN height, which excludes them.
+    const Points3& D = *scene.direct;
+    std::vector<double> h(D.cols());
+    for (Eigen::Index i = 0; i < D.cols(); ++i)
+      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.max_range_m ? height(D.col(i)) : nan;
+    SurfaceSamples(D, h, scene.direct_reference.get(), scene.target_floor_budget,
+                   scene.target_structure_budget, o, &t->points, &t->normals);
+    cached = finish(std::move(t));
+  }
+  prep.target_samples = cached;
+  const Eigen::Index floor_budget = o.max_target_points;
+  const Eigen::Index structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  if (floor_budget < scene.target_floor_budget || structure_budget < scene.target_structure_budget) {
+    const TargetSamples& full = *cached;
+    std::vector<double> h(full.points.cols());
+    for (Eigen::Index i = 0; i < full.points.cols(); ++i) h[i] = height(full.points.col(i));
+    const std::vector<int> idx =
+        FloorAndStructureIndices(full.points, h, o.floor_band_m, floor_budget, structure_budget);
+    auto t = std::make_shared<TargetSamples>();
+    t->points = Gather(full.points, idx);
+    t->normals = Gather(full.normals, idx);
+    prep.target_samples = finish(std::move(t));
+  }
+  prep.counts.target = static_cast<int>(prep.target().cols());
+
+  for (const SplitScan& split : scene.scans) {
+    const Mat4 T_base_tilted = geometry::TiltTransform(split.tilt_rad, r0);
+    const Mat4 H_height_tilted = H_height * T_base_tilted;
+    std::vector<double> h(split.virtual_points.cols());
+    for (Eigen::Index i = 0; i < split.virtual_points.cols(); ++i)
+      h[i] = height(Apply(H_height_tilted, Vec3(split.virtual_points.col(i))));
+    Source vs;
+    vs.tilt_rad = split.tilt_rad;
+    vs.via_mirror = true;
+    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.max_source_points,
+                   o.max_structure_points, o, &vs.points, &vs.normals);
+    prep.counts.virtual_raw += static_cast<int>(split.virtual_points.cols());
     prep.counts.virtual_selected += static_cast<int>(vs.points.cols());
     prep.sources.push_back(std::move(vs));
+
+    prep.counts.tilted_direct_raw += static_cast<int>(split.direct_points.cols());
     if (o.use_direct_in_tilted && o.method == Method::kConstrained) {
-      Source ds = MakeSource(Gather(scan.points_tilted, direct), h_direct, scan.tilt_rad, false, o);
+      h.resize(split.direct_points.cols());
+      for (Eigen::Index i = 0; i < split.direct_points.cols(); ++i)
+        h[i] = height(Apply(T_base_tilted, Vec3(split.direct_points.col(i))));
+      Source ds;
+      ds.tilt_rad = split.tilt_rad;
+      ds.via_mirror = false;
+      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.max_source_points,
+                     o.max_structure_points, o, &ds.points, &ds.normals);
       prep.counts.tilted_direct_selected += static_cast<int>(ds.points.cols());
       prep.sources.push_back(std::move(ds));
     }
@@ -208,7 +292,7 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
     const Points3 X = Apply(T, s.points);
     const Points3 N = T.topLeftCorner<3, 3>() * s.normals;
     const std::vector<int> match =
-        solvers::Associate(X, N, *prep.tree, prep.target_normals, gate_m, max_normal_angle_rad,
+        solvers::Associate(X, N, prep.tree(), prep.target_normals(), gate_m, max_normal_angle_rad,
                            prep.threads);
     for (Eigen::Index i = 0; i < X.cols(); ++i) {
       // Only surfaces the direct sensor (at the origin of B) sees at a non-grazing angle can be
@@ -229,7 +313,7 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
 
 double Residual(const Prepared& prep, const Pair& pair, const State& state) {
   const Vec3 x = Apply(SourceToReal(prep.sources[pair.source], state), pair.p);
-  return prep.surfaces[pair.target].Residual(x.data());
+  return prep.surface(pair.target).Residual(x.data());
 }
 
 }  // namespace mirrorcal::calib::internal

@@ -4,7 +4,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <unordered_map>
 
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/parallel.hpp"
@@ -38,37 +37,48 @@ std::uint64_t VoxelKey(const Vec3& p, double voxel_m) {
 
 Points3 VoxelDownsample(const Points3& points, double voxel_m) {
   MIRRORCAL_CHECK(voxel_m > 0.0, "voxel_m must be positive, got " << voxel_m);
-  struct Acc {
-    Vec3 sum = Vec3::Zero();
-    int n = 0;
-  };
-  std::unordered_map<std::uint64_t, Acc> grid;
-  grid.reserve(points.cols() / 4 + 16);
-  for (Eigen::Index i = 0; i < points.cols(); ++i) {
-    const Vec3 p = points.col(i);
-    if (!p.allFinite()) continue;
-    Acc& a = grid[VoxelKey(p, voxel_m)];
-    a.sum += p;
-    ++a.n;
+  // Sort (key, index) pairs rather than hashing: one sort of n pairs is several times faster
+  // than n hash-map updates, and the output comes out ordered by key (deterministic). Ties keep
+  // the input order, so each voxel's sum is accumulated in input order.
+  std::vector<std::pair<std::uint64_t, Eigen::Index>> keyed;
+  keyed.reserve(points.cols());
+  for (Eigen::Index i = 0; i < points.cols(); ++i)
+    if (points.col(i).allFinite()) keyed.emplace_back(VoxelKey(points.col(i), voxel_m), i);
+  std::sort(keyed.begin(), keyed.end());
+  Eigen::Index cells = 0;
+  for (std::size_t j = 0; j < keyed.size(); ++j)
+    cells += j == 0 || keyed[j].first != keyed[j - 1].first;
+  Points3 out(3, cells);
+  Eigen::Index at = -1;
+  int count = 0;
+  Vec3 sum = Vec3::Zero();
+  for (std::size_t j = 0; j < keyed.size(); ++j) {
+    if (j == 0 || keyed[j].first != keyed[j - 1].first) {
+      if (at >= 0) out.col(at) = sum / count;
+      ++at;
+      sum.setZero();
+      count = 0;
+    }
+    sum += points.col(keyed[j].second);
+    ++count;
   }
-  // Sorted by key, so that the output order is deterministic.
-  std::vector<std::pair<std::uint64_t, Vec3>> cells;
-  cells.reserve(grid.size());
-  for (const auto& [key, acc] : grid) cells.emplace_back(key, acc.sum / acc.n);
-  std::sort(cells.begin(), cells.end(),
-            [](const auto& a, const auto& b) { return a.first < b.first; });
-  Points3 out(3, cells.size());
-  for (std::size_t j = 0; j < cells.size(); ++j) out.col(j) = cells[j].second;
+  if (at >= 0) out.col(at) = sum / count;
   return out;
 }
 
 Points3 StrideSubsample(const Points3& points, Eigen::Index max_points) {
   MIRRORCAL_CHECK(max_points > 0, "max_points must be positive");
-  std::vector<int> finite;
-  const Points3 all = FiniteColumns(points, &finite);
-  const Eigen::Index stride = std::max<Eigen::Index>(1, (all.cols() + max_points - 1) / max_points);
-  Points3 out(3, (all.cols() + stride - 1) / stride);
-  for (Eigen::Index j = 0; j < out.cols(); ++j) out.col(j) = all.col(j * stride);
+  // Two passes over the input (count, then pick) instead of a copy of all finite columns:
+  // the inputs are full-resolution scans of a million points.
+  Eigen::Index finite = 0;
+  for (Eigen::Index i = 0; i < points.cols(); ++i) finite += points.col(i).allFinite();
+  const Eigen::Index stride = std::max<Eigen::Index>(1, (finite + max_points - 1) / max_points);
+  Points3 out(3, (finite + stride - 1) / stride);
+  Eigen::Index seen = 0, j = 0;
+  for (Eigen::Index i = 0; i < points.cols() && j < out.cols(); ++i) {
+    if (!points.col(i).allFinite()) continue;
+    if (seen++ % stride == 0) out.col(j++) = points.col(i);
+  }
   return out;
 }
 

@@ -77,7 +77,7 @@ struct CalibrationOptions {
   int max_source_points = 8000;         ///< floor points per virtual / tilted-direct cloud
   int max_structure_points = 15000;     ///< points above the floor per source cloud (target: 2x)
   /// Budget divisor of the coarse first pass that feeds RANSAC and ICP (its estimate then
-  /// selects the points of the joint solve).
+  /// selects the points of the joint solve). Its target is every k-th of the full target.
   int coarse_budget_divisor = 4;
   double floor_band_m = 0.02;           ///< |height| below this counts as floor (m)
   int normal_neighbours = 12;           ///< k for PCA normals of the feature clouds
@@ -146,8 +146,10 @@ struct CalibrationSummary {
   bool radius_estimated = false;        ///< false: r held at its prior
   bool radius_observable = false;
 
-  /// Covariance in the tangent space (dn1, dn2 [rad], d [m], r [m]) and its ambient 5x5 form
-  /// over (n_x, n_y, n_z, d, r). Rows/cols of r are zero when r was held.
+  /// Covariance in the tangent space (dn1, dn2 [rad of normal rotation], d [m], r [m]) and its
+  /// ambient 5x5 form over (n_x, n_y, n_z, d, r). Rows/cols of r are zero when r was held.
+  /// Cluster-robust: Ceres' (J^T J)^-1 around the sum over direct-scan samples of the
+  /// residual-weighted Jacobians of the pairs that share the sample (their errors correlate).
   Eigen::Matrix4d covariance_tangent = Eigen::Matrix4d::Zero();
   Eigen::Matrix<double, 5, 5> covariance = Eigen::Matrix<double, 5, 5>::Zero();
   double normal_std_rad = 0.0;          ///< sqrt of the trace of the normal's 2x2 block

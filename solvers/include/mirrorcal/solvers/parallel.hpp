@@ -31,4 +31,20 @@ void ParallelFor(Eigen::Index n, int threads, Body&& body) {
   for (auto& w : workers) w.join();
 }
 
+/// Calls task(i) for each i in [0, count) on up to `threads` threads, task i on thread
+/// i % threads (static, so the assignment does not depend on timing). For a few coarse,
+/// independent jobs, where ParallelFor's minimum chunk would run everything inline. `task` must
+/// not throw (a worker's exception would terminate the program).
+template <typename Task>
+void ParallelTasks(int count, int threads, Task&& task) {
+  const int t = std::max(1, std::min(threads, count));
+  auto run = [&task, count, t](int k) {
+    for (int i = k; i < count; i += t) task(i);
+  };
+  std::vector<std::thread> workers;
+  for (int k = 1; k < t; ++k) workers.emplace_back(run, k);
+  run(0);
+  for (auto& w : workers) w.join();
+}
+
 }  // namespace mirrorcal::solvers

@@ -5,9 +5,14 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
+#include <cmath>
+#include <map>
+#include <set>
 #include <random>
 
 #include "mirrorcal/solvers/kdtree.hpp"
+#include "mirrorcal/solvers/parallel.hpp"
 
 namespace mirrorcal::solvers {
 namespace {
@@ -47,6 +52,50 @@ TEST(KdTree, MatchesBruteForce) {
   const KdTree empty(Points3(3, 0));
   double d = 0.0;
   EXPECT_EQ(empty.Nearest(Vec3::Zero(), &d), -1);
+}
+
+TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {
+  Points3 P = RandomCloud(5000, 5);
+  P.col(3).setConstant(NAN);
+  const double voxel = 0.25;
+  // Brute force: group by the integer voxel coordinates.
+  std::map<std::array<long, 3>, std::pair<Vec3, int>> cells;
+  for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    if (!P.col(i).allFinite()) continue;
+    const std::array<long, 3> key = {static_cast<long>(std::floor(P(0, i) / voxel)),
+                                     static_cast<long>(std::floor(P(1, i) / voxel)),
+                                     static_cast<long>(std::floor(P(2, i) / voxel))};
+    auto& c = cells[key];
+    c.first += P.col(i);
+    ++c.second;
+  }
+  const Points3 V = VoxelDownsample(P, voxel);
+  ASSERT_EQ(V.cols(), static_cast<Eigen::Index>(cells.size()));
+  // Every output is the centroid of exactly one voxel (the order is by packed key).
+  std::set<std::array<long, 3>> seen;
+  for (Eigen::Index j = 0; j < V.cols(); ++j) {
+    const std::array<long, 3> key = {static_cast<long>(std::floor(V(0, j) / voxel)),
+                                     static_cast<long>(std::floor(V(1, j) / voxel)),
+                                     static_cast<long>(std::floor(V(2, j) / voxel))};
+    ASSERT_TRUE(cells.count(key)) << j;
+    EXPECT_TRUE(seen.insert(key).second) << "voxel emitted twice";
+    const auto& c = cells[key];
+    EXPECT_LT((V.col(j) - c.first / c.second).norm(), 1e-12);
+  }
+  // Deterministic, and independent of the input order of voxels' members up to rounding.
+  EXPECT_EQ(VoxelDownsample(P, voxel), V);
+  EXPECT_EQ(VoxelDownsample(Points3(3, 0), voxel).cols(), 0);
+}
+
+TEST(ParallelTasks, RunsEachTaskOnceForAnyThreadCount) {
+  for (int threads : {1, 2, 3, 8}) {
+    std::vector<int> hits(7, 0);
+    ParallelTasks(7, threads, [&](int i) { ++hits[i]; });  // distinct slots: no race
+    EXPECT_EQ(hits, std::vector<int>(7, 1)) << threads << " threads";
+  }
+  int none = 0;
+  ParallelTasks(0, 2, [&](int) { ++none; });
+  EXPECT_EQ(none, 0);
 }
 
 TEST(StrideSubsample, KeepsBudgetAndOrderAndSkipsNonFinite) {

@@ -72,7 +72,8 @@ void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationP
   os << std::setprecision(3) << "  residuals: rms " << s.residual_rms_m * 1e3 << " mm, median "
      << s.residual_median_m * 1e3 << " mm, p95 " << s.residual_p95_m * 1e3 << " mm\n"
      << "  inliers " << s.inliers << " (" << std::setprecision(1) << s.inlier_ratio * 100
-     << "% of the virtual points), overlap " << s.overlap * 100 << "%\n"
+     << "% of the virtual points), overlap " << s.overlap * 100 << "%, structure support "
+     << s.structure_support * 100 << "%\n"
      << "  iterations: ICP " << s.icp_iterations << ", joint solves " << s.outer_iterations
      << " (Ceres " << s.ceres_iterations << "), " << std::setprecision(2) << s.seconds << " s\n"
      << "  written: " << out << "\n";

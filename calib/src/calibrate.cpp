@@ -9,6 +9,7 @@
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/parallel.hpp"
 #include "mirrorcal/solvers/reflection_icp.hpp"
 
 namespace mirrorcal::calib {
@@ -65,6 +66,8 @@ std::string CalibrationOptions::Validate() const {
   if (threads < 1) return "threads: must be >= 1";
   if (min_overlap_points < 10) return "min_overlap_points: must be >= 10";
   if (!(min_inlier_ratio >= 0.0 && min_inlier_ratio < 1.0)) return "min_inlier_ratio: must be in [0, 1)";
+  if (!(min_structure_support >= 0.0 && min_structure_support < 1.0))
+    return "min_structure_support: must be in [0, 1)";
   if (min_gate_m > icp_initial_gate_m) return "min_gate_m: must not exceed icp_initial_gate_m";
   return "";
 }
@@ -123,24 +126,33 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     const double floor_z = problem.floor_z_base_m;
     // Structure support of a plane: virtual points above the floor that land within 1 cm of the
     // direct surface with a compatible normal.
-    auto support = [&](const geometry::Plane& plane) {
+    auto support_of = [&](const Points3& Ps, const Points3& Ns, const geometry::Plane& plane,
+                          double radius_m, int threads) {
       const Mat4 H = geometry::ReflectionMatrix(plane);
-      const Points3 X = Apply(H, P);
-      const Points3 NX = H.topLeftCorner<3, 3>() * N;
+      const Points3 X = Apply(H, Ps);
+      const Points3 NX = H.topLeftCorner<3, 3>() * Ns;
       const std::vector<int> match = solvers::Associate(
-          X, NX, coarse.tree(), coarse.target_normals(), 0.01, kMaxNormalAngle, o.threads);
+          X, NX, coarse.tree(), coarse.target_normals(), radius_m, kMaxNormalAngle, threads);
       int score = 0;
       for (Eigen::Index i = 0; i < X.cols(); ++i)
         score += match[i] >= 0 && floor_z - X(2, i) > o.floor_band_m;
       return score;
     };
+    auto support = [&](const geometry::Plane& plane) { return support_of(P, N, plane, 0.01, o.threads); };
     solvers::ReflectionIcpSummary best;
     int best_score = -1;
     std::string last_message;
     auto try_start = [&](const geometry::Plane& start, const char* name) {
-      const solvers::ReflectionIcpSummary icp =
-          solvers::ReflectionIcp(P, N, coarse.tree(), coarse.target_normals(), start, io);
-      out->icp_iterations += icp.iterations;
+      // A start a decimetre off (RANSAC on the few virtual points a strongly tilted mirror
+      // leaves) has no pair within the initial gate: widen it, up to 4x, before giving up.
+      solvers::ReflectionIcpSummary icp;
+      solvers::ReflectionIcpOptions wide = io;
+      for (int attempt = 0; attempt < 3; ++attempt, wide.initial_gate_m *= 2.0) {
+        icp = solvers::ReflectionIcp(P, N, coarse.tree(), coarse.target_normals(), start, wide);
+        out->icp_iterations += icp.iterations;
+        if (icp.termination != solvers::Termination::kTooFewCorrespondences || icp.iterations > 1)
+          break;
+      }
       if (icp.termination == solvers::Termination::kTooFewCorrespondences ||
           icp.termination == solvers::Termination::kNumericalFailure) {
         last_message = icp.message;
@@ -148,7 +160,8 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       }
       const int score = support(icp.plane);
       std::ostringstream os;
-      os << "ICP start " << name << ": " << score << " structure points within 1 cm";
+      os << "ICP start " << name << ": " << score << " structure points within 1 cm (n "
+         << icp.plane.n.transpose() << ", d " << icp.plane.d << ")";
       Log(LogLevel::kDebug, os.str());
       if (score > best_score) best_score = score, best = icp;
     };
@@ -157,7 +170,9 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     // The neighbouring minima sit a few cm apart along the normal or a few degrees about the
     // mirror's vertical axis (both leave the floor in place): probe the support there
     // (association only, about the mirror centre) and polish from a probe that beats the best.
-    if (best_score >= 0) {
+    // Up to three rounds: a polished probe moves the pivot and the plane, and the next round
+    // probes around it; a round that finds nothing better ends the search.
+    for (int round = 0; round < 3 && best_score >= 0; ++round) {
       geometry::Plane probe_best = best.plane;
       int probe_score = best_score;
       const Vec3 centre = best.plane.Project(problem.nominal_mirror.center);
@@ -172,11 +187,86 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
         const Vec3 n = Eigen::AngleAxisd(deg * M_PI / 180.0, vertical) * best.plane.n;
         probe(geometry::Plane{n, -n.dot(centre)});
       }
-      if (probe_score > best_score) try_start(probe_best, "probe");
+      // A turn about the vertical of more than a few degrees is out of reach of those probes
+      // and of ICP (the structure that sees it lands decimetres off), and comes with an offset
+      // error where the structure is seen. When less than 40 % of the structure supports the
+      // best plane (right solutions: ~50-60 %), scan both: turns about a vertical axis through
+      // the foot of the virtual structure's centroid on the plane, where a turn moves the
+      // structure least, and shifts of the plane there; coarse (1 deg x 2 cm over +-20 deg x
+      // +-24 cm, support within 3 cm) then fine (0.5 deg x 1 cm, within 2 cm) on ~300
+      // structure samples. The winner is probed like the others.
+      const Mat4 H_best = geometry::ReflectionMatrix(best.plane);
+      std::vector<int> idx;
+      for (Eigen::Index i = 0; i < P.cols(); ++i)
+        if (floor_z - Apply(H_best, Vec3(P.col(i))).z() > o.floor_band_m) idx.push_back(int(i));
+      if (idx.size() >= 50 && best_score < 0.4 * idx.size()) {
+        const std::size_t stride = std::max<std::size_t>(1, idx.size() / 300);
+        Points3 Ps(3, (idx.size() + stride - 1) / stride), Ns(3, Ps.cols());
+        Vec3 centroid = Vec3::Zero();
+        for (Eigen::Index j = 0; j < Ps.cols(); ++j) {
+          Ps.col(j) = P.col(idx[j * stride]);
+          Ns.col(j) = N.col(idx[j * stride]);
+          centroid += Ps.col(j);
+        }
+        const Vec3 pivot = best.plane.Project(centroid / Ps.cols());
+        // Best (turn, shift) of a grid around `around`, one task per turn; ties go to the
+        // lowest grid index, so the result does not depend on the thread count.
+        auto scan = [&](const geometry::Plane& around, double turn_step_deg, int turns,
+                        double shift_step_m, int shifts, double radius_m) {
+          const int nt = 2 * turns + 1, ns = 2 * shifts + 1;
+          std::vector<int> score(nt * ns, -1);
+          solvers::ParallelTasks(nt, o.threads, [&](int t) {
+            const Vec3 n = Eigen::AngleAxisd((t - turns) * turn_step_deg * M_PI / 180.0, vertical) *
+                           around.n;
+            const double d0 = -n.dot(pivot) + (around.d + around.n.dot(pivot));
+            for (int k = 0; k < ns; ++k)
+              score[t * ns + k] =
+                  support_of(Ps, Ns, geometry::Plane{n, d0 + (k - shifts) * shift_step_m}, radius_m, 1);
+          });
+          const int best_cell =
+              static_cast<int>(std::max_element(score.begin(), score.end()) - score.begin());
+          const int t = best_cell / ns, k = best_cell % ns;
+          const Vec3 n = Eigen::AngleAxisd((t - turns) * turn_step_deg * M_PI / 180.0, vertical) *
+                         around.n;
+          return geometry::Plane{n, -n.dot(pivot) + (around.d + around.n.dot(pivot)) +
+                                        (k - shifts) * shift_step_m};
+        };
+        const geometry::Plane coarse_plane = scan(best.plane, 1.0, 20, 0.02, 12, 0.03);
+        const geometry::Plane fine_plane = scan(coarse_plane, 0.5, 2, 0.01, 2, 0.02);
+        std::ostringstream os;
+        os << "turn/shift scan (support " << best_score << " of " << idx.size()
+           << " structure points): n " << fine_plane.n.transpose() << ", d " << fine_plane.d;
+        Log(LogLevel::kDebug, os.str());
+        probe(fine_plane);
+      }
+      if (probe_score <= best_score) break;
+      const int before = best_score;
+      try_start(probe_best, "probe");
+      if (best_score <= before) break;
     }
     if (best_score < 0) {
       *out = Fail(*out, "no_overlap", "ICP refinement: " + last_message);
       return;
+    }
+    // The structure decides between the minima the floor cannot tell apart: a plane that brings
+    // too little of it onto the direct surface is a wrong minimum, whatever its residuals
+    // (right solutions on the default cell: 50-60 %, the wrong ones of the tests: < 25 %).
+    {
+      const Mat4 H = geometry::ReflectionMatrix(best.plane);
+      int structure = 0;
+      for (Eigen::Index i = 0; i < P.cols(); ++i)
+        structure += floor_z - Apply(H, Vec3(P.col(i))).z() > o.floor_band_m;
+      out->structure_support = structure > 0 ? double(best_score) / structure : 0.0;
+      if (structure >= o.min_overlap_points && out->structure_support < o.min_structure_support) {
+        std::ostringstream os;
+        os << "only " << best_score << " of the " << structure
+           << " points above the floor seen through the mirror land on the direct surface ("
+           << 100.0 * out->structure_support << "%, need " << 100.0 * o.min_structure_support
+           << "%): no plane found that explains the robot and the boxes (displacement beyond "
+              "the search range, or the scene changed between scans)";
+        *out = Fail(*out, "no_convergence", os.str());
+        return;
+      }
     }
     state.plane = best.plane;
   }
@@ -420,6 +510,14 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     prep = internal::Prepare(scene, problem, coarse);
   }
   out.points = prep.counts;
+  {
+    std::ostringstream os;
+    os << "selected: virtual " << prep.counts.virtual_raw << " -> " << prep.counts.virtual_selected
+       << ", tilted-direct " << prep.counts.tilted_direct_raw << " -> "
+       << prep.counts.tilted_direct_selected << ", target " << prep.counts.target
+       << ", ambiguous " << prep.counts.ambiguous;
+    Log(LogLevel::kDebug, os.str());
+  }
   if (prep.counts.target < o.min_overlap_points) {
     std::ostringstream os;
     os << "the direct scan keeps only " << prep.counts.target << " points after selection";

@@ -8,6 +8,7 @@
 
 #include "features_common.hpp"
 #include "internal.hpp"
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 
 namespace mirrorcal::calib::internal {
@@ -72,6 +73,11 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
   out.ok = true;
   out.plane = rr.plane;
   out.inliers = rr.inlier_count;
+  std::ostringstream os;
+  os << "RANSAC: " << matches.size() << " feature matches (" << src.points.cols() << " virtual, "
+     << tgt.points.cols() << " direct feature points), " << rr.inlier_count << " inliers, n "
+     << rr.plane.n.transpose() << ", d " << rr.plane.d;
+  Log(LogLevel::kDebug, os.str());
   return out;
 }
 

@@ -145,6 +145,7 @@ std::string CalibrationToYaml(const calib::CalibrationSummary& s,
   out << YAML::Key << "inliers" << YAML::Value << s.inliers;
   out << YAML::Key << "inlier_ratio" << YAML::Value << s.inlier_ratio;
   out << YAML::Key << "overlap" << YAML::Value << s.overlap;
+  out << YAML::Key << "structure_support" << YAML::Value << s.structure_support;
   out << YAML::Key << "points" << YAML::Value << YAML::BeginMap;
   out << YAML::Key << "virtual_raw" << YAML::Value << s.points.virtual_raw;
   out << YAML::Key << "virtual_selected" << YAML::Value << s.points.virtual_selected;
@@ -207,7 +208,8 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"residual_median_mm\": " << Num(s.residual_median_m * 1e3)
      << ", \"residual_p95_mm\": " << Num(s.residual_p95_m * 1e3)
      << ", \"inliers\": " << s.inliers << ", \"inlier_ratio\": " << Num(s.inlier_ratio)
-     << ", \"overlap\": " << Num(s.overlap) << "}"
+     << ", \"overlap\": " << Num(s.overlap)
+     << ", \"structure_support\": " << Num(s.structure_support) << "}"
      << ", \"solver\": {\"ransac_inliers\": " << s.ransac_inliers
      << ", \"icp_iterations\": " << s.icp_iterations
      << ", \"outer_iterations\": " << s.outer_iterations

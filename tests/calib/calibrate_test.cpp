@@ -178,6 +178,25 @@ TEST(Calibrate, FailsOnEmptyDirectScanAndNoReflectionScan) {
   EXPECT_EQ(Calibrate(no_refl).termination, "no_data");
 }
 
+TEST(Calibrate, StructureGateFailsAPlaneThatLeavesTheStructureOff) {
+  // The right plane brings ~44 % of this scene's structure within 1 cm of the direct surface
+  // (occlusions and grazing angles keep the rest off); demanding 90 % must fail it, with the
+  // counts in the reason, and without a plane.
+  test::SyntheticCell cell = test::MakeSyntheticCell();
+  CalibrationProblem pb = test::MakeProblem(cell, {40 * kDeg, 50 * kDeg}, 0.0005, 3);
+  pb.nominal_mirror = test::Displace(cell.true_mirror, 2.0, -1.0, 0.01);
+  CalibrationOptions o;
+  const CalibrationSummary ok = Calibrate(pb, o);
+  ASSERT_TRUE(ok.success) << ok.failure_reason;
+  EXPECT_GT(ok.structure_support, 0.3);
+  EXPECT_LT(ok.structure_support, 0.9);
+  o.min_structure_support = 0.9;
+  const CalibrationSummary s = Calibrate(pb, o);
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.termination, "no_convergence");
+  EXPECT_NE(s.failure_reason.find("points above the floor"), std::string::npos) << s.failure_reason;
+}
+
 TEST(Calibrate, FailsWhenViewsDoNotOverlap) {
   test::SyntheticCell cell = test::MakeSyntheticCell();
   CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
@@ -194,6 +213,11 @@ TEST(CalibrationOptions, ValidateNamesTheField) {
   EXPECT_EQ(o.Validate(), "");
   o.huber_m = -1;
   EXPECT_EQ(o.Validate().rfind("huber_m", 0), 0u);
+  for (double bad : {-0.1, 1.0, std::nan("")}) {
+    CalibrationOptions g;
+    g.min_structure_support = bad;
+    EXPECT_EQ(g.Validate().rfind("min_structure_support", 0), 0u) << bad;
+  }
   test::SyntheticCell cell = test::MakeSyntheticCell(0.05);
   CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
   try {

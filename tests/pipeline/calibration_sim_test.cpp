@@ -16,14 +16,15 @@ struct SimRun {
   calib::CalibrationProblem problem;
 };
 
-SimRun Simulate(double rot_h_deg, double rot_v_deg, double shift_m, std::uint64_t seed) {
+SimRun Simulate(double rot_h_deg, double rot_v_deg, double shift_m, std::uint64_t seed,
+                int decimation = 2) {
   const datasets::CellConfig cell = datasets::DefaultCell();
   datasets::MirrorDisplacement d;
   d.rot_horizontal_rad = rot_h_deg * kDeg;
   d.rot_vertical_rad = rot_v_deg * kDeg;
   d.translation_m = shift_m * cell.mirrors[0].normal;
   datasets::RenderOptions ro;
-  ro.decimation = 2;
+  ro.decimation = decimation;
   SimRun run{SimulateCalibration(cell, d, {}, seed, ro), {}};
   run.problem = MakeCalibrationProblem(cell, {run.sim.capture});
   return run;
@@ -43,6 +44,35 @@ TEST(CalibrationOnSimulator, ConstrainedRecoversDisplacedMirror) {
                   .rotation_rad,
               4.0 * kDeg);
   }
+}
+
+TEST(CalibrationOnSimulator, ConvergesFromFifteenDegreesAndFiftyMillimetres) {
+  // The required range of the initialisation (+-15 deg, +-50 mm). A turn about the mirror's
+  // vertical axis is the hard direction: the floor and the box tops do not see it (a vertical
+  // mirror maps horizontal planes onto themselves), so RANSAC, which counts mostly floor
+  // inliers, lands degrees off, and before the turn/shift scan these runs reported a wrong
+  // mirror (8-11 deg off) as a success.
+  for (const auto& [h, v, t] : {std::tuple{0.0, 15.0, 0.0}, std::tuple{0.0, -15.0, -0.05},
+                                std::tuple{-15.0, 0.0, 0.05}, std::tuple{10.0, 0.0, 0.05}}) {
+    const SimRun run = Simulate(h, v, t, 8);
+    const calib::CalibrationSummary s = calib::Calibrate(run.problem);
+    ASSERT_TRUE(s.success) << s.failure_reason << " (" << h << ", " << v << ", " << t << ")";
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
+    EXPECT_LT(e.rotation_rad, 0.06 * kDeg) << h << " " << v << " " << t;
+    EXPECT_LT(e.translation_m, 0.0015) << h << " " << v << " " << t;
+  }
+}
+
+TEST(CalibrationOnSimulator, MirrorTippedOutOfViewFailsWithTheReason) {
+  // Tipped +15 deg about its horizontal axis, the mirror sends the rays that hit it above the
+  // cell (a ray that meets it alpha below the horizontal leaves at alpha - 30 deg): at the
+  // nominal tilts ~2 % of the tilted scans' points are reflected points of the cell, too few
+  // to say anything about the plane. The calibration must say so, not return a plane.
+  const SimRun run = Simulate(15.0, 0.0, 0.0, 8);
+  const calib::CalibrationSummary s = calib::Calibrate(run.problem);
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.termination, "no_overlap") << s.failure_reason;
+  EXPECT_FALSE(s.failure_reason.empty());
 }
 
 TEST(CalibrationOnSimulator, RobotOnlyPointsStillCalibrate) {

@@ -65,7 +65,7 @@ TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {
     const std::array<long, 3> key = {static_cast<long>(std::floor(P(0, i) / voxel)),
                                      static_cast<long>(std::floor(P(1, i) / voxel)),
                                      static_cast<long>(std::floor(P(2, i) / voxel))};
-    auto& c = cells[key];
+    auto& c = cells.try_emplace(key, Vec3::Zero(), 0).first->second;  // Eigen does not zero
     c.first += P.col(i);
     ++c.second;
   }

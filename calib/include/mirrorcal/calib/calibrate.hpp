@@ -117,6 +117,9 @@ struct CalibrationOptions {
   /// virtual points have a direct counterpart depends on the scene's occlusions (60-95%), so it
   /// cannot tell a wrong local minimum (~60-75% on the simulated cell) from a right solution.
   double min_inlier_ratio = 0.15;
+  /// Fewer of the virtual points above the floor within 1 cm of the direct surface after ICP:
+  /// fail (a wrong minimum; checked when there are >= min_overlap_points such points).
+  double min_structure_support = 0.15;
 
   std::uint64_t seed = 1;
 
@@ -163,6 +166,9 @@ struct CalibrationSummary {
   int inliers = 0;                      ///< matched residual pairs (virtual + tilted direct)
   double inlier_ratio = 0.0;            ///< matched / selected virtual points
   double overlap = 0.0;                 ///< same ratio at the first refinement association
+  /// Fraction of the (coarse) virtual points above the floor within 1 cm of the direct surface
+  /// after ICP: what separates the right plane from the minima the floor cannot tell apart.
+  double structure_support = 0.0;
   PointCounts points;
 
   // Solver bookkeeping

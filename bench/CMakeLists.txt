@@ -21,3 +21,9 @@ mirrorcal_warnings(bench_simulator)
 add_executable(bench_calibration bench_calibration.cpp)
 target_link_libraries(bench_calibration PRIVATE mirrorcal::pipeline)
 mirrorcal_warnings(bench_calibration)
+
+# Initialisation range (issue 4: converge from +-15 deg and +-50 mm, or fail explicitly): an app
+# printing each run's outcome (right / failed with its reason / WRONG) on the simulated cell.
+add_executable(bench_init_range bench_init_range.cpp)
+target_link_libraries(bench_init_range PRIVATE mirrorcal::pipeline)
+mirrorcal_warnings(bench_init_range)

@@ -116,6 +116,12 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     io.max_normal_angle_rad = kMaxNormalAngle;
     io.min_correspondences = o.min_overlap_points;
     io.threads = o.threads;
+    // This ICP only has to bring the joint solve into its basin with the right association;
+    // the joint solve re-associates and polishes. Updates of 1e-5 (0.0006 deg, 0.01 mm) are
+    // far below what it needs, and tighter tolerances never end on noisy data (the gated pair
+    // set changes every iteration): both starts ran their 40 iterations at -10 deg.
+    io.convergence_rotation_rad = 1e-5;
+    io.convergence_offset_m = 1e-5;
     StageTimer timer("reflection ICP");
     // Multi-start. Horizontal surfaces (floor, box tops) dominate the points and are blind to a
     // shift of a vertical mirror along its normal, so the cost has local minima a few cm apart
@@ -143,11 +149,15 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     int best_score = -1;
     std::string last_message;
     auto try_start = [&](const geometry::Plane& start, const char* name) {
+      StageTimer start_timer(name);
       // A start a decimetre off (RANSAC on the few virtual points a strongly tilted mirror
-      // leaves) has no pair within the initial gate: widen it, up to 4x, before giving up.
+      // leaves) has no pair within the initial gate: widen it, up to 4x, before giving up -
+      // but only while no start has succeeded (a far nominal start after a good RANSAC start
+      // would otherwise run its whole iteration budget at a 24 cm gate for nothing: +1.2 s).
       solvers::ReflectionIcpSummary icp;
       solvers::ReflectionIcpOptions wide = io;
-      for (int attempt = 0; attempt < 3; ++attempt, wide.initial_gate_m *= 2.0) {
+      const int attempts = best_score < 0 ? 3 : 1;
+      for (int attempt = 0; attempt < attempts; ++attempt, wide.initial_gate_m *= 2.0) {
         icp = solvers::ReflectionIcp(P, N, coarse.tree(), coarse.target_normals(), start, wide);
         out->icp_iterations += icp.iterations;
         if (icp.termination != solvers::Termination::kTooFewCorrespondences || icp.iterations > 1)
@@ -161,7 +171,8 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       const int score = support(icp.plane);
       std::ostringstream os;
       os << "ICP start " << name << ": " << score << " structure points within 1 cm (n "
-         << icp.plane.n.transpose() << ", d " << icp.plane.d << ")";
+         << icp.plane.n.transpose() << ", d " << icp.plane.d << "), " << icp.iterations
+         << " iterations, " << icp.message;
       Log(LogLevel::kDebug, os.str());
       if (score > best_score) best_score = score, best = icp;
     };

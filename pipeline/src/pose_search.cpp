@@ -187,7 +187,7 @@ InformationPrediction PredictInformation(const ScanPair& pair, const datasets::C
     const Vec3 v = pair.reflection.points.col(static_cast<Eigen::Index>(i));
     const Vec3 X = Apply(H_T, v);
     double d2 = 0.0;
-    const int j = tree.Nearest(X, &d2);
+    const int j = tree.NearestWithin(X, options.overlap_distance_m, &d2);
     if (j < 0 || d2 > gate2) continue;
     const Vec3 m = normals.col(j);
     if (!m.allFinite() || planarity[j] > options.max_planarity) continue;

@@ -60,6 +60,29 @@ int KdTree::Nearest(const Vec3& query, double* squared_distance) const {
   return original;
 }
 
+int KdTree::NearestWithin(const Vec3& query, double max_distance,
+                          double* squared_distance) const {
+  if (!impl_->index || !(max_distance > 0.0)) return -1;
+  float q[3] = {static_cast<float>(query.x()), static_cast<float>(query.y()),
+                static_cast<float>(query.z())};
+  std::size_t idx = static_cast<std::size_t>(-1);
+  float dist = 0.0f;
+  flann::Matrix<float> qm(q, 1, 3);
+  flann::Matrix<std::size_t> im(&idx, 1, 1);
+  flann::Matrix<float> dm(&dist, 1, 1);
+  flann::SearchParams p = ExactParams();
+  p.max_neighbors = 1;  // FLANN's KNNRadiusResultSet: the single nearest, pruned at the radius
+  // FLANN compares squared float distances: search a hair wider, decide in double below.
+  const double r = max_distance * (1.0 + 1e-6) + 1e-9;
+  impl_->index->radiusSearch(qm, im, dm, static_cast<float>(r * r), p);
+  if (idx == static_cast<std::size_t>(-1) || idx >= impl_->original.size()) return -1;
+  const int original = impl_->original[idx];
+  const double d2 = (impl_->points.col(original) - query).squaredNorm();
+  if (d2 > max_distance * max_distance) return -1;
+  if (squared_distance) *squared_distance = d2;
+  return original;
+}
+
 void KdTree::KNearest(const Vec3& query, int k, std::vector<int>* indices,
                       std::vector<double>* squared_distances) const {
   indices->clear();

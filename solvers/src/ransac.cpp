@@ -75,11 +75,12 @@ int CountInliers(const Mat4& T, const Points3& source, const std::vector<int>& s
   const Mat3 R = T.topLeftCorner<3, 3>();
   const Vec3 t = T.topRightCorner<3, 1>();
   const int n = static_cast<int>(subset.size());
+  const double threshold = std::sqrt(threshold2);
   int count = 0;
   for (int k = 0; k < n; ++k) {
     if (count + (n - k) < stop_below) return count;
     double d2 = 0.0;
-    if (tree.Nearest(R * source.col(subset[k]) + t, &d2) >= 0 && d2 <= threshold2) ++count;
+    if (tree.NearestWithin(R * source.col(subset[k]) + t, threshold, &d2) >= 0) ++count;
   }
   return count;
 }

@@ -46,7 +46,7 @@ std::vector<int> Associate(const Points3& mapped_source, const Points3& mapped_s
   ParallelFor(mapped_source.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
     for (Eigen::Index i = begin; i < end; ++i) {
       double d2 = 0.0;
-      const int j = target.Nearest(mapped_source.col(i), &d2);
+      const int j = target.NearestWithin(mapped_source.col(i), gate_m, &d2);
       if (j < 0 || d2 > gate2) continue;
       const Vec3 nt = target_normals.col(j);
       if (!nt.allFinite()) continue;

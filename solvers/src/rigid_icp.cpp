@@ -82,7 +82,7 @@ Linearisation Linearise(const Points3& src, const Points3& normals, const KdTree
     if (!src.col(i).allFinite()) continue;
     const Vec3 p = R * src.col(i) + t;
     double d2 = 0.0;
-    const int j = tree.Nearest(p, &d2);
+    const int j = tree.NearestWithin(p, gate, &d2);
     if (j < 0 || d2 > gate2) continue;
     const Vec3 n = normals.col(j);
     const double r = n.dot(p - tree.points().col(j));

@@ -48,10 +48,29 @@ TEST(KdTree, MatchesBruteForce) {
     const auto within = std::count_if(all.begin(), all.end(),
                                       [](const auto& a) { return a.first <= 0.04; });
     EXPECT_NEAR(static_cast<double>(idx.size()), static_cast<double>(within), 1.0);
+    // Bounded nearest: the nearest when it lies within the radius, none otherwise (radii on
+    // both sides of the nearest distance, and one far beyond).
+    const double nearest = std::sqrt(all[0].first);
+    for (double radius : {0.5 * nearest, 0.999 * nearest, 1.001 * nearest, 2.0 * nearest, 10.0}) {
+      double dw = -1.0;
+      const int j = tree.NearestWithin(Q.col(q), radius, &dw);
+      if (nearest <= radius) {
+        EXPECT_EQ(j, all[0].second) << radius;
+        EXPECT_NEAR(dw, all[0].first, 1e-12);
+      } else {
+        EXPECT_EQ(j, -1) << radius;
+      }
+    }
   }
+  // Far from every point: nothing within a small radius, the nearest within a large one.
+  double dfar = 0.0;
+  EXPECT_EQ(tree.NearestWithin(Vec3(10.0, 0.0, 0.0), 0.5, &dfar), -1);
+  EXPECT_GE(tree.NearestWithin(Vec3(10.0, 0.0, 0.0), 20.0, &dfar), 0);
   const KdTree empty(Points3(3, 0));
   double d = 0.0;
   EXPECT_EQ(empty.Nearest(Vec3::Zero(), &d), -1);
+  EXPECT_EQ(empty.NearestWithin(Vec3::Zero(), 1.0, &d), -1);
+  EXPECT_EQ(tree.NearestWithin(Vec3::Zero(), 0.0, &d), -1);
 }
 
 TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {

@@ -1,0 +1,176 @@
+// Initialisation range benchmark: does the calibration converge from large mirror displacements,
+// and when it cannot, does it say so instead of returning a wrong mirror?
+//
+// Issue 4 asks the initialisation to converge from displacements of at least +-15 deg and
+// +-50 mm. On the default simulated cell (datasets::DefaultCell(), full resolution, default
+// noise, robot in its default pose, one direct and two reflection scans at the auto tilts, which
+// are aimed with the NOMINAL mirror, as a job that knows nothing else would aim them) the mirror
+// is displaced at the corners of that range:
+//   - about its horizontal axis {-15, -12.5, +10, +12.5, +15} deg, each with shift {-50, 0, +50} mm;
+//   - about its vertical axis {-15, +15} deg, each with shift {-50, 0, +50} mm;
+//   - shift alone {-50, +50} mm; and both rotations at once (-10, +-10 deg) with +-50 mm.
+// Each with N noise seeds; default options (constrained model, static surfaces).
+// Every run is one of: "right" (success, rotational error <= 0.1 deg and translational error
+// <= 2 mm), "failed" (success = false, with its reason: an explicit failure), or "WRONG"
+// (success with a larger error: the silent failure that must not happen).
+//
+// Usage: bench_init_range [--seeds N]    (default 3)
+// Results go to stdout; the exit code is 0 whatever the outcome (it is a benchmark).
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/datasets/cell.hpp"
+#include "mirrorcal/datasets/simulator.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+#include "mirrorcal/pipeline/capture_problem.hpp"
+
+namespace {
+
+using namespace mirrorcal;
+
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kRightRotDeg = 0.1;
+constexpr double kRightTransMm = 2.0;
+
+struct Case {
+  double h_deg, v_deg, shift_mm;
+};
+
+std::vector<Case> MakeCases() {
+  std::vector<Case> c;
+  for (double h : {-15.0, -12.5, 10.0, 12.5, 15.0})
+    for (double s : {-50.0, 0.0, 50.0}) c.push_back({h, 0.0, s});
+  for (double v : {-15.0, 15.0})
+    for (double s : {-50.0, 0.0, 50.0}) c.push_back({0.0, v, s});
+  for (double s : {-50.0, 50.0}) c.push_back({0.0, 0.0, s});
+  c.push_back({-10.0, 10.0, 50.0});
+  c.push_back({-10.0, -10.0, -50.0});
+  return c;
+}
+
+std::string ReadLoad() {
+  FILE* f = std::fopen("/proc/loadavg", "r");
+  if (!f) return "unknown";
+  char buf[128] = {0};
+  const char* ok = std::fgets(buf, sizeof buf, f);
+  std::fclose(f);
+  std::string s = ok ? buf : "unknown";
+  if (!s.empty() && s.back() == '\n') s.pop_back();
+  return s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int seeds = 3;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--seeds" && i + 1 < argc) {
+      char* end = nullptr;
+      const long v = std::strtol(argv[++i], &end, 10);
+      if (*end != '\0' || v < 1 || v > 100) {
+        std::fprintf(stderr, "--seeds: expected an integer in [1, 100], got '%s'\n", argv[i]);
+        return 0;
+      }
+      seeds = static_cast<int>(v);
+    } else {
+      std::printf("usage: %s [--seeds N]\n", argv[0]);
+      return 0;
+    }
+  }
+  SetLogSink([](LogLevel level, const std::string& msg) {
+    if (level >= LogLevel::kError) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  });
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  const Vec3 nominal_normal = datasets::NominalMirror(cell, 0).plane().Canonical().n;
+  const std::vector<Case> cases = MakeCases();
+  const datasets::RenderOptions render;  // full resolution, noise and dropouts on
+  const calib::CalibrationOptions options;
+
+  std::printf("# bench_init_range: convergence from large mirror displacements\n\n");
+  std::printf("configuration\n");
+  std::printf("  load average   %s (at start), %ld logical CPUs\n", ReadLoad().c_str(),
+              sysconf(_SC_NPROCESSORS_ONLN));
+  std::printf("  cell           %s, %dx%d px (decimation %d), default noise, auto tilts (nominal mirror)\n",
+              cell.name.c_str(), cell.sensor.width_px, cell.sensor.height_px, render.decimation);
+  std::printf("  method         defaults (constrained, static surfaces, threads %d)\n", options.threads);
+  std::printf("  cases          %zu displacements x %d seeds (noise seeds 1..%d)\n", cases.size(),
+              seeds, seeds);
+  std::printf("  classes        right: success, rot <= %.2f deg and trans <= %.1f mm; failed: "
+              "explicit failure; WRONG: success beyond those\n\n",
+              kRightRotDeg, kRightTransMm);
+  std::printf("  h[deg]  v[deg] shift[mm] | seed | via-mirror pts | outcome | rot err[deg] "
+              "trans err[mm] | struct supp | time[s] | reason\n");
+
+  int right = 0, failed = 0, wrong = 0;
+  std::map<std::string, int> reasons;
+  double max_right_rot = 0.0, max_right_trans = 0.0, max_t = 0.0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (const Case& c : cases) {
+    datasets::MirrorDisplacement d;
+    d.rot_horizontal_rad = c.h_deg * kDeg;
+    d.rot_vertical_rad = c.v_deg * kDeg;
+    d.translation_m = (c.shift_mm * 1e-3) * nominal_normal;
+    for (int k = 1; k <= seeds; ++k) {
+      const pipeline::SimulatedCalibration sim =
+          pipeline::SimulateCalibration(cell, d, {}, static_cast<std::uint64_t>(k), render);
+      std::size_t via = 0;
+      for (std::size_t i = 1; i < sim.capture.scans.size(); ++i)
+        for (std::size_t p = 0; p < sim.capture.truth[i].via_mirror.size(); ++p)
+          via += sim.capture.truth[i].via_mirror[p] &&
+                 std::isfinite(sim.capture.scans[i].points(0, static_cast<Eigen::Index>(p)));
+      const calib::CalibrationProblem problem =
+          pipeline::MakeCalibrationProblem(sim.cell, {sim.capture});
+      const auto ts = std::chrono::steady_clock::now();
+      const calib::CalibrationSummary s = calib::Calibrate(problem, options);
+      const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
+      max_t = std::max(max_t, secs);
+      double rot = NAN, trans = NAN;
+      const char* outcome = "failed";
+      if (s.success) {
+        const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+        rot = e.rotation_rad / kDeg;
+        trans = e.translation_m * 1e3;
+        if (rot <= kRightRotDeg && trans <= kRightTransMm) {
+          outcome = "right";
+          ++right;
+          max_right_rot = std::max(max_right_rot, rot);
+          max_right_trans = std::max(max_right_trans, trans);
+        } else {
+          outcome = "WRONG";
+          ++wrong;
+        }
+      } else {
+        ++failed;
+        ++reasons[s.termination];
+      }
+      std::string reason = s.success ? "" : s.termination + ": " + s.failure_reason;
+      if (reason.size() > 110) reason = reason.substr(0, 107) + "...";
+      std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %7.2f | %s\n",
+                  c.h_deg, c.v_deg, c.shift_mm, k, via, outcome, rot, trans, s.structure_support,
+                  secs, reason.c_str());
+      std::fflush(stdout);
+    }
+  }
+  const int total = right + failed + wrong;
+  std::printf("\nsummary\n");
+  std::printf("  right   %d/%d (max rot err %.4f deg, max trans err %.3f mm)\n", right, total,
+              max_right_rot, max_right_trans);
+  std::printf("  failed  %d/%d (explicit, with the reason)", failed, total);
+  for (const auto& [k, n] : reasons) std::printf("  %s: %d", k.c_str(), n);
+  std::printf("\n  WRONG   %d/%d (success with a wrong mirror; must be 0)\n", wrong, total);
+  std::printf("  max time per calibration %.2f s; wall %.0f s; load average at end %s\n", max_t,
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
+              ReadLoad().c_str());
+  return 0;
+}

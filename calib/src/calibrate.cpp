@@ -131,9 +131,9 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
     const double floor_z = problem.floor_z_base_m;
     // Structure support of a plane: virtual points above the floor that land within 1 cm of the
-    // direct surface with a compatible normal.
+    // direct surface with a compatible normal (every landing point counts when !structure_only).
     auto support_of = [&](const Points3& Ps, const Points3& Ns, const geometry::Plane& plane,
-                          double radius_m, int threads) {
+                          double radius_m, int threads, bool structure_only = true) {
       const Mat4 H = geometry::ReflectionMatrix(plane);
       const Points3 X = Apply(H, Ps);
       const Points3 NX = H.topLeftCorner<3, 3>() * Ns;
@@ -141,10 +141,33 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
           X, NX, coarse.tree(), coarse.target_normals(), radius_m, kMaxNormalAngle, threads);
       int score = 0;
       for (Eigen::Index i = 0; i < X.cols(); ++i)
-        score += match[i] >= 0 && floor_z - X(2, i) > o.floor_band_m;
+        score += match[i] >= 0 && (!structure_only || floor_z - X(2, i) > o.floor_band_m);
       return score;
     };
     auto support = [&](const geometry::Plane& plane) { return support_of(P, N, plane, 0.01, o.threads); };
+    // Best plane of a (turn, shift) grid around `around`: turns about `axis` (in the mirror
+    // plane) through `pivot` (on `around`), then shifts along the turned normal; scored by the
+    // support of the samples (Ps, Ns) within radius_m. One task per turn; ties go to the lowest
+    // grid index, so the result does not depend on the thread count.
+    auto grid_scan = [&](const Points3& Ps, const Points3& Ns, const Vec3& pivot, const Vec3& axis,
+                         const geometry::Plane& around, double turn_step_deg, int turns,
+                         double shift_step_m, int shifts, double radius_m, bool structure_only) {
+      const int nt = 2 * turns + 1, ns = 2 * shifts + 1;
+      auto cell = [&](int t, int k) {
+        const Vec3 n =
+            Eigen::AngleAxisd((t - turns) * turn_step_deg * M_PI / 180.0, axis) * around.n;
+        return geometry::Plane{n, -n.dot(pivot) + (around.d + around.n.dot(pivot)) +
+                                      (k - shifts) * shift_step_m};
+      };
+      std::vector<int> score(nt * ns, -1);
+      solvers::ParallelTasks(nt, o.threads, [&](int t) {
+        for (int k = 0; k < ns; ++k)
+          score[t * ns + k] = support_of(Ps, Ns, cell(t, k), radius_m, 1, structure_only);
+      });
+      const int best_cell =
+          static_cast<int>(std::max_element(score.begin(), score.end()) - score.begin());
+      return cell(best_cell / ns, best_cell % ns);
+    };
     solvers::ReflectionIcpSummary best;
     int best_score = -1;
     std::string last_message;
@@ -178,6 +201,27 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     };
     try_start(state.plane, "RANSAC");
     if (geometry::PlaneMinus(nominal, state.plane).norm() > 1e-9) try_start(nominal, "nominal");
+    // Neither start reached the surface: a mirror tipped far about its horizontal axis (RANSAC
+    // has few virtual features left then, and the nominal plane tilts the reflected floor by
+    // twice the tip). The floor does see that tip, so scan it with every point counting: turns
+    // about the horizontal axis through the foot of the virtual centroid on the nominal plane
+    // (1 deg x 2 cm over +-20 deg x +-50 cm within 3 cm, then 0.5 deg x 1 cm within 2 cm, on
+    // ~600 samples), and start ICP from the winner.
+    if (best_score < 0 && P.cols() >= o.min_overlap_points) {
+      const Eigen::Index stride = std::max<Eigen::Index>(1, P.cols() / 600);
+      Points3 Ps(3, (P.cols() + stride - 1) / stride), Ns(3, Ps.cols());
+      for (Eigen::Index j = 0; j < Ps.cols(); ++j)
+        Ps.col(j) = P.col(j * stride), Ns.col(j) = N.col(j * stride);
+      const Vec3 pivot = nominal.Project(Ps.rowwise().mean());
+      const Vec3 horizontal = problem.nominal_mirror.u.normalized();
+      const geometry::Plane c =
+          grid_scan(Ps, Ns, pivot, horizontal, nominal, 1.0, 20, 0.02, 25, 0.03, false);
+      const geometry::Plane f = grid_scan(Ps, Ns, pivot, horizontal, c, 0.5, 2, 0.01, 2, 0.02, false);
+      std::ostringstream os;
+      os << "horizontal tip/shift scan: n " << f.n.transpose() << ", d " << f.d;
+      Log(LogLevel::kDebug, os.str());
+      try_start(f, "tip scan");
+    }
     // The neighbouring minima sit a few cm apart along the normal or a few degrees about the
     // mirror's vertical axis (both leave the floor in place): probe the support there
     // (association only, about the mirror centre) and polish from a probe that beats the best.
@@ -201,11 +245,14 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       // A turn about the vertical of more than a few degrees is out of reach of those probes
       // and of ICP (the structure that sees it lands decimetres off), and comes with an offset
       // error where the structure is seen. When less than 40 % of the structure supports the
-      // best plane (right solutions: ~50-60 %), scan both: turns about a vertical axis through
-      // the foot of the virtual structure's centroid on the plane, where a turn moves the
-      // structure least, and shifts of the plane there; coarse (1 deg x 2 cm over +-20 deg x
-      // +-24 cm, support within 3 cm) then fine (0.5 deg x 1 cm, within 2 cm) on ~300
-      // structure samples. The winner is probed like the others.
+      // best plane (right solutions: 28-100 % on the default cell, by how much of the structure
+      // the tilted views see), scan both: turns about a vertical axis through the foot of the
+      // virtual structure's centroid on the plane, where a turn moves the structure least, and
+      // shifts of the plane there; coarse (1 deg x 2 cm over +-20 deg x +-50 cm, support
+      // within 3 cm) then fine (0.5 deg x 1 cm, within 2 cm) on ~300 structure samples. The
+      // shift range is wide because the plane it starts from can be far off there: after a
+      // 15 deg turn with +50 mm, RANSAC's plane was 32 cm off at the pivot (bench_init_range;
+      // +-24 cm missed it). The winner is probed like the others.
       const Mat4 H_best = geometry::ReflectionMatrix(best.plane);
       std::vector<int> idx;
       for (Eigen::Index i = 0; i < P.cols(); ++i)
@@ -220,30 +267,10 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
           centroid += Ps.col(j);
         }
         const Vec3 pivot = best.plane.Project(centroid / Ps.cols());
-        // Best (turn, shift) of a grid around `around`, one task per turn; ties go to the
-        // lowest grid index, so the result does not depend on the thread count.
-        auto scan = [&](const geometry::Plane& around, double turn_step_deg, int turns,
-                        double shift_step_m, int shifts, double radius_m) {
-          const int nt = 2 * turns + 1, ns = 2 * shifts + 1;
-          std::vector<int> score(nt * ns, -1);
-          solvers::ParallelTasks(nt, o.threads, [&](int t) {
-            const Vec3 n = Eigen::AngleAxisd((t - turns) * turn_step_deg * M_PI / 180.0, vertical) *
-                           around.n;
-            const double d0 = -n.dot(pivot) + (around.d + around.n.dot(pivot));
-            for (int k = 0; k < ns; ++k)
-              score[t * ns + k] =
-                  support_of(Ps, Ns, geometry::Plane{n, d0 + (k - shifts) * shift_step_m}, radius_m, 1);
-          });
-          const int best_cell =
-              static_cast<int>(std::max_element(score.begin(), score.end()) - score.begin());
-          const int t = best_cell / ns, k = best_cell % ns;
-          const Vec3 n = Eigen::AngleAxisd((t - turns) * turn_step_deg * M_PI / 180.0, vertical) *
-                         around.n;
-          return geometry::Plane{n, -n.dot(pivot) + (around.d + around.n.dot(pivot)) +
-                                        (k - shifts) * shift_step_m};
-        };
-        const geometry::Plane coarse_plane = scan(best.plane, 1.0, 20, 0.02, 12, 0.03);
-        const geometry::Plane fine_plane = scan(coarse_plane, 0.5, 2, 0.01, 2, 0.02);
+        const geometry::Plane coarse_plane =
+            grid_scan(Ps, Ns, pivot, vertical, best.plane, 1.0, 20, 0.02, 25, 0.03, true);
+        const geometry::Plane fine_plane =
+            grid_scan(Ps, Ns, pivot, vertical, coarse_plane, 0.5, 2, 0.01, 2, 0.02, true);
         std::ostringstream os;
         os << "turn/shift scan (support " << best_score << " of " << idx.size()
            << " structure points): n " << fine_plane.n.transpose() << ", d " << fine_plane.d;
@@ -260,8 +287,11 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       return;
     }
     // The structure decides between the minima the floor cannot tell apart: a plane that brings
-    // too little of it onto the direct surface is a wrong minimum, whatever its residuals
-    // (right solutions on the default cell: 50-60 %, the wrong ones of the tests: < 25 %).
+    // almost none of it onto the direct surface is a wrong minimum, whatever its residuals. Only
+    // a coarse net: right solutions on the default cell range from 3 % (mirror tipped 12.5 deg
+    // up: it sees mostly the sides the direct view cannot) to 100 %, and a wrong minimum seen
+    // before the wide turn/shift scan had 7 % (bench_init_range); the searches above are what
+    // avoid wrong minima.
     {
       const Mat4 H = geometry::ReflectionMatrix(best.plane);
       int structure = 0;

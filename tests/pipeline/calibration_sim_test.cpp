@@ -47,28 +47,35 @@ TEST(CalibrationOnSimulator, ConstrainedRecoversDisplacedMirror) {
 }
 
 TEST(CalibrationOnSimulator, ConvergesFromFifteenDegreesAndFiftyMillimetres) {
-  // The required range of the initialisation (+-15 deg, +-50 mm). A turn about the mirror's
-  // vertical axis is the hard direction: the floor and the box tops do not see it (a vertical
-  // mirror maps horizontal planes onto themselves), so RANSAC, which counts mostly floor
-  // inliers, lands degrees off, and before the turn/shift scan these runs reported a wrong
-  // mirror (8-11 deg off) as a success.
-  for (const auto& [h, v, t] : {std::tuple{0.0, 15.0, 0.0}, std::tuple{0.0, -15.0, -0.05},
-                                std::tuple{-15.0, 0.0, 0.05}, std::tuple{10.0, 0.0, 0.05}}) {
-    const SimRun run = Simulate(h, v, t, 8);
+  // The required range of the initialisation (+-15 deg, +-50 mm), at half resolution.
+  // - About the mirror's vertical axis: the floor and the box tops do not see the turn (a
+  //   vertical mirror maps horizontal planes onto themselves), RANSAC, which counts mostly floor
+  //   inliers, lands degrees off, and before the turn/shift scan these runs reported a wrong
+  //   mirror (8-11 deg off) as a success.
+  // - Tipped up about the horizontal axis: the mirror sends most rays above the cell (~6 % of
+  //   the usual reflected points remain), RANSAC and both ICP starts fail, and only the tip scan
+  //   on the floor finds the basin. Fewer points: a looser tolerance.
+  struct Run {
+    double h, v, t, rot_tol_deg, trans_tol_m;
+  };
+  for (const Run& c : {Run{0.0, 15.0, 0.0, 0.06, 0.0015}, Run{0.0, -15.0, -0.05, 0.06, 0.0015},
+                       Run{-15.0, 0.0, 0.05, 0.06, 0.0015}, Run{10.0, 0.0, 0.05, 0.06, 0.0015},
+                       Run{15.0, 0.0, 0.05, 0.1, 0.0025}}) {
+    const SimRun run = Simulate(c.h, c.v, c.t, 8);
     const calib::CalibrationSummary s = calib::Calibrate(run.problem);
-    ASSERT_TRUE(s.success) << s.failure_reason << " (" << h << ", " << v << ", " << t << ")";
+    ASSERT_TRUE(s.success) << s.failure_reason << " (" << c.h << ", " << c.v << ", " << c.t << ")";
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
-    EXPECT_LT(e.rotation_rad, 0.06 * kDeg) << h << " " << v << " " << t;
-    EXPECT_LT(e.translation_m, 0.0015) << h << " " << v << " " << t;
+    EXPECT_LT(e.rotation_rad, c.rot_tol_deg * kDeg) << c.h << " " << c.v << " " << c.t;
+    EXPECT_LT(e.translation_m, c.trans_tol_m) << c.h << " " << c.v << " " << c.t;
   }
 }
 
 TEST(CalibrationOnSimulator, MirrorTippedOutOfViewFailsWithTheReason) {
-  // Tipped +15 deg about its horizontal axis, the mirror sends the rays that hit it above the
-  // cell (a ray that meets it alpha below the horizontal leaves at alpha - 30 deg): at the
-  // nominal tilts ~2 % of the tilted scans' points are reflected points of the cell, too few
-  // to say anything about the plane. The calibration must say so, not return a plane.
-  const SimRun run = Simulate(15.0, 0.0, 0.0, 8);
+  // Tipped 30 deg up about its horizontal axis, the mirror sends every ray that hits it above
+  // the cell (a ray that meets it alpha below the horizontal leaves at alpha - 60 deg): nothing
+  // of the cell is seen through it at the nominal tilts. The calibration must say so, not
+  // return a plane.
+  const SimRun run = Simulate(30.0, 0.0, 0.0, 8);
   const calib::CalibrationSummary s = calib::Calibrate(run.problem);
   EXPECT_FALSE(s.success);
   EXPECT_EQ(s.termination, "no_overlap") << s.failure_reason;

@@ -118,8 +118,10 @@ struct CalibrationOptions {
   /// cannot tell a wrong local minimum (~60-75% on the simulated cell) from a right solution.
   double min_inlier_ratio = 0.15;
   /// Fewer of the virtual points above the floor within 1 cm of the direct surface after ICP:
-  /// fail (a wrong minimum; checked when there are >= min_overlap_points such points).
-  double min_structure_support = 0.15;
+  /// fail (a wrong minimum; checked when there are >= min_overlap_points such points). A coarse
+  /// net only: right solutions on the default cell have 3-100 % (a mirror tipped up sees mostly
+  /// the sides of the robot and boxes that the direct view cannot).
+  double min_structure_support = 0.02;
 
   std::uint64_t seed = 1;
 

@@ -172,7 +172,6 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     int best_score = -1;
     std::string last_message;
     auto try_start = [&](const geometry::Plane& start, const char* name) {
-      StageTimer start_timer(name);
       // A start a decimetre off (RANSAC on the few virtual points a strongly tilted mirror
       // leaves) has no pair within the initial gate: widen it, up to 4x, before giving up -
       // but only while no start has succeeded (a far nominal start after a good RANSAC start

@@ -145,6 +145,14 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       return score;
     };
     auto support = [&](const geometry::Plane& plane) { return support_of(P, N, plane, 0.01, o.threads); };
+    // Columns of P that `plane` maps above the floor: the structure the support is counted on.
+    auto structure_of = [&](const geometry::Plane& plane) {
+      const Mat4 H = geometry::ReflectionMatrix(plane);
+      std::vector<int> idx;
+      for (Eigen::Index i = 0; i < P.cols(); ++i)
+        if (floor_z - Apply(H, Vec3(P.col(i))).z() > o.floor_band_m) idx.push_back(int(i));
+      return idx;
+    };
     // Best plane of a (turn, shift) grid around `around`: turns about `axis` (in the mirror
     // plane) through `pivot` (on `around`), then shifts along the turned normal; scored by the
     // support of the samples (Ps, Ns) within radius_m. One task per turn; ties go to the lowest
@@ -252,10 +260,7 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
       // shift range is wide because the plane it starts from can be far off there: after a
       // 15 deg turn with +50 mm, RANSAC's plane was 32 cm off at the pivot (bench_init_range;
       // +-24 cm missed it). The winner is probed like the others.
-      const Mat4 H_best = geometry::ReflectionMatrix(best.plane);
-      std::vector<int> idx;
-      for (Eigen::Index i = 0; i < P.cols(); ++i)
-        if (floor_z - Apply(H_best, Vec3(P.col(i))).z() > o.floor_band_m) idx.push_back(int(i));
+      const std::vector<int> idx = structure_of(best.plane);
       if (idx.size() >= 50 && best_score < 0.4 * idx.size()) {
         const std::size_t stride = std::max<std::size_t>(1, idx.size() / 300);
         Points3 Ps(3, (idx.size() + stride - 1) / stride), Ns(3, Ps.cols());
@@ -292,10 +297,7 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
     // before the wide turn/shift scan had 7 % (bench_init_range); the searches above are what
     // avoid wrong minima.
     {
-      const Mat4 H = geometry::ReflectionMatrix(best.plane);
-      int structure = 0;
-      for (Eigen::Index i = 0; i < P.cols(); ++i)
-        structure += floor_z - Apply(H, Vec3(P.col(i))).z() > o.floor_band_m;
+      const int structure = static_cast<int>(structure_of(best.plane).size());
       out->structure_support = structure > 0 ? double(best_score) / structure : 0.0;
       if (structure >= o.min_overlap_points && out->structure_support < o.min_structure_support) {
         std::ostringstream os;

@@ -178,7 +178,6 @@ InformationPrediction PredictInformation(const ScanPair& pair, const datasets::C
   const double theta = pair.reflection.tilt_rad;
   const double r = tilt.radius();
   const Mat4 H_T = geometry::ReflectionMatrix(plane) * tilt.TBaseTilted(theta);
-  const double gate2 = options.overlap_distance_m * options.overlap_distance_m;
   // A noiseless sensor would give infinite information; 0.1 mm keeps the prediction finite.
   constexpr double kMinSigma = 1e-4;
   Eigen::Matrix4d F = Eigen::Matrix4d::Zero();
@@ -186,9 +185,8 @@ InformationPrediction PredictInformation(const ScanPair& pair, const datasets::C
     if (!masks.reflect[i]) continue;
     const Vec3 v = pair.reflection.points.col(static_cast<Eigen::Index>(i));
     const Vec3 X = Apply(H_T, v);
-    double d2 = 0.0;
-    const int j = tree.NearestWithin(X, options.overlap_distance_m, &d2);
-    if (j < 0 || d2 > gate2) continue;
+    const int j = tree.NearestWithin(X, options.overlap_distance_m, nullptr);
+    if (j < 0) continue;
     const Vec3 m = normals.col(j);
     if (!m.allFinite() || planarity[j] > options.max_planarity) continue;
     // The simulator (and the sensor) reports the point at the optical path length L: |v| = L.

@@ -79,8 +79,7 @@ int CountInliers(const Mat4& T, const Points3& source, const std::vector<int>& s
   int count = 0;
   for (int k = 0; k < n; ++k) {
     if (count + (n - k) < stop_below) return count;
-    double d2 = 0.0;
-    if (tree.NearestWithin(R * source.col(subset[k]) + t, threshold, &d2) >= 0) ++count;
+    if (tree.NearestWithin(R * source.col(subset[k]) + t, threshold, nullptr) >= 0) ++count;
   }
   return count;
 }

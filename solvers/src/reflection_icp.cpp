@@ -39,15 +39,13 @@ const char* ToString(Termination t) {
 std::vector<int> Associate(const Points3& mapped_source, const Points3& mapped_source_normals,
                            const KdTree& target, const Points3& target_normals, double gate_m,
                            double max_normal_angle_rad, int threads) {
-  const double gate2 = gate_m * gate_m;
   const double min_cos = std::cos(max_normal_angle_rad);
   const bool check_normals = mapped_source_normals.cols() == mapped_source.cols();
   std::vector<int> match(mapped_source.cols(), -1);
   ParallelFor(mapped_source.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
     for (Eigen::Index i = begin; i < end; ++i) {
-      double d2 = 0.0;
-      const int j = target.NearestWithin(mapped_source.col(i), gate_m, &d2);
-      if (j < 0 || d2 > gate2) continue;
+      const int j = target.NearestWithin(mapped_source.col(i), gate_m, nullptr);
+      if (j < 0) continue;
       const Vec3 nt = target_normals.col(j);
       if (!nt.allFinite()) continue;
       if (check_normals) {

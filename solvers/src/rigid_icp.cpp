@@ -77,13 +77,11 @@ Linearisation Linearise(const Points3& src, const Points3& normals, const KdTree
   Linearisation L;
   const Mat3 R = T.topLeftCorner<3, 3>();
   const Vec3 t = T.topRightCorner<3, 1>();
-  const double gate2 = gate * gate;
   for (Eigen::Index i = 0; i < src.cols(); ++i) {
     if (!src.col(i).allFinite()) continue;
     const Vec3 p = R * src.col(i) + t;
-    double d2 = 0.0;
-    const int j = tree.NearestWithin(p, gate, &d2);
-    if (j < 0 || d2 > gate2) continue;
+    const int j = tree.NearestWithin(p, gate, nullptr);
+    if (j < 0) continue;
     const Vec3 n = normals.col(j);
     const double r = n.dot(p - tree.points().col(j));
     Vec6 J;

@@ -30,7 +30,8 @@ class KdTree {
   /// the tree is empty.
   int Nearest(const Vec3& query, double* squared_distance) const;
 
-  /// Nearest point within `max_distance` (metres), or -1 when there is none. The search prunes
+  /// Nearest point within `max_distance` (metres), or -1 when there is none; writes the squared
+  /// distance when `squared_distance` is not null. The search prunes
   /// every branch beyond max_distance, so a query far from all points costs about as much as
   /// one near them (an unbounded search from a query 0.5 m off a dense surface visits many
   /// leaves: ICP from a far start spent ~40 ms per iteration there).

@@ -30,6 +30,7 @@ add_subdirectory(datasets)
 add_subdirectory(solvers)
 add_subdirectory(calib)
 add_subdirectory(pipeline)
+add_subdirectory(studies)
 
 if(MIRRORCAL_BUILD_APPS)
   add_subdirectory(apps)

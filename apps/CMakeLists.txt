@@ -1,25 +1,37 @@
-# The `mirrorcal` command-line app: one binary, one subcommand per job.
+# The `mirrorcal` command-line tool: a thin main() over the mirrorcal_cli library, which holds
+# one Register*/Run* pair per subcommand. Tests link mirrorcal_cli to call the parsers and jobs
+# directly. mirrorcal_cli is internal: neither installed nor exported.
 find_package(CLI11 REQUIRED)
-add_executable(mirrorcal
-  main.cpp
+add_library(mirrorcal_cli STATIC
   cmd_calibrate.cpp
+  cmd_dataset.cpp
   cmd_demo.cpp
-  cmd_geometry.cpp)
-target_link_libraries(mirrorcal PRIVATE mirrorcal::geometry CLI11::CLI11)
-target_compile_definitions(mirrorcal PRIVATE MIRRORCAL_VERSION="${PROJECT_VERSION}")
-mirrorcal_warnings(mirrorcal)
-install(TARGETS mirrorcal RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-# pose-search (Algorithm 1 and NLopt)
-target_sources(mirrorcal PRIVATE cmd_pose_search.cpp)
-target_link_libraries(mirrorcal PRIVATE mirrorcal::pipeline)
-# simulate and dataset (simulated captures, the evaluation set)
-target_sources(mirrorcal PRIVATE cmd_simulate.cpp cmd_dataset.cpp)
-target_link_libraries(mirrorcal PRIVATE mirrorcal::pipeline yaml-cpp)
-# study (pose-selection and mirror-angle studies; figures by tools/plot_study.py)
+  cmd_geometry.cpp
+  cmd_pose_search.cpp
+  cmd_simulate.cpp
+  cmd_study.cpp)
+target_include_directories(mirrorcal_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(mirrorcal_cli
+  PUBLIC mirrorcal::studies mirrorcal::pipeline mirrorcal::calib mirrorcal::datasets CLI11::CLI11
+  PRIVATE yaml-cpp)
+# The study figures: tools/plot_study.py is copied to <build>/share/mirrorcal and installed to
+# <prefix>/share/mirrorcal; the binary finds it relative to its own location (../share/mirrorcal).
 find_program(MIRRORCAL_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_PLOT_PYTHON)
   set(MIRRORCAL_PLOT_PYTHON "")
 endif()
-target_sources(mirrorcal PRIVATE cmd_study.cpp)
-set_source_files_properties(cmd_study.cpp PROPERTIES COMPILE_DEFINITIONS
-  "MIRRORCAL_PLOT_SCRIPT=\"${PROJECT_SOURCE_DIR}/tools/plot_study.py\";MIRRORCAL_PYTHON=\"${MIRRORCAL_PLOT_PYTHON}\"")
+target_compile_definitions(mirrorcal_cli PRIVATE
+  MIRRORCAL_VERSION="${PROJECT_VERSION}"
+  MIRRORCAL_PYTHON="${MIRRORCAL_PLOT_PYTHON}"
+  MIRRORCAL_DATADIR_REL="${CMAKE_INSTALL_DATADIR}/mirrorcal")
+configure_file(${PROJECT_SOURCE_DIR}/tools/plot_study.py
+  ${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_DATADIR}/mirrorcal/plot_study.py COPYONLY)
+install(PROGRAMS ${PROJECT_SOURCE_DIR}/tools/plot_study.py
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/mirrorcal)
+mirrorcal_warnings(mirrorcal_cli)
+
+add_executable(mirrorcal main.cpp)
+target_link_libraries(mirrorcal PRIVATE mirrorcal_cli)
+target_compile_definitions(mirrorcal PRIVATE MIRRORCAL_VERSION="${PROJECT_VERSION}")
+mirrorcal_warnings(mirrorcal)
+install(TARGETS mirrorcal RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

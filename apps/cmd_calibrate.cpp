@@ -11,13 +11,13 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/calibration_file.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
 
 namespace mirrorcal::apps {
 namespace {
 
-constexpr double kRadToDeg = 180.0 / M_PI;
 
 struct CalibrateArgs {
   std::string cell;
@@ -34,7 +34,7 @@ struct CalibrateArgs {
   bool estimate_encoder_offset = false;
 };
 
-void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationProvenance& p,
+void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProvenance& p,
                 const std::string& out) {
   std::ostringstream os;
   os << std::fixed;
@@ -83,9 +83,9 @@ void PrintHuman(const calib::CalibrationSummary& s, const pipeline::CalibrationP
 int RunCalibrate(const CalibrateArgs& a) {
   if (a.captures.empty()) throw InputError("<cli>", "--capture", "at least one capture is needed");
   const datasets::CellConfig cell = datasets::LoadCell(a.cell);
-  pipeline::CalibrationProvenance prov;
+  calib::CalibrationProvenance prov;
   prov.mirrorcal_version = MIRRORCAL_VERSION;
-  prov.created_utc = pipeline::UtcNow();
+  prov.created_utc = calib::UtcNow();
   prov.cell = a.cell;
   prov.mirror_index = a.mirror;
   prov.sensor_id = a.sensor;
@@ -98,7 +98,7 @@ int RunCalibrate(const CalibrateArgs& a) {
                              " scans, " + prov.capture_hashes.back() + ")");
   }
   const calib::CalibrationProblem problem =
-      pipeline::MakeCalibrationProblem(cell, captures, a.mirror, a.sensor, a.captures.front());
+      calib::MakeCalibrationProblem(cell, captures, a.mirror, a.sensor, a.captures.front());
   calib::CalibrationOptions o;
   o.method = calib::ParseMethod(a.method, "--method");
   o.selection = calib::ParseSelection(a.selection, "--selection");
@@ -109,9 +109,9 @@ int RunCalibrate(const CalibrateArgs& a) {
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
   if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
-  if (s.success) pipeline::WriteFileAtomically(a.out, pipeline::CalibrationToYaml(s, prov));
+  if (s.success) calib::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {
-    std::cout << pipeline::CalibrationToJson(s, prov) << "\n";
+    std::cout << calib::CalibrationToJson(s, prov) << "\n";
   } else {
     PrintHuman(s, prov, a.out);
   }

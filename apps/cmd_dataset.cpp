@@ -7,7 +7,7 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/eval_set.hpp"
+#include "mirrorcal/datasets/eval_set.hpp"
 
 namespace mirrorcal::apps {
 
@@ -16,7 +16,7 @@ void RegisterDataset(CLI::App& app, int& exit_code) {
   cmd->require_subcommand(1);
   auto* eval = cmd->add_subcommand("eval", "The evaluation set: scenes x frames of occluded boxes");
   static std::string out, cell_path;
-  static pipeline::EvalSetOptions o;
+  static datasets::EvalSetOptions o;
   static bool no_noise = false;
   eval->add_option("--out", out, "Output directory")->required();
   eval->add_option("--cell", cell_path, "Cell file (default: the built-in default cell)");
@@ -36,7 +36,7 @@ void RegisterDataset(CLI::App& app, int& exit_code) {
     const datasets::CellConfig cell =
         cell_path.empty() ? datasets::DefaultCell() : datasets::LoadCell(cell_path);
     const auto t0 = std::chrono::steady_clock::now();
-    const pipeline::EvalSetSummary s = pipeline::GenerateEvalSet(cell, out, o);
+    const datasets::EvalSetSummary s = datasets::GenerateEvalSet(cell, out, o);
     const double sec =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::size_t frames = 0, attempts = 0;

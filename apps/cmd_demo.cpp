@@ -12,14 +12,14 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
-#include "mirrorcal/pipeline/calibration_file.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
 
 namespace mirrorcal::apps {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 struct DemoArgs {
   std::string out_dir = "demo-out";
@@ -57,8 +57,8 @@ int RunDemo(const DemoArgs& a) {
   fs::create_directories(a.out_dir);
   const datasets::CellConfig cell = datasets::DefaultCell();
   datasets::MirrorDisplacement disp;
-  disp.rot_horizontal_rad = a.rot_h_deg * kDeg;
-  disp.rot_vertical_rad = a.rot_v_deg * kDeg;
+  disp.rot_horizontal_rad = a.rot_h_deg * kDegToRad;
+  disp.rot_vertical_rad = a.rot_v_deg * kDegToRad;
   disp.translation_m = a.shift_mm * 1e-3 * cell.mirrors[0].normal;
 
   std::cout << std::fixed << std::setprecision(3)
@@ -70,7 +70,7 @@ int RunDemo(const DemoArgs& a) {
             << " mm along its normal; nobody knows by how much\n";
 
   // 1. Capture: one direct and two reflection scans aimed at the area under the arm.
-  const pipeline::SimulatedCalibration sim = pipeline::SimulateCalibration(cell, disp, {}, a.seed);
+  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, disp, {}, a.seed);
   const std::string capture_dir = (fs::path(a.out_dir) / "capture").string();
   datasets::SaveOptions save;
   save.overwrite = true;
@@ -78,24 +78,24 @@ int RunDemo(const DemoArgs& a) {
   const std::string cell_path = (fs::path(a.out_dir) / "cell.yaml").string();
   datasets::SaveCell(cell, cell_path);  // the nominal cell: what the calibration starts from
   std::cout << "  captured " << sim.capture.scans.size() << " scans at tilts";
-  for (const auto& s : sim.capture.scans) std::cout << " " << std::setprecision(2) << s.tilt_rad / kDeg;
+  for (const auto& s : sim.capture.scans) std::cout << " " << std::setprecision(2) << s.tilt_rad * kRadToDeg;
   std::cout << " deg -> " << capture_dir << "\n";
 
   // 2. Calibrate from the nominal model.
-  const calib::CalibrationProblem problem = pipeline::MakeCalibrationProblem(cell, {sim.capture});
+  const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(cell, {sim.capture});
   const calib::CalibrationSummary s = calib::Calibrate(problem);
   if (!s.success) {
     std::cout << "  calibration FAILED (" << s.termination << "): " << s.failure_reason << "\n";
     return 1;
   }
-  pipeline::CalibrationProvenance prov;
+  calib::CalibrationProvenance prov;
   prov.mirrorcal_version = MIRRORCAL_VERSION;
-  prov.created_utc = pipeline::UtcNow();
+  prov.created_utc = calib::UtcNow();
   prov.cell = cell_path;
   prov.captures = {capture_dir};
   prov.capture_hashes = {datasets::HashCapture(capture_dir)};
   const std::string calib_path = (fs::path(a.out_dir) / "calibration.yaml").string();
-  pipeline::WriteFileAtomically(calib_path, pipeline::CalibrationToYaml(s, prov));
+  calib::WriteFileAtomically(calib_path, calib::CalibrationToYaml(s, prov));
 
   // 3. Errors against the simulator's truth, before (nominal) and after.
   const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
@@ -104,13 +104,13 @@ int RunDemo(const DemoArgs& a) {
   const double r0 = problem.nominal_tilt.radius();
   std::cout << "\n  error against the simulator's truth        before       after\n"
             << std::setprecision(4);
-  Row("rotational error of H_m", e0.rotation_rad / kDeg, e1.rotation_rad / kDeg, "deg");
+  Row("rotational error of H_m", e0.rotation_rad * kRadToDeg, e1.rotation_rad * kRadToDeg, "deg");
   Row("translational error of H_m", e0.translation_m * 1e3, e1.translation_m * 1e3, "mm");
-  Row("mirror normal angle", e0.normal_angle_rad / kDeg, e1.normal_angle_rad / kDeg, "deg");
+  Row("mirror normal angle", e0.normal_angle_rad * kRadToDeg, e1.normal_angle_rad * kRadToDeg, "deg");
   Row("mirror offset", e0.offset_m * 1e3, e1.offset_m * 1e3, "mm");
   Row("tilt radius r", std::abs(r0 - sim.true_radius_m) * 1e3,
       std::abs(s.tilt_radius_m - sim.true_radius_m) * 1e3, "mm");
-  std::cout << std::setprecision(4) << "  reported std after: normal " << s.normal_std_rad / kDeg
+  std::cout << std::setprecision(4) << "  reported std after: normal " << s.normal_std_rad * kRadToDeg
             << " deg, offset " << s.offset_std_m * 1e3 << " mm, r " << s.radius_std_m * 1e3
             << " mm; residual rms " << std::setprecision(2) << s.residual_rms_m * 1e3 << " mm, "
             << s.inliers << " inliers, " << s.seconds << " s\n";

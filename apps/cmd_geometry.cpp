@@ -17,7 +17,6 @@ namespace {
 using mirrorcal::Mat4;
 using mirrorcal::Vec3;
 
-constexpr double kDeg = 180.0 / M_PI;
 
 void PrintMatrix(const char* name, const Mat4& M) {
   std::cout << name << " =\n";
@@ -41,7 +40,7 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
   rect.normal = mirror.n;
   rect.u = Vec3::UnitY();
   geometry::TiltUnitModel tilt = geometry::TiltUnitModel::Paper(r);
-  tilt.resolution_rad = 0.01286 / kDeg;  // FLIR PTU-E46 step
+  tilt.resolution_rad = 0.01286 * kDegToRad;  // FLIR PTU-E46 step
 
   std::cout << "mirrorcal geometry walkthrough (default cell)\n"
             << "  base frame B: sensor optical frame at zero tilt (x right, y down, z to floor)\n"
@@ -67,10 +66,10 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
   const double theta_q = tilt.Quantize(*theta);
   const double approx = std::atan2(-X_tv.x(), X_tv.z());
   std::cout << std::setprecision(4) << "reflection tilt theta = atan2(-x_v, z_v + r) = "
-            << *theta * kDeg << " deg (commanded, quantised to the PTU step: " << theta_q * kDeg
+            << *theta * kRadToDeg << " deg (commanded, quantised to the PTU step: " << theta_q * kRadToDeg
             << " deg)\n"
-            << "  the small-offset approximation atan(-x_v / z_v) would give " << approx * kDeg
-            << " deg (" << std::abs(approx - *theta) * kDeg * 3600.0 << " arcsec off)\n";
+            << "  the small-offset approximation atan(-x_v / z_v) would give " << approx * kRadToDeg
+            << " deg (" << std::abs(approx - *theta) * kRadToDeg * 3600.0 << " arcsec off)\n";
 
   const Mat4 H_S = tilt.TBaseTilted(theta_q);
   PrintMatrix("H_S(theta, r) (T_base_tilted)", H_S);
@@ -86,22 +85,22 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
   const geometry::MirrorRayCheck ray = geometry::CheckReflectionRay(tilt, theta_q, rect, X_tv);
   PrintPoint("reflection ray hits the mirror at (B)", ray.hit_point);
   std::cout << "  inside the mirror rectangle: " << (ray.hits ? "yes" : "NO")
-            << ", incidence " << ray.incidence_rad * kDeg << " deg, optical path "
+            << ", incidence " << ray.incidence_rad * kRadToDeg << " deg, optical path "
             << ray.path_length_m << " m (direct range to the floor straight below: " << height
             << " m)\n";
 
   const auto direct = geometry::AimTiltAngle(tilt, X_t);
-  std::cout << "direct-sensing tilt for the same target: " << (direct ? *direct * kDeg : NAN)
+  std::cout << "direct-sensing tilt for the same target: " << (direct ? *direct * kRadToDeg : NAN)
             << " deg (the arm occludes it from here)\n";
 
   // What a 1 degree mirror displacement does: the error metrics every study reports.
-  const Vec3 n_disp = Eigen::AngleAxisd(1.0 / kDeg, Vec3::UnitY()) * mirror.n;
+  const Vec3 n_disp = Eigen::AngleAxisd(1.0 * kDegToRad, Vec3::UnitY()) * mirror.n;
   const geometry::Plane displaced{n_disp, -n_disp.dot(rect.center)};
   const geometry::MirrorError e = geometry::ComputeMirrorError(displaced, mirror);
   const Vec3 X_wrong = geometry::Reflect(displaced, X_tv);
   std::cout << "\nif the mirror tilts by 1.0 deg about its horizontal axis and nobody recalibrates:\n"
-            << "  rotational error of H_m " << e.rotation_rad * kDeg << " deg, translational "
-            << e.translation_m * 1e3 << " mm, normal " << e.normal_angle_rad * kDeg
+            << "  rotational error of H_m " << e.rotation_rad * kRadToDeg << " deg, translational "
+            << e.translation_m * 1e3 << " mm, normal " << e.normal_angle_rad * kRadToDeg
             << " deg, offset " << e.offset_m * 1e3 << " mm\n"
             << "  the target maps " << (X_wrong - X_t).norm() * 1e3
             << " mm away from where it really is\n";

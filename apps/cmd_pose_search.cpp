@@ -15,13 +15,12 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/pose_search.hpp"
-#include "mirrorcal/pipeline/sensing_backend.hpp"
+#include "mirrorcal/calib/pose_search.hpp"
+#include "mirrorcal/calib/sensing_backend.hpp"
 
 namespace mirrorcal::apps {
 namespace {
 
-constexpr double kDeg = 180.0 / M_PI;
 
 struct PoseSearchArgs {
   std::string cell_path;
@@ -50,7 +49,7 @@ std::string Num(double v, int precision = 4) {
 std::string JointsDeg(const std::vector<double>& q, int precision = 2) {
   std::ostringstream os;
   os << "[";
-  for (std::size_t k = 0; k < q.size(); ++k) os << (k ? ", " : "") << Num(q[k] * kDeg, precision);
+  for (std::size_t k = 0; k < q.size(); ++k) os << (k ? ", " : "") << Num(q[k] * kRadToDeg, precision);
   os << "]";
   return os.str();
 }
@@ -61,30 +60,30 @@ int Run(const PoseSearchArgs& a) {
   if (cell.robots.empty()) throw InputError(a.cell_path, "robots", "the cell has no robot");
   const std::vector<double> q0(cell.robots[0].joints_rad.begin(),
                                cell.robots[0].joints_rad.end());
-  pipeline::PointCountOptions counting;
+  calib::PointCountOptions counting;
   counting.alpha = a.alpha;
   counting.height_threshold_m = a.height_threshold_mm * 1e-3;
 
-  pipeline::SimulatorBackendOptions so;
+  calib::SimulatorBackendOptions so;
   so.decimation = a.decimation;
-  std::unique_ptr<pipeline::SensingBackend> backend;
+  std::unique_ptr<calib::SensingBackend> backend;
   if (!a.recorded_dir.empty()) {
     if (a.method != "alg1")
       throw InputError("<cli>", "--recorded", "recorded captures serve --method alg1 only");
-    backend = std::make_unique<pipeline::RecordedBackend>(a.recorded_dir);
+    backend = std::make_unique<calib::RecordedBackend>(a.recorded_dir);
   } else {
-    backend = std::make_unique<pipeline::SimulatorBackend>(cell, so);
+    backend = std::make_unique<calib::SimulatorBackend>(cell, so);
   }
 
-  pipeline::PoseSearchResult res;
+  calib::PoseSearchResult res;
   if (a.method == "alg1") {
-    pipeline::Algorithm1Options o;
+    calib::Algorithm1Options o;
     o.joints = a.joints;
     o.samples_per_joint = a.n;
     o.counting = counting;
-    res = pipeline::RunAlgorithm1(*backend, cell, q0, o);
+    res = calib::RunAlgorithm1(*backend, cell, q0, o);
   } else if (a.method == "nlopt-points" || a.method == "nlopt-info") {
-    pipeline::ModelSearchOptions o;
+    calib::ModelSearchOptions o;
     o.joints = a.joints;
     o.max_evaluations = a.max_evals;
     o.seed = a.seed;
@@ -92,20 +91,20 @@ int Run(const PoseSearchArgs& a) {
     o.global_algorithm = a.global_algorithm;
     o.local_algorithm = a.local_algorithm == "none" ? "" : a.local_algorithm;
     if (a.method == "nlopt-points") {
-      o.criterion = pipeline::SearchCriterion::kPoints;
+      o.criterion = calib::SearchCriterion::kPoints;
     } else if (a.criterion == "logdet") {
-      o.criterion = pipeline::SearchCriterion::kLogDetInformation;
+      o.criterion = calib::SearchCriterion::kLogDetInformation;
     } else if (a.criterion == "min-eig") {
-      o.criterion = pipeline::SearchCriterion::kMinEigenvalue;
+      o.criterion = calib::SearchCriterion::kMinEigenvalue;
     } else {
       throw InputError("<cli>", "--criterion", "must be logdet or min-eig");
     }
-    res = pipeline::RunModelSearch(*backend, cell, q0, o);
+    res = calib::RunModelSearch(*backend, cell, q0, o);
   } else {
     throw InputError("<cli>", "--method", "must be alg1, nlopt-points or nlopt-info");
   }
 
-  const pipeline::InformationPrediction& info = res.information;
+  const calib::InformationPrediction& info = res.information;
   if (a.json) {
     std::cout << "{\n"
               << "  \"method\": \"" << a.method << "\",\n"
@@ -121,7 +120,7 @@ int Run(const PoseSearchArgs& a) {
               << "  \"floor_clearance_mm\": " << Num(res.floor_clearance_m * 1e3, 1) << ",\n"
               << "  \"overlap_points\": " << info.overlap_points << ",\n"
               << "  \"predicted_normal_std_deg\": "
-              << (info.invertible ? Num(info.normal_std_rad * kDeg, 6) : "null") << ",\n"
+              << (info.invertible ? Num(info.normal_std_rad * kRadToDeg, 6) : "null") << ",\n"
               << "  \"predicted_offset_std_mm\": "
               << (info.invertible ? Num(info.offset_std_m * 1e3, 6) : "null") << ",\n"
               << "  \"predicted_radius_std_mm\": "
@@ -147,7 +146,7 @@ int Run(const PoseSearchArgs& a) {
               << "  floor clearance: " << Num(res.floor_clearance_m * 1e3, 1) << " mm\n";
     if (info.invertible) {
       std::cout << "  predicted std (full resolution, " << info.overlap_points
-                << " overlap points): normal " << Num(info.normal_std_rad * kDeg, 5)
+                << " overlap points): normal " << Num(info.normal_std_rad * kRadToDeg, 5)
                 << " deg, d " << Num(info.offset_std_m * 1e3, 4) << " mm, r "
                 << Num(info.radius_std_m * 1e3, 4) << " mm\n";
     } else {

@@ -13,14 +13,13 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
-#include "mirrorcal/pipeline/eval_set.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/datasets/eval_set.hpp"
 
 namespace mirrorcal::apps {
 
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 const char* const kCli = "<cli>";
 
 // The raw flag values, as CLI11 fills them.
@@ -98,12 +97,12 @@ SimulateRequest Resolve(const SimulateFlags& f) {
   if (f.rot_h && f.rot_h->count()) {
     if (!std::isfinite(f.rot_h_deg) || std::abs(f.rot_h_deg) > 45.0)
       throw InputError(kCli, "--mirror-rot-h-deg", "must be within +-45 degrees");
-    d.rot_horizontal_rad = f.rot_h_deg * kDeg;
+    d.rot_horizontal_rad = f.rot_h_deg * kDegToRad;
   }
   if (f.rot_v && f.rot_v->count()) {
     if (!std::isfinite(f.rot_v_deg) || std::abs(f.rot_v_deg) > 45.0)
       throw InputError(kCli, "--mirror-rot-v-deg", "must be within +-45 degrees");
-    d.rot_vertical_rad = f.rot_v_deg * kDeg;
+    d.rot_vertical_rad = f.rot_v_deg * kDegToRad;
   }
   if (f.shift && f.shift->count()) {
     const std::vector<double> t = ParseList(f.shift_mm, "--mirror-shift-mm");
@@ -122,7 +121,7 @@ SimulateRequest Resolve(const SimulateFlags& f) {
     std::vector<double> q = ParseList(f.joints_deg, "--joints-deg");
     if (q.size() != datasets::kRobotJoints)
       throw InputError(kCli, "--joints-deg", "need exactly 6 joint angles");
-    for (double& v : q) v *= kDeg;
+    for (double& v : q) v *= kDegToRad;
     const std::string lim = datasets::JointsWithinLimits(q);
     if (!lim.empty()) throw InputError(kCli, "--joints-deg", lim);
     r.joints_rad = q;
@@ -136,11 +135,11 @@ SimulateRequest Resolve(const SimulateFlags& f) {
   r.auto_tilts = f.tilts_deg.empty();
   if (!r.auto_tilts) {
     for (double t : ParseList(f.tilts_deg, "--tilts-deg")) {
-      const double rad = t * kDeg;
+      const double rad = t * kDegToRad;
       if (rad < r.cell.tilt.min_angle_rad - 1e-12 || rad > r.cell.tilt.max_angle_rad + 1e-12) {
         std::ostringstream os;
-        os << t << " deg is outside the tilt limits [" << r.cell.tilt.min_angle_rad / kDeg << ", "
-           << r.cell.tilt.max_angle_rad / kDeg << "]";
+        os << t << " deg is outside the tilt limits [" << r.cell.tilt.min_angle_rad * kRadToDeg << ", "
+           << r.cell.tilt.max_angle_rad * kRadToDeg << "]";
         throw InputError(kCli, "--tilts-deg", os.str());
       }
       r.tilts_rad.push_back(rad);
@@ -181,18 +180,18 @@ std::string TruthYaml(const SimulateRequest& r, const datasets::SceneState& stat
   for (int i = 0; i < 4; ++i) vec(H.row(i).transpose());
   e << YAML::EndSeq;
   e << YAML::Key << "mirror_displacement" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "rot_horizontal_deg" << YAML::Value << d.rot_horizontal_rad / kDeg;
-  e << YAML::Key << "rot_vertical_deg" << YAML::Value << d.rot_vertical_rad / kDeg;
+  e << YAML::Key << "rot_horizontal_deg" << YAML::Value << d.rot_horizontal_rad * kRadToDeg;
+  e << YAML::Key << "rot_vertical_deg" << YAML::Value << d.rot_vertical_rad * kRadToDeg;
   e << YAML::Key << "translation_mm" << YAML::Value;
   vec(d.translation_m * 1e3);
   e << YAML::EndMap;
   e << YAML::Key << "tilt_radius_m" << YAML::Value << r.cell.tilt.r_m;
-  e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << r.cell.tilt.zero_offset_rad / kDeg;
+  e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << r.cell.tilt.zero_offset_rad * kRadToDeg;
   e << YAML::Key << "robots" << YAML::Value << YAML::BeginSeq;
   for (const auto& rj : state.robots) {
     e << YAML::BeginMap << YAML::Key << "id" << YAML::Value << rj.robot_id;
     e << YAML::Key << "joints_deg" << YAML::Value << YAML::Flow << YAML::BeginSeq;
-    for (double q : rj.joints_rad) e << q / kDeg;
+    for (double q : rj.joints_rad) e << q * kRadToDeg;
     e << YAML::EndSeq << YAML::EndMap;
   }
   e << YAML::EndSeq;
@@ -202,7 +201,7 @@ std::string TruthYaml(const SimulateRequest& r, const datasets::SceneState& stat
     vec(b.size_m);
     e << YAML::Key << "center_m" << YAML::Value;
     vec(Vec3(b.center_xy_m.x(), b.center_xy_m.y(), 0.5 * b.size_m.z()));
-    e << YAML::Key << "yaw_deg" << YAML::Value << b.yaw_rad / kDeg << YAML::EndMap;
+    e << YAML::Key << "yaw_deg" << YAML::Value << b.yaw_rad * kRadToDeg << YAML::EndMap;
   }
   e << YAML::EndSeq << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
@@ -229,14 +228,14 @@ int RunSimulate(const SimulateRequest& r) {
   datasets::SceneState state = datasets::SceneState::FromCell(cell);
   if (r.joints_rad) state.robots.at(0).joints_rad = *r.joints_rad;
   if (r.random_motion) {
-    const auto q = pipeline::RandomArmPose(cell, state.boxes, r.seed);
+    const auto q = calib::RandomArmPose(cell, state.boxes, r.seed);
     if (!q) throw InputError(kCli, "--random-motion", "no collision-free pose found");
     state.robots.at(0).joints_rad = *q;
   }
   std::vector<double> tilts = r.tilts_rad;
   if (r.auto_tilts) {
     tilts = {0.0};
-    for (double t : pipeline::AutoReflectionTilts(cell, state)) tilts.push_back(t);
+    for (double t : datasets::AutoReflectionTilts(cell, state)) tilts.push_back(t);
   }
   Log(LogLevel::kInfo, "simulate: rendering " + std::to_string(tilts.size()) + " scans of cell '" +
                            cell.name + "' at decimation " + std::to_string(r.render.decimation));
@@ -277,17 +276,17 @@ int RunSimulate(const SimulateRequest& r) {
     for (std::size_t k = 0; k < cap.truth[i].via_mirror.size(); ++k)
       via += cap.truth[i].via_mirror[k] && std::isfinite(s.points(0, k)) ? 1 : 0;
     total += s.CountValid();
-    std::cout << "  scan " << i << ": tilt " << std::setprecision(5) << s.tilt_rad / kDeg
+    std::cout << "  scan " << i << ": tilt " << std::setprecision(5) << s.tilt_rad * kRadToDeg
               << " deg, " << s.width << "x" << s.height << ", " << s.CountValid()
               << " points (" << via << " via mirror)\n";
   }
   std::cout << "points: " << total << "\n";
   std::cout << "tilt angles (deg):";
-  for (const auto& s : cap.scans) std::cout << " " << std::setprecision(5) << s.tilt_rad / kDeg;
+  for (const auto& s : cap.scans) std::cout << " " << std::setprecision(5) << s.tilt_rad * kRadToDeg;
   std::cout << "\n";
   if (!state.robots.empty()) {
     std::cout << "robot " << state.robots[0].robot_id << " joints (deg):";
-    for (double q : state.robots[0].joints_rad) std::cout << " " << std::setprecision(3) << q / kDeg;
+    for (double q : state.robots[0].joints_rad) std::cout << " " << std::setprecision(3) << q * kRadToDeg;
     std::cout << "\n";
   }
   std::cout << std::setprecision(9) << "true mirror plane in B: n = (" << plane.n.x() << ", "

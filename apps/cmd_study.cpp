@@ -17,9 +17,6 @@
 #include "commands.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
-#ifndef MIRRORCAL_PLOT_SCRIPT
-#define MIRRORCAL_PLOT_SCRIPT ""
-#endif
 #ifndef MIRRORCAL_PYTHON
 #define MIRRORCAL_PYTHON ""
 #endif
@@ -153,8 +150,8 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
     return r;
   }
   r.action = StudyRequest::Action::kRun;
-  pipeline::StudyOptions& o = r.options;
-  o.kind = pipeline::ParseStudyKind(action, "<subcommand>");
+  studies::StudyOptions& o = r.options;
+  o.kind = studies::ParseStudyKind(action, "<subcommand>");
   auto given = [&sub](const char* flag) { return sub.count(flag) > 0; };
   auto pick = [&](const char* flag, auto value, auto quick_value) {
     return f.quick && !given(flag) ? quick_value : value;
@@ -175,7 +172,7 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
   o.converge_rotation_deg = f.converge_deg;
   o.converge_translation_mm = f.converge_mm;
   o.jobs = f.jobs;
-  if (o.kind == pipeline::StudyKind::kMirrorAngle) {
+  if (o.kind == studies::StudyKind::kMirrorAngle) {
     if (given("--angles-deg")) {
       if (given("--range") || given("--step"))
         throw InputError(kCli, "--angles-deg", "give either --angles-deg or --range/--step");
@@ -254,7 +251,12 @@ void ReportFigures(const StudyRequest& r, const std::string& dir, int& exit_code
 
 std::string PlotScriptPath() {
   if (const char* env = std::getenv("MIRRORCAL_PLOT_SCRIPT")) return env;
-  return MIRRORCAL_PLOT_SCRIPT;
+  // Beside the running binary's prefix: <prefix>/bin/mirrorcal -> <prefix>/share/mirrorcal, and
+  // in the build tree <build>/apps/mirrorcal (or <build>/tests/...) -> <build>/share/mirrorcal.
+  std::error_code ec;
+  const std::filesystem::path exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) return "";
+  return (exe.parent_path().parent_path() / MIRRORCAL_DATADIR_REL / "plot_study.py").string();
 }
 
 std::string FindPlotPython(const std::string& preferred) {
@@ -306,10 +308,10 @@ int RunStudyRequest(const StudyRequest& r) {
   }
   int exit_code = 0;
   if (r.action == StudyRequest::Action::kMerge) {
-    const pipeline::StudyResult m = pipeline::MergeStudies(r.shard_dirs, r.out_dir);
+    const studies::StudyResult m = studies::MergeStudies(r.shard_dirs, r.out_dir);
     std::cout << "merged " << r.shard_dirs.size() << " shards, " << m.records.size()
               << " runs into " << r.out_dir << "\n\n"
-              << pipeline::FormatSummaryTable(m);
+              << studies::FormatSummaryTable(m);
     ReportFigures(r, r.out_dir, exit_code);
     return exit_code;
   }
@@ -328,7 +330,7 @@ int RunStudyRequest(const StudyRequest& r) {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   };
   double runs_t0 = 0.0;  // when the runs started (after the poses were found)
-  pipeline::StudyProgress progress;
+  studies::StudyProgress progress;
   if (tty) {
     progress = [&](int done, int total, const std::string& what) {
       if (done < 0) {
@@ -344,19 +346,19 @@ int RunStudyRequest(const StudyRequest& r) {
       if (done == total) std::cerr << "\n";
     };
   }
-  const pipeline::StudyOptions& o = r.options;
-  std::cout << "study " << pipeline::ToString(o.kind) << ": cell '" << r.cell.name << "' ("
+  const studies::StudyOptions& o = r.options;
+  std::cout << "study " << studies::ToString(o.kind) << ": cell '" << r.cell.name << "' ("
             << r.cell_source << "), seed " << o.seed << ", " << o.runs << " runs, decimation "
             << o.decimation << " (search " << o.search_decimation << "), shard " << o.shard_index
             << "/" << o.shard_count << ", " << o.jobs << " job(s)\n";
-  const pipeline::StudyResult res = pipeline::RunStudy(r.cell, o, progress);
+  const studies::StudyResult res = studies::RunStudy(r.cell, o, progress);
   if (tty && res.records.empty()) std::cerr << "\n";
-  pipeline::WriteStudy(res, r.out_dir);
+  studies::WriteStudy(res, r.out_dir);
   int failed = 0;
   for (const auto& x : res.records) failed += x.success ? 0 : 1;
   std::cout << "\nposes (N_points at decimation " << o.search_decimation << "):\n"
-            << pipeline::FormatPoseTable(res) << "\n"
-            << pipeline::FormatSummaryTable(res) << "\n"
+            << studies::FormatPoseTable(res) << "\n"
+            << studies::FormatSummaryTable(res) << "\n"
             << res.records.size() << " of " << res.planned_runs << " planned runs (" << failed
             << " failed), " << Clock(res.seconds) << " wall time; written to " << r.out_dir << "\n";
   if (warnings > 0)

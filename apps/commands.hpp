@@ -10,7 +10,7 @@
 
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
-#include "mirrorcal/pipeline/study.hpp"
+#include "mirrorcal/studies/study.hpp"
 
 namespace mirrorcal::apps {
 
@@ -36,7 +36,7 @@ struct SimulateRequest {
   std::uint64_t seed = 1;
   std::optional<std::vector<double>> joints_rad;  ///< robot 0, from --joints-deg (radians)
   bool random_motion = false;
-  bool auto_tilts = true;        ///< 0 plus pipeline::AutoReflectionTilts
+  bool auto_tilts = true;        ///< 0 plus datasets::AutoReflectionTilts
   std::vector<double> tilts_rad;  ///< from --tilts-deg (radians) when !auto_tilts
   datasets::RenderOptions render;
   bool truth = true;
@@ -56,7 +56,7 @@ void RegisterStudy(CLI::App& app, int& exit_code);
 struct StudyRequest {
   enum class Action { kRun, kMerge, kHelp };
   Action action = Action::kRun;
-  pipeline::StudyOptions options;   ///< kRun: kind from the subcommand, shard from --shard
+  studies::StudyOptions options;   ///< kRun: kind from the subcommand, shard from --shard
   datasets::CellConfig cell;        ///< kRun: --cell or the built-in default
   std::string cell_source;
   std::string out_dir;              ///< --out
@@ -73,7 +73,8 @@ struct StudyRequest {
 StudyRequest ParseStudyArgs(const std::vector<std::string>& args);
 /// Runs or merges, prints the tables to stdout, writes --out; returns the exit code.
 int RunStudyRequest(const StudyRequest& request);
-/// tools/plot_study.py (env MIRRORCAL_PLOT_SCRIPT overrides the build-time path).
+/// plot_study.py in ../share/mirrorcal relative to the running binary (installed from
+/// tools/plot_study.py; env MIRRORCAL_PLOT_SCRIPT overrides it). "" if that cannot be resolved.
 std::string PlotScriptPath();
 /// The first interpreter that imports matplotlib: `preferred` only when given, else env
 /// MIRRORCAL_PYTHON, the build-time MIRRORCAL_PYTHON, /usr/bin/python3, python3. "" if none.

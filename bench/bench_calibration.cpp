@@ -2,7 +2,7 @@
 //
 // On the default simulated cell (datasets::DefaultCell(), full resolution, default noise, robot
 // in its default pose) one direct and two reflection scans are rendered (auto tilts,
-// pipeline::SimulateCalibration) with mirror 0 displaced
+// datasets::SimulateCalibration) with mirror 0 displaced
 //   - about its horizontal in-plane axis: -10..+10 deg, step 2.5;
 //   - about its vertical in-plane axis:    -5..+5 deg, step 2.5;
 //   - along its nominal normal (+x in B):  -20 mm and +20 mm;
@@ -41,14 +41,13 @@
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
 
 namespace {
 
 using namespace mirrorcal;
 
-constexpr double kDeg = M_PI / 180.0;
-constexpr double kRadToDeg = 180.0 / M_PI;
 
 // Targets of the acceptance protocol (user-facing units, named as such).
 constexpr double kTargetMedianRotDeg = 0.03;
@@ -110,7 +109,7 @@ std::vector<Case> MakeCases(bool quick, const Vec3& nominal_normal) {
     c.sweep = sweep;
     c.value = deg;
     (horizontal ? c.displacement.rot_horizontal_rad : c.displacement.rot_vertical_rad) =
-        deg * kDeg;
+        deg * kDegToRad;
     cases.push_back(c);
   };
   const std::vector<double> h = quick ? std::vector<double>{-10.0, 0.0, 10.0}
@@ -351,7 +350,7 @@ int main(int argc, char** argv) {
               datasets::NominalMirror(cell, 0).plane().Canonical().d, cell.robots.size(),
               cell.boxes.count);
   {
-    const auto tilts = pipeline::AutoReflectionTilts(cell, datasets::SceneState::FromCell(cell));
+    const auto tilts = datasets::AutoReflectionTilts(cell, datasets::SceneState::FromCell(cell));
     std::printf("  scans             1 direct (tilt 0) + %zu reflection, auto tilts:", tilts.size());
     for (double t : tilts) std::printf(" %.4f", t * kRadToDeg);
     std::printf(" deg\n");
@@ -410,9 +409,9 @@ int main(int argc, char** argv) {
     for (int k = 1; k <= flags.seeds; ++k) {
       const std::uint64_t seed = static_cast<std::uint64_t>(k);
       const auto ts = std::chrono::steady_clock::now();
-      const pipeline::SimulatedCalibration sim =
-          pipeline::SimulateCalibration(cell, cases[ci].displacement, {}, seed, render);
-      const calib::CalibrationProblem problem = pipeline::MakeCalibrationProblem(sim.cell, {sim.capture});
+      const datasets::SimulatedCalibration sim =
+          datasets::SimulateCalibration(cell, cases[ci].displacement, {}, seed, render);
+      const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
       sim_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
       truths[ci] = sim.true_plane;
       tilts_str.clear();
@@ -595,9 +594,9 @@ int main(int argc, char** argv) {
       for (std::size_t i = 0; i < cases.size(); ++i)
         if (cases[i].sweep == "horizontal" && cases[i].value == 10.0) ci = i;
     const std::uint64_t seed = 1;
-    const pipeline::SimulatedCalibration sim =
-        pipeline::SimulateCalibration(cell, cases[ci].displacement, {}, seed, render);
-    const calib::CalibrationProblem problem = pipeline::MakeCalibrationProblem(sim.cell, {sim.capture});
+    const datasets::SimulatedCalibration sim =
+        datasets::SimulateCalibration(cell, cases[ci].displacement, {}, seed, render);
+    const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
     for (std::size_t mi = 0; mi < methods.size(); ++mi) {
       calib::CalibrationOptions o1 = methods[mi].options, o2 = methods[mi].options;
       o1.threads = 1;

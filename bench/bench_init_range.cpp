@@ -32,13 +32,13 @@
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
 
 namespace {
 
 using namespace mirrorcal;
 
-constexpr double kDeg = M_PI / 180.0;
 constexpr double kRightRotDeg = 0.1;
 constexpr double kRightTransMm = 2.0;
 
@@ -118,19 +118,19 @@ int main(int argc, char** argv) {
   const auto t0 = std::chrono::steady_clock::now();
   for (const Case& c : cases) {
     datasets::MirrorDisplacement d;
-    d.rot_horizontal_rad = c.h_deg * kDeg;
-    d.rot_vertical_rad = c.v_deg * kDeg;
+    d.rot_horizontal_rad = c.h_deg * kDegToRad;
+    d.rot_vertical_rad = c.v_deg * kDegToRad;
     d.translation_m = (c.shift_mm * 1e-3) * nominal_normal;
     for (int k = 1; k <= seeds; ++k) {
-      const pipeline::SimulatedCalibration sim =
-          pipeline::SimulateCalibration(cell, d, {}, static_cast<std::uint64_t>(k), render);
+      const datasets::SimulatedCalibration sim =
+          datasets::SimulateCalibration(cell, d, {}, static_cast<std::uint64_t>(k), render);
       std::size_t via = 0;
       for (std::size_t i = 1; i < sim.capture.scans.size(); ++i)
         for (std::size_t p = 0; p < sim.capture.truth[i].via_mirror.size(); ++p)
           via += sim.capture.truth[i].via_mirror[p] &&
                  std::isfinite(sim.capture.scans[i].points(0, static_cast<Eigen::Index>(p)));
       const calib::CalibrationProblem problem =
-          pipeline::MakeCalibrationProblem(sim.cell, {sim.capture});
+          calib::MakeCalibrationProblem(sim.cell, {sim.capture});
       const auto ts = std::chrono::steady_clock::now();
       const calib::CalibrationSummary s = calib::Calibrate(problem, options);
       const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
@@ -139,7 +139,7 @@ int main(int argc, char** argv) {
       const char* outcome = "failed";
       if (s.success) {
         const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
-        rot = e.rotation_rad / kDeg;
+        rot = e.rotation_rad * kRadToDeg;
         trans = e.translation_m * 1e3;
         if (rot <= kRightRotDeg && trans <= kRightTransMm) {
           outcome = "right";

@@ -1,6 +1,9 @@
-# mirrorcal::calib: mirror displacement calibration. Ceres is public only through cost.hpp
-# (for Jacobian tests); everything else speaks Eigen.
+# mirrorcal::calib: everything that produces or checks a calibration: split and selection,
+# RANSAC initialisation, ICP, the joint NLS (Ceres), the paper's rigid method, problems from
+# captures, the calibration file (yaml-cpp), and the calibration pose search with its sensing
+# backends (NLopt). The public headers speak Eigen; Ceres, yaml-cpp and NLopt are private.
 find_package(Ceres REQUIRED)
+find_package(NLopt REQUIRED)
 mirrorcal_add_library(calib
   SOURCES
     src/calibrate.cpp
@@ -8,4 +11,9 @@ mirrorcal_add_library(calib
     src/ransac_init.cpp
     src/rigid.cpp
     src/select.cpp
-  PUBLIC_DEPS mirrorcal::solvers Ceres::ceres)
+    src/capture_problem.cpp
+    src/calibration_file.cpp
+    src/sensing_backend.cpp
+    src/pose_search.cpp
+  PUBLIC_DEPS mirrorcal::solvers mirrorcal::datasets
+  PRIVATE_DEPS Ceres::ceres yaml-cpp NLopt::nlopt Threads::Threads)

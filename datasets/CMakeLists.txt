@@ -1,3 +1,5 @@
+# mirrorcal::datasets: the cell model, the simulated cell (digital twin), the capture format on
+# disk and the evaluation-set generator.
 mirrorcal_add_library(datasets
   SOURCES
     # capture format (capture_io)
@@ -6,5 +8,8 @@ mirrorcal_add_library(datasets
     # cell model and simulator
     src/cell.cpp
     src/simulator.cpp
+    src/simulated_calibration.cpp
+    # evaluation set (scenes, BEV ground truth, PGM)
+    src/eval_set.cpp
   PUBLIC_DEPS mirrorcal::geometry
   PRIVATE_DEPS yaml-cpp Threads::Threads)

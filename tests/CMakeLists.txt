@@ -19,6 +19,7 @@ endfunction()
 mirrorcal_add_gtest(geometry_test
   SOURCES geometry/mirror_test.cpp geometry/tilt_test.cpp geometry/manifold_test.cpp
           geometry/aiming_test.cpp geometry/metrics_test.cpp
+          geometry/parallel_test.cpp
   DEPS mirrorcal::geometry)
 
 mirrorcal_add_gtest(capture_io_test
@@ -33,40 +34,46 @@ mirrorcal_add_gtest(solvers_test
   SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
   DEPS mirrorcal::solvers)
 
+mirrorcal_add_gtest(eval_set_test
+  SOURCES datasets/eval_set_test.cpp
+  DEPS mirrorcal::datasets)
+
+# The calibration engine; cost_test reaches the internal Ceres cost functors (calib/src).
+find_package(Ceres REQUIRED)
 mirrorcal_add_gtest(calib_test
   SOURCES calib/calibrate_test.cpp calib/cost_test.cpp
+  DEPS mirrorcal::calib Ceres::ceres)
+target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
+
+# Calibration from simulated captures, the calibration file, the pose search.
+mirrorcal_add_gtest(calib_sim_test
+  SOURCES calib/calibration_file_test.cpp calib/calibration_sim_test.cpp
   DEPS mirrorcal::calib)
 
 mirrorcal_add_gtest(pose_search_test
-  SOURCES pipeline/pose_search_test.cpp
+  SOURCES calib/pose_search_test.cpp
+  DEPS mirrorcal::calib)
+
+mirrorcal_add_gtest(pipeline_test
+  SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
-# pipeline: eval-set generator, fused clouds, and `mirrorcal simulate` argument parsing (the
-# parser lives in apps/cmd_simulate.cpp, compiled in here so the test calls it directly).
-find_package(CLI11 REQUIRED)
-mirrorcal_add_gtest(pipeline_test
-  SOURCES pipeline/eval_set_test.cpp pipeline/fusion_test.cpp pipeline/simulate_args_test.cpp
-          pipeline/calibration_file_test.cpp pipeline/calibration_sim_test.cpp
-          ${PROJECT_SOURCE_DIR}/apps/cmd_simulate.cpp
-  DEPS mirrorcal::pipeline CLI11::CLI11 yaml-cpp)
-target_include_directories(pipeline_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-
-# The command-line tool end to end (simulate -> calibrate, failure keeps the output file).
+# The command-line tool: argument parsing through the mirrorcal_cli library, and end to end
+# (simulate -> calibrate, a failure keeps the output file).
+mirrorcal_add_gtest(apps_test
+  SOURCES apps/simulate_args_test.cpp
+  DEPS mirrorcal_cli)
 add_test(NAME cli.calibrate
-  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 
-# Studies: sharding/merging, seeds, figures (tools/plot_study.py) and `mirrorcal study` argument
-# parsing (apps/cmd_study.cpp compiled in, as pipeline_test does with cmd_simulate.cpp).
+# Studies: sharding/merging, seeds, figures (plot_study.py) and `mirrorcal study` parsing.
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)
   set(MIRRORCAL_TEST_PLOT_PYTHON "")
 endif()
 mirrorcal_add_gtest(study_test
-  SOURCES pipeline/study_test.cpp ${PROJECT_SOURCE_DIR}/apps/cmd_study.cpp
-  DEPS mirrorcal::pipeline CLI11::CLI11)
-target_include_directories(study_test PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+  SOURCES studies/study_test.cpp
+  DEPS mirrorcal_cli)
 target_compile_definitions(study_test PRIVATE
-  MIRRORCAL_TEST_PYTHON="${MIRRORCAL_TEST_PLOT_PYTHON}"
-  MIRRORCAL_PYTHON="${MIRRORCAL_TEST_PLOT_PYTHON}"
-  MIRRORCAL_PLOT_SCRIPT="${PROJECT_SOURCE_DIR}/tools/plot_study.py")
+  MIRRORCAL_TEST_PYTHON="${MIRRORCAL_TEST_PLOT_PYTHON}")

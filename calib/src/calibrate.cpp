@@ -9,7 +9,7 @@
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
-#include "mirrorcal/solvers/parallel.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 #include "mirrorcal/solvers/reflection_icp.hpp"
 
 namespace mirrorcal::calib {
@@ -168,7 +168,7 @@ void RefineConstrained(const Prepared& coarse, internal::Scene& scene,
                                       (k - shifts) * shift_step_m};
       };
       std::vector<int> score(nt * ns, -1);
-      solvers::ParallelTasks(nt, o.threads, [&](int t) {
+      ParallelTasks(nt, o.threads, [&](int t) {
         for (int k = 0; k < ns; ++k)
           score[t * ns + k] = support_of(Ps, Ns, cell(t, k), radius_m, 1, structure_only);
       });

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/calibrate.hpp"
-#include "mirrorcal/calib/cost.hpp"
+#include "cost.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
 

@@ -5,7 +5,7 @@
 #include <cmath>
 
 #include "internal.hpp"
-#include "mirrorcal/calib/cost.hpp"
+#include "cost.hpp"
 
 namespace mirrorcal::calib::internal {
 namespace {

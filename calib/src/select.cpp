@@ -5,7 +5,7 @@
 
 #include "internal.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
-#include "mirrorcal/solvers/parallel.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 #include "mirrorcal/solvers/reflection_icp.hpp"
 
 namespace mirrorcal::calib::internal {
@@ -127,22 +127,20 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
     for (Eigen::Index i = 0; i < P.cols(); ++i) {
       const Vec3 p = P.col(i);
       if (!p.allFinite() || p.norm() > o.max_range_m) continue;
-      const Vec3 ray = Apply(T_base_tilted, p) - C;
-      const double len = ray.norm();
-      const Vec3 dir = ray / len;
-      const auto outer = problem.nominal_mirror.IntersectRay(C, dir, o.split_margin_m);
-      if (!outer || *outer >= len) {
-        kind[i] = 2;  // clear of the grown rectangle: seen directly
-        ++n_direct;
-        continue;
+      switch (geometry::ClassifyRay(problem.nominal_mirror, C, Apply(T_base_tilted, p),
+                                    o.split_margin_m)) {
+        case geometry::RayPath::kDirect:
+          kind[i] = 2;
+          ++n_direct;
+          break;
+        case geometry::RayPath::kViaMirror:
+          kind[i] = 1;
+          ++n_virtual;
+          break;
+        case geometry::RayPath::kAmbiguous:
+          ++ambiguous[k];
+          break;
       }
-      const auto inner = problem.nominal_mirror.IntersectRay(C, dir, -o.split_margin_m);
-      if (!inner || *inner >= len) {
-        ++ambiguous[k];
-        continue;
-      }
-      kind[i] = 1;
-      ++n_virtual;
     }
     SplitScan& split = scene.scans[k];
     split.tilt_rad = scan.tilt_rad;
@@ -160,7 +158,7 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
   // One task per scan plus the direct scan's reference; independent, so the result does not
   // depend on the thread count.
   const int n_scans = static_cast<int>(scene.scans.size());
-  solvers::ParallelTasks(n_scans + 1, o.threads, [&](int task) {
+  ParallelTasks(n_scans + 1, o.threads, [&](int task) {
     if (task == n_scans)
       scene.direct_reference = NormalReference(problem.direct_points_base, o);
     else

@@ -16,7 +16,6 @@ namespace mirrorcal::datasets {
 
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 // ---------------------------------------------------------------------------------------------
 // YAML reading with field paths. A Fields object wraps one mapping: every accessor marks its
@@ -142,7 +141,7 @@ SensorConfig ParseSensor(Fields& f, bool with_height) {
     }
     if (s.width_px < 1 || s.height_px < 1) f.Fail("resolution_px", "must be positive");
   }
-  const Vec2 fov = f.Vector2("fov_deg") * kDeg;
+  const Vec2 fov = f.Vector2("fov_deg") * kDegToRad;
   s.hfov_rad = fov.x();
   s.vfov_rad = fov.y();
   if (with_height) s.height_m = f.Positive("height_m");
@@ -157,15 +156,15 @@ SensorConfig ParseSensor(Fields& f, bool with_height) {
   else
     f.Fail("noise_model", "must be 'quadratic' or 'linear', got '" + model + "'");
   s.sigma_2m_m = f.NonNegative("sigma_2m_mm") * 1e-3;
-  s.min_grazing_rad = f.NonNegative("min_grazing_deg") * kDeg;
+  s.min_grazing_rad = f.NonNegative("min_grazing_deg") * kDegToRad;
   s.seed = f.Seed("seed");
   return s;
 }
 
 MirrorDisplacement ParseDisplacement(Fields& f) {
   MirrorDisplacement d;
-  d.rot_horizontal_rad = f.Number("rot_horizontal_deg") * kDeg;
-  d.rot_vertical_rad = f.Number("rot_vertical_deg") * kDeg;
+  d.rot_horizontal_rad = f.Number("rot_horizontal_deg") * kDegToRad;
+  d.rot_vertical_rad = f.Number("rot_vertical_deg") * kDegToRad;
   d.translation_m = f.Vector3("translation_mm") * 1e-3;
   f.Finish();
   return d;
@@ -193,8 +192,8 @@ RobotConfig ParseRobot(Fields& f) {
   RobotConfig r;
   r.id = f.String("id");
   r.base_position_m = f.Vector3("base_position_m");
-  r.base_yaw_rad = f.Number("base_yaw_deg") * kDeg;
-  const Eigen::VectorXd q = f.Vector("joints_deg", kRobotJoints) * kDeg;
+  r.base_yaw_rad = f.Number("base_yaw_deg") * kDegToRad;
+  const Eigen::VectorXd q = f.Vector("joints_deg", kRobotJoints) * kDegToRad;
   for (int k = 0; k < kRobotJoints; ++k) r.joints_rad[k] = q[k];
   if (f.Has("link_radii_m")) {
     const Eigen::VectorXd rad = f.Vector("link_radii_m", kRobotJoints);
@@ -299,12 +298,12 @@ geometry::Plane CellConfig::FloorPlane() const {
 // are as given, and agree with the URDF.
 const std::array<JointSpec, kRobotJoints>& CobottaJoints() {
   static const std::array<JointSpec, kRobotJoints> kJoints = {{
-      {Vec3(0.0, 0.0, 0.0), Vec3::UnitZ(), -150.0 * kDeg, 150.0 * kDeg},
-      {Vec3(0.0, 0.0, 0.180), Vec3::UnitY(), -60.0 * kDeg, 100.0 * kDeg},
-      {Vec3(0.0, 0.0, 0.165), Vec3::UnitY(), 18.0 * kDeg, 140.0 * kDeg},
-      {Vec3(-0.012, 0.020, 0.088), Vec3::UnitZ(), -170.0 * kDeg, 170.0 * kDeg},
-      {Vec3(0.0, -0.020, 0.0895), Vec3::UnitY(), -95.0 * kDeg, 135.0 * kDeg},
-      {Vec3(0.0, -0.0445, 0.042), Vec3::UnitZ(), -170.0 * kDeg, 170.0 * kDeg},
+      {Vec3(0.0, 0.0, 0.0), Vec3::UnitZ(), -150.0 * kDegToRad, 150.0 * kDegToRad},
+      {Vec3(0.0, 0.0, 0.180), Vec3::UnitY(), -60.0 * kDegToRad, 100.0 * kDegToRad},
+      {Vec3(0.0, 0.0, 0.165), Vec3::UnitY(), 18.0 * kDegToRad, 140.0 * kDegToRad},
+      {Vec3(-0.012, 0.020, 0.088), Vec3::UnitZ(), -170.0 * kDegToRad, 170.0 * kDegToRad},
+      {Vec3(0.0, -0.020, 0.0895), Vec3::UnitY(), -95.0 * kDegToRad, 135.0 * kDegToRad},
+      {Vec3(0.0, -0.0445, 0.042), Vec3::UnitZ(), -170.0 * kDegToRad, 170.0 * kDegToRad},
   }};
   return kJoints;
 }
@@ -338,8 +337,8 @@ std::string JointsWithinLimits(const std::vector<double>& q) {
     if (!std::isfinite(q[k]) || q[k] < joints[k].min_rad - 1e-12 ||
         q[k] > joints[k].max_rad + 1e-12) {
       std::ostringstream os;
-      os << "joints[" << k << "]: " << q[k] / kDeg << " deg outside [" << joints[k].min_rad / kDeg
-         << ", " << joints[k].max_rad / kDeg << "] deg";
+      os << "joints[" << k << "]: " << q[k] * kRadToDeg << " deg outside [" << joints[k].min_rad * kRadToDeg
+         << ", " << joints[k].max_rad * kRadToDeg << "] deg";
       return os.str();
     }
   }
@@ -512,11 +511,11 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
   {
     Fields f(top.Get("tilt"), "tilt", source);
     c.tilt.r_m = f.NonNegative("r_m");
-    const Vec2 lim = f.Vector2("tilt_limits_deg") * kDeg;
+    const Vec2 lim = f.Vector2("tilt_limits_deg") * kDegToRad;
     c.tilt.min_angle_rad = lim.x();
     c.tilt.max_angle_rad = lim.y();
-    c.tilt.resolution_rad = f.NonNegative("resolution_deg") * kDeg;
-    c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg") * kDeg;
+    c.tilt.resolution_rad = f.NonNegative("resolution_deg") * kDegToRad;
+    c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg") * kDegToRad;
     f.Finish();
   }
   {
@@ -544,7 +543,7 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
     SecondSensorConfig s;
     s.sensor = ParseSensor(f, false);
     s.T_base_sensor =
-        MakeTransform(RotationRpy(f.Vector3("rpy_deg") * kDeg), f.Vector3("position_m"));
+        MakeTransform(RotationRpy(f.Vector3("rpy_deg") * kDegToRad), f.Vector3("position_m"));
     f.Finish();
     c.second_sensor = s;
   }
@@ -574,14 +573,14 @@ void EmitSensor(YAML::Emitter& e, const SensorConfig& s, bool with_height) {
   e << YAML::Key << "resolution_px" << YAML::Value << YAML::Flow << YAML::BeginSeq << s.width_px
     << s.height_px << YAML::EndSeq;
   e << YAML::Key << "fov_deg" << YAML::Value;
-  EmitVector(e, Vec2(s.hfov_rad, s.vfov_rad) / kDeg);
+  EmitVector(e, Vec2(s.hfov_rad, s.vfov_rad) * kRadToDeg);
   if (with_height) e << YAML::Key << "height_m" << YAML::Value << s.height_m;
   e << YAML::Key << "range_m" << YAML::Value;
   EmitVector(e, Vec2(s.min_range_m, s.max_range_m));
   e << YAML::Key << "noise_model" << YAML::Value
     << (s.noise_model == NoiseModel::kQuadratic ? "quadratic" : "linear");
   e << YAML::Key << "sigma_2m_mm" << YAML::Value << s.sigma_2m_m * 1e3;
-  e << YAML::Key << "min_grazing_deg" << YAML::Value << s.min_grazing_rad / kDeg;
+  e << YAML::Key << "min_grazing_deg" << YAML::Value << s.min_grazing_rad * kRadToDeg;
   e << YAML::Key << "seed" << YAML::Value << s.seed;
 }
 
@@ -598,9 +597,9 @@ std::string CellToYaml(const CellConfig& c) {
   e << YAML::Key << "tilt" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "r_m" << YAML::Value << c.tilt.r_m;
   e << YAML::Key << "tilt_limits_deg" << YAML::Value;
-  EmitVector(e, Vec2(c.tilt.min_angle_rad, c.tilt.max_angle_rad) / kDeg);
-  e << YAML::Key << "resolution_deg" << YAML::Value << c.tilt.resolution_rad / kDeg;
-  e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << c.tilt.zero_offset_rad / kDeg;
+  EmitVector(e, Vec2(c.tilt.min_angle_rad, c.tilt.max_angle_rad) * kRadToDeg);
+  e << YAML::Key << "resolution_deg" << YAML::Value << c.tilt.resolution_rad * kRadToDeg;
+  e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << c.tilt.zero_offset_rad * kRadToDeg;
   e << YAML::EndMap;
   e << YAML::Key << "mirrors" << YAML::Value << YAML::BeginSeq;
   for (const MirrorConfig& m : c.mirrors) {
@@ -617,8 +616,8 @@ std::string CellToYaml(const CellConfig& c) {
     e << YAML::Key << "reflectance" << YAML::Value << m.reflectance;
     e << YAML::Key << "displacement" << YAML::Value << YAML::BeginMap;
     e << YAML::Key << "rot_horizontal_deg" << YAML::Value
-      << m.displacement.rot_horizontal_rad / kDeg;
-    e << YAML::Key << "rot_vertical_deg" << YAML::Value << m.displacement.rot_vertical_rad / kDeg;
+      << m.displacement.rot_horizontal_rad * kRadToDeg;
+    e << YAML::Key << "rot_vertical_deg" << YAML::Value << m.displacement.rot_vertical_rad * kRadToDeg;
     e << YAML::Key << "translation_mm" << YAML::Value;
     EmitVector(e, m.displacement.translation_m * 1e3);
     e << YAML::EndMap << YAML::EndMap;
@@ -630,10 +629,10 @@ std::string CellToYaml(const CellConfig& c) {
     e << YAML::Key << "id" << YAML::Value << r.id;
     e << YAML::Key << "base_position_m" << YAML::Value;
     EmitVector(e, r.base_position_m);
-    e << YAML::Key << "base_yaw_deg" << YAML::Value << r.base_yaw_rad / kDeg;
+    e << YAML::Key << "base_yaw_deg" << YAML::Value << r.base_yaw_rad * kRadToDeg;
     e << YAML::Key << "joints_deg" << YAML::Value;
     EmitVector(
-        e, Eigen::Map<const Eigen::Matrix<double, kRobotJoints, 1>>(r.joints_rad.data()) / kDeg);
+        e, Eigen::Map<const Eigen::Matrix<double, kRobotJoints, 1>>(r.joints_rad.data()) * kRadToDeg);
     e << YAML::Key << "link_radii_m" << YAML::Value;
     EmitVector(e, Eigen::Map<const Eigen::Matrix<double, kRobotJoints, 1>>(r.link_radii_m.data()));
     e << YAML::Key << "base_box_size_m" << YAML::Value;
@@ -661,7 +660,7 @@ std::string CellToYaml(const CellConfig& c) {
     e << YAML::Key << "position_m" << YAML::Value;
     EmitVector(e, c.second_sensor->T_base_sensor.topRightCorner<3, 1>());
     e << YAML::Key << "rpy_deg" << YAML::Value;
-    EmitVector(e, RpyFromRotation(c.second_sensor->T_base_sensor.topLeftCorner<3, 3>()) / kDeg);
+    EmitVector(e, RpyFromRotation(c.second_sensor->T_base_sensor.topLeftCorner<3, 3>()) * kRadToDeg);
     e << YAML::EndMap;
   }
   e << YAML::EndMap;
@@ -680,7 +679,7 @@ CellConfig DefaultCell() {
   c.name = "default";
   c.mirrors.push_back(MirrorConfig{});
   RobotConfig r;
-  r.joints_rad = {0.0, 20.0 * kDeg, 100.0 * kDeg, 0.0, 60.0 * kDeg, 0.0};
+  r.joints_rad = {0.0, 20.0 * kDegToRad, 100.0 * kDegToRad, 0.0, 60.0 * kDegToRad, 0.0};
   c.robots.push_back(r);
   c.boxes.count = 4;
   return c;

@@ -10,6 +10,7 @@
 
 #include "hash.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::datasets {
 
@@ -433,14 +434,7 @@ RenderedScan Simulator::Impl::RenderView(const SensorView& view, const RenderOpt
   threads = std::clamp(threads, 1, tile_rows);
   // Rows are handed out dynamically; each pixel's result depends only on its own hash, so the
   // output is identical for any thread count and schedule.
-  std::atomic<int> next{0};
-  auto work = [&]() {
-    for (int row = next++; row < tile_rows; row = next++) RenderTileRow(view, opt, key, row, out);
-  };
-  std::vector<std::thread> pool;
-  for (int i = 1; i < threads; ++i) pool.emplace_back(work);
-  work();
-  for (std::thread& t : pool) t.join();
+  ParallelTasks(tile_rows, threads, [&](int row) { RenderTileRow(view, opt, key, row, out); });
   return out;
 }
 

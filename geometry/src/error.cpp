@@ -24,6 +24,13 @@ void Log(LogLevel level, const std::string& message) {
   if (Sink()) Sink()(level, message);
 }
 
+void ThrowIfInvalid(const std::string& error, const std::string& source) {
+  if (error.empty()) return;
+  const std::size_t colon = error.find(": ");
+  if (colon == std::string::npos) throw InputError(source, "<options>", error);
+  throw InputError(source, error.substr(0, colon), error.substr(colon + 2));
+}
+
 namespace internal {
 void CheckFailed(const char* expr, const char* file, int line, const std::string& msg) {
   std::ostringstream os;

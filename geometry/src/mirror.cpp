@@ -87,4 +87,18 @@ std::optional<double> MirrorRectangle::IntersectRay(const Vec3& origin, const Ve
   return s;
 }
 
+RayPath ClassifyRay(const MirrorRectangle& mirror, const Vec3& origin, const Vec3& point,
+                    double margin) {
+  MIRRORCAL_CHECK(margin >= 0.0, "ClassifyRay: margin must be >= 0 (got " << margin << ")");
+  const Vec3 ray = point - origin;
+  const double len = ray.norm();
+  const Vec3 dir = ray / len;
+  const auto outer = mirror.IntersectRay(origin, dir, margin);
+  if (!outer || *outer >= len) return RayPath::kDirect;
+  if (margin == 0.0) return RayPath::kViaMirror;
+  const auto inner = mirror.IntersectRay(origin, dir, -margin);
+  if (!inner || *inner >= len) return RayPath::kAmbiguous;
+  return RayPath::kViaMirror;
+}
+
 }  // namespace mirrorcal::geometry

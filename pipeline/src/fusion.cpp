@@ -68,10 +68,7 @@ FusedCloud FuseToWorld(const datasets::CellConfig& cell, const datasets::Capture
           push(Apply(T_direct, p), PointSource::kDirect, scan_id, i);
           continue;
         }
-        // The ray o + s (R p), s in (0, 1], reaches the (virtual) point at s = 1: it went via
-        // the mirror when it crosses the rectangle before that.
-        const auto s = rect.IntersectRay(o, R * p);
-        if (s && *s < 1.0)
+        if (geometry::ClassifyRay(rect, o, o + R * p) == geometry::RayPath::kViaMirror)
           push(Apply(T_virtual, p), PointSource::kViaMirror, scan_id, i);
         else
           push(Apply(T_direct, p), PointSource::kDirectInTilted, scan_id, i);

@@ -6,7 +6,7 @@
 #include <cstdint>
 
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/solvers/parallel.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::solvers {
 

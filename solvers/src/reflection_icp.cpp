@@ -7,7 +7,7 @@
 
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
-#include "mirrorcal/solvers/parallel.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::solvers {
 

@@ -13,7 +13,6 @@
 namespace mirrorcal::calib {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 // Everything a failing assertion should show about a run.
 std::string Describe(const CalibrationSummary& s) {
@@ -24,7 +23,7 @@ std::string Describe(const CalibrationSummary& s) {
      << s.points.target << ", ambiguous " << s.points.ambiguous << " | ransac inliers "
      << s.ransac_inliers << ", icp it " << s.icp_iterations << ", outer " << s.outer_iterations
      << ", inliers " << s.inliers << " (" << s.inlier_ratio << "), rms " << s.residual_rms_m * 1e3
-     << " mm, r " << s.tilt_radius_m * 1e3 << " mm, std: normal " << s.normal_std_rad / kDeg
+     << " mm, r " << s.tilt_radius_m * 1e3 << " mm, std: normal " << s.normal_std_rad * kRadToDeg
      << " deg, d " << s.offset_std_m * 1e3 << " mm, r " << s.radius_std_m * 1e3 << " mm, corr(d,r) "
      << s.covariance_tangent(2, 3) / std::sqrt(s.covariance_tangent(2, 2) * s.covariance_tangent(3, 3));
   return os.str();
@@ -41,7 +40,7 @@ CalibrationSummary RunCase(const Case& c, CalibrationOptions o, test::SyntheticC
   const geometry::MirrorRectangle nominal = cell.true_mirror;
   cell.true_mirror = test::Displace(nominal, c.horiz_deg, c.vert_deg, c.shift_m);
   cell.true_r = c.true_r;
-  std::vector<double> tilts = {45 * kDeg, 56 * kDeg};
+  std::vector<double> tilts = {45 * kDegToRad, 56 * kDegToRad};
   tilts.resize(n_tilts);
   CalibrationProblem pb = test::MakeProblem(cell, tilts, c.sigma_m, noise_seed, c.sigma_direct_m);
   pb.nominal_mirror = nominal;
@@ -54,7 +53,7 @@ TEST(Calibrate, RecoversPlaneAndRadiusNoiseless) {
   const CalibrationSummary s = RunCase({3.0, -2.0, 0.02, 0.063, 0.0}, {}, &cell);
   ASSERT_TRUE(s.success) << Describe(s);
   const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
-  EXPECT_LT(e.rotation_rad, 0.01 * kDeg);
+  EXPECT_LT(e.rotation_rad, 0.01 * kDegToRad);
   EXPECT_LT(e.translation_m, 0.0005);
   EXPECT_TRUE(s.radius_estimated);
   EXPECT_NEAR(s.tilt_radius_m, 0.063, 0.0005);
@@ -69,7 +68,7 @@ TEST(Calibrate, RecoversPlaneAndRadiusWithNoise) {
   const CalibrationSummary s = RunCase({-4.0, 2.5, -0.015, 0.058, 0.002, 0.001}, {}, &cell);
   ASSERT_TRUE(s.success) << Describe(s);
   const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
-  EXPECT_LT(e.rotation_rad, 0.1 * kDeg) << Describe(s);
+  EXPECT_LT(e.rotation_rad, 0.1 * kDegToRad) << Describe(s);
   EXPECT_LT(e.translation_m, 0.002) << Describe(s);
   EXPECT_NEAR(s.tilt_radius_m, 0.058, 0.001) << Describe(s);
   EXPECT_GT(s.normal_std_rad, 0.0) << Describe(s);
@@ -138,7 +137,7 @@ TEST(Calibrate, ConvergesFromLargeDisplacementThroughRansac) {
     const CalibrationSummary s = RunCase(c, {}, &cell);
     ASSERT_TRUE(s.success) << Describe(s) << " (case " << c.horiz_deg << ", " << c.vert_deg << ")";
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, cell.true_mirror.plane());
-    EXPECT_LT(e.rotation_rad, 0.05 * kDeg) << c.horiz_deg << " " << c.vert_deg;
+    EXPECT_LT(e.rotation_rad, 0.05 * kDegToRad) << c.horiz_deg << " " << c.vert_deg;
     EXPECT_LT(e.translation_m, 0.002) << c.horiz_deg << " " << c.vert_deg;
   }
 }
@@ -156,7 +155,7 @@ TEST(Calibrate, SingleTiltHoldsRadiusAtPriorWhenUnobservable) {
 
 TEST(Calibrate, FailsWithReasonWhenMirrorIsCovered) {
   test::SyntheticCell cell = test::MakeSyntheticCell();
-  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDegToRad}, 0.0, 1);
   pb.nominal_mirror = cell.true_mirror;
   // Covering the mirror: drop every point seen through it.
   pb.reflection_scans[0].points_tilted.resize(3, 0);
@@ -168,7 +167,7 @@ TEST(Calibrate, FailsWithReasonWhenMirrorIsCovered) {
 
 TEST(Calibrate, FailsOnEmptyDirectScanAndNoReflectionScan) {
   test::SyntheticCell cell = test::MakeSyntheticCell();
-  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDegToRad}, 0.0, 1);
   pb.nominal_mirror = cell.true_mirror;
   CalibrationProblem no_direct = pb;
   no_direct.direct_points_base = Points3::Constant(3, 10, std::nan(""));
@@ -183,7 +182,7 @@ TEST(Calibrate, StructureGateFailsAPlaneThatLeavesTheStructureOff) {
   // (occlusions and grazing angles keep the rest off); demanding 90 % must fail it, with the
   // counts in the reason, and without a plane.
   test::SyntheticCell cell = test::MakeSyntheticCell();
-  CalibrationProblem pb = test::MakeProblem(cell, {40 * kDeg, 50 * kDeg}, 0.0005, 3);
+  CalibrationProblem pb = test::MakeProblem(cell, {40 * kDegToRad, 50 * kDegToRad}, 0.0005, 3);
   pb.nominal_mirror = test::Displace(cell.true_mirror, 2.0, -1.0, 0.01);
   CalibrationOptions o;
   const CalibrationSummary ok = Calibrate(pb, o);
@@ -199,7 +198,7 @@ TEST(Calibrate, StructureGateFailsAPlaneThatLeavesTheStructureOff) {
 
 TEST(Calibrate, FailsWhenViewsDoNotOverlap) {
   test::SyntheticCell cell = test::MakeSyntheticCell();
-  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDegToRad}, 0.0, 1);
   pb.nominal_mirror = cell.true_mirror;
   // A direct scan of somewhere else entirely.
   pb.direct_points_base.colwise() += Vec3(5.0, 5.0, 0.0);
@@ -219,7 +218,7 @@ TEST(CalibrationOptions, ValidateNamesTheField) {
     EXPECT_EQ(g.Validate().rfind("min_structure_support", 0), 0u) << bad;
   }
   test::SyntheticCell cell = test::MakeSyntheticCell(0.05);
-  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDeg}, 0.0, 1);
+  CalibrationProblem pb = test::MakeProblem(cell, {45 * kDegToRad}, 0.0, 1);
   try {
     Calibrate(pb, o);
     FAIL() << "expected InputError";

@@ -1,6 +1,6 @@
 // The Ceres cost functors' automatic Jacobians against central differences, and their values
 // against the geometry module's H_m H_S (the model of Eq. (2) of the paper).
-#include "mirrorcal/calib/cost.hpp"
+#include "cost.hpp"
 
 #include <gtest/gtest.h>
 

@@ -12,7 +12,6 @@
 namespace mirrorcal::datasets {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 std::string DefaultPath() {
   return std::string(MIRRORCAL_SOURCE_DIR) + "/datasets/cells/default.yaml";
@@ -54,7 +53,7 @@ TEST(CellTest, LoadsDefaultYamlAndMatchesBuiltInDefault) {
   EXPECT_NEAR(c.sensor.height_m, 2.1, 1e-12);
   EXPECT_NEAR(c.sensor.sigma_2m_m, 0.001, 1e-12);
   EXPECT_NEAR(c.tilt.r_m, 0.06, 1e-12);
-  EXPECT_NEAR(c.tilt.resolution_rad, 0.01286 * kDeg, 1e-15);
+  EXPECT_NEAR(c.tilt.resolution_rad, 0.01286 * kDegToRad, 1e-15);
   ASSERT_EQ(c.mirrors.size(), 1u);
   EXPECT_TRUE(c.mirrors[0].center_m.isApprox(d.mirrors[0].center_m));
   EXPECT_NEAR(c.mirrors[0].reflectance, 0.92, 1e-12);
@@ -70,9 +69,9 @@ TEST(CellTest, LoadsDefaultYamlAndMatchesBuiltInDefault) {
 
 TEST(CellTest, YamlRoundTripKeepsEveryField) {
   CellConfig c = DefaultCell();
-  c.tilt.zero_offset_rad = 0.3 * kDeg;
+  c.tilt.zero_offset_rad = 0.3 * kDegToRad;
   c.sensor.noise_model = NoiseModel::kLinear;
-  c.mirrors[0].displacement = {1.5 * kDeg, -2.0 * kDeg, Vec3(0.004, -0.002, 0.01)};
+  c.mirrors[0].displacement = {1.5 * kDegToRad, -2.0 * kDegToRad, Vec3(0.004, -0.002, 0.01)};
   MirrorConfig m2 = c.mirrors[0];
   m2.id = "mirror1";
   m2.center_m = Vec3(0.0, -1.3, 1.1);
@@ -82,11 +81,11 @@ TEST(CellTest, YamlRoundTripKeepsEveryField) {
   RobotConfig r2 = c.robots[0];
   r2.id = "robot1";
   r2.base_position_m = Vec3(0.5, 0.4, 0.0);
-  r2.base_yaw_rad = 30.0 * kDeg;
+  r2.base_yaw_rad = 30.0 * kDegToRad;
   c.robots.push_back(r2);
   SecondSensorConfig s;
   s.sensor.id = "aux";
-  s.T_base_sensor = MakeTransform(Eigen::AngleAxisd(30.0 * kDeg, Vec3::UnitY()).toRotationMatrix(),
+  s.T_base_sensor = MakeTransform(Eigen::AngleAxisd(30.0 * kDegToRad, Vec3::UnitY()).toRotationMatrix(),
                                   Vec3(-1.0, 0.0, 0.3));
   c.second_sensor = s;
 
@@ -94,12 +93,12 @@ TEST(CellTest, YamlRoundTripKeepsEveryField) {
   EXPECT_EQ(b.sensor.noise_model, NoiseModel::kLinear);
   EXPECT_NEAR(b.tilt.zero_offset_rad, c.tilt.zero_offset_rad, 1e-12);
   ASSERT_EQ(b.mirrors.size(), 2u);
-  EXPECT_NEAR(b.mirrors[0].displacement.rot_vertical_rad, -2.0 * kDeg, 1e-12);
+  EXPECT_NEAR(b.mirrors[0].displacement.rot_vertical_rad, -2.0 * kDegToRad, 1e-12);
   EXPECT_TRUE(
       b.mirrors[0].displacement.translation_m.isApprox(c.mirrors[0].displacement.translation_m));
   EXPECT_TRUE(b.mirrors[1].normal.isApprox(Vec3::UnitY()));
   ASSERT_EQ(b.robots.size(), 2u);
-  EXPECT_NEAR(b.robots[1].base_yaw_rad, 30.0 * kDeg, 1e-12);
+  EXPECT_NEAR(b.robots[1].base_yaw_rad, 30.0 * kDegToRad, 1e-12);
   ASSERT_TRUE(b.second_sensor.has_value());
   EXPECT_TRUE(b.second_sensor->T_base_sensor.isApprox(s.T_base_sensor, 1e-12));
   EXPECT_EQ(b.second_sensor->sensor.id, "aux");
@@ -232,25 +231,25 @@ TEST(CellTest, JointOneAndYawRotateTheArmAboutTheBaseAxis) {
 }
 
 TEST(CellTest, JointLimitsAreChecked) {
-  EXPECT_TRUE(JointsWithinLimits({0, 0, 18 * kDeg, 0, 0, 0}).empty());
+  EXPECT_TRUE(JointsWithinLimits({0, 0, 18 * kDegToRad, 0, 0, 0}).empty());
   EXPECT_EQ(JointsWithinLimits({0, 0, 0, 0, 0, 0}).rfind("joints[2]", 0), 0u);
-  EXPECT_EQ(JointsWithinLimits({0, 101 * kDeg, 90 * kDeg, 0, 0, 0}).rfind("joints[1]", 0), 0u);
-  EXPECT_EQ(JointsWithinLimits({0, 0, 90 * kDeg, 0, -96 * kDeg, 0}).rfind("joints[4]", 0), 0u);
+  EXPECT_EQ(JointsWithinLimits({0, 101 * kDegToRad, 90 * kDegToRad, 0, 0, 0}).rfind("joints[1]", 0), 0u);
+  EXPECT_EQ(JointsWithinLimits({0, 0, 90 * kDegToRad, 0, -96 * kDegToRad, 0}).rfind("joints[4]", 0), 0u);
 }
 
 TEST(CellTest, TrueMirrorIsTheNominalOneDisplacedAboutItsCentre) {
   CellConfig c = DefaultCell();
-  c.mirrors[0].displacement = {2.0 * kDeg, 0.0, Vec3::Zero()};
+  c.mirrors[0].displacement = {2.0 * kDegToRad, 0.0, Vec3::Zero()};
   geometry::MirrorRectangle m = TrueMirror(c, 0);
   const geometry::MirrorRectangle n = NominalMirror(c, 0);
   EXPECT_TRUE(m.center.isApprox(n.center));
-  EXPECT_NEAR(std::acos(m.normal.dot(n.normal)), 2.0 * kDeg, 1e-9);
+  EXPECT_NEAR(std::acos(m.normal.dot(n.normal)), 2.0 * kDegToRad, 1e-9);
   EXPECT_NEAR(m.normal.dot(n.u), 0.0, 1e-12);  // rotation about u keeps n in the n-v plane
   EXPECT_TRUE(m.u.isApprox(n.u));
 
-  c.mirrors[0].displacement = {0.0, 3.0 * kDeg, Vec3(0.0, 0.0, 0.01)};
+  c.mirrors[0].displacement = {0.0, 3.0 * kDegToRad, Vec3(0.0, 0.0, 0.01)};
   m = TrueMirror(c, 0);
-  EXPECT_NEAR(std::acos(m.normal.dot(n.normal)), 3.0 * kDeg, 1e-9);
+  EXPECT_NEAR(std::acos(m.normal.dot(n.normal)), 3.0 * kDegToRad, 1e-9);
   EXPECT_NEAR(m.normal.dot(n.v()), 0.0, 1e-12);
   EXPECT_TRUE(m.center.isApprox(n.center + Vec3(0.0, 0.0, 0.01)));
   EXPECT_THROW(TrueMirror(c, 1), LogicError);

@@ -11,7 +11,6 @@
 namespace mirrorcal::datasets {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 // A cell with nothing but the floor and the mirror.
 CellConfig FlatCell() {
@@ -24,8 +23,8 @@ CellConfig FlatCell() {
 // A cell whose true models differ from the nominal ones (mirror displaced, encoder offset).
 CellConfig PerturbedCell() {
   CellConfig c = DefaultCell();
-  c.tilt.zero_offset_rad = 0.4 * kDeg;
-  c.mirrors[0].displacement = {1.5 * kDeg, -1.0 * kDeg, Vec3(0.005, -0.003, 0.004)};
+  c.tilt.zero_offset_rad = 0.4 * kDegToRad;
+  c.mirrors[0].displacement = {1.5 * kDegToRad, -1.0 * kDegToRad, Vec3(0.005, -0.003, 0.004)};
   return c;
 }
 
@@ -113,7 +112,7 @@ TEST(SimulatorTest, LabelTableCoversRobotsAndBoxes) {
 
 TEST(SimulatorTest, DirectFloorPointsAreAtTheFloorWithinNoise) {
   const Simulator sim(PerturbedCell());
-  for (double theta : {0.0, 10.0 * kDeg, -15.0 * kDeg}) {
+  for (double theta : {0.0, 10.0 * kDegToRad, -15.0 * kDegToRad}) {
     const RenderedScan r = sim.Render(theta, LowRes());
     const Points3 X = PointsToBase(r.scan, r.truth, sim.true_tilt(), Planes(sim.true_mirrors()));
     NoiseCheck check;
@@ -129,7 +128,7 @@ TEST(SimulatorTest, DirectFloorPointsAreAtTheFloorWithinNoise) {
 TEST(SimulatorTest, VirtualPointsMapOntoTheTrueSurfaces) {
   const Simulator sim(PerturbedCell());
   const double theta = MirrorTilt(sim);
-  EXPECT_GT(theta, 30.0 * kDeg);  // positive tilt turns toward -x, where the mirror is
+  EXPECT_GT(theta, 30.0 * kDegToRad);  // positive tilt turns toward -x, where the mirror is
   const RenderedScan r = sim.Render(theta, LowRes());
   const Points3 X = PointsToBase(r.scan, r.truth, sim.true_tilt(), Planes(sim.true_mirrors()));
   const CellConfig& cell = sim.cell();
@@ -247,7 +246,7 @@ TEST(SimulatorTest, GrazingAndRangeDropouts) {
   far.center_m = Vec3(-50.0, 0.0, 1.1);  // out of view; the cell needs one mirror
   c.mirrors.push_back(far);
   c.sensor.max_range_m = 2.3;
-  c.tilt.max_angle_rad = 80.0 * kDeg;
+  c.tilt.max_angle_rad = 80.0 * kDegToRad;
   const Simulator sim(c);
   RenderOptions o = LowRes(8);
   o.noise = false;
@@ -260,13 +259,13 @@ TEST(SimulatorTest, GrazingAndRangeDropouts) {
   // Tilted far over, the floor is seen at a grazing angle below 30 degrees: no return there.
   c.sensor.max_range_m = 50.0;
   const Simulator sim2(c);
-  const RenderedScan g = sim2.Render(75.0 * kDeg, o);
+  const RenderedScan g = sim2.Render(75.0 * kDegToRad, o);
   const Mat4 Tg = sim2.true_tilt().TBaseTilted(g.scan.tilt_rad);
   int kept = 0;
   for (Eigen::Index i = 0; i < g.scan.points.cols(); ++i) {
     if (g.truth.label[i] < 0) continue;
     const Vec3 d = Tg.topLeftCorner<3, 3>() * Vec3(g.scan.points.col(i)).normalized();
-    EXPECT_GE(std::asin(std::abs(d.z())), 30.0 * kDeg - 1e-9);
+    EXPECT_GE(std::asin(std::abs(d.z())), 30.0 * kDegToRad - 1e-9);
     ++kept;
   }
   EXPECT_GT(kept, 0);
@@ -351,7 +350,7 @@ TEST(SimulatorTest, SecondSensorSeesTheFloorInItsOwnFrame) {
   SecondSensorConfig s;
   s.sensor.id = "aux";
   s.sensor.sigma_2m_m = 0.0;
-  s.T_base_sensor = MakeTransform(Eigen::AngleAxisd(-20.0 * kDeg, Vec3::UnitY()).toRotationMatrix(),
+  s.T_base_sensor = MakeTransform(Eigen::AngleAxisd(-20.0 * kDegToRad, Vec3::UnitY()).toRotationMatrix(),
                                   Vec3(0.8, 0.0, 0.5));
   c.second_sensor = s;
   const Simulator sim(c);
@@ -372,7 +371,7 @@ TEST(SimulatorTest, TiltIsQuantisedAndCheckedAgainstLimits) {
   const double res = sim.cell().tilt.resolution_rad;
   const RenderedScan r = sim.Render(10.3 * res + 1e-7, LowRes(16));
   EXPECT_NEAR(r.scan.tilt_rad, 10.0 * res, 1e-12);
-  EXPECT_THROW(sim.Render(70.0 * kDeg, LowRes(16)), InputError);
+  EXPECT_THROW(sim.Render(70.0 * kDegToRad, LowRes(16)), InputError);
   RenderOptions bad;
   bad.decimation = 0;
   EXPECT_THROW(sim.Render(0.0, bad), InputError);
@@ -390,11 +389,11 @@ TEST(SimulatorTest, RejectsInconsistentSceneState) {
 
 TEST(SimulatorTest, CaptureHasOneTruthPerScan) {
   const Simulator sim(DefaultCell());
-  const Capture cap = sim.RenderCapture({0.0, 20.0 * kDeg}, LowRes(16));
+  const Capture cap = sim.RenderCapture({0.0, 20.0 * kDegToRad}, LowRes(16));
   ASSERT_EQ(cap.scans.size(), 2u);
   ASSERT_EQ(cap.truth.size(), 2u);
   EXPECT_EQ(cap.cell_name, "default");
-  EXPECT_NEAR(cap.scans[1].tilt_rad, 20.0 * kDeg, sim.cell().tilt.resolution_rad);
+  EXPECT_NEAR(cap.scans[1].tilt_rad, 20.0 * kDegToRad, sim.cell().tilt.resolution_rad);
 }
 
 TEST(SimulatorTest, SecondRobotIsRenderedWithItsOwnLabels) {
@@ -402,7 +401,7 @@ TEST(SimulatorTest, SecondRobotIsRenderedWithItsOwnLabels) {
   RobotConfig r2 = c.robots[0];
   r2.id = "robot1";
   r2.base_position_m = Vec3(0.45, 0.3, 0.0);
-  r2.base_yaw_rad = 90.0 * kDeg;
+  r2.base_yaw_rad = 90.0 * kDegToRad;
   c.robots.push_back(r2);
   const Simulator sim(c);
   const RenderedScan r = sim.Render(0.0, LowRes(4));

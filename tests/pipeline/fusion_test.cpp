@@ -9,12 +9,11 @@
 
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 
 namespace mirrorcal::pipeline {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 struct FloorStats {
   std::size_t n = 0;
@@ -42,14 +41,14 @@ class FusionTest : public ::testing::Test {
  protected:
   void SetUp() override {
     datasets::MirrorDisplacement d;
-    d.rot_horizontal_rad = 1.0 * kDeg;
-    d.rot_vertical_rad = -0.5 * kDeg;
+    d.rot_horizontal_rad = 1.0 * kDegToRad;
+    d.rot_vertical_rad = -0.5 * kDegToRad;
     d.translation_m = Vec3(0.01, 0.0, -0.005);
     datasets::RenderOptions ro;
     ro.decimation = 4;
-    sim_ = SimulateCalibration(datasets::DefaultCell(), d, {}, 3, ro);
+    sim_ = datasets::SimulateCalibration(datasets::DefaultCell(), d, {}, 3, ro);
   }
-  SimulatedCalibration sim_;
+  datasets::SimulatedCalibration sim_;
 };
 
 TEST_F(FusionTest, TrueMirrorPutsVirtualFloorPointsOnTheFloor) {

@@ -12,7 +12,6 @@
 #include <random>
 
 #include "mirrorcal/solvers/kdtree.hpp"
-#include "mirrorcal/solvers/parallel.hpp"
 
 namespace mirrorcal::solvers {
 namespace {
@@ -104,17 +103,6 @@ TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {
   // Deterministic, and independent of the input order of voxels' members up to rounding.
   EXPECT_EQ(VoxelDownsample(P, voxel), V);
   EXPECT_EQ(VoxelDownsample(Points3(3, 0), voxel).cols(), 0);
-}
-
-TEST(ParallelTasks, RunsEachTaskOnceForAnyThreadCount) {
-  for (int threads : {1, 2, 3, 8}) {
-    std::vector<int> hits(7, 0);
-    ParallelTasks(7, threads, [&](int i) { ++hits[i]; });  // distinct slots: no race
-    EXPECT_EQ(hits, std::vector<int>(7, 1)) << threads << " threads";
-  }
-  int none = 0;
-  ParallelTasks(0, 2, [&](int) { ++none; });
-  EXPECT_EQ(none, 0);
 }
 
 TEST(StrideSubsample, KeepsBudgetAndOrderAndSkipsNonFinite) {

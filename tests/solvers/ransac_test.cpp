@@ -15,12 +15,11 @@
 namespace mirrorcal::solvers {
 namespace {
 
-constexpr double kDeg = 3.14159265358979323846 / 180.0;
 
 // The nominal mirror of the default cell and a true mirror 12 deg and 50 mm away from it.
 geometry::Plane PriorPlane() { return geometry::Plane{Vec3::UnitX(), 1.2}; }
 geometry::Plane TruePlane() {
-  const Vec3 n = Eigen::AngleAxisd(12.0 * kDeg, Vec3(0.3, 1.0, 0.4).normalized()) * Vec3::UnitX();
+  const Vec3 n = Eigen::AngleAxisd(12.0 * kDegToRad, Vec3(0.3, 1.0, 0.4).normalized()) * Vec3::UnitX();
   return geometry::Plane{n, 1.25}.Canonical();
 }
 
@@ -76,7 +75,7 @@ TEST_F(MirrorSceneTest, RecoversPlaneFromHeavilyContaminatedCorrespondences) {
     const auto r = ReflectionRansac(virtual_, real_, c, options_);
     ASSERT_TRUE(r.success) << r.failure_reason;
     const auto e = geometry::ComputeMirrorError(r.plane, TruePlane());
-    EXPECT_LT(e.normal_angle_rad, 1.0 * kDeg) << share;
+    EXPECT_LT(e.normal_angle_rad, 1.0 * kDegToRad) << share;
     EXPECT_LT(e.offset_m, 0.010) << share;
     EXPECT_LT(e.translation_m, 0.010) << share;
     EXPECT_GT(r.inlier_ratio, 0.9);
@@ -100,7 +99,7 @@ TEST_F(MirrorSceneTest, FpfhOnPreReflectedCloudThenReflectionRansac) {
   const auto r = ReflectionRansac(virtual_, real_, c, options_);
   ASSERT_TRUE(r.success) << r.failure_reason;
   const auto e = geometry::ComputeMirrorError(r.plane, TruePlane());
-  EXPECT_LT(e.normal_angle_rad, 1.0 * kDeg);
+  EXPECT_LT(e.normal_angle_rad, 1.0 * kDegToRad);
   EXPECT_LT(e.offset_m, 0.010);
   EXPECT_LT(e.translation_m, 0.010);
 }
@@ -158,7 +157,7 @@ class RigidTest : public ::testing::Test {
  protected:
   void SetUp() override {
     scene_ = test::MakeCellScene(0.025, 17);
-    const Mat3 R = Eigen::AngleAxisd(25.0 * kDeg, Vec3(0.2, 0.5, 1.0).normalized()).toRotationMatrix();
+    const Mat3 R = Eigen::AngleAxisd(25.0 * kDegToRad, Vec3(0.2, 0.5, 1.0).normalized()).toRotationMatrix();
     T_true_ = MakeTransform(R, Vec3(0.12, -0.08, 0.05));  // T_target_source
     const Mat4 T_source_target = InverseOrthogonal(T_true_);
     source_ = Apply(T_source_target, scene_.points);
@@ -181,7 +180,7 @@ TEST_F(RigidTest, RansacThenIcpRecoversTransformOnNoiselessData) {
                             RigidIcpOptions{});
   ASSERT_TRUE(icp.converged) << icp.message;
   const Mat4 E = InverseOrthogonal(icp.T_target_source) * T_true_;
-  EXPECT_LT(RotationError(E), 0.1 * kDeg);
+  EXPECT_LT(RotationError(E), 0.1 * kDegToRad);
   EXPECT_LT(TranslationError(E), 0.001);
   EXPECT_LT(icp.final_rms_m, 1e-6);
   EXPECT_GT(icp.inlier_count, 0.9 * source_.cols());
@@ -200,7 +199,7 @@ TEST_F(RigidTest, RansacToleratesOutliers) {
   const auto r = RigidRansac(source_, scene_.points, c, RigidRansacOptions{});
   ASSERT_TRUE(r.success) << r.failure_reason;
   const Mat4 E = InverseOrthogonal(r.T_target_source) * T_true_;
-  EXPECT_LT(RotationError(E), 0.1 * kDeg);
+  EXPECT_LT(RotationError(E), 0.1 * kDegToRad);
   EXPECT_LT(TranslationError(E), 0.001);
   EXPECT_NEAR(r.correspondence_inlier_ratio, 0.3, 0.05);
 }
@@ -211,7 +210,7 @@ TEST_F(RigidTest, IcpWithNoiseAndOutliersFromPerturbedStart) {
   std::uniform_real_distribution<double> u(-0.02, 0.02);
   for (Eigen::Index i = 0; i < src.cols(); i += 10) src.col(i) += Vec3(u(rng), u(rng), u(rng));
   const Mat4 T0 =
-      MakeTransform(Eigen::AngleAxisd(2.0 * kDeg, Vec3(1, 1, 0).normalized()).toRotationMatrix(),
+      MakeTransform(Eigen::AngleAxisd(2.0 * kDegToRad, Vec3(1, 1, 0).normalized()).toRotationMatrix(),
                     Vec3(0.015, -0.01, 0.01)) * T_true_;
   for (RobustKernel k : {RobustKernel::kHuber, RobustKernel::kTukey}) {
     RigidIcpOptions o;
@@ -220,7 +219,7 @@ TEST_F(RigidTest, IcpWithNoiseAndOutliersFromPerturbedStart) {
     const auto icp = RigidIcp(src, scene_.points, scene_.normals, T0, o);
     ASSERT_NE(icp.termination, IcpTermination::kDegenerate) << icp.message;
     const Mat4 E = InverseOrthogonal(icp.T_target_source) * T_true_;
-    EXPECT_LT(RotationError(E), 0.05 * kDeg);
+    EXPECT_LT(RotationError(E), 0.05 * kDegToRad);
     EXPECT_LT(TranslationError(E), 0.001);
     EXPECT_GT(icp.initial_rms_m, icp.final_rms_m);
   }

@@ -38,6 +38,19 @@ class InputError : public std::runtime_error {
   std::string field_;
 };
 
+/// The one Validate convention of mirrorcal's options structs (after Ceres'
+/// Solver::Options::IsValid): `std::string Validate() const` returns "" when every field is in
+/// range, else "<field path>: <reason>" for the first offending field, where a nested options
+/// struct prefixes its member name ("ransac.inlier_m: must be > 0"). Validate never throws;
+/// API boundaries turn its message into an InputError with ThrowIfInvalid.
+/// Prefixes a nested struct's Validate() message with its member name ("" stays "").
+inline std::string NestedError(const std::string& member, const std::string& error) {
+  return error.empty() ? error : member + "." + error;
+}
+/// Throws InputError(source, <field path>, <reason>) when `error` (a Validate() message) is not
+/// empty.
+void ThrowIfInvalid(const std::string& error, const std::string& source = "<options>");
+
 enum class LogLevel { kDebug = 0, kInfo = 1, kWarning = 2, kError = 3 };
 
 /// The one logging hook. The default sink discards everything (library code never prints).

@@ -12,6 +12,7 @@
 /// The paper prints row 1, column 3 as "-2ac - 2ad": that is a typo; the entry is -2ac and the
 /// -2ad term belongs to column 4 only.
 
+#include <cstdint>
 #include <optional>
 
 #include "mirrorcal/geometry/types.hpp"
@@ -88,5 +89,22 @@ struct MirrorRectangle {
   std::optional<double> IntersectRay(const Vec3& origin, const Vec3& dir,
                                      double margin = 0.0) const;
 };
+
+/// How the ray from a sensor's optical centre reached a sensed point.
+enum class RayPath : std::uint8_t {
+  kDirect,     ///< misses the rectangle grown by the margin (or meets it beyond the point)
+  kViaMirror,  ///< crosses the rectangle shrunk by the margin before the point: a virtual point
+  kAmbiguous,  ///< crosses the band of half-width `margin` around the rectangle's edges
+};
+
+/// The one "is this ray seen through the mirror rectangle" test of mirrorcal (reflection-scan
+/// split, pose-search point counts, fusion). A depth sensor returns the range along the ray it
+/// sent; when that ray met the mirror first, the returned point lies behind the mirror (virtual).
+/// So the point went via the mirror when the segment origin -> point crosses the rectangle
+/// before its end. With a mirror known only nominally, rays within `margin` (metres, >= 0) of
+/// its edges cannot be told apart and are kAmbiguous (never with margin 0). Both points in the
+/// same frame as the rectangle; a point at the origin is kDirect.
+RayPath ClassifyRay(const MirrorRectangle& mirror, const Vec3& origin, const Vec3& point,
+                    double margin = 0.0);
 
 }  // namespace mirrorcal::geometry

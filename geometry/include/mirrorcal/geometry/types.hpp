@@ -5,11 +5,18 @@
 /// Naming: `T_a_b` maps points from frame b into frame a; `H_real_virtual` maps virtual
 /// (mirror-image) points to real ones. Units: metres and radians everywhere inside.
 
+#include <cmath>
+
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <vector>
 
 namespace mirrorcal {
+
+/// Unit conversions for the user-facing edge (files, flags, reports): radians per degree and
+/// degrees per radian. Multiply by them: `angle_deg * kDegToRad`, `angle_rad * kRadToDeg`.
+inline constexpr double kDegToRad = M_PI / 180.0;
+inline constexpr double kRadToDeg = 180.0 / M_PI;
 
 using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;

@@ -1,7 +1,7 @@
 // The evaluation-set generator on a tiny configuration: scene box counts, determinism, the arm
 // occluding a box in every frame's direct view (checked from the written truth labels against
 // an arm-free render), BEV masks matching the box footprints.
-#include "mirrorcal/pipeline/eval_set.hpp"
+#include "mirrorcal/datasets/eval_set.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -13,7 +13,7 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::datasets {
 namespace {
 
 namespace fs = std::filesystem;
@@ -246,4 +246,4 @@ TEST(EvalSetOptionsTest, ValidateNamesTheField) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::datasets

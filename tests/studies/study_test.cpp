@@ -1,7 +1,7 @@
 // Studies (pipeline/study.hpp, apps/cmd_study.cpp): sharding and merging reproduce the unsharded
 // files byte for byte, run seeds depend on the run's parameters only, figures are rendered, and
 // CLI errors name the flag.
-#include "mirrorcal/pipeline/study.hpp"
+#include "mirrorcal/studies/study.hpp"
 
 #include <gtest/gtest.h>
 
@@ -16,7 +16,7 @@
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::studies {
 namespace {
 
 namespace fs = std::filesystem;
@@ -240,4 +240,4 @@ TEST(StudyArgs, QuickAndSweepDefaults) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::studies

@@ -8,7 +8,6 @@
 namespace mirrorcal::apps {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 // The field of the InputError thrown by parsing `args`, or "" when none is thrown.
 std::string FailingField(std::vector<std::string> args) {
@@ -30,15 +29,15 @@ TEST(SimulateArgsTest, DefaultsAndValues) {
   EXPECT_EQ(r.seed, 9u);
   EXPECT_EQ(r.cell.sensor.seed, 9u);
   EXPECT_EQ(r.cell_source, "<built-in default>");
-  EXPECT_NEAR(r.cell.mirrors[0].displacement.rot_horizontal_rad, 1.5 * kDeg, 1e-12);
+  EXPECT_NEAR(r.cell.mirrors[0].displacement.rot_horizontal_rad, 1.5 * kDegToRad, 1e-12);
   EXPECT_EQ(r.cell.mirrors[0].displacement.rot_vertical_rad, 0.0);
   EXPECT_NEAR((r.cell.mirrors[0].displacement.translation_m - Vec3(-5e-3, 2e-3, 3e-3)).norm(), 0.0,
               1e-12);
   ASSERT_TRUE(r.joints_rad.has_value());
-  EXPECT_NEAR((*r.joints_rad)[2], 90.0 * kDeg, 1e-12);
+  EXPECT_NEAR((*r.joints_rad)[2], 90.0 * kDegToRad, 1e-12);
   EXPECT_FALSE(r.auto_tilts);
   ASSERT_EQ(r.tilts_rad.size(), 3u);
-  EXPECT_NEAR(r.tilts_rad[1], 45.2 * kDeg, 1e-12);
+  EXPECT_NEAR(r.tilts_rad[1], 45.2 * kDegToRad, 1e-12);
   EXPECT_EQ(r.render.decimation, 4);
   EXPECT_FALSE(r.render.noise);
   EXPECT_FALSE(r.truth);

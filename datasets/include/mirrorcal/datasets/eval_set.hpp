@@ -18,7 +18,7 @@
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::datasets {
 
 /// Options of GenerateEvalSet. Defaults reproduce the paper's set (8 scenes x 50 frames).
 struct EvalSetOptions {
@@ -141,4 +141,4 @@ struct EvalSetSummary {
 EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell, const std::string& dir,
                                const EvalSetOptions& options = {});
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::datasets

@@ -1,4 +1,4 @@
-#include "mirrorcal/pipeline/pose_search.hpp"
+#include "mirrorcal/calib/pose_search.hpp"
 
 #include <nlopt.h>
 
@@ -16,7 +16,7 @@
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -100,9 +100,10 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
     if (!R.col(i).allFinite()) continue;
     const Vec3 p = R.col(i);
     const Vec3 X_v = Apply(T, p);
-    // Seen through the mirror: the segment C -> X_v crosses the rectangle (s in (0, 1)).
-    const auto s = mirror.IntersectRay(C, X_v - C, -options.mirror_margin_m);
-    if (!s || *s >= 1.0) continue;
+    // Counted only when seen through the mirror rectangle shrunk by the margin.
+    if (geometry::ClassifyRay(mirror, C, X_v, options.mirror_margin_m) !=
+        geometry::RayPath::kViaMirror)
+      continue;
     const Vec3 X = Apply(H_T, p);
     masks.reflect[i] = floor_z - X.z() > thr;
   }
@@ -524,4 +525,4 @@ PoseSearchResult RunModelSearch(SensingBackend& model, const datasets::CellConfi
   return res;
 }
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

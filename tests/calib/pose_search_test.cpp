@@ -10,13 +10,12 @@
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
-#include "mirrorcal/pipeline/pose_search.hpp"
-#include "mirrorcal/pipeline/sensing_backend.hpp"
+#include "mirrorcal/calib/pose_search.hpp"
+#include "mirrorcal/calib/sensing_backend.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 std::vector<double> DefaultJoints(const datasets::CellConfig& cell) {
   return {cell.robots[0].joints_rad.begin(), cell.robots[0].joints_rad.end()};
@@ -58,7 +57,7 @@ class ToyBackend final : public SensingBackend {
     pair.direct.width = static_cast<int>(pair.direct.points.cols());
     pair.direct.height = 1;
 
-    const double theta = 48.0 * kDeg;
+    const double theta = 48.0 * kDegToRad;
     const geometry::TiltUnitModel tilt = cell_.tilt.Nominal();
     const Mat4 T_tilted_base = InverseOrthogonal(tilt.TBaseTilted(theta));
     const geometry::Plane plane = datasets::NominalMirror(cell_, 0).plane();
@@ -94,7 +93,7 @@ double GridAngle(int joint, int i, int n) {
 
 TEST(PointCount, ToyScanCountsOnlyHighPointsThroughTheMirror) {
   const datasets::CellConfig cell = datasets::DefaultCell();
-  ToyBackend toy(cell, 30.0 * kDeg, 60.0 * kDeg);
+  ToyBackend toy(cell, 30.0 * kDegToRad, 60.0 * kDegToRad);
   const std::vector<double> q = DefaultJoints(cell);
   const ScanPair pair = toy.Sense(q);
   const PointCount c = CountRobotPoints(pair, cell);
@@ -130,7 +129,7 @@ TEST(Algorithm1, ToyFindsTheGridOptimumAndSpendsJointsTimesNCaptures) {
 
 TEST(Algorithm1, SkippedCollidingPosesSpendNoCapture) {
   const datasets::CellConfig cell = datasets::DefaultCell();
-  ToyBackend toy(cell, 30.0 * kDeg, 60.0 * kDeg);
+  ToyBackend toy(cell, 30.0 * kDegToRad, 60.0 * kDegToRad);
   Algorithm1Options o;
   o.predict_information = false;
   const PoseSearchResult r = RunAlgorithm1(toy, cell, DefaultJoints(cell), o);
@@ -152,16 +151,16 @@ void ExpectWithinLimits(const std::vector<double>& q) {
 
 TEST(ModelSearch, ToyReachesTheContinuousOptimumWithinLimits) {
   const datasets::CellConfig cell = datasets::DefaultCell();
-  const double q2_opt = 27.0 * kDeg, q3_opt = 63.0 * kDeg;  // between grid points
-  ASSERT_GT(FloorClearance(cell, 0, {0, q2_opt, q3_opt, 0, 60 * kDeg, 0}), 0.05);
+  const double q2_opt = 27.0 * kDegToRad, q3_opt = 63.0 * kDegToRad;  // between grid points
+  ASSERT_GT(FloorClearance(cell, 0, {0, q2_opt, q3_opt, 0, 60 * kDegToRad, 0}), 0.05);
   ToyBackend toy(cell, q2_opt, q3_opt);
   ModelSearchOptions o;
   o.max_evaluations = 120;
   const PoseSearchResult r = RunModelSearch(toy, cell, DefaultJoints(cell), o);
   ASSERT_TRUE(r.success) << r.termination;
   ExpectWithinLimits(r.joints_rad);
-  EXPECT_NEAR(r.joints_rad[1], q2_opt, 2.0 * kDeg);
-  EXPECT_NEAR(r.joints_rad[2], q3_opt, 2.0 * kDeg);
+  EXPECT_NEAR(r.joints_rad[1], q2_opt, 2.0 * kDegToRad);
+  EXPECT_NEAR(r.joints_rad[2], q3_opt, 2.0 * kDegToRad);
   EXPECT_EQ(r.captures_spent, 0);
   EXPECT_EQ(r.model_evaluations, toy.captures_spent());
   EXPECT_LE(r.objective_evaluations, o.max_evaluations);
@@ -172,8 +171,8 @@ TEST(ModelSearch, InfeasibleOptimumGivesAFeasiblePose) {
   // The toy's optimum puts the arm into the floor (shoulder at its 100 deg limit, leaning
   // over): the search must return a pose with floor clearance, never the colliding optimum.
   const datasets::CellConfig cell = datasets::DefaultCell();
-  const double q2_opt = 100.0 * kDeg, q3_opt = 60.0 * kDeg;
-  ASSERT_LT(FloorClearance(cell, 0, {0, q2_opt, q3_opt, 0, 60 * kDeg, 0}), 0.0);
+  const double q2_opt = 100.0 * kDegToRad, q3_opt = 60.0 * kDegToRad;
+  ASSERT_LT(FloorClearance(cell, 0, {0, q2_opt, q3_opt, 0, 60 * kDegToRad, 0}), 0.0);
   ToyBackend toy(cell, q2_opt, q3_opt);
   ModelSearchOptions o;
   o.max_evaluations = 80;
@@ -273,7 +272,7 @@ TEST(PointCount, ConsistentWithTruthLabelsOnASimulatedPair) {
     // Displaced mirror: pre-reflecting with the nominal mirror moves heights by ~1 cm, so
     // points near the threshold (the base box's lower sides) may fall out; never more than a
     // few percent, and nothing that is not the robot comes in.
-    cell.mirrors[0].displacement.rot_horizontal_rad = 0.4 * kDeg;
+    cell.mirrors[0].displacement.rot_horizontal_rad = 0.4 * kDegToRad;
     SimulatorBackend sim(cell, so);
     const ScanPair pair = sim.Sense(DefaultJoints(cell));
     const PointCount c = CountRobotPoints(pair, cell, co);
@@ -319,8 +318,8 @@ TEST(Information, MoreOverlapPointsGiveSmallerPredictedStd) {
   SimulatorBackend sim(cell, so);
   // Arm stretched up and leaning toward the mirror (large in both views) against the arm
   // folded low (little above the threshold).
-  const std::vector<double> big = {0, 30 * kDeg, 30 * kDeg, 0, 60 * kDeg, 0};
-  const std::vector<double> small = {0, -40 * kDeg, 140 * kDeg, 0, 0, 0};
+  const std::vector<double> big = {0, 30 * kDegToRad, 30 * kDegToRad, 0, 60 * kDegToRad, 0};
+  const std::vector<double> small = {0, -40 * kDegToRad, 140 * kDegToRad, 0, 0, 0};
   const InformationPrediction a = PredictInformation(sim.Sense(big), cell);
   const InformationPrediction b = PredictInformation(sim.Sense(small), cell);
   ASSERT_TRUE(a.invertible);
@@ -386,7 +385,7 @@ TEST(Options, ValidationNamesTheField) {
   }
   {
     std::vector<double> bad = q;
-    bad[2] = 170 * kDeg;
+    bad[2] = 170 * kDegToRad;
     ExpectFieldError([&] { RunAlgorithm1(toy, cell, bad, Algorithm1Options{}); },
                      "initial_joints");
   }
@@ -404,7 +403,7 @@ TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
   SimulatorBackend sim(cell, so);
   const std::vector<double> q0 = DefaultJoints(cell);
   std::vector<double> q1 = q0;
-  q1[1] = 40 * kDeg;
+  q1[1] = 40 * kDegToRad;
   std::vector<RecordedPose> index;
   for (const auto& [q, name] : {std::pair{q0, "pose_000"}, std::pair{q1, "pose_001"}}) {
     const ScanPair p = sim.Sense(q);
@@ -419,7 +418,7 @@ TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
   RecordedBackend rec(dir.string());
   ASSERT_EQ(rec.poses().size(), 2u);
   std::vector<double> q = q1;
-  q[1] += 0.2 * kDeg;  // within the 0.5 deg tolerance
+  q[1] += 0.2 * kDegToRad;  // within the 0.5 deg tolerance
   const ScanPair p = rec.Sense(q);
   EXPECT_NEAR(p.joints_rad[1], q1[1], 1e-9);
   EXPECT_EQ(p.direct.tilt_rad, 0.0);
@@ -427,7 +426,7 @@ TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
   EXPECT_GT(CountRobotPoints(p, cell).reflect, 0);
   EXPECT_EQ(rec.captures_spent(), 1);
 
-  q[1] = 60 * kDeg;
+  q[1] = 60 * kDegToRad;
   try {
     rec.Sense(q);
     ADD_FAILURE() << "expected InputError";
@@ -439,4 +438,4 @@ TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

@@ -9,7 +9,7 @@
 
 #include "mirrorcal/calib/calibrate.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 
 inline constexpr const char* kCalibrationSchema = "mirrorcal-calibration";
 inline constexpr int kCalibrationSchemaVersion = 1;
@@ -57,4 +57,4 @@ struct LoadedCalibration {
 /// field.
 LoadedCalibration LoadCalibrationFile(const std::string& path);
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

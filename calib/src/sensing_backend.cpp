@@ -1,4 +1,4 @@
-#include "mirrorcal/pipeline/sensing_backend.hpp"
+#include "mirrorcal/calib/sensing_backend.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -10,12 +10,11 @@
 
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 constexpr const char* kIndexFormat = "mirrorcal-pose-index";
 constexpr int kIndexVersion = 1;
 
@@ -23,7 +22,7 @@ std::string JointsDeg(const std::vector<double>& q) {
   std::ostringstream os;
   os.precision(4);
   os << "[";
-  for (std::size_t k = 0; k < q.size(); ++k) os << (k ? ", " : "") << q[k] / kDeg;
+  for (std::size_t k = 0; k < q.size(); ++k) os << (k ? ", " : "") << q[k] * kRadToDeg;
   os << "] deg";
   return os.str();
 }
@@ -80,7 +79,7 @@ ScanPair SimulatorBackend::DoSense(const std::vector<double>& joints_rad) {
   state.robots[options_.robot_index].joints_rad = joints_rad;
   double tilt = options_.fixed_tilt_rad;
   if (options_.tilt_policy == ReflectionTiltPolicy::kAuto)
-    tilt = AutoReflectionTilts(cell_, state, 1, 0.0, options_.mirror_index).front();
+    tilt = datasets::AutoReflectionTilts(cell_, state, 1, 0.0, options_.mirror_index).front();
   const datasets::Simulator sim(cell_, std::move(state));  // InputError outside the limits
   datasets::RenderOptions render;
   render.decimation = options_.decimation;
@@ -134,7 +133,7 @@ RecordedBackend::RecordedBackend(const std::string& dir, const std::string& sens
       const double t = root["tolerance_deg"].as<double>();
       if (!std::isfinite(t) || t <= 0.0 || t > 10.0)
         throw InputError(index_path_, "tolerance_deg", "must be in (0, 10]");
-      tolerance_rad_ = t * kDeg;
+      tolerance_rad_ = t * kDegToRad;
     }
     const YAML::Node poses = root["poses"];
     if (!poses || !poses.IsSequence() || poses.size() == 0)
@@ -158,7 +157,7 @@ RecordedBackend::RecordedBackend(const std::string& dir, const std::string& sens
         if (!std::isfinite(v))
           throw InputError(index_path_, f + ".joints_deg[" + std::to_string(k) + "]",
                            "must be finite");
-        rp.joints_rad.push_back(v * kDeg);
+        rp.joints_rad.push_back(v * kDegToRad);
       }
       rp.capture_dir = p["capture"].as<std::string>();
       if (rp.capture_dir.empty()) throw InputError(index_path_, f + ".capture", "empty");
@@ -177,12 +176,12 @@ void RecordedBackend::WriteIndex(const std::string& dir, const std::vector<Recor
   YAML::Emitter out;
   out << YAML::BeginMap << YAML::Key << "format" << YAML::Value << kIndexFormat << YAML::Key
       << "version" << YAML::Value << kIndexVersion << YAML::Key << "tolerance_deg"
-      << YAML::Value << tolerance_rad / kDeg << YAML::Key << "poses" << YAML::Value
+      << YAML::Value << tolerance_rad * kRadToDeg << YAML::Key << "poses" << YAML::Value
       << YAML::BeginSeq;
   for (const RecordedPose& p : poses) {
     out << YAML::BeginMap << YAML::Key << "joints_deg" << YAML::Value << YAML::Flow
         << YAML::BeginSeq;
-    for (double q : p.joints_rad) out << q / kDeg;
+    for (double q : p.joints_rad) out << q * kRadToDeg;
     out << YAML::EndSeq << YAML::Key << "capture" << YAML::Value << p.capture_dir
         << YAML::EndMap;
   }
@@ -208,7 +207,7 @@ ScanPair RecordedBackend::DoSense(const std::vector<double>& joints_rad) {
   if (best < 0)
     throw InputError(index_path_, "poses",
                      "no capture recorded for joints " + JointsDeg(joints_rad) + " (tolerance " +
-                         std::to_string(tolerance_rad_ / kDeg) + " deg)");
+                         std::to_string(tolerance_rad_ * kRadToDeg) + " deg)");
   const std::string cap_dir =
       (std::filesystem::path(dir_) / poses_[best].capture_dir).string();
   datasets::LoadOptions lo;
@@ -240,4 +239,4 @@ ScanPair RecordedBackend::DoSense(const std::vector<double>& joints_rad) {
   return pair;
 }
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

@@ -1,4 +1,4 @@
-#include "mirrorcal/pipeline/calibration_file.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -13,10 +13,9 @@
 
 #include "mirrorcal/geometry/error.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
-constexpr double kRadToDeg = 180.0 / M_PI;
 
 // Every numeric value written with full double precision (round trip exact).
 std::string Num(double v) {
@@ -311,4 +310,4 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
   return out;
 }
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

@@ -18,7 +18,7 @@
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 
 /// A direct scan (commanded tilt 0) and a reflection scan (tilt chosen by the backend) of one
 /// robot pose. Points are in the tilted frames S(tilt) (docs/conventions.md).
@@ -146,4 +146,4 @@ class RecordedBackend final : public SensingBackend {
   std::vector<RecordedPose> poses_;
 };
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

@@ -4,15 +4,15 @@
 #include <gtest/gtest.h>
 
 #include "mirrorcal/geometry/metrics.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 struct SimRun {
-  SimulatedCalibration sim;
+  datasets::SimulatedCalibration sim;
   calib::CalibrationProblem problem;
 };
 
@@ -20,13 +20,13 @@ SimRun Simulate(double rot_h_deg, double rot_v_deg, double shift_m, std::uint64_
                 int decimation = 2) {
   const datasets::CellConfig cell = datasets::DefaultCell();
   datasets::MirrorDisplacement d;
-  d.rot_horizontal_rad = rot_h_deg * kDeg;
-  d.rot_vertical_rad = rot_v_deg * kDeg;
+  d.rot_horizontal_rad = rot_h_deg * kDegToRad;
+  d.rot_vertical_rad = rot_v_deg * kDegToRad;
   d.translation_m = shift_m * cell.mirrors[0].normal;
   datasets::RenderOptions ro;
   ro.decimation = decimation;
-  SimRun run{SimulateCalibration(cell, d, {}, seed, ro), {}};
-  run.problem = MakeCalibrationProblem(cell, {run.sim.capture});
+  SimRun run{datasets::SimulateCalibration(cell, d, {}, seed, ro), {}};
+  run.problem = calib::MakeCalibrationProblem(cell, {run.sim.capture});
   return run;
 }
 
@@ -36,13 +36,13 @@ TEST(CalibrationOnSimulator, ConstrainedRecoversDisplacedMirror) {
     const calib::CalibrationSummary s = calib::Calibrate(run.problem);
     ASSERT_TRUE(s.success) << s.failure_reason;
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
-    EXPECT_LT(e.rotation_rad, 0.06 * kDeg) << h << " " << v;
+    EXPECT_LT(e.rotation_rad, 0.06 * kDegToRad) << h << " " << v;
     EXPECT_LT(e.translation_m, 0.0015) << h << " " << v;
     EXPECT_NEAR(s.tilt_radius_m, run.sim.true_radius_m, 0.0005);
     // The nominal model was far off: the calibration did the work.
     EXPECT_GT(geometry::ComputeMirrorError(run.problem.nominal_mirror.plane(), run.sim.true_plane)
                   .rotation_rad,
-              4.0 * kDeg);
+              4.0 * kDegToRad);
   }
 }
 
@@ -65,7 +65,7 @@ TEST(CalibrationOnSimulator, ConvergesFromFifteenDegreesAndFiftyMillimetres) {
     const calib::CalibrationSummary s = calib::Calibrate(run.problem);
     ASSERT_TRUE(s.success) << s.failure_reason << " (" << c.h << ", " << c.v << ", " << c.t << ")";
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
-    EXPECT_LT(e.rotation_rad, c.rot_tol_deg * kDeg) << c.h << " " << c.v << " " << c.t;
+    EXPECT_LT(e.rotation_rad, c.rot_tol_deg * kDegToRad) << c.h << " " << c.v << " " << c.t;
     EXPECT_LT(e.translation_m, c.trans_tol_m) << c.h << " " << c.v << " " << c.t;
   }
 }
@@ -89,7 +89,7 @@ TEST(CalibrationOnSimulator, RobotOnlyPointsStillCalibrate) {
   const calib::CalibrationSummary s = calib::Calibrate(run.problem, o);
   ASSERT_TRUE(s.success) << s.failure_reason;
   const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
-  EXPECT_LT(e.rotation_rad, 0.1 * kDeg);
+  EXPECT_LT(e.rotation_rad, 0.1 * kDegToRad);
   EXPECT_LT(e.translation_m, 0.003);
 }
 
@@ -109,7 +109,7 @@ TEST(CalibrationOnSimulator, RigidMethodIsRightOrSaysItFailed) {
     ++successes;
     EXPECT_EQ(s.selection, calib::PointSelection::kRobotOnly);
     EXPECT_FALSE(s.radius_estimated);
-    EXPECT_LT(geometry::ComputeMirrorError(s.plane, run.sim.true_plane).rotation_rad, 1.0 * kDeg);
+    EXPECT_LT(geometry::ComputeMirrorError(s.plane, run.sim.true_plane).rotation_rad, 1.0 * kDegToRad);
   }
   EXPECT_GE(successes, 1);
 }
@@ -146,41 +146,41 @@ TEST(CalibrationOnSimulator, CoveredMirrorFailsWithReason) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
 TEST(CalibrationOnSimulator, EncoderOffsetFromTheFloor) {
   datasets::CellConfig cell = datasets::DefaultCell();
-  cell.tilt.zero_offset_rad = 0.3 * kDeg;  // the truth; the nominal model says 0
+  cell.tilt.zero_offset_rad = 0.3 * kDegToRad;  // the truth; the nominal model says 0
   datasets::MirrorDisplacement d;
-  d.rot_horizontal_rad = 2.0 * kDeg;
+  d.rot_horizontal_rad = 2.0 * kDegToRad;
   datasets::RenderOptions ro;
   ro.decimation = 2;
-  const SimulatedCalibration sim = SimulateCalibration(cell, d, {}, 9, ro);
+  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, d, {}, 9, ro);
   datasets::CellConfig nominal = cell;
   nominal.tilt.zero_offset_rad = 0.0;
-  const calib::CalibrationProblem pb = MakeCalibrationProblem(nominal, {sim.capture});
+  const calib::CalibrationProblem pb = calib::MakeCalibrationProblem(nominal, {sim.capture});
 
   const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);
   ASSERT_TRUE(enc.ok) << enc.message;
-  EXPECT_NEAR(enc.offset_rad, 0.3 * kDeg, 0.01 * kDeg);
+  EXPECT_NEAR(enc.offset_rad, 0.3 * kDegToRad, 0.01 * kDegToRad);
   EXPECT_GT(enc.std_rad, 0.0);
-  EXPECT_LT(std::abs(enc.offset_rad - 0.3 * kDeg), 5.0 * enc.std_rad + 1e-5);
+  EXPECT_LT(std::abs(enc.offset_rad - 0.3 * kDegToRad), 5.0 * enc.std_rad + 1e-5);
 
   calib::CalibrationOptions with;
   with.estimate_encoder_offset = true;
   const calib::CalibrationSummary a = calib::Calibrate(pb, with);
   ASSERT_TRUE(a.success) << a.failure_reason;
   EXPECT_TRUE(a.encoder_offset_estimated);
-  EXPECT_NEAR(a.encoder_offset_rad, 0.3 * kDeg, 0.01 * kDeg);
+  EXPECT_NEAR(a.encoder_offset_rad, 0.3 * kDegToRad, 0.01 * kDegToRad);
   const double err_with = geometry::ComputeMirrorError(a.plane, sim.true_plane).rotation_rad;
-  EXPECT_LT(err_with, 0.06 * kDeg);
+  EXPECT_LT(err_with, 0.06 * kDegToRad);
   // Ignoring the offset leaves the mirror rotated with the whole reconstruction.
   const calib::CalibrationSummary b = calib::Calibrate(pb);
   ASSERT_TRUE(b.success) << b.failure_reason;
-  EXPECT_GT(geometry::ComputeMirrorError(b.plane, sim.true_plane).rotation_rad, 0.2 * kDeg);
+  EXPECT_GT(geometry::ComputeMirrorError(b.plane, sim.true_plane).rotation_rad, 0.2 * kDegToRad);
 }
 
 TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {
@@ -193,4 +193,4 @@ TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

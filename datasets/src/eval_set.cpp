@@ -1,5 +1,5 @@
 #include "mirrorcal/datasets/random.hpp"
-#include "mirrorcal/pipeline/eval_set.hpp"
+#include "mirrorcal/datasets/eval_set.hpp"
 
 #include <yaml-cpp/yaml.h>
 
@@ -11,15 +11,14 @@
 
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/pipeline/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::datasets {
 
 namespace fs = std::filesystem;
 
 namespace {
 
-constexpr double kDeg = M_PI / 180.0;
 
 // Counter-based randomness (SplitMix64 finaliser, Steele, Lea, Flood 2014): every draw is a pure
 // function of (seed, stream ids, counter), independent of the standard library.
@@ -95,7 +94,7 @@ void EmitVec(YAML::Emitter& e, const Eigen::VectorXd& v) {
 }
 void EmitDeg(YAML::Emitter& e, const std::vector<double>& rad) {
   e << YAML::Flow << YAML::BeginSeq;
-  for (double a : rad) e << a / kDeg;
+  for (double a : rad) e << a * kRadToDeg;
   e << YAML::EndSeq;
 }
 
@@ -306,7 +305,7 @@ std::vector<double> DrawJoints(Rng& rng, std::optional<double> bearing_rad) {
   if (bearing_rad) {
     // Joint 1 within +-30 deg of the bearing: positive joints 2 and 3 lean the arm toward +x of
     // the joint-1 frame, so this puts it above the chosen box.
-    q[0] = std::clamp(WrapPi(*bearing_rad + rng.Uniform(-30.0, 30.0) * kDeg), spec[0].min_rad,
+    q[0] = std::clamp(WrapPi(*bearing_rad + rng.Uniform(-30.0, 30.0) * kDegToRad), spec[0].min_rad,
                       spec[0].max_rad);
   }
   return q;
@@ -355,7 +354,7 @@ std::string IndexYaml(const EvalSetOptions& o, const EvalSetSummary& s, bool com
   e << YAML::Key << "format" << YAML::Value << "mirrorcal-eval-set";
   e << YAML::Key << "version" << YAML::Value << 1;
   e << YAML::Key << "complete" << YAML::Value << complete;
-  e << YAML::Key << "generator" << YAML::Value << "mirrorcal::pipeline::GenerateEvalSet";
+  e << YAML::Key << "generator" << YAML::Value << "mirrorcal::datasets::GenerateEvalSet";
   e << YAML::Key << "parameters" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "seed" << YAML::Value << o.seed;
   e << YAML::Key << "scenes" << YAML::Value << o.scenes;
@@ -444,7 +443,7 @@ std::string BoxesYaml(const EvalScene& sc, int scene_index, const BevGrid& g) {
     EmitVec(e, b.size_m);
     e << YAML::Key << "center_m" << YAML::Value;
     EmitVec(e, Vec3(b.center_xy_m.x(), b.center_xy_m.y(), 0.5 * b.size_m.z()));
-    e << YAML::Key << "yaw_deg" << YAML::Value << b.yaw_rad / kDeg;
+    e << YAML::Key << "yaw_deg" << YAML::Value << b.yaw_rad * kRadToDeg;
     e << YAML::Key << "mask" << YAML::Value << "masks/box_" + Fixed(static_cast<int>(i), 2) + ".pgm";
     e << YAML::Key << "mask_pixels" << YAML::Value << sc.mask_pixels[i];
     e << YAML::EndMap;
@@ -656,4 +655,4 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
   return summary;
 }
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::datasets

@@ -19,9 +19,9 @@
 #include <Eigen/Core>
 
 #include "mirrorcal/datasets/cell.hpp"
-#include "mirrorcal/pipeline/sensing_backend.hpp"
+#include "mirrorcal/calib/sensing_backend.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 
 // ---------------------------------------------------------------------------------------------
 // N_points
@@ -208,4 +208,4 @@ PoseSearchResult RunModelSearch(SensingBackend& model, const datasets::CellConfi
                                 const std::vector<double>& initial_joints,
                                 const ModelSearchOptions& options = {});
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

@@ -25,9 +25,9 @@
 
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/datasets/cell.hpp"
-#include "mirrorcal/pipeline/pose_search.hpp"
+#include "mirrorcal/calib/pose_search.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::studies {
 
 enum class StudyKind {
   kPoses,        ///< "poses"
@@ -80,7 +80,7 @@ struct StudyOptions {
   int max_pose_attempts = 2000;     ///< random candidates per pose before giving up
   int alg1_samples = 10;            ///< Algorithm 1: angles per joint (paper: 10)
   int nlopt_max_evaluations = 200;  ///< nlopt-points / nlopt-info objective evaluations
-  PointCountOptions counting;       ///< N_points definition (alpha 2, 50 mm threshold)
+  calib::PointCountOptions counting;       ///< N_points definition (alpha 2, 50 mm threshold)
 
   // Mirror displacement
   /// Poses study: the fixed true rotation of the mirror about its horizontal axis (degrees,
@@ -114,7 +114,7 @@ struct StudyPose {
   std::string source;  ///< "random" or the search method
   std::vector<double> joints_rad;
   PointCount points;                  ///< at search_decimation, nominal mirror
-  InformationPrediction information;  ///< predicted (full resolution) from the same scan pair
+  calib::InformationPrediction information;  ///< predicted (full resolution) from the same scan pair
   double floor_clearance_m = 0.0;
   int captures_spent = 0;     ///< searches: Sense() calls on the cell (Algorithm 1)
   int model_evaluations = 0;  ///< searches: Sense() calls on the digital twin
@@ -230,4 +230,4 @@ std::string FormatSummaryTable(const StudyResult& result);
 /// The pose table (name, joints, N_points, information, captures).
 std::string FormatPoseTable(const StudyResult& result);
 
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::studies

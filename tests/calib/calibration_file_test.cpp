@@ -1,4 +1,4 @@
-#include "mirrorcal/pipeline/calibration_file.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -9,7 +9,7 @@
 
 #include "mirrorcal/geometry/error.hpp"
 
-namespace mirrorcal::pipeline {
+namespace mirrorcal::calib {
 namespace {
 
 namespace fs = std::filesystem;
@@ -111,4 +111,4 @@ TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {
 }
 
 }  // namespace
-}  // namespace mirrorcal::pipeline
+}  // namespace mirrorcal::calib

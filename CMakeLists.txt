@@ -19,6 +19,8 @@ option(MIRRORCAL_BUILD_BENCH "Build the benchmarks" ON)
 option(MIRRORCAL_WERROR "Treat warnings as errors on mirrorcal's own targets" ON)
 
 include(GNUInstallDirs)
+# Installed binaries find the installed shared libraries relative to themselves.
+set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 include(cmake/MirrorcalHelpers.cmake)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

@@ -19,7 +19,9 @@ configure: deps $(BUILD_DIR)/build.ninja
 build: configure
 	cmake --build --preset $(PRESET) -j $(JOBS)
 
-demo: build
+# The demo needs only the command-line tool: build that target, not the test suite.
+demo: configure
+	cmake --build --preset $(PRESET) -j $(JOBS) --target mirrorcal
 	$(BUILD_DIR)/apps/mirrorcal demo --out-dir $(BUILD_DIR)/demo
 
 test: build
@@ -42,7 +44,7 @@ bench: build
 	$(BUILD_DIR)/bench/bench_geometry
 
 format:
-	find geometry solvers calib datasets apps tests bench examples -name '*.[ch]pp' | xargs clang-format -i
+	find geometry solvers calib datasets pipeline studies apps tests bench examples -name '*.[ch]pp' | xargs clang-format -i
 
 clean:
 	rm -rf build

@@ -17,11 +17,13 @@ function(mirrorcal_warnings target)
 endfunction()
 
 # mirrorcal_add_library(<folder-name> SOURCES ... PUBLIC_DEPS ... PRIVATE_DEPS ...)
-# Creates target mirrorcal_<name> with alias mirrorcal::<name>, headers under
-# <folder>/include/mirrorcal/<name>/, and installs/exports it.
+# Creates the shared library mirrorcal_<name> with alias mirrorcal::<name>, headers under
+# <folder>/include/mirrorcal/<name>/, and installs/exports it. Shared, so that PRIVATE_DEPS
+# (PCL, FLANN, Ceres, NLopt, yaml-cpp) stay inside the library: a consumer of the installed
+# package needs only what the public headers use (Eigen).
 function(mirrorcal_add_library name)
   cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
-  add_library(mirrorcal_${name} ${ARG_SOURCES})
+  add_library(mirrorcal_${name} SHARED ${ARG_SOURCES})
   add_library(mirrorcal::${name} ALIAS mirrorcal_${name})
   set_target_properties(mirrorcal_${name} PROPERTIES EXPORT_NAME ${name}
     OUTPUT_NAME mirrorcal_${name})
@@ -33,6 +35,7 @@ function(mirrorcal_add_library name)
   mirrorcal_warnings(mirrorcal_${name})
   install(TARGETS mirrorcal_${name} EXPORT mirrorcalTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
-    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 endfunction()

@@ -7,4 +7,4 @@ mirrorcal_add_library(geometry
     src/metrics.cpp
     src/mirror.cpp
     src/tilt.cpp
-  PUBLIC_DEPS Eigen3::Eigen)
+  PUBLIC_DEPS Eigen3::Eigen Threads::Threads)

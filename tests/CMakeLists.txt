@@ -1,11 +1,24 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# mirrorcal_add_gtest(<name> SOURCES ... DEPS ...): one gtest binary, discovered into CTest.
+# The heavy suites run the simulator end to end at full resolution (calibrations, studies, the
+# CLI): minutes in release, far longer under the sanitizers. The asan preset turns them off and
+# checks the unit tests; release CI runs everything.
+option(MIRRORCAL_TEST_HEAVY "Build and run the end-to-end simulator test suites" ON)
+
+# mirrorcal_add_gtest(<name> [HEAVY] SOURCES ... DEPS ...): one gtest binary, discovered into
+# CTest (label `heavy` when HEAVY; not built at all with MIRRORCAL_TEST_HEAVY=OFF).
 # Test data paths come from CMake (MIRRORCAL_SOURCE_DIR / MIRRORCAL_TEST_DATA_DIR), never from
 # the working directory.
 function(mirrorcal_add_gtest name)
-  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "HEAVY" "" "SOURCES;DEPS" ${ARGN})
+  if(ARG_HEAVY AND NOT MIRRORCAL_TEST_HEAVY)
+    return()
+  endif()
+  set(labels unit)
+  if(ARG_HEAVY)
+    set(labels heavy)
+  endif()
   add_executable(${name} ${ARG_SOURCES})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
@@ -13,7 +26,8 @@ function(mirrorcal_add_gtest name)
     MIRRORCAL_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/datasets/testdata"
     MIRRORCAL_TEST_TMP_DIR="${CMAKE_CURRENT_BINARY_DIR}/tmp")
   mirrorcal_warnings(${name})
-  gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} TEST_PREFIX "${name}." DISCOVERY_TIMEOUT 60
+    PROPERTIES LABELS ${labels})
 endfunction()
 
 mirrorcal_add_gtest(geometry_test
@@ -45,9 +59,13 @@ mirrorcal_add_gtest(calib_test
   DEPS mirrorcal::calib Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 
-# Calibration from simulated captures, the calibration file, the pose search.
-mirrorcal_add_gtest(calib_sim_test
-  SOURCES calib/calibration_file_test.cpp calib/calibration_sim_test.cpp
+mirrorcal_add_gtest(calib_file_test
+  SOURCES calib/calibration_file_test.cpp
+  DEPS mirrorcal::calib)
+
+# Calibration from full-resolution simulated captures (heavy).
+mirrorcal_add_gtest(calib_sim_test HEAVY
+  SOURCES calib/calibration_sim_test.cpp
   DEPS mirrorcal::calib)
 
 mirrorcal_add_gtest(pose_search_test
@@ -58,21 +76,25 @@ mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
-# The command-line tool: argument parsing through the mirrorcal_cli library, and end to end
-# (simulate -> calibrate, a failure keeps the output file).
-mirrorcal_add_gtest(apps_test
+# The command-line tool (needs the apps) and the studies: argument parsing through the
+# mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
+# study sharding/merging, seeds, figures (plot_study.py).
+if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
+  return()
+endif()
+mirrorcal_add_gtest(apps_test HEAVY
   SOURCES apps/simulate_args_test.cpp
   DEPS mirrorcal_cli)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)
+set_tests_properties(cli.calibrate PROPERTIES LABELS heavy)
 
-# Studies: sharding/merging, seeds, figures (plot_study.py) and `mirrorcal study` parsing.
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)
   set(MIRRORCAL_TEST_PLOT_PYTHON "")
 endif()
-mirrorcal_add_gtest(study_test
+mirrorcal_add_gtest(study_test HEAVY
   SOURCES studies/study_test.cpp
   DEPS mirrorcal_cli)
 target_compile_definitions(study_test PRIVATE

@@ -39,6 +39,8 @@ examples: install
 	  -DCMAKE_PREFIX_PATH=$(abspath $(BUILD_DIR)/install)
 	cmake --build $(BUILD_DIR)/consumer
 	$(BUILD_DIR)/consumer/consumer
+	$(BUILD_DIR)/install/bin/mirrorcal --version
+	test -f $(BUILD_DIR)/install/share/mirrorcal/plot_study.py
 
 bench: build
 	$(BUILD_DIR)/bench/bench_geometry

@@ -1,4 +1,4 @@
-// `mirrorcal simulate` argument parsing (apps/cmd_simulate.cpp, compiled into this test): every
+// `mirrorcal simulate` argument parsing (apps/cmd_simulate.cpp, through mirrorcal_cli): every
 // bad input names its flag.
 #include <gtest/gtest.h>
 

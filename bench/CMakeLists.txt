@@ -16,6 +16,9 @@ add_executable(bench_simulator bench_simulator.cpp)
 target_link_libraries(bench_simulator PRIVATE mirrorcal::datasets benchmark::benchmark)
 mirrorcal_warnings(bench_simulator)
 
+# Capture loading against a plain fread of the same files (baseline), ratio printed at the end.
+mirrorcal_add_bench(bench_capture_io SOURCES bench_capture_io.cpp DEPS mirrorcal::datasets)
+
 # Whole-pipeline calibration benchmark (an app, not Google Benchmark): the acceptance protocol
 # of docs/accuracy.md; prints its configuration, the paper's method as baseline and the ratios.
 add_executable(bench_calibration bench_calibration.cpp)

@@ -1,7 +1,12 @@
 mirrorcal_add_library(datasets
   SOURCES
-    # capture format (capture_io)
+    # capture format (capture_io.hpp): the capture as a whole, and its files
     src/capture_io.cpp
+    src/capture_io/common.cpp
+    src/capture_io/manifest.cpp
+    src/capture_io/pcd.cpp
+    src/capture_io/ply.cpp
+    src/capture_io/hash.cpp
     src/capture.cpp
     # cell model and simulator
     src/cell.cpp

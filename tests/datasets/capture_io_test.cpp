@@ -7,6 +7,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -16,6 +18,8 @@
 #include <regex>
 #include <sstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "mirrorcal/geometry/error.hpp"
 
@@ -802,6 +806,154 @@ TEST(BadCloud, UnknownExtensionAndMissingFile) {
   WriteText(d / "c.xyz", "1 2 3\n");
   ExpectInputError([&] { ReadCloud((d / "c.xyz").string()); }, "<file>", "c.xyz");
   ExpectInputError([&] { ReadCloud((d / "none.pcd").string()); }, "<file>", "none.pcd");
+}
+
+// ---- decoding paths and size checks ---------------------------------------------------------
+
+// Binary PCD of `P` with the fields given (x y z among others, any order and float size), each
+// non-xyz field filled with a marker; every layout must decode to the same points.
+std::string LayoutPcd(const Points3& P, const std::vector<std::pair<std::string, int>>& fields) {
+  std::string names, sizes, types;
+  for (const auto& [name, size] : fields) {
+    names += (names.empty() ? "" : " ") + name;
+    sizes += (sizes.empty() ? "" : " ") + std::to_string(size);
+    types += std::string(types.empty() ? "" : " ") + (name.size() == 1 ? "F" : "U");
+  }
+  std::string bytes = "VERSION 0.7\nFIELDS " + names + "\nSIZE " + sizes + "\nTYPE " + types +
+                      "\nWIDTH " + std::to_string(P.cols()) + "\nHEIGHT 1\nDATA binary\n";
+  for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    for (const auto& [name, size] : fields) {
+      const int k = name == "x" ? 0 : name == "y" ? 1 : name == "z" ? 2 : -1;
+      char buf[8] = {};
+      if (k < 0) {
+        std::memset(buf, 0x5a, sizeof(buf));
+      } else if (size == 4) {
+        const float f = static_cast<float>(P(k, i));
+        std::memcpy(buf, &f, 4);
+      } else {
+        std::memcpy(buf, &P(k, i), 8);
+      }
+      bytes.append(buf, static_cast<std::size_t>(size));
+    }
+  }
+  return bytes;
+}
+
+TEST(CloudIo, EveryBinaryLayoutDecodesTheSamePoints) {
+  const fs::path d = TestDir();
+  Points3 P = Grid(300, 1, 0);         // more than one read chunk for the wider layouts
+  P = P.cast<float>().cast<double>();  // exactly representable in float32
+  const std::vector<std::vector<std::pair<std::string, int>>> layouts = {
+      {{"x", 4}, {"y", 4}, {"z", 4}},                           // packed float32
+      {{"x", 8}, {"y", 8}, {"z", 8}},                           // packed float64
+      {{"x", 4}, {"y", 4}, {"z", 4}, {"rgb", 4}},               // float32 + padding
+      {{"id", 2}, {"x", 8}, {"y", 8}, {"z", 8}, {"flags", 1}},  // float64 inside a record
+      {{"z", 4}, {"y", 4}, {"x", 4}},                           // reversed: per-field path
+      {{"x", 4}, {"y", 8}, {"z", 4}},                           // mixed precision
+  };
+  for (std::size_t l = 0; l < layouts.size(); ++l) {
+    const fs::path p = d / ("layout" + std::to_string(l) + ".pcd");
+    WriteText(p, LayoutPcd(P, layouts[l]));
+    int w = 0, h = 0;
+    const Points3 Q = ReadCloud(p.string(), &w, &h);
+    EXPECT_EQ(w, 300) << "layout " << l;
+    EXPECT_EQ(h, 1) << "layout " << l;
+    ExpectSamePoints(P, Q, 0.0);
+  }
+}
+
+TEST(BadCloud, SizesTheFileCannotHoldAreRefusedBeforeAllocating) {
+  // Each header promises far more data (tens of gigabytes decoded) than the file holds; the
+  // reader must refuse from the file size alone, naming the data field.
+  const fs::path d = TestDir();
+  const std::string pcd_bin =
+      "VERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2000000000\n"
+      "HEIGHT 1\nDATA binary\n" +
+      std::string(48, '\0');
+  WriteText(d / "bin.pcd", pcd_bin);
+  ExpectInputError([&] { ReadCloud((d / "bin.pcd").string()); }, "DATA", "bin.pcd");
+  const std::string pcd_ascii =
+      "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 50000\nHEIGHT 40000\n"
+      "DATA ascii\n1 2 3\n";
+  WriteText(d / "ascii.pcd", pcd_ascii);
+  ExpectInputError([&] { ReadCloud((d / "ascii.pcd").string()); }, "DATA", "ascii.pcd");
+  const std::string truth =
+      "VERSION 0.7\nFIELDS label via_mirror mirror_index\nSIZE 4 1 2\nTYPE I U I\n"
+      "COUNT 1 1 1\nWIDTH 1000000000\nHEIGHT 2\nDATA binary\n" +
+      std::string(70, '\0');
+  WriteText(d / "t.truth.pcd", truth);
+  ExpectInputError([&] { ReadTruth((d / "t.truth.pcd").string()); }, "DATA", "t.truth.pcd");
+  const std::string ply =
+      "ply\nformat binary_little_endian 1.0\nelement vertex 2147483647\nproperty double x\n"
+      "property double y\nproperty double z\nend_header\n" +
+      std::string(100, '\0');
+  WriteText(d / "v.ply", ply);
+  ExpectInputError([&] { ReadCloud((d / "v.ply").string()); }, "vertex", "v.ply");
+  // A COUNT beyond int is refused (it used to wrap around to a small count).
+  const std::string count =
+      "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 4294967297\nWIDTH 1\n"
+      "HEIGHT 1\nDATA ascii\n1 2 3\n";
+  WriteText(d / "count.pcd", count);
+  ExpectInputError([&] { ReadCloud((d / "count.pcd").string()); }, "COUNT", "count.pcd");
+}
+
+TEST_F(BadCapture, MedianRangeLimitIsInclusiveToTheLastBit) {
+  // 48 points at 1.5 m (36 on the axes, exactly; 12 at (0, 0.9, 1.2), within rounding): the
+  // median is exactly 1.5 m, which passes a 1.5 m limit and fails the next smaller double.
+  Points3 P(3, 48);
+  for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    const double s = i % 2 ? 1.5 : -1.5;
+    switch (i % 4) {
+      case 0:
+        P.col(i) = Vec3(s, 0, 0);
+        break;
+      case 1:
+        P.col(i) = Vec3(0, s, 0);
+        break;
+      case 2:
+        P.col(i) = Vec3(0, 0.9, s * 0.8);
+        break;
+      default:
+        P.col(i) = Vec3(0, 0, s);
+    }
+  }
+  WritePcdBinary((dir_ / "scan_000.pcd").string(), P, 8, 6, PcdPrecision::kFloat64);
+  WritePcdBinary((dir_ / "sub/scan_001.pcd").string(), P, 8, 6, PcdPrecision::kFloat64);
+  LoadOptions lo;
+  lo.max_median_range_m = 1.5;
+  EXPECT_EQ(LoadCapture(dir_.string(), lo).scans.size(), 2u);
+  lo.max_median_range_m = std::nextafter(1.5, 0.0);
+  ExpectLoadError("points", "scan_000.pcd", lo);
+  lo.max_median_range_m = 1e-310;  // subnormal limit: decided on the norms themselves
+  ExpectLoadError("points", "scan_000.pcd", lo);
+}
+
+TEST(SampleCapture, HashIsFnv1aOfTheDocumentedByteSequence) {
+  // docs/formats.md: FNV-1a 64 over the manifest's bytes, then per scan the cloud's relative path
+  // and its bytes, each preceded by its length as a little-endian uint64. Calibration files
+  // record this value, so it must not change.
+  std::uint64_t h = 14695981039346656037ull;
+  auto update = [&h](const std::string& bytes) {
+    for (const char c : bytes) {
+      h ^= static_cast<unsigned char>(c);
+      h *= 1099511628211ull;
+    }
+  };
+  auto length = [](std::size_t n) {
+    std::string le(8, '\0');
+    for (int i = 0; i < 8; ++i)
+      le[i] = static_cast<char>((static_cast<std::uint64_t>(n) >> (8 * i)) & 0xff);
+    return le;
+  };
+  update(ReadBytes(fs::path(kSample) / "capture.yaml"));
+  for (const std::string cloud : {"scan_000.pcd", "scan_001.pcd", "scan_002.ply"}) {
+    const std::string bytes = ReadBytes(fs::path(kSample) / cloud);
+    update(length(cloud.size()) + cloud + length(bytes.size()));
+    update(bytes);
+  }
+  char expected[32];
+  std::snprintf(expected, sizeof(expected), "fnv1a64:%016llx", static_cast<unsigned long long>(h));
+  EXPECT_EQ(HashCapture(kSample), expected);
 }
 
 TEST(Options, ValidateRejectsNaN) {

@@ -1,6 +1,9 @@
 // Stages 1-2 of the calibration: split the tilted scans at the nominal mirror rectangle, select
 // the points that constrain the mirror, downsample, estimate normals.
+#include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "internal.hpp"
@@ -78,9 +81,14 @@ Points3 Gather(const Points3& P, const std::vector<int>& idx) {
 // ~2 mm; the voxels are ~8 mm).
 std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
                                                         const CalibrationOptions& o) {
+  constexpr Eigen::Index kMaxSamples = 250000;
   if (full.cols() == 0) return nullptr;
+  const double voxel_m = o.normal_radius_m / 3.0;
+  // A finite cloud within the budget is its own stride subsample (stride 1).
+  if (full.cols() <= kMaxSamples && full.allFinite())
+    return std::make_shared<const solvers::KdTree>(solvers::VoxelDownsample(full, voxel_m));
   return std::make_shared<const solvers::KdTree>(
-      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0));
+      solvers::VoxelDownsample(solvers::StrideSubsample(full, kMaxSamples), voxel_m));
 }
 
 // The samples of a cloud the estimators use: floor and structure subsampled separately, normals
@@ -117,10 +125,20 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
   // the rectangle's edges are ambiguous under a displaced mirror and dropped. The split uses the
   // nominal radius: r is known to well under the margin.
   const double r0 = problem.nominal_tilt.radius();
+  // The rectangle's terms that do not depend on the point, computed as MirrorRectangle's
+  // IntersectRay and ContainsProjection compute them. Both rays (grown and shrunk rectangle)
+  // share the plane intersection s; only the bounds differ.
+  const geometry::MirrorRectangle& mirror = problem.nominal_mirror;
+  const Vec3 v_axis = mirror.v();
+  const double outer_w = mirror.half_width + o.split_margin_m;
+  const double outer_h = mirror.half_height + o.split_margin_m;
+  const double inner_w = mirror.half_width + -o.split_margin_m;
+  const double inner_h = mirror.half_height + -o.split_margin_m;
   auto split_scan = [&](std::size_t k) {
     const auto& scan = problem.reflection_scans[k];
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
+    const double n_dot_center = mirror.normal.dot(mirror.center - C);
     const Points3& P = scan.points_tilted;
     std::vector<signed char> kind(P.cols(), 0);  // 0 dropped, 1 virtual, 2 direct
     Eigen::Index n_virtual = 0, n_direct = 0;
@@ -130,14 +148,27 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
       const Vec3 ray = Apply(T_base_tilted, p) - C;
       const double len = ray.norm();
       const Vec3 dir = ray / len;
-      const auto outer = problem.nominal_mirror.IntersectRay(C, dir, o.split_margin_m);
-      if (!outer || *outer >= len) {
+      // Ray parameter s of the plane crossing; the ray misses both rectangles when it runs
+      // parallel to the plane or the plane lies behind the centre.
+      const double denom = mirror.normal.dot(dir);
+      bool clear = std::abs(denom) < 1e-15;
+      double s = 0.0, along_u = 0.0, along_v = 0.0;
+      if (!clear) {
+        s = n_dot_center / denom;
+        clear = !(s > 0.0);
+      }
+      if (!clear) {
+        const Vec3 q = Vec3(C + s * dir) - mirror.center;
+        along_u = std::abs(q.dot(mirror.u));
+        along_v = std::abs(q.dot(v_axis));
+        clear = !(along_u <= outer_w && along_v <= outer_h) || s >= len;
+      }
+      if (clear) {
         kind[i] = 2;  // clear of the grown rectangle: seen directly
         ++n_direct;
         continue;
       }
-      const auto inner = problem.nominal_mirror.IntersectRay(C, dir, -o.split_margin_m);
-      if (!inner || *inner >= len) {
+      if (!(along_u <= inner_w && along_v <= inner_h)) {
         ++ambiguous[k];
         continue;
       }
@@ -153,18 +184,35 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
       if (kind[i] == 1) split.virtual_points.col(n_virtual++) = P.col(i);
       if (kind[i] == 2) split.direct_points.col(n_direct++) = P.col(i);
     }
-    split.virtual_reference = NormalReference(split.virtual_points, o);
-    if (o.use_direct_in_tilted && o.method == Method::kConstrained)
-      split.direct_reference = NormalReference(split.direct_points, o);
   };
-  // One task per scan plus the direct scan's reference; independent, so the result does not
-  // depend on the thread count.
+  // The reference clouds: the direct scan's, then each scan's direct and virtual ones (largest
+  // first, so that the last to start are the short ones).
   const int n_scans = static_cast<int>(scene.scans.size());
-  solvers::ParallelTasks(n_scans + 1, o.threads, [&](int task) {
-    if (task == n_scans)
-      scene.direct_reference = NormalReference(problem.direct_points_base, o);
-    else
-      split_scan(static_cast<std::size_t>(task));
+  const bool direct_references = o.use_direct_in_tilted && o.method == Method::kConstrained;
+  std::vector<std::function<void()>> references;
+  references.emplace_back(
+      [&] { scene.direct_reference = NormalReference(problem.direct_points_base, o); });
+  for (SplitScan& split : scene.scans) {
+    if (direct_references)
+      references.emplace_back([&o, s = &split] {
+        s->direct_reference = NormalReference(s->direct_points, o);
+      });
+  }
+  for (SplitScan& split : scene.scans) {
+    references.emplace_back([&o, s = &split] {
+      s->virtual_reference = NormalReference(s->virtual_points, o);
+    });
+  }
+  // Every task writes only its own outputs, so the result does not depend on the thread count
+  // or on which thread takes which task; the references are handed out as threads come free
+  // (their costs differ by a factor of two or more).
+  solvers::ParallelTasks(n_scans, o.threads,
+                         [&](int task) { split_scan(static_cast<std::size_t>(task)); });
+  std::atomic<int> next{0};
+  const int n_references = static_cast<int>(references.size());
+  const int workers = std::max(1, std::min(o.threads, n_references));
+  solvers::ParallelTasks(workers, workers, [&](int) {
+    for (int task; (task = next++) < n_references;) references[task]();
   });
   for (const int a : ambiguous) scene.ambiguous += a;
   return scene;

@@ -122,7 +122,7 @@ bool FileReader::NextLine(std::string* line) {
 
 std::size_t FileReader::Read(char* dst, std::size_t n) {
   std::size_t done = std::min(n, end_ - begin_);
-  std::memcpy(dst, buf_.data() + begin_, done);
+  if (done > 0) std::memcpy(dst, buf_.data() + begin_, done);
   begin_ += done;
   // Large requests go straight from the kernel into dst.
   while (done < n) {

@@ -135,24 +135,30 @@ BENCHMARK(BM_LoadCapture)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HashCapture)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_LoadAndHash)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-// Console output as usual, keeping each benchmark's real time per iteration (milliseconds,
-// the unit set above) for the ratio printed after the run.
+// Console output as usual, keeping each benchmark's real and CPU time per iteration
+// (milliseconds, the unit set above) for the ratios printed after the run: the median when
+// repetitions are aggregated, else the measured run.
 class RatioReporter : public benchmark::ConsoleReporter {
  public:
+  struct Times {
+    double real_ms = -1.0, cpu_ms = -1.0;
+  };
   void ReportRuns(const std::vector<Run>& runs) override {
     for (const Run& r : runs) {
-      if (!r.error_occurred && r.run_type == Run::RT_Iteration)
-        ms_[r.run_name.function_name] = r.GetAdjustedRealTime();
+      if (r.error_occurred) continue;
+      const bool median = r.run_type == Run::RT_Aggregate && r.aggregate_name == "median";
+      if (r.run_type == Run::RT_Iteration || median)
+        ms_[r.run_name.function_name] = {r.GetAdjustedRealTime(), r.GetAdjustedCPUTime()};
     }
     ConsoleReporter::ReportRuns(runs);
   }
-  double Ms(const std::string& name) const {
+  Times Ms(const std::string& name) const {
     const auto it = ms_.find(name);
-    return it == ms_.end() ? -1.0 : it->second;
+    return it == ms_.end() ? Times{} : it->second;
   }
 
  private:
-  std::map<std::string, double> ms_;
+  std::map<std::string, Times> ms_;
 };
 
 }  // namespace
@@ -166,11 +172,12 @@ int main(int argc, char** argv) {
       d.files.size() - 1, d.points, static_cast<double>(d.total_bytes) / 1e6);
   RatioReporter reporter;
   benchmark::RunSpecifiedBenchmarks(&reporter);
-  const double fread_ms = reporter.Ms("BM_Fread");
-  const double both_ms = reporter.Ms("BM_LoadAndHash");
-  if (fread_ms > 0.0 && both_ms > 0.0) {
-    std::printf("load+hash %.1f ms / fread %.1f ms = %.2f\n", both_ms, fread_ms,
-                both_ms / fread_ms);
+  const RatioReporter::Times base = reporter.Ms("BM_Fread");
+  const RatioReporter::Times both = reporter.Ms("BM_LoadAndHash");
+  if (base.real_ms > 0.0 && both.real_ms > 0.0) {
+    std::printf("load+hash / fread: real %.1f / %.1f ms = %.1f, cpu %.1f / %.1f ms = %.1f\n",
+                both.real_ms, base.real_ms, both.real_ms / base.real_ms, both.cpu_ms, base.cpu_ms,
+                both.cpu_ms / base.cpu_ms);
   }
   benchmark::Shutdown();
   return 0;

@@ -214,19 +214,28 @@ double Load(const char* p) {
   return static_cast<double>(v);
 }
 
-// A 3 x n matrix whose memory is advised to be backed by 2 MiB pages. The first touch of fresh
-// memory costs one page fault per 4 KiB page, which on a virtual machine (about 20 us per fault
-// measured here) costs far more than decoding the points written into it; huge pages make 512
-// times fewer faults. Only a hint (Linux transparent huge pages); parts not on 2 MiB boundaries
-// keep small pages, and without the kernel's support nothing changes.
+// A 3 x n matrix whose memory is advised to be backed by 2 MiB pages and faulted in with one
+// call. The first touch of fresh memory costs a page fault per 4 KiB page, which on a virtual
+// machine (about 15-20 us per fault measured here) costs far more than decoding the points
+// written into it: huge pages make 512 times fewer faults, and populating the unaligned ends
+// up front (MADV_POPULATE_WRITE, Linux 5.14) costs about half of faulting them one by one.
+// Both are hints: without the kernel's support nothing changes.
 Points3 NewPoints(std::size_t n) {
   Points3 P(3, static_cast<Eigen::Index>(n));
+  constexpr std::size_t kMinBytes = std::size_t{4} << 20;  // smaller buffers: not worth a call
+  const std::size_t bytes = 3 * n * sizeof(double);
+  if (bytes < kMinBytes) return P;
+  const auto begin = reinterpret_cast<std::uintptr_t>(P.data());
+  const std::uintptr_t end = begin + bytes;
 #ifdef MADV_HUGEPAGE
   constexpr std::uintptr_t kHuge = std::uintptr_t{1} << 21;
-  const auto begin = reinterpret_cast<std::uintptr_t>(P.data());
-  const std::uintptr_t end = begin + 3 * n * sizeof(double);
   const std::uintptr_t b = (begin + kHuge - 1) & ~(kHuge - 1), e = end & ~(kHuge - 1);
   if (e > b) ::madvise(reinterpret_cast<void*>(b), e - b, MADV_HUGEPAGE);
+#endif
+#ifdef MADV_POPULATE_WRITE
+  const auto page = static_cast<std::uintptr_t>(::sysconf(_SC_PAGESIZE));
+  const std::uintptr_t pb = begin & ~(page - 1), pe = (end + page - 1) & ~(page - 1);
+  ::madvise(reinterpret_cast<void*>(pb), pe - pb, MADV_POPULATE_WRITE);
 #endif
   return P;
 }

@@ -95,15 +95,14 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
   masks.reflect.assign(R.cols(), false);
   const Mat4 T = tilt.TBaseTilted(pair.reflection.tilt_rad);
   const Vec3 C = T.topRightCorner<3, 1>();  // optical centre of S(theta) in B
+  const geometry::RayClassifier via_mirror(mirror, C, options.mirror_margin_m);
   const Mat4 H_T = H_real_virtual * T;
   for (Eigen::Index i = 0; i < R.cols(); ++i) {
     if (!R.col(i).allFinite()) continue;
     const Vec3 p = R.col(i);
     const Vec3 X_v = Apply(T, p);
     // Counted only when seen through the mirror rectangle shrunk by the margin.
-    if (geometry::ClassifyRay(mirror, C, X_v, options.mirror_margin_m) !=
-        geometry::RayPath::kViaMirror)
-      continue;
+    if (via_mirror(X_v) != geometry::RayPath::kViaMirror) continue;
     const Vec3 X = Apply(H_T, p);
     masks.reflect[i] = floor_z - X.z() > thr;
   }

@@ -1,6 +1,8 @@
 // Stages 1-2 of the calibration: split the tilted scans at the nominal mirror rectangle, select
 // the points that constrain the mirror, downsample, estimate normals.
+#include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "internal.hpp"
@@ -78,9 +80,14 @@ Points3 Gather(const Points3& P, const std::vector<int>& idx) {
 // ~2 mm; the voxels are ~8 mm).
 std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
                                                         const CalibrationOptions& o) {
+  constexpr Eigen::Index kMaxSamples = 250000;
   if (full.cols() == 0) return nullptr;
+  const double voxel_m = o.normal_radius_m / 3.0;
+  // A finite cloud within the budget is its own stride subsample (stride 1).
+  if (full.cols() <= kMaxSamples && full.allFinite())
+    return std::make_shared<const solvers::KdTree>(solvers::VoxelDownsample(full, voxel_m));
   return std::make_shared<const solvers::KdTree>(
-      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0));
+      solvers::VoxelDownsample(solvers::StrideSubsample(full, kMaxSamples), voxel_m));
 }
 
 // The samples of a cloud the estimators use: floor and structure subsampled separately, normals
@@ -121,14 +128,14 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
     const auto& scan = problem.reflection_scans[k];
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
+    const geometry::RayClassifier classify(problem.nominal_mirror, C, o.split_margin_m);
     const Points3& P = scan.points_tilted;
     std::vector<signed char> kind(P.cols(), 0);  // 0 dropped, 1 virtual, 2 direct
     Eigen::Index n_virtual = 0, n_direct = 0;
     for (Eigen::Index i = 0; i < P.cols(); ++i) {
       const Vec3 p = P.col(i);
       if (!p.allFinite() || p.norm() > o.max_range_m) continue;
-      switch (geometry::ClassifyRay(problem.nominal_mirror, C, Apply(T_base_tilted, p),
-                                    o.split_margin_m)) {
+      switch (classify(Apply(T_base_tilted, p))) {
         case geometry::RayPath::kDirect:
           kind[i] = 2;
           ++n_direct;
@@ -151,19 +158,31 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
       if (kind[i] == 1) split.virtual_points.col(n_virtual++) = P.col(i);
       if (kind[i] == 2) split.direct_points.col(n_direct++) = P.col(i);
     }
-    split.virtual_reference = NormalReference(split.virtual_points, o);
-    if (o.use_direct_in_tilted && o.method == Method::kConstrained)
-      split.direct_reference = NormalReference(split.direct_points, o);
   };
-  // One task per scan plus the direct scan's reference; independent, so the result does not
-  // depend on the thread count.
+  // The reference clouds: the direct scan's, then each scan's direct and virtual ones (largest
+  // first, so that the last to start are the short ones).
   const int n_scans = static_cast<int>(scene.scans.size());
-  ParallelTasks(n_scans + 1, o.threads, [&](int task) {
-    if (task == n_scans)
-      scene.direct_reference = NormalReference(problem.direct_points_base, o);
-    else
-      split_scan(static_cast<std::size_t>(task));
-  });
+  const bool direct_references = o.use_direct_in_tilted && o.method == Method::kConstrained;
+  std::vector<std::function<void()>> references;
+  references.emplace_back(
+      [&] { scene.direct_reference = NormalReference(problem.direct_points_base, o); });
+  for (SplitScan& split : scene.scans) {
+    if (direct_references)
+      references.emplace_back([&o, s = &split] {
+        s->direct_reference = NormalReference(s->direct_points, o);
+      });
+  }
+  for (SplitScan& split : scene.scans) {
+    references.emplace_back([&o, s = &split] {
+      s->virtual_reference = NormalReference(s->virtual_points, o);
+    });
+  }
+  // Every task writes only its own outputs, so the result does not depend on the thread count
+  // or on which thread takes which task; the references are handed out as threads come free
+  // (their costs differ by a factor of two or more).
+  ParallelTasks(n_scans, o.threads, [&](int task) { split_scan(static_cast<std::size_t>(task)); });
+  ParallelTasks(static_cast<int>(references.size()), o.threads,
+                [&](int task) { references[static_cast<std::size_t>(task)](); });
   for (const int a : ambiguous) scene.ambiguous += a;
   return scene;
 }

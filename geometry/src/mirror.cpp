@@ -87,18 +87,41 @@ std::optional<double> MirrorRectangle::IntersectRay(const Vec3& origin, const Ve
   return s;
 }
 
-RayPath ClassifyRay(const MirrorRectangle& mirror, const Vec3& origin, const Vec3& point,
-                    double margin) {
-  MIRRORCAL_CHECK(margin >= 0.0, "ClassifyRay: margin must be >= 0 (got " << margin << ")");
-  const Vec3 ray = point - origin;
+RayClassifier::RayClassifier(const MirrorRectangle& mirror, const Vec3& origin, double margin)
+    : origin_(origin),
+      center_(mirror.center),
+      normal_(mirror.normal),
+      u_(mirror.u),
+      v_(mirror.v()),
+      n_dot_center_(mirror.normal.dot(mirror.center - origin)),
+      outer_w_(mirror.half_width + margin),
+      outer_h_(mirror.half_height + margin),
+      inner_w_(mirror.half_width + -margin),
+      inner_h_(mirror.half_height + -margin) {
+  MIRRORCAL_CHECK(margin >= 0.0, "RayClassifier: margin must be >= 0 (got " << margin << ")");
+}
+
+RayPath RayClassifier::operator()(const Vec3& point) const {
+  const Vec3 ray = point - origin_;
   const double len = ray.norm();
   const Vec3 dir = ray / len;
-  const auto outer = mirror.IntersectRay(origin, dir, margin);
-  if (!outer || *outer >= len) return RayPath::kDirect;
-  if (margin == 0.0) return RayPath::kViaMirror;
-  const auto inner = mirror.IntersectRay(origin, dir, -margin);
-  if (!inner || *inner >= len) return RayPath::kAmbiguous;
+  // The plane crossing s along the unit direction; none when the ray runs parallel to the plane
+  // or the plane lies behind the origin.
+  const double denom = normal_.dot(dir);
+  if (std::abs(denom) < 1e-15) return RayPath::kDirect;
+  const double s = n_dot_center_ / denom;
+  if (!(s > 0.0)) return RayPath::kDirect;
+  const Vec3 q = Vec3(origin_ + s * dir) - center_;
+  const double along_u = std::abs(q.dot(u_));
+  const double along_v = std::abs(q.dot(v_));
+  if (!(along_u <= outer_w_ && along_v <= outer_h_) || s >= len) return RayPath::kDirect;
+  if (!(along_u <= inner_w_ && along_v <= inner_h_)) return RayPath::kAmbiguous;
   return RayPath::kViaMirror;
+}
+
+RayPath ClassifyRay(const MirrorRectangle& mirror, const Vec3& origin, const Vec3& point,
+                    double margin) {
+  return RayClassifier(mirror, origin, margin)(point);
 }
 
 }  // namespace mirrorcal::geometry

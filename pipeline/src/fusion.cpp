@@ -61,6 +61,7 @@ FusedCloud FuseToWorld(const datasets::CellConfig& cell, const datasets::Capture
       const Mat4 T_virtual = T_world_base * H_m * T_base_tilted;
       const Mat3 R = T_base_tilted.topLeftCorner<3, 3>();
       const Vec3 o = T_base_tilted.topRightCorner<3, 1>();
+      const geometry::RayClassifier via_mirror(rect, o);
       for (Eigen::Index i = 0; i < scan.points.cols(); ++i) {
         const Vec3 p = scan.points.col(i);
         if (!p.allFinite()) continue;
@@ -68,7 +69,7 @@ FusedCloud FuseToWorld(const datasets::CellConfig& cell, const datasets::Capture
           push(Apply(T_direct, p), PointSource::kDirect, scan_id, i);
           continue;
         }
-        if (geometry::ClassifyRay(rect, o, o + R * p) == geometry::RayPath::kViaMirror)
+        if (via_mirror(o + R * p) == geometry::RayPath::kViaMirror)
           push(Apply(T_virtual, p), PointSource::kViaMirror, scan_id, i);
         else
           push(Apply(T_direct, p), PointSource::kDirectInTilted, scan_id, i);

@@ -148,5 +148,55 @@ TEST(MirrorRectangle, RayIntersection) {
   EXPECT_FALSE(m.IntersectRay(Vec3::Zero(), Vec3(1.0, 0.0, 0.0)).has_value());
 }
 
+// The classifier against its definition: a point went via the mirror when the segment from the
+// origin to it crosses the rectangle shrunk by the margin; directly when it misses the grown
+// one; in between it is ambiguous. Random rays around the default cell's mirror.
+TEST(ClassifyRay, MatchesTheSegmentCrossingDefinition) {
+  MirrorRectangle m;
+  m.center = Vec3(-1.2, 0.0, 1.1);
+  m.normal = Vec3(1.0, 0.0, 0.05).normalized();
+  m.u = Vec3::UnitY();
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const double margin = 0.06;
+  int counts[3] = {0, 0, 0};
+  for (int trial = 0; trial < 20000; ++trial) {
+    const Vec3 origin(0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng));
+    const Vec3 point(-1.2 - 1.5 * u(rng), 1.2 * u(rng), 1.1 + 1.4 * u(rng));
+    const Vec3 dir = (point - origin).normalized();
+    const double len = (point - origin).norm();
+    const auto outer = m.IntersectRay(origin, dir, margin);
+    const auto inner = m.IntersectRay(origin, dir, -margin);
+    RayPath expected = RayPath::kDirect;
+    if (outer && *outer < len) expected = (inner && *inner < len) ? RayPath::kViaMirror : RayPath::kAmbiguous;
+    const RayPath got = ClassifyRay(m, origin, point, margin);
+    ASSERT_EQ(got, expected) << "trial " << trial;
+    EXPECT_EQ(RayClassifier(m, origin, margin)(point), got);
+    ++counts[static_cast<int>(got)];
+    // Without a margin nothing is ambiguous, and the shrunk/grown tests coincide.
+    EXPECT_NE(ClassifyRay(m, origin, point), RayPath::kAmbiguous);
+  }
+  // Each outcome occurs in the sample (the test would be vacuous otherwise).
+  EXPECT_GT(counts[static_cast<int>(RayPath::kDirect)], 1000);
+  EXPECT_GT(counts[static_cast<int>(RayPath::kViaMirror)], 1000);
+  EXPECT_GT(counts[static_cast<int>(RayPath::kAmbiguous)], 100);
+}
+
+TEST(ClassifyRay, EdgeCases) {
+  MirrorRectangle m;
+  m.center = Vec3(-1.2, 0.0, 1.1);
+  m.normal = Vec3::UnitX();
+  m.u = Vec3::UnitY();
+  const Vec3 behind = Vec3(-2.0, 0.0, 1.8);  // through the mirror centre region, beyond the plane
+  EXPECT_EQ(ClassifyRay(m, Vec3::Zero(), behind), RayPath::kViaMirror);
+  // The same ray ending before the mirror: seen directly.
+  EXPECT_EQ(ClassifyRay(m, Vec3::Zero(), 0.5 * behind), RayPath::kDirect);
+  // Away from the mirror, parallel to its plane, and a point at the origin.
+  EXPECT_EQ(ClassifyRay(m, Vec3::Zero(), Vec3(2.0, 0.0, 1.0)), RayPath::kDirect);
+  EXPECT_EQ(ClassifyRay(m, Vec3::Zero(), Vec3(0.0, 1.0, 1.0)), RayPath::kDirect);
+  EXPECT_EQ(ClassifyRay(m, Vec3::Zero(), Vec3::Zero()), RayPath::kDirect);
+  EXPECT_THROW(ClassifyRay(m, Vec3::Zero(), behind, -0.01), LogicError);
+}
+
 }  // namespace
 }  // namespace mirrorcal::geometry

@@ -104,6 +104,22 @@ enum class RayPath : std::uint8_t {
 /// before its end. With a mirror known only nominally, rays within `margin` (metres, >= 0) of
 /// its edges cannot be told apart and are kAmbiguous (never with margin 0). Both points in the
 /// same frame as the rectangle; a point at the origin is kDirect.
+///
+/// The rectangle's terms are computed once per (mirror, origin, margin), for the many rays of a
+/// scan; the grown and the shrunk rectangle share the ray's plane crossing. The arithmetic is
+/// that of MirrorRectangle::IntersectRay and ContainsProjection, in the same order.
+class RayClassifier {
+ public:
+  RayClassifier(const MirrorRectangle& mirror, const Vec3& origin, double margin = 0.0);
+  RayPath operator()(const Vec3& point) const;
+
+ private:
+  Vec3 origin_, center_, normal_, u_, v_;
+  double n_dot_center_ = 0.0;       // n.(c - origin): the crossing is at s = this / n.dir
+  double outer_w_ = 0.0, outer_h_ = 0.0, inner_w_ = 0.0, inner_h_ = 0.0;  // half sizes +- margin
+};
+
+/// One ray: RayClassifier(mirror, origin, margin)(point).
 RayPath ClassifyRay(const MirrorRectangle& mirror, const Vec3& origin, const Vec3& point,
                     double margin = 0.0);
 

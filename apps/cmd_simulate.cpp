@@ -228,7 +228,7 @@ int RunSimulate(const SimulateRequest& r) {
   datasets::SceneState state = datasets::SceneState::FromCell(cell);
   if (r.joints_rad) state.robots.at(0).joints_rad = *r.joints_rad;
   if (r.random_motion) {
-    const auto q = calib::RandomArmPose(cell, state.boxes, r.seed);
+    const auto q = datasets::RandomArmPose(cell, state.boxes, r.seed);
     if (!q) throw InputError(kCli, "--random-motion", "no collision-free pose found");
     state.robots.at(0).joints_rad = *q;
   }

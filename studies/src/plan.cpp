@@ -160,8 +160,8 @@ std::vector<StudyPose> ResolveStudyPoses(const datasets::CellConfig& cell_in, co
                 static_cast<std::uint64_t>(a));
         pose.attempts = a + 1;
         // Uniform within the limits, clear of the floor, the boxes and the base.
-        const auto q = calib::RandomArmPose(cell, boxes, s, 0, o.floor_margin_m, 1000);
-        if (!q || FloorClearance(cell, 0, *q) < o.floor_margin_m) continue;
+        const auto q = datasets::RandomArmPose(cell, boxes, s, 0, o.floor_margin_m, 1000);
+        if (!q || calib::FloorClearance(cell, 0, *q) < o.floor_margin_m) continue;
         pose.joints_rad = *q;
         try {
           MeasurePose(cell, o, pose);

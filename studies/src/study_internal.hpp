@@ -118,7 +118,7 @@ inline void MeasurePose(const datasets::CellConfig& cell, const StudyOptions& o,
   calib::InformationOptions io;
   io.counting = o.counting;
   pose.information = calib::PredictInformation(pair, cell, io);
-  pose.floor_clearance_m = FloorClearance(cell, 0, pose.joints_rad);
+  pose.floor_clearance_m = calib::FloorClearance(cell, 0, pose.joints_rad);
 }
 
 inline datasets::CellConfig DisplacedCell(const datasets::CellConfig& cell, double angle_deg) {

@@ -113,7 +113,7 @@ struct StudyPose {
   std::string name;    ///< "pose1".., "alg1", "nlopt-points", "nlopt-info"
   std::string source;  ///< "random" or the search method
   std::vector<double> joints_rad;
-  PointCount points;                  ///< at search_decimation, nominal mirror
+  calib::PointCount points;           ///< at search_decimation, nominal mirror
   calib::InformationPrediction information;  ///< predicted (full resolution) from the same scan pair
   double floor_clearance_m = 0.0;
   int captures_spent = 0;     ///< searches: Sense() calls on the cell (Algorithm 1)

@@ -104,7 +104,7 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.selection = calib::ParseSelection(a.selection, "--selection");
   o.threads = a.threads;
   o.seed = a.seed;
-  o.max_residual_rms_m = a.max_residual_mm * 1e-3;
+  o.gates.max_residual_rms_m = a.max_residual_mm * 1e-3;
   o.estimate_encoder_offset = a.estimate_encoder_offset;
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
   if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");

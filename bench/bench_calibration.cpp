@@ -285,7 +285,7 @@ void WriteCsvRow(std::ostream& os, const Case& c, const Run& r, const MethodSpec
       c.displacement.translation_m.dot(Vec3::UnitX()) * 1e3,
       static_cast<unsigned long long>(r.seed), m.name.c_str(),
       calib::ToString(m.options.selection), tilts.c_str(), s.success ? 1 : 0,
-      CsvField(s.termination).c_str(), CsvField(s.failure_reason).c_str(),
+      CsvField(geometry::ToString(s.termination)).c_str(), CsvField(s.failure_reason).c_str(),
       r.error.rotation_rad * kRadToDeg, r.error.translation_m * 1e3,
       r.error.normal_angle_rad * kRadToDeg, r.error.offset_m * 1e3, r.radius_error_m * 1e3,
       s.plane.n.x(), s.plane.n.y(), s.plane.n.z(), s.plane.d, s.tilt_radius_m, truth.n.x(),
@@ -366,7 +366,7 @@ int main(int argc, char** argv) {
   std::printf("  calib options     defaults (threads %d, seed %llu, huber %.1f mm, "
               "max_outer_iterations %d); timing = wall time of Calibrate only\n",
               defaults.threads, static_cast<unsigned long long>(defaults.seed),
-              defaults.huber_m * 1e3, defaults.max_outer_iterations);
+              defaults.nls.huber_m * 1e3, defaults.nls.max_outer_iterations);
   std::printf("  total             %zu sweep values x %d seeds x %zu methods = %zu calibrations\n\n",
               cases.size(), flags.seeds, methods.size(),
               cases.size() * flags.seeds * methods.size());
@@ -518,7 +518,7 @@ int main(int argc, char** argv) {
     any_fail = true;
     std::printf("  (%d) %-20s %s %+g seed %llu: %s %s\n", r.method + 1, methods[r.method].name.c_str(),
                 cases[r.case_index].sweep.c_str(), cases[r.case_index].value,
-                static_cast<unsigned long long>(r.seed), r.summary.termination.c_str(),
+                static_cast<unsigned long long>(r.seed), geometry::ToString(r.summary.termination),
                 r.summary.failure_reason.c_str());
   }
 

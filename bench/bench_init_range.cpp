@@ -152,9 +152,9 @@ int main(int argc, char** argv) {
         }
       } else {
         ++failed;
-        ++reasons[s.termination];
+        ++reasons[geometry::ToString(s.termination)];
       }
-      std::string reason = s.success ? "" : s.termination + ": " + s.failure_reason;
+      std::string reason = s.success ? "" : std::string(geometry::ToString(s.termination)) + ": " + s.failure_reason;
       if (reason.size() > 110) reason = reason.substr(0, 107) + "...";
       std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %7.2f | %s\n",
                   c.h_deg, c.v_deg, c.shift_mm, k, via, outcome, rot, trans, s.structure_support,

@@ -7,10 +7,14 @@ find_package(NLopt REQUIRED)
 mirrorcal_add_library(calib
   SOURCES
     src/calibrate.cpp
-    src/nls.cpp
-    src/ransac_init.cpp
-    src/rigid.cpp
+    src/options.cpp
     src/select.cpp
+    src/ransac_init.cpp
+    src/start_search.cpp
+    src/joint_refinement.cpp
+    src/nls.cpp
+    src/gates.cpp
+    src/rigid.cpp
     src/capture_problem.cpp
     src/calibration_file.cpp
     src/sensing_backend.cpp

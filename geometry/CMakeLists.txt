@@ -6,5 +6,6 @@ mirrorcal_add_library(geometry
     src/manifold.cpp
     src/metrics.cpp
     src/mirror.cpp
+    src/termination.cpp
     src/tilt.cpp
   PUBLIC_DEPS Eigen3::Eigen)

@@ -41,7 +41,7 @@ mirrorcal_add_gtest(eval_set_test
 # The calibration engine; cost_test reaches the internal Ceres cost functors (calib/src).
 find_package(Ceres REQUIRED)
 mirrorcal_add_gtest(calib_test
-  SOURCES calib/calibrate_test.cpp calib/cost_test.cpp
+  SOURCES calib/calibrate_test.cpp calib/cost_test.cpp calib/stages_test.cpp
   DEPS mirrorcal::calib Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 

@@ -155,7 +155,7 @@ std::string CalibrationToYaml(const calib::CalibrationSummary& s,
   out << YAML::EndMap << YAML::EndMap;
 
   out << YAML::Key << "solver" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "termination" << YAML::Value << s.termination;
+  out << YAML::Key << "termination" << YAML::Value << geometry::ToString(s.termination);
   out << YAML::Key << "ransac_inliers" << YAML::Value << s.ransac_inliers;
   out << YAML::Key << "icp_iterations" << YAML::Value << s.icp_iterations;
   out << YAML::Key << "outer_iterations" << YAML::Value << s.outer_iterations;
@@ -176,7 +176,7 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"mirrorcal_version\": " << JsonString(p.mirrorcal_version)
      << ", \"created_utc\": " << JsonString(p.created_utc)
      << ", \"success\": " << (s.success ? "true" : "false")
-     << ", \"termination\": " << JsonString(s.termination)
+     << ", \"termination\": " << JsonString(geometry::ToString(s.termination))
      << ", \"failure_reason\": " << JsonString(s.failure_reason)
      << ", \"method\": " << JsonString(calib::ToString(s.method))
      << ", \"point_selection\": " << JsonString(calib::ToString(s.selection))

@@ -13,12 +13,22 @@ struct FeatureCloud {
   solvers::Features features;
 };
 
-/// Downsamples `points` (base frame) to fpfh_voxel_m, estimates normals oriented toward
+/// How a feature cloud is made: voxel size and FPFH radius (m), k of the PCA normals, threads.
+struct FeatureCloudOptions {
+  double voxel_m = 0.03;
+  double fpfh_radius_m = 0.15;
+  int normal_neighbours = 12;
+  int threads = 1;
+};
+
+/// Downsamples `points` (base frame) to voxel_m, estimates normals oriented toward
 /// `viewpoint`, then FPFH.
 FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
-                              const CalibrationOptions& o);
+                              const FeatureCloudOptions& o);
 
-/// Feature matches source -> target, mutual first, all nearest neighbours if too few survive.
-solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target);
+/// Feature matches source -> target, mutual first; every source point's nearest feature when
+/// fewer than `min_mutual` mutual matches survive.
+solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target,
+                                     int min_mutual);
 
 }  // namespace mirrorcal::calib::internal

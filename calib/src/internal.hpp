@@ -1,6 +1,7 @@
 #pragma once
-// Internal pieces of the calibration pipeline, shared by calibrate.cpp, select.cpp, nls.cpp and
-// rigid.cpp. Not installed.
+// Internal pieces of the calibration pipeline, shared by the stages (select.cpp, ransac_init.cpp,
+// start_search.cpp, joint_refinement.cpp, nls.cpp, gates.cpp, rigid.cpp) and calibrate.cpp.
+// Not installed.
 #include <chrono>
 #include <memory>
 #include <sstream>
@@ -127,7 +128,8 @@ double Residual(const Prepared& prep, const Pair& pair, const State& state);
 
 struct NlsResult {
   State state;
-  bool usable = false;
+  bool usable = false;      ///< Ceres' IsSolutionUsable: converged or stopped at its limit
+  bool converged = false;   ///< Ceres' CONVERGENCE (a tolerance was met)
   std::string message;
   int iterations = 0;
   double initial_cost = 0.0;
@@ -136,7 +138,7 @@ struct NlsResult {
 
 /// Stage 5: one Ceres solve over (n on SphereManifold<3>, d, r) with fixed pairs.
 NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const State& init,
-                     bool estimate_radius, const CalibrationOptions& options);
+                     bool estimate_radius, const NlsOptions& options, int threads);
 
 struct Covariance {
   bool ok = false;
@@ -149,8 +151,7 @@ struct Covariance {
 /// sample (nls.cpp). Tangent coordinates of the normal are in radians. r's rows are zero when
 /// it is held.
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius,
-                             const CalibrationOptions& options);
+                             const State& state, bool estimate_radius, const NlsOptions& options);
 
 }  // namespace mirrorcal::calib::internal
 
@@ -169,7 +170,7 @@ struct InitResult {
 InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& problem,
                             const CalibrationOptions& options);
 
-/// The paper's method (rigid.cpp): fills plane, H, residual figures of `out`.
+/// The paper's method (rigid.cpp): fills plane, residual figures and termination of `out`.
 void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
                     const CalibrationOptions& options, CalibrationSummary* out);
 

@@ -17,7 +17,7 @@ struct Blocks {
 };
 
 void BuildProblem(const Prepared& prep, const std::vector<Pair>& pairs, Blocks* b,
-                  bool estimate_radius, const CalibrationOptions& o, ceres::Problem* problem,
+                  bool estimate_radius, const NlsOptions& o, ceres::Problem* problem,
                   std::vector<ceres::ResidualBlockId>* ids = nullptr) {
   if (ids) ids->reserve(pairs.size());
   ceres::LossFunction* loss = new ceres::HuberLoss(o.huber_m);  // shared, owned by problem
@@ -42,7 +42,7 @@ void BuildProblem(const Prepared& prep, const std::vector<Pair>& pairs, Blocks* 
 }  // namespace
 
 NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const State& init,
-                     bool estimate_radius, const CalibrationOptions& o) {
+                     bool estimate_radius, const NlsOptions& o, int threads) {
   NlsResult out;
   out.state = init;
   Blocks b{{init.plane.n.x(), init.plane.n.y(), init.plane.n.z()}, {init.plane.d}, {init.r}};
@@ -57,17 +57,19 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_QR;
   so.max_num_iterations = o.ceres_max_iterations;
-  so.num_threads = o.threads;
+  so.num_threads = threads;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
-  so.function_tolerance = 1e-10;
-  so.parameter_tolerance = 1e-10;
+  so.function_tolerance = o.ceres_function_tolerance;
+  so.parameter_tolerance = o.ceres_parameter_tolerance;
   ceres::Solver::Summary summary;
   ceres::Solve(so, &problem, &summary);
   out.iterations = static_cast<int>(summary.iterations.size());
   out.initial_cost = summary.initial_cost;
   out.final_cost = summary.final_cost;
   out.usable = summary.IsSolutionUsable();
+  // NO_CONVERGENCE is usable too: Ceres stopped at max_num_iterations (or its time limit).
+  out.converged = summary.termination_type == ceres::CONVERGENCE;
   out.message = summary.message;
   if (!out.usable) return out;
   out.state.plane = geometry::Plane{Vec3(b.n[0], b.n[1], b.n[2]).normalized(), b.d[0]};
@@ -78,8 +80,7 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
 }
 
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius,
-                             const CalibrationOptions& o) {
+                             const State& state, bool estimate_radius, const NlsOptions& o) {
   Covariance out;
   Blocks b{{state.plane.n.x(), state.plane.n.y(), state.plane.n.z()}, {state.plane.d}, {state.r}};
   ceres::Problem::Options popt;

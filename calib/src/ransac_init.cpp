@@ -14,9 +14,9 @@
 namespace mirrorcal::calib::internal {
 
 FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
-                              const CalibrationOptions& o) {
+                              const FeatureCloudOptions& o) {
   FeatureCloud fc;
-  fc.points = solvers::VoxelDownsample(points, o.fpfh_voxel_m);
+  fc.points = solvers::VoxelDownsample(points, o.voxel_m);
   if (fc.points.cols() < 3) return fc;
   const solvers::KdTree tree(fc.points);
   fc.normals = solvers::EstimateNormals(fc.points, tree, o.normal_neighbours, viewpoint);
@@ -27,10 +27,11 @@ FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
   return fc;
 }
 
-solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target) {
+solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target,
+                                     int min_mutual) {
   if (source.points.cols() == 0 || target.points.cols() == 0) return {};
   solvers::Correspondences c = solvers::MatchFeatures(source.features, target.features, true);
-  if (c.size() < 30) c = solvers::MatchFeatures(source.features, target.features, false);
+  if (c.size() < static_cast<std::size_t>(min_mutual)) c = solvers::MatchFeatures(source.features, target.features, false);
   return c;
 }
 
@@ -46,9 +47,12 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
   // Features of the pre-reflected virtual cloud; its normals face the virtual sensor, i.e. the
   // reflection of the (zero-tilt) optical centre.
   const Vec3 virtual_sensor = geometry::Reflect(nominal, Vec3::Zero());
-  FeatureCloud src = MakeFeatureCloud(Apply(H_nominal, v_B), virtual_sensor, o);
-  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), o);
-  const solvers::Correspondences matches = MatchClouds(src, tgt);
+  const RansacInitOptions& ri = o.ransac;
+  const FeatureCloudOptions fo{ri.fpfh_voxel_m, ri.fpfh_radius_m, o.select.normal_neighbours,
+                               o.threads};
+  FeatureCloud src = MakeFeatureCloud(Apply(H_nominal, v_B), virtual_sensor, fo);
+  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), fo);
+  const solvers::Correspondences matches = MatchClouds(src, tgt, ri.min_mutual_matches);
   if (matches.size() < 3) {
     std::ostringstream os;
     os << "only " << matches.size() << " feature matches between the virtual and direct clouds";
@@ -59,11 +63,11 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
   const Points3 src_virtual = Apply(H_nominal, src.points);
   solvers::ReflectionRansacOptions ro;
   ro.seed = o.seed;
-  ro.max_iterations = o.ransac_iterations;
-  ro.inlier_threshold_m = o.ransac_inlier_m;
+  ro.max_iterations = ri.iterations;
+  ro.inlier_threshold_m = ri.inlier_m;
   ro.prior = nominal;
-  ro.max_normal_deviation_rad = o.max_displacement_rad;
-  ro.max_offset_deviation_m = o.max_shift_m;
+  ro.max_normal_deviation_rad = ri.max_displacement_rad;
+  ro.max_offset_deviation_m = ri.max_shift_m;
   const solvers::ReflectionRansacResult rr =
       solvers::ReflectionRansac(src_virtual, tgt.points, matches, ro);
   if (!rr.success) {

@@ -8,6 +8,7 @@
 
 #include "features_common.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "gates.hpp"
 #include "internal.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/solvers/rigid_icp.hpp"
@@ -19,32 +20,31 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   const double r0 = problem.nominal_tilt.radius();
   const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
   const Mat4 H_nominal = geometry::ReflectionMatrix(nominal);
-  auto fail = [out](const std::string& termination, const std::string& reason) {
-    out->success = false;
-    out->termination = termination;
-    out->failure_reason = reason;
+  const RigidOptions& rig = o.rigid;
+  auto fail = [out](geometry::Termination termination, const std::string& reason) {
+    *out = Fail(*out, termination, reason);
   };
 
   const Points3 X = StackVirtual(prep, r0, H_nominal);  // pre-reflected: H_nominal H_S v
-  const FeatureCloud src = MakeFeatureCloud(X, geometry::Reflect(nominal, Vec3::Zero()), o);
-  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), o);
-  const solvers::Correspondences matches = MatchClouds(src, tgt);
+  const FeatureCloudOptions fo{rig.fpfh_voxel_m, rig.fpfh_radius_m, o.select.normal_neighbours,
+                               o.threads};
+  const FeatureCloud src = MakeFeatureCloud(X, geometry::Reflect(nominal, Vec3::Zero()), fo);
+  const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), fo);
+  const solvers::Correspondences matches = MatchClouds(src, tgt, rig.min_mutual_matches);
   if (matches.size() < 3) {
-    fail("initialisation_failed", "rigid RANSAC: too few feature matches");
+    fail(geometry::Termination::kInitialisationFailed, "rigid RANSAC: too few feature matches");
     return;
   }
   solvers::RigidRansacOptions ro;
   ro.seed = o.seed;
-  ro.max_iterations = std::max(o.ransac_iterations, 10000);
-  ro.inlier_threshold_m = o.ransac_inlier_m;
+  ro.max_iterations = rig.ransac_iterations;
+  ro.inlier_threshold_m = rig.ransac_inlier_m;
   const solvers::RigidRansacResult rr = solvers::RigidRansac(src.points, tgt.points, matches, ro);
   out->ransac_inliers = rr.success ? rr.inlier_count : 0;
   solvers::RigidIcpOptions io;
-  // The pre-reflected robot is off by ~2 x (mirror angle) x (distance to the mirror): ~10 cm
-  // per degree-and-a-half at 1.5 m, so the rigid ICP starts with a wide gate.
-  io.max_correspondence_distance_m = o.rigid_icp_initial_gate_m;
-  io.min_correspondence_distance_m = o.min_gate_m;
-  io.kernel_scale_m = o.huber_m;
+  io.max_correspondence_distance_m = rig.icp_initial_gate_m;
+  io.min_correspondence_distance_m = rig.icp_min_gate_m;
+  io.kernel_scale_m = rig.icp_kernel_m;
   // ICP from the RANSAC transform and from the identity (the nominal pre-reflection itself, the
   // natural start for a displacement of a degree or two); the result with more pairs within the
   // final gate wins. On the small, smooth robot-only clouds FPFH RANSAC alone often lands far off.
@@ -57,32 +57,33 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   for (const Mat4& start : starts) {
     const solvers::RigidIcpResult r = solvers::RigidIcp(X, prep.target(), prep.target_normals(), start, io);
     out->icp_iterations += r.iterations;
-    if (r.termination == solvers::IcpTermination::kTooFewCorrespondences ||
-        r.termination == solvers::IcpTermination::kDegenerate ||
-        r.termination == solvers::IcpTermination::kInvalidInput) {
+    if (r.termination == geometry::Termination::kTooFewCorrespondences ||
+        r.termination == geometry::Termination::kDegenerateGeometry ||
+        r.termination == geometry::Termination::kInvalidInput) {
       last = r.message;
       Log(LogLevel::kDebug, "rigid ICP start failed: " + r.message);
       continue;
     }
-    // Support of the candidate as a mirror: virtual points within 1 cm of the direct surface
-    // after projecting T H_nominal to the nearest pure reflection.
+    // Support of the candidate as a mirror: virtual points within support_radius_m of the
+    // direct surface after projecting T H_nominal to the nearest pure reflection.
     const auto cand = geometry::NearestReflection(r.T_target_source * H_nominal);
     if (!cand) continue;
     int matched = 0, all = 0;
-    AssociateAll(prep, State{cand->plane, r0}, 0.01, 0.7, &matched, &all);
+    AssociateAll(prep, State{cand->plane, r0}, rig.support_radius_m, rig.max_normal_angle_rad,
+                 &matched, &all);
     Log(LogLevel::kDebug, "rigid ICP start " + std::string(&start == &starts.back() ? "identity" : "RANSAC") +
                               ": support " + std::to_string(matched) + ", pairs " +
                               std::to_string(r.inlier_count) + ", " + r.message);
     if (!have || matched > best_support) icp = r, have = true, best_support = matched;
   }
   if (!have) {
-    fail("no_convergence", std::string("rigid ICP: ") + last +
+    fail(geometry::Termination::kNoConvergence, std::string("rigid ICP: ") + last +
                                (rr.success ? "" : " (RANSAC: " + rr.failure_reason + ")"));
     return;
   }
   const auto proj = geometry::NearestReflection(icp.T_target_source * H_nominal);
   if (!proj) {
-    fail("degenerate_geometry", "the rigid correction could not be projected to a reflection");
+    fail(geometry::Termination::kDegenerateGeometry, "the rigid correction could not be projected to a reflection");
     return;
   }
   out->initial_plane = nominal;
@@ -92,7 +93,8 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   int matched = 0, all = 0;
   const State state{proj->plane, r0};
   const std::vector<Pair> pairs =
-      AssociateAll(prep, state, std::max(o.min_gate_m, icp.final_rms_m * 4.0), 0.7, &matched, &all);
+      AssociateAll(prep, state, std::max(rig.icp_min_gate_m, icp.final_rms_m * rig.final_gate_rms_factor),
+                   rig.max_normal_angle_rad, &matched, &all);
   std::vector<double> res;
   for (const Pair& p : pairs) res.push_back(std::abs(Residual(prep, p, state)));
   const solvers::RobustStats st = solvers::ComputeStats(std::move(res));
@@ -103,7 +105,8 @@ void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
   out->inlier_ratio = all > 0 ? double(matched) / all : 0.0;
   out->overlap = out->inlier_ratio;
   out->success = true;
-  out->termination = icp.converged ? "converged" : "max_iterations";
+  out->termination =
+      icp.converged ? geometry::Termination::kConverged : geometry::Termination::kMaxIterations;
 }
 
 }  // namespace mirrorcal::calib::internal

@@ -80,7 +80,7 @@ std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
                                                         const CalibrationOptions& o) {
   if (full.cols() == 0) return nullptr;
   return std::make_shared<const solvers::KdTree>(
-      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.normal_radius_m / 3.0));
+      solvers::VoxelDownsample(solvers::StrideSubsample(full, 250000), o.select.normal_radius_m / 3.0));
 }
 
 // The samples of a cloud the estimators use: floor and structure subsampled separately, normals
@@ -90,7 +90,7 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
                     const solvers::KdTree* reference, Eigen::Index max_floor,
                     Eigen::Index max_structure, const CalibrationOptions& o, Points3* points,
                     Points3* normals) {
-  *points = Gather(full, FloorAndStructureIndices(full, heights, o.floor_band_m, max_floor,
+  *points = Gather(full, FloorAndStructureIndices(full, heights, o.select.floor_band_m, max_floor,
                                                   max_structure));
   if (points->cols() < 3 || reference == nullptr) {
     points->resize(3, 0);
@@ -98,9 +98,9 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
     return;
   }
   std::vector<double> spread;
-  *normals = solvers::EstimateNormalsRadius(*points, *reference, o.normal_radius_m, 24,
+  *normals = solvers::EstimateNormalsRadius(*points, *reference, o.select.normal_radius_m, 24,
                                             Vec3::Zero(), &spread, o.threads);
-  KeepSurfacePoints(points, normals, spread, o.max_normal_spread_m);
+  KeepSurfacePoints(points, normals, spread, o.select.max_normal_spread_m);
 }
 
 }  // namespace
@@ -108,8 +108,8 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
 Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o) {
   Scene scene;
   scene.direct = &problem.direct_points_base;
-  scene.target_floor_budget = o.max_target_points;
-  scene.target_structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  scene.target_floor_budget = o.select.max_target_points;
+  scene.target_structure_budget = 2 * Eigen::Index{o.select.max_structure_points};
   scene.scans.resize(problem.reflection_scans.size());
   std::vector<int> ambiguous(problem.reflection_scans.size(), 0);
   // Stage 1: a point seen at tilt theta is virtual when the ray from the tilted optical centre
@@ -126,9 +126,9 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
     Eigen::Index n_virtual = 0, n_direct = 0;
     for (Eigen::Index i = 0; i < P.cols(); ++i) {
       const Vec3 p = P.col(i);
-      if (!p.allFinite() || p.norm() > o.max_range_m) continue;
+      if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
       switch (geometry::ClassifyRay(problem.nominal_mirror, C, Apply(T_base_tilted, p),
-                                    o.split_margin_m)) {
+                                    o.select.split_margin_m)) {
         case geometry::RayPath::kDirect:
           kind[i] = 2;
           ++n_direct;
@@ -183,7 +183,7 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   // Height above the floor, NaN when the robot-only selection (stage 2) drops the point.
   auto height = [&](const Vec3& X_B) {
     const double h = problem.floor_z_base_m - X_B.z();
-    return robot_only && h < o.robot_height_threshold_m ? nan : h;
+    return robot_only && h < o.select.robot_height_threshold_m ? nan : h;
   };
 
   // Target: the direct scan, downsampled. It does not depend on the estimate: computed once per
@@ -205,20 +205,20 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     const Points3& D = *scene.direct;
     std::vector<double> h(D.cols());
     for (Eigen::Index i = 0; i < D.cols(); ++i)
-      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.max_range_m ? height(D.col(i)) : nan;
+      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.select.max_range_m ? height(D.col(i)) : nan;
     SurfaceSamples(D, h, scene.direct_reference.get(), scene.target_floor_budget,
                    scene.target_structure_budget, o, &t->points, &t->normals);
     cached = finish(std::move(t));
   }
   prep.target_samples = cached;
-  const Eigen::Index floor_budget = o.max_target_points;
-  const Eigen::Index structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  const Eigen::Index floor_budget = o.select.max_target_points;
+  const Eigen::Index structure_budget = 2 * Eigen::Index{o.select.max_structure_points};
   if (floor_budget < scene.target_floor_budget || structure_budget < scene.target_structure_budget) {
     const TargetSamples& full = *cached;
     std::vector<double> h(full.points.cols());
     for (Eigen::Index i = 0; i < full.points.cols(); ++i) h[i] = height(full.points.col(i));
     const std::vector<int> idx =
-        FloorAndStructureIndices(full.points, h, o.floor_band_m, floor_budget, structure_budget);
+        FloorAndStructureIndices(full.points, h, o.select.floor_band_m, floor_budget, structure_budget);
     auto t = std::make_shared<TargetSamples>();
     t->points = Gather(full.points, idx);
     t->normals = Gather(full.normals, idx);
@@ -235,8 +235,8 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     Source vs;
     vs.tilt_rad = split.tilt_rad;
     vs.via_mirror = true;
-    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.max_source_points,
-                   o.max_structure_points, o, &vs.points, &vs.normals);
+    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.select.max_source_points,
+                   o.select.max_structure_points, o, &vs.points, &vs.normals);
     prep.counts.virtual_raw += static_cast<int>(split.virtual_points.cols());
     prep.counts.virtual_selected += static_cast<int>(vs.points.cols());
     prep.sources.push_back(std::move(vs));
@@ -249,8 +249,8 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
       Source ds;
       ds.tilt_rad = split.tilt_rad;
       ds.via_mirror = false;
-      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.max_source_points,
-                     o.max_structure_points, o, &ds.points, &ds.normals);
+      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.select.max_source_points,
+                     o.select.max_structure_points, o, &ds.points, &ds.normals);
       prep.counts.tilted_direct_selected += static_cast<int>(ds.points.cols());
       prep.sources.push_back(std::move(ds));
     }

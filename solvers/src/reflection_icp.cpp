@@ -5,6 +5,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/geometry/parallel.hpp"
@@ -24,16 +25,6 @@ std::string ReflectionIcpOptions::Validate() const {
   else if (min_correspondences < 3) os << "min_correspondences: must be >= 3";
   else if (threads < 1) os << "threads: must be >= 1";
   return os.str();
-}
-
-const char* ToString(Termination t) {
-  switch (t) {
-    case Termination::kConverged: return "converged";
-    case Termination::kMaxIterations: return "max_iterations";
-    case Termination::kTooFewCorrespondences: return "too_few_correspondences";
-    case Termination::kNumericalFailure: return "numerical_failure";
-  }
-  return "unknown";
 }
 
 std::vector<int> Associate(const Points3& mapped_source, const Points3& mapped_source_normals,
@@ -62,13 +53,9 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
                                    const KdTree& target, const Points3& target_normals,
                                    const geometry::Plane& initial,
                                    const ReflectionIcpOptions& options) {
+  ThrowIfInvalid(options.Validate(), "<options>");
   ReflectionIcpSummary out;
   out.plane = initial.Canonical();
-  if (const std::string err = options.Validate(); !err.empty()) {
-    out.termination = Termination::kNumericalFailure;
-    out.message = "invalid options: " + err;
-    return out;
-  }
   double gate = options.initial_gate_m;
   geometry::Plane plane = out.plane;
   for (int iter = 0; iter < options.max_iterations; ++iter) {
@@ -109,7 +96,7 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
     }
     out.correspondences = static_cast<int>(abs_res.size());
     if (out.correspondences < options.min_correspondences) {
-      out.termination = Termination::kTooFewCorrespondences;
+      out.termination = geometry::Termination::kTooFewCorrespondences;
       std::ostringstream os;
       os << "only " << out.correspondences << " correspondences within " << gate * 1e3
          << " mm at iteration " << iter + 1 << " (need " << options.min_correspondences << ")";
@@ -125,7 +112,7 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
     Eigen::LDLT<Eigen::Matrix3d> ldlt(JtWJ);
     const Vec3 delta = -ldlt.solve(JtWe);
     if (ldlt.info() != Eigen::Success || !delta.allFinite()) {
-      out.termination = Termination::kNumericalFailure;
+      out.termination = geometry::Termination::kNumericalFailure;
       out.message = "normal equations are singular: the overlap does not constrain the mirror";
       out.plane = plane.Canonical();
       return out;
@@ -137,7 +124,7 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
     if (delta.head<2>().norm() < options.convergence_rotation_rad &&
         std::abs(delta.z()) < options.convergence_offset_m) {
       out.converged = true;
-      out.termination = Termination::kConverged;
+      out.termination = geometry::Termination::kConverged;
       break;
     }
   }

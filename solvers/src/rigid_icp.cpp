@@ -33,17 +33,6 @@ void RigidIcpOptions::Validate() const {
     throw InputError("<options>", "degeneracy_ratio", "must be in [0, 1)");
 }
 
-const char* ToString(IcpTermination t) {
-  switch (t) {
-    case IcpTermination::kConverged: return "converged";
-    case IcpTermination::kMaxIterations: return "max_iterations";
-    case IcpTermination::kTooFewCorrespondences: return "too_few_correspondences";
-    case IcpTermination::kDegenerate: return "degenerate";
-    case IcpTermination::kInvalidInput: return "invalid_input";
-  }
-  return "unknown";
-}
-
 namespace {
 
 using Mat6 = Eigen::Matrix<double, 6, 6>;
@@ -133,14 +122,14 @@ RigidIcpResult RigidIcp(const Points3& source_points, const Points3& target_poin
 
   Mat4 T = T_target_source_init;
   double gate = options.max_correspondence_distance_m;
-  result.termination = IcpTermination::kMaxIterations;
+  result.termination = geometry::Termination::kMaxIterations;
   result.message = "reached max_iterations";
   bool finished = false;
   for (int it = 0; it < options.max_iterations && !finished; ++it) {
     const Linearisation L = Linearise(source_points, nrm, tree, T, gate, options);
     if (it == 0 && L.count > 0) result.initial_rms_m = std::sqrt(L.sum_r2 / L.count);
     if (L.count < options.min_correspondences) {
-      result.termination = IcpTermination::kTooFewCorrespondences;
+      result.termination = geometry::Termination::kTooFewCorrespondences;
       result.message = "only " + std::to_string(L.count) + " correspondences within " +
                        std::to_string(gate) + " m";
       break;
@@ -148,13 +137,13 @@ RigidIcpResult RigidIcp(const Points3& source_points, const Points3& target_poin
     Eigen::SelfAdjointEigenSolver<Mat6> eig(L.H, Eigen::EigenvaluesOnly);
     const double lmax = eig.eigenvalues()(5);
     if (!(lmax > 0.0) || eig.eigenvalues()(0) < options.degeneracy_ratio * lmax) {
-      result.termination = IcpTermination::kDegenerate;
+      result.termination = geometry::Termination::kDegenerateGeometry;
       result.message = "normal matrix is rank deficient (e.g. a single plane)";
       break;
     }
     const Vec6 delta = -L.H.ldlt().solve(L.b);
     if (!delta.allFinite()) {
-      result.termination = IcpTermination::kDegenerate;
+      result.termination = geometry::Termination::kDegenerateGeometry;
       result.message = "non-finite update";
       break;
     }
@@ -166,7 +155,7 @@ RigidIcpResult RigidIcp(const Points3& source_points, const Points3& target_poin
     T = MakeTransform(dR, delta.tail<3>()) * T;
     if (angle <= options.rotation_tolerance_rad &&
         delta.tail<3>().norm() <= options.translation_tolerance_m) {
-      result.termination = IcpTermination::kConverged;
+      result.termination = geometry::Termination::kConverged;
       result.message = "update below tolerances";
       finished = true;
     }
@@ -177,9 +166,9 @@ RigidIcpResult RigidIcp(const Points3& source_points, const Points3& target_poin
   const Eigen::JacobiSVD<Mat3> svd(T.topLeftCorner<3, 3>(), Eigen::ComputeFullU | Eigen::ComputeFullV);
   T.topLeftCorner<3, 3>() = svd.matrixU() * svd.matrixV().transpose();
 
-  const bool ok = result.termination == IcpTermination::kConverged ||
-                  result.termination == IcpTermination::kMaxIterations;
-  result.converged = result.termination == IcpTermination::kConverged;
+  const bool ok = result.termination == geometry::Termination::kConverged ||
+                  result.termination == geometry::Termination::kMaxIterations;
+  result.converged = result.termination == geometry::Termination::kConverged;
   if (ok) {
     result.T_target_source = T;
     const Linearisation L = Linearise(source_points, nrm, tree, T, gate, options);

@@ -299,7 +299,7 @@ StudyResult ReadStudy(const std::string& dir) {
     x.run.run_seed = std::strtoull(c[10].c_str(), nullptr, 10);
     x.n_points = ToD(c[12]);
     x.success = c[13] == "true";
-    x.termination = c[14];
+    x.termination = geometry::ParseTermination(c[14], "termination", (d / "results.csv").string());
     x.converged = c[15] == "true";
     x.rotation_deg = ToD(c[16]);
     x.translation_mm = ToD(c[17]);

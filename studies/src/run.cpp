@@ -28,7 +28,6 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
   }
   std::optional<datasets::SimulatedCalibration> sim;
   std::optional<calib::CalibrationProblem> problem;
-  std::string setup_failure;
   try {
     datasets::CellConfig displaced = cell;
     displaced.mirrors[0].displacement = disp;
@@ -40,7 +39,6 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
     sim = datasets::SimulateCalibration(cell, disp, tilts, runs[0].capture_seed, ro);
     problem = calib::MakeCalibrationProblem(sim->cell, {sim->capture});
   } catch (const InputError& e) {
-    setup_failure = "no_capture";
     Log(LogLevel::kWarning, "study: " + runs[0].id + ": " + e.what());
   }
   const double render_s = std::chrono::duration<double>(Clock::now() - t0).count();
@@ -49,7 +47,7 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
     StudyRecord& rec = out[i];
     const auto t1 = Clock::now();
     if (!problem) {
-      rec.termination = setup_failure;
+      rec.termination = geometry::Termination::kNoCapture;
     } else {
       const StudyMethod m = ParseStudyMethod(runs[i].method);
       calib::CalibrationOptions co;
@@ -60,8 +58,7 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
       const calib::CalibrationSummary s = calib::Calibrate(*problem, co);
       const geometry::MirrorError err = geometry::ComputeMirrorError(s.plane, sim->true_plane);
       rec.success = s.success;
-      rec.termination =
-          Clean(s.termination.empty() ? (s.success ? "converged" : "failed") : s.termination);
+      rec.termination = s.termination;
       rec.failure_reason = Clean(s.failure_reason);
       rec.rotation_deg = Round(err.rotation_rad * kRadToDeg, 6);
       rec.translation_mm = Round(err.translation_m * 1e3, 6);

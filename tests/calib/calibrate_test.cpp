@@ -161,7 +161,7 @@ TEST(Calibrate, FailsWithReasonWhenMirrorIsCovered) {
   pb.reflection_scans[0].points_tilted.resize(3, 0);
   const CalibrationSummary s = Calibrate(pb);
   EXPECT_FALSE(s.success);
-  EXPECT_EQ(s.termination, "no_overlap");
+  EXPECT_EQ(s.termination, geometry::Termination::kNoOverlap);
   EXPECT_NE(s.failure_reason.find("mirror"), std::string::npos);
 }
 
@@ -171,10 +171,10 @@ TEST(Calibrate, FailsOnEmptyDirectScanAndNoReflectionScan) {
   pb.nominal_mirror = cell.true_mirror;
   CalibrationProblem no_direct = pb;
   no_direct.direct_points_base = Points3::Constant(3, 10, std::nan(""));
-  EXPECT_EQ(Calibrate(no_direct).termination, "no_data");
+  EXPECT_EQ(Calibrate(no_direct).termination, geometry::Termination::kNoData);
   CalibrationProblem no_refl = pb;
   no_refl.reflection_scans.clear();
-  EXPECT_EQ(Calibrate(no_refl).termination, "no_data");
+  EXPECT_EQ(Calibrate(no_refl).termination, geometry::Termination::kNoData);
 }
 
 TEST(Calibrate, StructureGateFailsAPlaneThatLeavesTheStructureOff) {
@@ -189,10 +189,10 @@ TEST(Calibrate, StructureGateFailsAPlaneThatLeavesTheStructureOff) {
   ASSERT_TRUE(ok.success) << ok.failure_reason;
   EXPECT_GT(ok.structure_support, 0.3);
   EXPECT_LT(ok.structure_support, 0.9);
-  o.min_structure_support = 0.9;
+  o.gates.min_structure_support = 0.9;
   const CalibrationSummary s = Calibrate(pb, o);
   EXPECT_FALSE(s.success);
-  EXPECT_EQ(s.termination, "no_convergence");
+  EXPECT_EQ(s.termination, geometry::Termination::kNoConvergence);
   EXPECT_NE(s.failure_reason.find("points above the floor"), std::string::npos) << s.failure_reason;
 }
 
@@ -210,12 +210,12 @@ TEST(Calibrate, FailsWhenViewsDoNotOverlap) {
 TEST(CalibrationOptions, ValidateNamesTheField) {
   CalibrationOptions o;
   EXPECT_EQ(o.Validate(), "");
-  o.huber_m = -1;
-  EXPECT_EQ(o.Validate().rfind("huber_m", 0), 0u);
+  o.nls.huber_m = -1;
+  EXPECT_EQ(o.Validate().rfind("nls.huber_m", 0), 0u);
   for (double bad : {-0.1, 1.0, std::nan("")}) {
     CalibrationOptions g;
-    g.min_structure_support = bad;
-    EXPECT_EQ(g.Validate().rfind("min_structure_support", 0), 0u) << bad;
+    g.gates.min_structure_support = bad;
+    EXPECT_EQ(g.Validate().rfind("gates.min_structure_support", 0), 0u) << bad;
   }
   test::SyntheticCell cell = test::MakeSyntheticCell(0.05);
   CalibrationProblem pb = test::MakeProblem(cell, {45 * kDegToRad}, 0.0, 1);
@@ -223,7 +223,7 @@ TEST(CalibrationOptions, ValidateNamesTheField) {
     Calibrate(pb, o);
     FAIL() << "expected InputError";
   } catch (const InputError& e) {
-    EXPECT_EQ(e.field(), "huber_m");
+    EXPECT_EQ(e.field(), "nls.huber_m");
   }
 }
 

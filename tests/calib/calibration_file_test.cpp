@@ -23,7 +23,7 @@ fs::path Tmp(const std::string& name) {
 calib::CalibrationSummary Example() {
   calib::CalibrationSummary s;
   s.success = true;
-  s.termination = "converged";
+  s.termination = geometry::Termination::kConverged;
   s.plane = geometry::MakePlane(Vec3(0.998, -0.02, -0.05), 1.23);
   s.H_real_virtual = geometry::ReflectionMatrix(s.plane);
   s.tilt_radius_m = 0.0612;
@@ -102,7 +102,7 @@ TEST(CalibrationFile, AtomicWriteReplacesOrKeepsTheOldFile) {
 TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {
   calib::CalibrationSummary s;
   s.success = false;
-  s.termination = "no_overlap";
+  s.termination = geometry::Termination::kNoOverlap;
   s.failure_reason = "only 3 \"points\"";
   const std::string j = CalibrationToJson(s, Prov());
   EXPECT_NE(j.find("\"success\": false"), std::string::npos);

@@ -78,7 +78,7 @@ TEST(CalibrationOnSimulator, MirrorTippedOutOfViewFailsWithTheReason) {
   const SimRun run = Simulate(30.0, 0.0, 0.0, 8);
   const calib::CalibrationSummary s = calib::Calibrate(run.problem);
   EXPECT_FALSE(s.success);
-  EXPECT_EQ(s.termination, "no_overlap") << s.failure_reason;
+  EXPECT_EQ(s.termination, geometry::Termination::kNoOverlap) << s.failure_reason;
   EXPECT_FALSE(s.failure_reason.empty());
 }
 
@@ -142,7 +142,7 @@ TEST(CalibrationOnSimulator, CoveredMirrorFailsWithReason) {
   }
   const calib::CalibrationSummary s = calib::Calibrate(run.problem);
   EXPECT_FALSE(s.success);
-  EXPECT_EQ(s.termination, "no_overlap");
+  EXPECT_EQ(s.termination, geometry::Termination::kNoOverlap);
 }
 
 }  // namespace
@@ -185,6 +185,7 @@ TEST(CalibrationOnSimulator, EncoderOffsetFromTheFloor) {
 
 TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {
   calib::CalibrationProblem pb;
+  pb.floor_z_base_m = 2.1;
   pb.direct_points_base = Points3::Constant(3, 50, 1.0);
   pb.reflection_scans.push_back({0.8, Points3::Constant(3, 10, 1.0)});
   const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);

@@ -9,6 +9,7 @@
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/solvers/features.hpp"
+#include "mirrorcal/solvers/reflection_icp.hpp"
 #include "mirrorcal/solvers/rigid_icp.hpp"
 #include "scene.hpp"
 
@@ -217,7 +218,7 @@ TEST_F(RigidTest, IcpWithNoiseAndOutliersFromPerturbedStart) {
     o.kernel = k;
     o.kernel_scale_m = k == RobustKernel::kHuber ? 0.002 : 0.05;
     const auto icp = RigidIcp(src, scene_.points, scene_.normals, T0, o);
-    ASSERT_NE(icp.termination, IcpTermination::kDegenerate) << icp.message;
+    ASSERT_NE(icp.termination, geometry::Termination::kDegenerateGeometry) << icp.message;
     const Mat4 E = InverseOrthogonal(icp.T_target_source) * T_true_;
     EXPECT_LT(RotationError(E), 0.05 * kDegToRad);
     EXPECT_LT(TranslationError(E), 0.001);
@@ -230,14 +231,14 @@ TEST(RigidIcp, FailurePathsKeepTheInitialGuess) {
   const Mat4 T0 = MakeTransform(Mat3::Identity(), Vec3(0.5, 0, 0));
   const auto empty = RigidIcp(Points3(3, 0), s.points, s.normals, T0, RigidIcpOptions{});
   EXPECT_FALSE(empty.converged);
-  EXPECT_EQ(empty.termination, IcpTermination::kInvalidInput);
+  EXPECT_EQ(empty.termination, geometry::Termination::kInvalidInput);
   EXPECT_EQ(empty.T_target_source, T0);
   EXPECT_FALSE(empty.message.empty());
   // Too far for the gate: no correspondences.
   const Mat4 far = MakeTransform(Mat3::Identity(), Vec3(10, 0, 0));
   const auto none = RigidIcp(s.points, s.points, s.normals, far, RigidIcpOptions{});
   EXPECT_FALSE(none.converged);
-  EXPECT_EQ(none.termination, IcpTermination::kTooFewCorrespondences);
+  EXPECT_EQ(none.termination, geometry::Termination::kTooFewCorrespondences);
   EXPECT_EQ(none.T_target_source, far);
   // A single plane leaves the problem rank deficient.
   Points3 plane(3, 100), normals(3, 100);
@@ -247,7 +248,7 @@ TEST(RigidIcp, FailurePathsKeepTheInitialGuess) {
   }
   const auto deg = RigidIcp(plane, plane, normals, Mat4::Identity(), RigidIcpOptions{});
   EXPECT_FALSE(deg.converged);
-  EXPECT_EQ(deg.termination, IcpTermination::kDegenerate);
+  EXPECT_EQ(deg.termination, geometry::Termination::kDegenerateGeometry);
   RigidIcpOptions bad;
   bad.gate_shrink_factor = 0.0;
   EXPECT_THROW(bad.Validate(), InputError);
@@ -267,6 +268,22 @@ TEST(RigidRansac, FailurePathsReportAReason) {
   const auto deg = RigidRansac(p, p, {{0, 0}, {0, 0}, {0, 0}}, o);
   EXPECT_FALSE(deg.success);
   EXPECT_EQ(deg.rejected_by_checker, deg.iterations);
+}
+
+// Invalid options are a caller's error, rejected like RigidIcp's and the RANSACs' (InputError
+// naming the field), not a numerical failure in the summary.
+TEST(ReflectionIcp, InvalidOptionsThrowInputError) {
+  const test::Scene s = test::MakeCellScene(0.1, 1);
+  const KdTree tree(s.points);
+  ReflectionIcpOptions o;
+  o.max_iterations = 0;
+  try {
+    ReflectionIcp(s.points, Points3(), tree, s.normals, geometry::Plane{Vec3::UnitX(), 1.2}, o);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
+    EXPECT_EQ(e.field(), "max_iterations");
+  }
 }
 
 }  // namespace

@@ -17,29 +17,29 @@
 ///  3. global initialisation: FPFH matches between the virtual cloud pre-reflected with the
 ///     nominal mirror and the direct cloud, 1-point reflection RANSAC (a single correspondence
 ///     fixes a pure reflection);
-///  4. point-to-plane reflection ICP (3 DOF, Huber, shrinking gate);
+///  4. the start search: point-to-plane reflection ICP (3 DOF, Huber, shrinking gate) from the
+///     RANSAC and nominal planes, support probes and turn/shift/tip scans that leave the minima
+///     the floor cannot tell apart, and the structure-support gate;
 ///  5. joint nonlinear least squares in Ceres over (n on SphereManifold<3>, d, r), all tilts at
-///     once, Huber loss, re-associating between solves;
-///  6. covariance of (n, d, r), an observability check on r, and quality figures.
+///     once, Huber loss, re-associating between solves with a shrinking gate;
+///  6. covariance of (n, d, r), an observability check on r, and the acceptance gates.
+/// Each stage has its options struct in CalibrationOptions (options.hpp) and its own internal
+/// header that explains its math: select.cpp (1-2), ransac_init.cpp (3), start_search.hpp (4),
+/// joint_refinement.hpp and nls.cpp (5-6), gates.hpp (the gates of both methods).
 /// `Method::kRigid` instead reproduces the paper's method: robot-only points, a rigid 6-DOF
 /// RANSAC + ICP correction of the pre-reflected cloud, projected back to a pure reflection.
 
+#include <limits>
 #include <string>
 #include <vector>
 
+#include "mirrorcal/calib/options.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
+#include "mirrorcal/geometry/termination.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
 namespace mirrorcal::calib {
 
-enum class Method {
-  kConstrained,  ///< mirror-plane model + tilt radius (default)
-  kRigid,        ///< the paper's: rigid 6-DOF correction, projected to a reflection
-};
-enum class PointSelection {
-  kStaticSurfaces,  ///< every surface seen in both views: robot, boxes, floor (default)
-  kRobotOnly,       ///< the paper's height-threshold selection
-};
 const char* ToString(Method m);
 const char* ToString(PointSelection s);
 /// Parses "constrained" / "rigid"; throws InputError naming `field` otherwise.
@@ -56,76 +56,12 @@ struct CalibrationProblem {
   std::vector<TiltedScan> reflection_scans;
   geometry::MirrorRectangle nominal_mirror;   ///< frame B
   geometry::TiltUnitModel nominal_tilt;       ///< nominal tilt-unit parameters (r = radius())
-  double floor_z_base_m = 2.1;                ///< floor plane z_B = floor_z (for heights)
-};
+  /// Floor plane z_B = floor_z_base_m (m; for heights above the floor). Required: it is a
+  /// property of the cell (its sensor height), and a wrong value silently mis-splits floor and
+  /// structure, so there is no default; Calibrate rejects a non-finite value.
+  double floor_z_base_m = std::numeric_limits<double>::quiet_NaN();
 
-struct CalibrationOptions {
-  Method method = Method::kConstrained;
-  PointSelection selection = PointSelection::kStaticSurfaces;
-  bool estimate_radius = true;          ///< estimate r (held at its prior if unobservable)
-  bool use_direct_in_tilted = true;     ///< use points seen directly in tilted views (constrain r)
-  /// Estimate the tilt encoder's zero offset from the floor seen in the direct scan (see
-  /// EstimateEncoderOffset); off: the offset is the nominal 0.
-  bool estimate_encoder_offset = false;
-
-  // Stage 1-2: splitting and selection
-  double split_margin_m = 0.06;         ///< ambiguous band around the nominal mirror edges (m)
-  double robot_height_threshold_m = 0.06;  ///< robot-only selection: height above floor (m)
-  double max_range_m = 6.0;             ///< ignore returns farther than this (m)
-  /// Point budgets after subsampling (every k-th point, which keeps the noise zero-mean):
-  int max_target_points = 30000;        ///< floor points of the direct (target) cloud
-  int max_source_points = 8000;         ///< floor points per virtual / tilted-direct cloud
-  int max_structure_points = 15000;     ///< points above the floor per source cloud (target: 2x)
-  /// Budget divisor of the coarse first pass that feeds RANSAC and ICP (its estimate then
-  /// selects the points of the joint solve). Its target is every k-th of the full target.
-  int coarse_budget_divisor = 4;
-  double floor_band_m = 0.02;           ///< |height| below this counts as floor (m)
-  int normal_neighbours = 12;           ///< k for PCA normals of the feature clouds
-  double normal_radius_m = 0.025;       ///< support radius of the residuals' normals (m)
-  /// Points whose neighbourhood spreads more than this along its normal are dropped (edges,
-  /// corners, clutter; ~radius/4 across an edge, ~sigma on a noisy plane) (m).
-  double max_normal_spread_m = 0.005;
-
-  // Stage 3: RANSAC initialisation
-  bool use_ransac = true;               ///< false: start from the nominal mirror
-  double fpfh_voxel_m = 0.03;           ///< cloud resolution for features (m)
-  double fpfh_radius_m = 0.15;          ///< FPFH support radius (m)
-  /// The rigid method matches robot-only clouds, small and smooth: finer features.
-  double rigid_fpfh_voxel_m = 0.015;    ///< (m)
-  double rigid_fpfh_radius_m = 0.06;    ///< (m)
-  double rigid_icp_initial_gate_m = 0.15;  ///< first correspondence gate of the rigid ICP (m)
-  int ransac_iterations = 3000;
-  double ransac_inlier_m = 0.03;        ///< RANSAC inlier distance (m)
-  double max_displacement_rad = 0.5;    ///< prior: hypotheses farther from nominal are rejected
-  double max_shift_m = 0.25;            ///< prior on |d - d_nominal| (m)
-
-  // Stage 4-5: refinement
-  double icp_initial_gate_m = 0.06;     ///< (m)
-  double min_gate_m = 0.008;            ///< (m)
-  double huber_m = 0.004;               ///< Huber threshold of the residuals (m)
-  int max_outer_iterations = 6;         ///< association / Ceres solve rounds
-  int ceres_max_iterations = 30;
-  int threads = 2;                      ///< worker threads; results do not depend on it
-
-  // Stage 6: gates
-  /// r counts as unobservable (and is held at its prior) when its std exceeds this: 3 sigma
-  /// must stay within the 0.5 mm accuracy goal (m).
-  double radius_max_std_m = 0.00015;
-  int min_overlap_points = 150;         ///< fewer matched virtual points: fail (no overlap)
-  double max_residual_rms_m = 0.010;    ///< larger final RMS: fail (m)
-  /// Fewer matched virtual points among the selected ones: fail. Only a coarse gate: how many
-  /// virtual points have a direct counterpart depends on the scene's occlusions (60-95%), so it
-  /// cannot tell a wrong local minimum (~60-75% on the simulated cell) from a right solution.
-  double min_inlier_ratio = 0.15;
-  /// Fewer of the virtual points above the floor within 1 cm of the direct surface after ICP:
-  /// fail (a wrong minimum; checked when there are >= min_overlap_points such points). A coarse
-  /// net only: right solutions on the default cell have 3-100 % (a mirror tipped up sees mostly
-  /// the sides of the robot and boxes that the direct view cannot).
-  double min_structure_support = 0.02;
-
-  std::uint64_t seed = 1;
-
-  /// Empty when valid, else "<field>: <reason>".
+  /// Empty when valid, else "<field>: <reason>" (Calibrate throws InputError("<input>", ...)).
   std::string Validate() const;
 };
 
@@ -149,6 +85,8 @@ struct CalibrationSummary {
   Mat4 H_real_virtual = Mat4::Identity();
   double tilt_radius_m = 0.0;
   bool radius_estimated = false;        ///< false: r held at its prior
+  /// r was estimated and its std is within NlsOptions::radius_max_std_m. False when r was not
+  /// estimated at all (estimate_radius off, the rigid method): nothing was observed.
   bool radius_observable = false;
 
   /// Covariance in the tangent space (dn1, dn2 [rad of normal rotation], d [m], r [m]) and its
@@ -169,7 +107,7 @@ struct CalibrationSummary {
   double inlier_ratio = 0.0;            ///< matched / selected virtual points
   double overlap = 0.0;                 ///< same ratio at the first refinement association
   /// Fraction of the (coarse) virtual points above the floor within 1 cm of the direct surface
-  /// after ICP: what separates the right plane from the minima the floor cannot tell apart.
+  /// after the start search (StartSearchOptions::support_radius_m): what separates the right plane from the minima the floor cannot tell apart.
   double structure_support = 0.0;
   PointCounts points;
 
@@ -180,7 +118,12 @@ struct CalibrationSummary {
   int ceres_iterations = 0;             ///< summed over outer iterations
   double initial_cost = 0.0;            ///< Ceres cost at the first solve
   double final_cost = 0.0;
-  std::string termination;              ///< e.g. "converged", "no_overlap", "residual_too_high"
+  /// Why the pipeline stopped. On success: kConverged, or kMaxIterations when the association
+  /// rounds (or the last Ceres solve) used up their iteration limit; such a result passed every
+  /// gate and is usable, it is only not a fixed point. On failure: the gate or stage that
+  /// failed (kNoData, kNoOverlap, kInitialisationFailed, kNoConvergence, kResidualTooHigh,
+  /// kDegenerateGeometry).
+  geometry::Termination termination = geometry::Termination::kNotRun;
   double seconds = 0.0;                 ///< wall time of Calibrate (informational)
   geometry::Plane initial_plane;        ///< after RANSAC (before ICP)
 
@@ -205,11 +148,13 @@ struct EncoderOffsetEstimate {
 /// floor normal fitted in it is n_S = R_y(delta) (0, 0, -1) = (-sin delta, 0, -cos delta), so
 /// delta = atan2(-n_S.x, -n_S.z). The plane is fitted by PCA to the points within 5 cm of the
 /// nominal floor, refitted on those within 1 cm of the first fit; its std follows from the
-/// residual spread and the extent of the floor along x.
+/// residual spread and the extent of the floor along x. Throws InputError when
+/// `problem.floor_z_base_m` is not finite.
 EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem);
 
-/// Runs the pipeline. Throws InputError only for invalid options; every data or numerical
-/// failure is a summary with success = false and a reason.
+/// Runs the pipeline. Throws InputError only for invalid options or an invalid problem
+/// (CalibrationProblem::Validate); every data or numerical failure is a summary with
+/// success = false, a termination and a reason.
 CalibrationSummary Calibrate(const CalibrationProblem& problem,
                              const CalibrationOptions& options = {});
 

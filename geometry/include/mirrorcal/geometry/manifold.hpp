@@ -1,8 +1,11 @@
 #pragma once
 /// @file manifold.hpp
-/// Local parameterisations used by the optimisers, in plain Eigen (Ceres' SphereManifold<3>
-/// implements the same Householder-based update; solvers use Ceres' class directly, these are
-/// for RANSAC/ICP steps and for tests).
+/// Local parameterisations used by the optimisers, in plain Eigen (for RANSAC/ICP steps and for
+/// tests; the joint solve uses Ceres' SphereManifold<3> directly). Ceres' class uses the same
+/// Householder construction but moves x by HALF the tangent step's norm (its Plus is
+/// H [sin(|delta|/2) delta / |delta| ; cos(|delta|/2)], quaternion-style), so its tangent
+/// coordinates are twice the rotation angle of SpherePlus below: calib/src/nls.cpp halves them
+/// for the covariance it reports.
 ///
 /// Unit sphere S^2 with a 2-D tangent update. Let s = sign(x_z) (+1 at 0) and
 /// H = I - 2 w w^T / w^T w with w = x + s e_z, so H x = -s e_z and H is an involution.

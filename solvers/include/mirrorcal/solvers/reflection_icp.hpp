@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "mirrorcal/geometry/mirror.hpp"
+#include "mirrorcal/geometry/termination.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
 
 namespace mirrorcal::solvers {
@@ -32,12 +33,10 @@ struct ReflectionIcpOptions {
   std::string Validate() const;
 };
 
-enum class Termination { kConverged, kMaxIterations, kTooFewCorrespondences, kNumericalFailure };
-const char* ToString(Termination t);
-
 struct ReflectionIcpSummary {
   bool converged = false;
-  Termination termination = Termination::kMaxIterations;
+  /// kConverged, kMaxIterations, kTooFewCorrespondences or kNumericalFailure.
+  geometry::Termination termination = geometry::Termination::kMaxIterations;
   std::string message;
   geometry::Plane plane;             ///< canonical (d >= 0)
   int iterations = 0;
@@ -50,7 +49,8 @@ struct ReflectionIcpSummary {
 
 /// Refines `initial` so that H_m v_i match the target. `source_normals` (same size as source,
 /// may be empty to skip the normal test) are the virtual points' normals in the base frame;
-/// target normals are required.
+/// target normals are required. Throws InputError("<options>", <field>, ...) when
+/// `options.Validate()` fails; every numerical outcome is a termination in the summary.
 ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_normals,
                                    const KdTree& target, const Points3& target_normals,
                                    const geometry::Plane& initial,

@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 #include <string>
 
+#include "mirrorcal/geometry/termination.hpp"
 #include "mirrorcal/geometry/types.hpp"
 
 namespace mirrorcal::solvers {
@@ -21,7 +22,8 @@ enum class RobustKernel { kNone, kHuber, kTukey };
 struct RigidIcpOptions {
   int max_iterations = 50;                    ///< >= 1
   double max_correspondence_distance_m = 0.05;  ///< metres, > 0: initial gate
-  /// Gate multiplier per iteration, in (0, 1]; the gate never goes below min_correspondence_m.
+  /// Gate multiplier per iteration, in (0, 1]; the gate never goes below
+  /// min_correspondence_distance_m.
   double gate_shrink_factor = 0.9;
   double min_correspondence_distance_m = 0.005;  ///< metres, > 0
   RobustKernel kernel = RobustKernel::kHuber;
@@ -36,20 +38,14 @@ struct RigidIcpOptions {
   void Validate() const;
 };
 
-enum class IcpTermination {
-  kConverged,
-  kMaxIterations,
-  kTooFewCorrespondences,
-  kDegenerate,
-  kInvalidInput,
-};
-const char* ToString(IcpTermination t);
 
 struct RigidIcpResult {
   /// On failure it is the initial guess (never an identity), and `converged` is false.
   Mat4 T_target_source = Mat4::Identity();
   bool converged = false;
-  IcpTermination termination = IcpTermination::kInvalidInput;
+  /// kConverged, kMaxIterations, kTooFewCorrespondences, kDegenerateGeometry (rank-deficient
+  /// normal matrix, non-finite update) or kInvalidInput (empty clouds).
+  geometry::Termination termination = geometry::Termination::kInvalidInput;
   std::string message;          ///< human-readable reason for the termination
   int iterations = 0;
   double initial_rms_m = 0.0;   ///< point-to-plane RMS over the first iteration's pairs

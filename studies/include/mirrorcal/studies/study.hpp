@@ -142,7 +142,7 @@ struct StudyRecord {
   StudyRun run;
   double n_points = 0.0;  ///< of the pose (StudyPose::points)
   bool success = false;
-  std::string termination;
+  geometry::Termination termination = geometry::Termination::kNotRun;
   std::string failure_reason;  ///< calib::CalibrationSummary::failure_reason (no commas)
   double rotation_deg = 0.0;   ///< geometry::ComputeMirrorError, E = H_est^-1 H_true
   double translation_mm = 0.0;

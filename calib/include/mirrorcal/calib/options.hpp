@@ -1,0 +1,221 @@
+#pragma once
+/// @file options.hpp
+/// The options of Calibrate, one struct per stage (calibrate.hpp lists the stages). Every field
+/// has its unit in its comment; every struct has `std::string Validate() const` returning "" or
+/// "<field path>: <reason>", nested structs prefixing their member name
+/// ("ransac.inlier_m: must be > 0"; see mirrorcal/geometry/error.hpp). Calibrate rejects invalid
+/// options with InputError("<options>", <field path>, <reason>).
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mirrorcal::calib {
+
+enum class Method {
+  kConstrained,  ///< mirror-plane model + tilt radius (default)
+  kRigid,        ///< the paper's: rigid 6-DOF correction, projected to a reflection
+};
+enum class PointSelection {
+  kStaticSurfaces,  ///< every surface seen in both views: robot, boxes, floor (default)
+  kRobotOnly,       ///< the paper's height-threshold selection
+};
+
+/// Stages 1-2: the split of the tilted scans at the nominal mirror, and the points kept.
+struct SelectionOptions {
+  double split_margin_m = 0.06;         ///< ambiguous band around the nominal mirror edges (m)
+  double robot_height_threshold_m = 0.06;  ///< robot-only selection: height above floor (m)
+  double max_range_m = 6.0;             ///< ignore returns farther than this (m)
+  /// Point budgets after subsampling (every k-th point, which keeps the noise zero-mean):
+  int max_target_points = 30000;        ///< floor points of the direct (target) cloud
+  int max_source_points = 8000;         ///< floor points per virtual / tilted-direct cloud
+  int max_structure_points = 15000;     ///< points above the floor per source cloud (target: 2x)
+  /// Budget divisor of the coarse first pass that feeds RANSAC and ICP (its estimate then
+  /// selects the points of the joint solve). Its target is every k-th of the full target.
+  int coarse_budget_divisor = 4;
+  double floor_band_m = 0.02;           ///< |height| below this counts as floor (m)
+  int normal_neighbours = 12;           ///< k for PCA normals of the feature clouds
+  double normal_radius_m = 0.025;       ///< support radius of the residuals' normals (m)
+  /// Points whose neighbourhood spreads more than this along its normal are dropped (edges,
+  /// corners, clutter; ~radius/4 across an edge, ~sigma on a noisy plane) (m).
+  double max_normal_spread_m = 0.005;
+
+  std::string Validate() const;
+};
+
+/// Stage 3 of the constrained method: FPFH matches + 1-point reflection RANSAC.
+struct RansacInitOptions {
+  bool enabled = true;                  ///< false: start from the nominal mirror
+  double fpfh_voxel_m = 0.03;           ///< cloud resolution for features (m)
+  double fpfh_radius_m = 0.15;          ///< FPFH support radius (m)
+  /// Fewer mutual feature matches than this: use every source point's nearest feature instead.
+  int min_mutual_matches = 30;
+  int iterations = 3000;                ///< hypotheses drawn at most
+  double inlier_m = 0.03;               ///< inlier distance (m)
+  double max_displacement_rad = 0.5;    ///< prior: hypotheses farther from nominal are rejected
+  double max_shift_m = 0.25;            ///< prior on |d - d_nominal| (m)
+
+  std::string Validate() const;
+};
+
+/// Stage 4: the reflection ICP (solvers::ReflectionIcp) run from each start of the start
+/// search. It only has to bring the joint solve into its basin with the right association.
+struct IcpOptions {
+  int max_iterations = 40;              ///< per start
+  double initial_gate_m = 0.06;         ///< first correspondence gate (m)
+  double min_gate_m = 0.008;            ///< the gate never shrinks below this (m)
+  double gate_residual_factor = 4.0;    ///< gate = max(min_gate, factor * robust scale)
+  double huber_m = 0.004;               ///< Huber threshold of the residuals (m)
+  /// Pairs whose normals disagree by more are not associated (rad); also used by the start
+  /// search's support counts.
+  double max_normal_angle_rad = 0.7;
+  /// Stop when the update of the normal / offset is below these (rad / m): 1e-5 (0.0006 deg,
+  /// 0.01 mm) is far below what the joint solve needs, and tighter tolerances never end on
+  /// noisy data (the gated pair set changes every iteration).
+  double convergence_rotation_rad = 1e-5;
+  double convergence_offset_m = 1e-5;
+
+  std::string Validate() const;
+};
+
+/// Stage 4: where the reflection ICP starts and how its result is checked (start_search.hpp
+/// explains the minima these searches avoid). Angles of the user-facing grids are in degrees.
+struct StartSearchOptions {
+  /// Start ICP from the nominal plane too (besides the RANSAC plane): RANSAC counts mostly floor
+  /// inliers, which cannot tell neighbouring minima apart.
+  bool nominal_start = true;
+  /// Radius of the structure-support count: a virtual point supports a plane when it lands
+  /// within this of the direct surface with a compatible normal (m). ~3 sigma of the direct
+  /// scan's noise at 2 m, far below the few-cm spacing of the wrong minima.
+  double support_radius_m = 0.01;
+  /// A start with no pair within the ICP's first gate: multiply the gate by this and retry ...
+  double gate_widening_factor = 2.0;
+  /// ... up to this many attempts in all, while no start has succeeded (afterwards a far start
+  /// would only spend its iteration budget at a wide gate).
+  int gate_attempts = 3;
+
+  /// Tip scan about the mirror's horizontal axis, run when no ICP start reached the surface
+  /// (a mirror tipped far up or down: the nominal plane tilts the reflected floor by twice the
+  /// tip). Every point counts (the floor sees a tip).
+  int tip_scan_samples = 600;           ///< virtual points scored per grid cell (every k-th)
+  /// Probes around the best plane, one round = shifts along the normal and turns about the
+  /// mirror's vertical axis through its centre; a probe that beats the best is polished by ICP.
+  int probe_rounds = 3;                 ///< a round that finds nothing better ends the search
+  std::vector<double> probe_shifts_m = {-0.08, -0.06, -0.04, -0.02, 0.02, 0.04, 0.06, 0.08};
+  std::vector<double> probe_turns_deg = {-6.0, -4.5, -3.0, -1.5, 1.5, 3.0, 4.5, 6.0};
+  /// Turn/shift scan about the mirror's vertical axis, run in a probe round when less than this
+  /// share of the structure supports the best plane (right solutions on the default cell:
+  /// 28-100 %, by how much of the structure the tilted views see).
+  double turn_scan_below_support = 0.4;
+  int turn_scan_min_structure = 50;     ///< ... and at least this many structure points exist
+  int turn_scan_samples = 300;          ///< structure points scored per grid cell (every k-th)
+
+  /// A (turn, shift) grid of planes about an axis in the mirror plane: turns of `turns` x
+  /// `turn_step_deg` each side, shifts of `shifts` x `shift_step_m` each side, scored by the
+  /// support within `radius_m`.
+  struct Grid {
+    double turn_step_deg = 1.0;
+    int turns = 20;
+    double shift_step_m = 0.02;
+    int shifts = 25;
+    double radius_m = 0.03;
+    std::string Validate() const;
+  };
+  /// Coarse grid of both scans: +-20 deg x +-50 cm. The shift range is wide because the plane
+  /// a scan starts from can be far off at the pivot (32 cm after a 15 deg turn with +50 mm).
+  Grid coarse_grid = {1.0, 20, 0.02, 25, 0.03};
+  /// Fine grid around the coarse winner: +-1 deg x +-2 cm at half the coarse steps.
+  Grid fine_grid = {0.5, 2, 0.01, 2, 0.02};
+
+  std::string Validate() const;
+};
+
+/// Stages 5-6: the joint Ceres solve over (n, d, r), its association rounds and covariance.
+struct NlsOptions {
+  /// Gate of the first association (m): half the ICP's first gate, once ICP has brought the
+  /// association into the basin.
+  double initial_gate_m = 0.03;
+  double min_gate_m = 0.008;            ///< the gate never shrinks below this (m)
+  double gate_residual_factor = 4.0;    ///< next gate = factor x robust residual scale (MAD)
+  double huber_m = 0.004;               ///< Huber threshold of the residuals (m)
+  double max_normal_angle_rad = 0.7;    ///< normal-compatibility test of the associations (rad)
+  int max_outer_iterations = 6;         ///< association / Ceres solve rounds
+  /// The rounds have converged when the state moves less than this between two rounds
+  /// (|PlaneMinus| + |delta r|, rad + m).
+  double convergence_step = 1e-7;
+  int ceres_max_iterations = 30;        ///< per Ceres solve
+  double ceres_function_tolerance = 1e-10;   ///< Ceres' relative cost decrease tolerance
+  double ceres_parameter_tolerance = 1e-10;  ///< Ceres' relative step tolerance
+  /// r counts as unobservable (and is held at its prior) when its std exceeds this: 3 sigma
+  /// must stay within the 0.5 mm accuracy goal (m).
+  double radius_max_std_m = 0.00015;
+
+  std::string Validate() const;
+};
+
+/// Method::kRigid, the paper's method: its own feature, RANSAC and ICP settings.
+struct RigidOptions {
+  /// Robot-only clouds are small and smooth: finer features than the constrained method's.
+  double fpfh_voxel_m = 0.015;          ///< (m)
+  double fpfh_radius_m = 0.06;          ///< (m)
+  int min_mutual_matches = 30;          ///< fewer mutual matches: all nearest features
+  /// 3-point hypotheses on few, ambiguous matches need many more draws than 1-point ones.
+  int ransac_iterations = 10000;
+  double ransac_inlier_m = 0.03;        ///< (m)
+  /// The pre-reflected robot is off by ~2 x (mirror angle) x (distance to the mirror), ~10 cm
+  /// per degree and a half at 1.5 m: the rigid ICP starts with a wide gate (m).
+  double icp_initial_gate_m = 0.15;
+  double icp_min_gate_m = 0.008;        ///< (m)
+  double icp_kernel_m = 0.004;          ///< Huber kernel of the ICP (m)
+  /// A candidate's support: virtual points within this of the direct surface (m) ...
+  double support_radius_m = 0.01;
+  double max_normal_angle_rad = 0.7;    ///< ... with normals closer than this (rad)
+  /// Gate of the final residual pairs: this factor x the ICP's final RMS (at least
+  /// icp_min_gate_m).
+  double final_gate_rms_factor = 4.0;
+
+  std::string Validate() const;
+};
+
+/// Acceptance gates shared by both methods (gates.hpp).
+struct GateOptions {
+  int min_overlap_points = 150;         ///< fewer matched virtual points: fail (no overlap)
+  double max_residual_rms_m = 0.010;    ///< larger final RMS: fail (m)
+  /// Fewer matched virtual points among the selected ones: fail. Only a coarse gate: how many
+  /// virtual points have a direct counterpart depends on the scene's occlusions (60-95%), so it
+  /// cannot tell a wrong local minimum (~60-75% on the simulated cell) from a right solution.
+  double min_inlier_ratio = 0.15;
+  /// Fewer of the virtual points above the floor within support_radius_m of the direct surface
+  /// after the start search: fail (a wrong minimum; checked when there are >=
+  /// min_overlap_points such points; constrained method). A coarse net only: right solutions on
+  /// the default cell have 3-100 % (a mirror tipped up sees mostly the sides of the robot and
+  /// boxes that the direct view cannot).
+  double min_structure_support = 0.02;
+
+  std::string Validate() const;
+};
+
+struct CalibrationOptions {
+  Method method = Method::kConstrained;
+  PointSelection selection = PointSelection::kStaticSurfaces;
+  bool estimate_radius = true;          ///< estimate r (held at its prior if unobservable)
+  bool use_direct_in_tilted = true;     ///< use points seen directly in tilted views (constrain r)
+  /// Estimate the tilt encoder's zero offset from the floor seen in the direct scan (see
+  /// EstimateEncoderOffset); off: the offset is the nominal 0.
+  bool estimate_encoder_offset = false;
+
+  SelectionOptions select;              ///< stages 1-2
+  RansacInitOptions ransac;             ///< stage 3 (constrained)
+  IcpOptions icp;                       ///< stage 4 (constrained)
+  StartSearchOptions start;             ///< stage 4 (constrained)
+  NlsOptions nls;                       ///< stages 5-6 (constrained)
+  RigidOptions rigid;                   ///< Method::kRigid
+  GateOptions gates;                    ///< acceptance, both methods
+
+  int threads = 2;                      ///< worker threads; results do not depend on it
+  std::uint64_t seed = 1;               ///< RANSAC's random draws
+
+  std::string Validate() const;
+};
+
+}  // namespace mirrorcal::calib

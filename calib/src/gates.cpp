@@ -1,0 +1,53 @@
+// The acceptance gates (gates.hpp).
+#include "gates.hpp"
+
+#include <sstream>
+
+namespace mirrorcal::calib::internal {
+
+using geometry::Termination;
+
+CalibrationSummary Fail(CalibrationSummary s, Termination termination, const std::string& reason) {
+  s.success = false;
+  s.termination = termination;
+  s.failure_reason = reason;
+  return s;
+}
+
+std::optional<GateFailure> CheckStructureSupport(int support, int structure,
+                                                 const GateOptions& gates) {
+  const double ratio = structure > 0 ? double(support) / structure : 0.0;
+  if (structure < gates.min_overlap_points || ratio >= gates.min_structure_support)
+    return std::nullopt;
+  std::ostringstream os;
+  os << "only " << support << " of the " << structure
+     << " points above the floor seen through the mirror land on the direct surface ("
+     << 100.0 * ratio << "%, need " << 100.0 * gates.min_structure_support
+     << "%): no plane found that explains the robot and the boxes (displacement beyond "
+        "the search range, or the scene changed between scans)";
+  return GateFailure{Termination::kNoConvergence, os.str()};
+}
+
+CalibrationSummary ApplyResultGates(CalibrationSummary s, const GateOptions& gates) {
+  if (s.success && s.inliers < gates.min_overlap_points) {
+    std::ostringstream os;
+    os << "only " << s.inliers << " point pairs support the result (need "
+       << gates.min_overlap_points << ")";
+    s = Fail(s, Termination::kNoOverlap, os.str());
+  }
+  if (s.success && s.residual_rms_m > gates.max_residual_rms_m) {
+    std::ostringstream os;
+    os << "residual RMS " << s.residual_rms_m * 1e3 << " mm exceeds the limit "
+       << gates.max_residual_rms_m * 1e3 << " mm";
+    s = Fail(s, Termination::kResidualTooHigh, os.str());
+  }
+  if (s.success && s.inlier_ratio < gates.min_inlier_ratio) {
+    std::ostringstream os;
+    os << "only " << s.inlier_ratio * 100 << "% of the virtual points match the direct view "
+       << "(need " << gates.min_inlier_ratio * 100 << "%)";
+    s = Fail(s, Termination::kNoOverlap, os.str());
+  }
+  return s;
+}
+
+}  // namespace mirrorcal::calib::internal

@@ -1,0 +1,144 @@
+// Stages 5-6: the joint refinement (joint_refinement.hpp).
+#include "joint_refinement.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "gates.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/manifold.hpp"
+#include "mirrorcal/solvers/cloud.hpp"
+
+namespace mirrorcal::calib::internal {
+namespace {
+
+using geometry::Termination;
+
+// 1.4826 x median |residual| estimates sigma for Gaussian residuals (the MAD's consistency
+// factor).
+constexpr double kMadToSigma = 1.4826;
+
+// Residual statistics of the pairs under a state.
+solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pairs,
+                               const State& state) {
+  std::vector<double> abs_res;
+  abs_res.reserve(pairs.size());
+  for (const Pair& p : pairs) abs_res.push_back(std::abs(Residual(prep, p, state)));
+  return solvers::ComputeStats(std::move(abs_res));
+}
+
+}  // namespace
+
+void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry::Plane& start,
+                 const CalibrationOptions& o, CalibrationSummary* out) {
+  const NlsOptions& nls_o = o.nls;
+  const double r_prior = problem.nominal_tilt.radius();
+  State state{start, r_prior};
+
+  Prepared prep;
+  {
+    StageTimer timer("re-select");
+    prep = Prepare(scene, problem, o, &state);
+  }
+  out->points = prep.counts;
+
+  double gate = nls_o.initial_gate_m;
+  std::vector<Pair> pairs;
+  bool estimate_r = o.estimate_radius;
+  bool rounds_converged = false;
+  bool last_solve_converged = false;
+  StageTimer nls_timer("joint NLS and covariance");
+  for (int outer = 0; outer < nls_o.max_outer_iterations; ++outer) {
+    int matched = 0, total = 0;
+    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+    if (outer == 0) out->overlap = total > 0 ? double(matched) / total : 0.0;
+    if (matched < o.gates.min_overlap_points) {
+      std::ostringstream os;
+      os << "only " << matched << " virtual points overlap the direct view within "
+         << gate * 1e3 << " mm (need " << o.gates.min_overlap_points << ")";
+      *out = Fail(*out, Termination::kNoOverlap, os.str());
+      return;
+    }
+    const NlsResult nls = SolveJoint(prep, pairs, state, estimate_r, nls_o, o.threads);
+    out->outer_iterations = outer + 1;
+    out->ceres_iterations += nls.iterations;
+    if (outer == 0) out->initial_cost = nls.initial_cost;
+    out->final_cost = nls.final_cost;
+    if (!nls.usable) {
+      *out = Fail(*out, Termination::kNoConvergence, "Ceres: " + nls.message);
+      return;
+    }
+    last_solve_converged = nls.converged;
+    const double moved = geometry::PlaneMinus(nls.state.plane, state.plane).norm() +
+                         std::abs(nls.state.r - state.r);
+    state = nls.state;
+    const solvers::RobustStats st = PairStats(prep, pairs, state);
+    gate = std::clamp(nls_o.gate_residual_factor * kMadToSigma * st.median, nls_o.min_gate_m,
+                      gate);
+    if (moved < nls_o.convergence_step && outer > 0) {
+      rounds_converged = true;
+      break;
+    }
+  }
+
+  int matched = 0, total = 0;
+  pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+  solvers::RobustStats st = PairStats(prep, pairs, state);
+  Covariance cov = ComputeCovariance(prep, pairs, state, estimate_r, nls_o);
+  // Observable only when estimated: with r held its covariance row is zero, which says nothing.
+  out->radius_observable =
+      estimate_r && cov.ok && std::sqrt(cov.tangent(3, 3)) <= nls_o.radius_max_std_m;
+  if (estimate_r && !out->radius_observable) {
+    std::ostringstream os;
+    os << "tilt radius unobservable (std " << (cov.ok ? std::sqrt(cov.tangent(3, 3)) * 1e3 : NAN)
+       << " mm > " << nls_o.radius_max_std_m * 1e3 << " mm): holding r at its prior "
+       << r_prior * 1e3 << " mm";
+    Log(LogLevel::kWarning, os.str());
+    estimate_r = false;
+    state.r = r_prior;
+    const NlsResult nls = SolveJoint(prep, pairs, state, false, nls_o, o.threads);
+    out->ceres_iterations += nls.iterations;
+    if (!nls.usable) {
+      *out = Fail(*out, Termination::kNoConvergence, "Ceres (r held): " + nls.message);
+      return;
+    }
+    last_solve_converged = nls.converged;
+    out->final_cost = nls.final_cost;
+    state = nls.state;
+    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+    st = PairStats(prep, pairs, state);
+    cov = ComputeCovariance(prep, pairs, state, false, nls_o);
+  }
+  out->radius_estimated = estimate_r;
+  out->plane = state.plane.Canonical();
+  out->tilt_radius_m = state.r;
+  if (cov.ok) {
+    // Canonicalisation may flip (n, d): flip the covariance's n/d rows with them.
+    if (state.plane.d < 0.0) {
+      Eigen::Matrix<double, 5, 5> F = Eigen::Matrix<double, 5, 5>::Identity();
+      F.topLeftCorner<4, 4>() *= -1.0;
+      cov.ambient = F * cov.ambient * F;
+    }
+    out->covariance_tangent = cov.tangent;
+    out->covariance = cov.ambient;
+    out->normal_std_rad = std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1));
+    out->offset_std_m = std::sqrt(cov.tangent(2, 2));
+    out->radius_std_m = estimate_r ? std::sqrt(cov.tangent(3, 3)) : 0.0;
+  }
+  out->residual_rms_m = st.rms;
+  out->residual_median_m = st.median;
+  out->residual_p95_m = st.p95;
+  out->inliers = static_cast<int>(pairs.size());
+  out->inlier_ratio = total > 0 ? double(matched) / total : 0.0;
+  out->success = true;
+  out->termination = rounds_converged && last_solve_converged ? Termination::kConverged
+                                                              : Termination::kMaxIterations;
+  if (!cov.ok) {
+    *out = Fail(*out, Termination::kDegenerateGeometry,
+                "the covariance of (n, d) could not be computed: the overlap does not constrain "
+                "the mirror");
+  }
+}
+
+}  // namespace mirrorcal::calib::internal

@@ -1,0 +1,332 @@
+// The calibration's stages one by one on the synthetic cell (calib/src internals): the start
+// search, the joint refinement and the gates; and the defects found while splitting them.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "gates.hpp"
+#include "internal.hpp"
+#include "joint_refinement.hpp"
+#include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+#include "start_search.hpp"
+#include "synthetic_scene.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+using geometry::Termination;
+
+// A two-tilt problem on the synthetic cell whose nominal mirror is the true one displaced by
+// (horiz_deg, vert_deg, shift_m).
+struct Scenario {
+  test::SyntheticCell cell;
+  CalibrationProblem problem;
+  geometry::Plane truth;
+};
+
+Scenario MakeScenario(double horiz_deg, double vert_deg, double shift_m, double true_r = 0.06) {
+  const double sigma_m = 0.001;
+  Scenario s;
+  s.cell = test::MakeSyntheticCell();
+  s.cell.true_r = true_r;
+  s.problem = test::MakeProblem(s.cell, {45 * kDegToRad, 56 * kDegToRad}, sigma_m, 5);
+  s.problem.nominal_mirror = test::Displace(s.cell.true_mirror, horiz_deg, vert_deg, shift_m);
+  s.truth = s.cell.true_mirror.plane().Canonical();
+  return s;
+}
+
+// The coarse samples the start search runs on, as Calibrate makes them.
+struct Coarse {
+  internal::Scene scene;
+  internal::Prepared prep;
+};
+Coarse MakeCoarse(const CalibrationProblem& pb, const CalibrationOptions& o) {
+  Coarse c;
+  CalibrationOptions coarse = o;
+  coarse.select.max_target_points /= o.select.coarse_budget_divisor;
+  coarse.select.max_source_points /= o.select.coarse_budget_divisor;
+  coarse.select.max_structure_points /= o.select.coarse_budget_divisor;
+  c.scene = internal::SplitScans(pb, o);
+  c.prep = internal::Prepare(c.scene, pb, coarse);
+  return c;
+}
+
+// --- Start search -------------------------------------------------------------------------
+
+TEST(StartSearch, ReachesTheTruePlaneFromRansac) {
+  const Scenario s = MakeScenario(3.0, -2.0, 0.02);
+  const CalibrationOptions o;
+  const Coarse c = MakeCoarse(s.problem, o);
+  const internal::InitResult init = internal::RansacInitialise(c.prep, s.problem, o);
+  ASSERT_TRUE(init.ok) << init.message;
+  const internal::StartSearchResult r = internal::SearchStart(c.prep, s.problem, init.plane, o);
+  ASSERT_TRUE(r.ok) << r.message;
+  EXPECT_TRUE(r.termination == Termination::kConverged ||
+              r.termination == Termination::kMaxIterations);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(r.plane, s.truth);
+  EXPECT_LT(e.rotation_rad, 0.2 * kDegToRad);
+  EXPECT_LT(e.translation_m, 0.003);
+  EXPECT_GT(r.icp_iterations, 0);
+  ASSERT_GT(r.structure, 0);
+  EXPECT_GT(double(r.support) / r.structure, 0.3);
+}
+
+TEST(StartSearch, ProbesLeaveTheFloorsNeighbouringMinimum) {
+  // A start 5 cm off along the normal, and only that start: the floor alone cannot tell the
+  // shift (it leaves the reflected floor in place), the structure's support can.
+  const Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  CalibrationOptions o;
+  o.start.nominal_start = false;
+  const Coarse c = MakeCoarse(s.problem, o);
+  const geometry::Plane off{s.truth.n, s.truth.d + 0.05};
+  const internal::StartSearchResult r = internal::SearchStart(c.prep, s.problem, off, o);
+  ASSERT_TRUE(r.ok) << r.message;
+  const geometry::MirrorError e = geometry::ComputeMirrorError(r.plane, s.truth);
+  EXPECT_LT(e.translation_m, 0.003);
+  // The support of the result beats that of the start plane.
+  Points3 N;
+  const Points3 P = internal::StackVirtual(c.prep, s.problem.nominal_tilt.radius(),
+                                           Mat4::Identity(), &N);
+  EXPECT_GT(r.support, internal::StructureSupport(c.prep, s.problem, o, P, N, off,
+                                                  o.start.support_radius_m, 1));
+}
+
+TEST(StartSearch, ReportsNoOverlapWhenNoStartReachesTheSurface) {
+  Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  s.problem.direct_points_base.colwise() += Vec3(5.0, 5.0, 0.0);  // somewhere else entirely
+  CalibrationOptions o;
+  o.start.tip_scan_samples = 50;  // the tip scan runs (and finds nothing): keep it small
+  const Coarse c = MakeCoarse(s.problem, o);
+  const internal::StartSearchResult r = internal::SearchStart(c.prep, s.problem, s.truth, o);
+  EXPECT_FALSE(r.ok);
+  EXPECT_EQ(r.termination, Termination::kNoOverlap);
+  EXPECT_FALSE(r.message.empty());
+}
+
+// --- Joint refinement ---------------------------------------------------------------------
+
+// Refines from the true plane of a displaced cell; r = 63 mm against a 60 mm prior.
+CalibrationSummary Refine(const CalibrationOptions& o, Scenario* scenario_out = nullptr) {
+  Scenario s = MakeScenario(2.0, 1.0, 0.01, 0.063);
+  internal::Scene scene = internal::SplitScans(s.problem, o);
+  CalibrationSummary out;
+  internal::RefineJoint(scene, s.problem, s.truth, o, &out);
+  if (scenario_out) *scenario_out = s;
+  return out;
+}
+
+TEST(JointRefinement, ConvergesToPlaneAndRadius) {
+  Scenario s;
+  const CalibrationSummary r = Refine({}, &s);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  EXPECT_EQ(r.termination, Termination::kConverged);
+  EXPECT_LT(r.outer_iterations, CalibrationOptions{}.nls.max_outer_iterations);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(r.plane, s.truth);
+  EXPECT_LT(e.rotation_rad, 0.05 * kDegToRad);
+  EXPECT_LT(e.translation_m, 0.001);
+  EXPECT_TRUE(r.radius_estimated);
+  EXPECT_TRUE(r.radius_observable);
+  EXPECT_NEAR(r.tilt_radius_m, 0.063, 0.0005);
+  EXPECT_GT(r.radius_std_m, 0.0);
+  EXPECT_GT(r.covariance_tangent(3, 3), 0.0);
+}
+
+// Defect: the rounds stopping at max_outer_iterations (or Ceres at its iteration limit) were
+// reported as "converged".
+TEST(JointRefinement, IterationLimitIsNotConvergence) {
+  CalibrationOptions one_round;
+  one_round.nls.max_outer_iterations = 1;  // a single round can never show convergence
+  const CalibrationSummary a = Refine(one_round);
+  ASSERT_TRUE(a.success) << a.failure_reason;  // usable, and documented so
+  EXPECT_EQ(a.outer_iterations, 1);
+  EXPECT_EQ(a.termination, Termination::kMaxIterations);
+}
+
+// A Ceres solve stopped by its iteration limit is usable but not converged (what the
+// refinement's kMaxIterations rests on).
+TEST(JointRefinement, CeresIterationLimitIsNotConvergence) {
+  const Scenario s = MakeScenario(2.0, 1.0, 0.01, 0.063);
+  CalibrationOptions o;
+  internal::Scene scene = internal::SplitScans(s.problem, o);
+  // 1 degree and 1 cm off, r at its prior: several Gauss-Newton steps from the optimum.
+  const Vec3 n = Eigen::AngleAxisd(1.0 * kDegToRad, Vec3::UnitZ()) * s.truth.n;
+  const internal::State start{geometry::Plane{n, s.truth.d + 0.01}, 0.06};
+  const internal::Prepared prep = internal::Prepare(scene, s.problem, o, &start);
+  int matched = 0, total = 0;
+  const std::vector<internal::Pair> pairs =
+      internal::AssociateAll(prep, start, 0.05, o.nls.max_normal_angle_rad, &matched, &total);
+  ASSERT_GT(matched, 1000);
+  o.nls.ceres_max_iterations = 1;
+  const internal::NlsResult limited = internal::SolveJoint(prep, pairs, start, true, o.nls, 1);
+  EXPECT_TRUE(limited.usable) << limited.message;
+  EXPECT_FALSE(limited.converged) << limited.message;
+  o.nls.ceres_max_iterations = 100;
+  const internal::NlsResult full = internal::SolveJoint(prep, pairs, start, true, o.nls, 1);
+  EXPECT_TRUE(full.usable);
+  EXPECT_TRUE(full.converged) << full.message;
+}
+
+// Defect: with r not estimated its covariance row is zero, and radius_observable came out true.
+TEST(JointRefinement, RadiusNotEstimatedIsNotObservable) {
+  CalibrationOptions o;
+  o.estimate_radius = false;
+  const CalibrationSummary r = Refine(o);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  EXPECT_FALSE(r.radius_estimated);
+  EXPECT_FALSE(r.radius_observable);
+  EXPECT_DOUBLE_EQ(r.tilt_radius_m, 0.06);
+  EXPECT_EQ(r.radius_std_m, 0.0);
+}
+
+TEST(JointRefinement, LostOverlapFails) {
+  CalibrationOptions o;
+  o.gates.min_overlap_points = 1000000;
+  const CalibrationSummary r = Refine(o);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, Termination::kNoOverlap);
+  EXPECT_NE(r.failure_reason.find("overlap"), std::string::npos) << r.failure_reason;
+}
+
+// --- Gates --------------------------------------------------------------------------------
+
+CalibrationSummary Passing() {
+  CalibrationSummary s;
+  s.success = true;
+  s.termination = Termination::kConverged;
+  s.inliers = 5000;
+  s.residual_rms_m = 0.001;
+  s.inlier_ratio = 0.8;
+  return s;
+}
+
+TEST(Gates, PassingResultIsUnchanged) {
+  const CalibrationSummary s = internal::ApplyResultGates(Passing(), GateOptions{});
+  EXPECT_TRUE(s.success);
+  EXPECT_EQ(s.termination, Termination::kConverged);
+  EXPECT_TRUE(s.failure_reason.empty());
+}
+
+TEST(Gates, EachGateFailsWithItsTermination) {
+  const GateOptions g;
+  CalibrationSummary few = Passing();
+  few.inliers = g.min_overlap_points - 1;
+  EXPECT_EQ(internal::ApplyResultGates(few, g).termination, Termination::kNoOverlap);
+  CalibrationSummary rough = Passing();
+  rough.residual_rms_m = 2 * g.max_residual_rms_m;
+  const CalibrationSummary r = internal::ApplyResultGates(rough, g);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, Termination::kResidualTooHigh);
+  EXPECT_NE(r.failure_reason.find("residual RMS"), std::string::npos);
+  CalibrationSummary sparse = Passing();
+  sparse.inlier_ratio = 0.5 * g.min_inlier_ratio;
+  EXPECT_EQ(internal::ApplyResultGates(sparse, g).termination, Termination::kNoOverlap);
+  // The first failing gate names the result; a failed summary passes through.
+  CalibrationSummary failed = rough;
+  failed.success = false;
+  failed.termination = Termination::kNoConvergence;
+  failed.failure_reason = "x";
+  const CalibrationSummary f = internal::ApplyResultGates(failed, g);
+  EXPECT_EQ(f.termination, Termination::kNoConvergence);
+  EXPECT_EQ(f.failure_reason, "x");
+}
+
+TEST(Gates, StructureSupport) {
+  const GateOptions g;  // 150 points, 2 %
+  EXPECT_FALSE(internal::CheckStructureSupport(1, 100, g));     // too few to judge
+  EXPECT_FALSE(internal::CheckStructureSupport(20, 1000, g));   // 2 %: enough
+  const auto f = internal::CheckStructureSupport(10, 1000, g);  // 1 %
+  ASSERT_TRUE(f);
+  EXPECT_EQ(f->termination, Termination::kNoConvergence);
+  EXPECT_NE(f->reason.find("10 of the 1000"), std::string::npos) << f->reason;
+}
+
+// --- Defects of Calibrate -----------------------------------------------------------------
+
+// Defect: the encoder-offset failure path reported the default method and seconds = 0.
+TEST(Calibrate, EncoderOffsetFailureReportsMethodAndTime) {
+  Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  // No floor where the problem says it is: the offset cannot be estimated.
+  s.problem.floor_z_base_m = 10.0;
+  CalibrationOptions o;
+  o.method = Method::kRigid;
+  o.estimate_encoder_offset = true;
+  const CalibrationSummary r = Calibrate(s.problem, o);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.termination, Termination::kNoData);
+  EXPECT_NE(r.failure_reason.find("encoder offset"), std::string::npos);
+  EXPECT_EQ(r.method, Method::kRigid);
+  EXPECT_EQ(r.selection, PointSelection::kRobotOnly);
+  EXPECT_GT(r.seconds, 0.0);
+  EXPECT_TRUE(r.H_real_virtual.isApprox(geometry::ReflectionMatrix(r.plane)));
+}
+
+// Defect: floor_z_base_m defaulted to the default cell's 2.1 m.
+TEST(Calibrate, FloorHeightIsRequired) {
+  Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  s.problem.floor_z_base_m = CalibrationProblem{}.floor_z_base_m;
+  EXPECT_FALSE(std::isfinite(s.problem.floor_z_base_m));
+  for (const bool offset : {false, true}) {
+    CalibrationOptions o;
+    o.estimate_encoder_offset = offset;
+    try {
+      Calibrate(s.problem, o);
+      FAIL() << "expected InputError";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.field(), "floor_z_base_m");
+    }
+  }
+  EXPECT_THROW(EstimateEncoderOffset(s.problem), InputError);
+}
+
+// Defect (through the public API): estimate_radius = false reported radius_observable = true.
+TEST(Calibrate, RadiusHeldByOptionIsNotObservable) {
+  const Scenario s = MakeScenario(1.0, -1.0, 0.005);
+  CalibrationOptions o;
+  o.estimate_radius = false;
+  const CalibrationSummary r = Calibrate(s.problem, o);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  EXPECT_FALSE(r.radius_estimated);
+  EXPECT_FALSE(r.radius_observable);
+}
+
+// --- Options ------------------------------------------------------------------------------
+
+TEST(CalibrationOptions, NestedValidateNamesThePath) {
+  CalibrationOptions o;
+  EXPECT_EQ(o.Validate(), "");
+  o.ransac.inlier_m = 0.0;
+  EXPECT_EQ(o.Validate().rfind("ransac.inlier_m: must be > 0", 0), 0u) << o.Validate();
+  CalibrationOptions g;
+  g.start.fine_grid.radius_m = -1.0;
+  EXPECT_EQ(g.Validate().rfind("start.fine_grid.radius_m: ", 0), 0u) << g.Validate();
+  CalibrationOptions n;
+  n.nls.min_gate_m = 1.0;  // above the first gate
+  EXPECT_EQ(n.Validate().rfind("nls.min_gate_m: ", 0), 0u) << n.Validate();
+  CalibrationOptions r;
+  r.rigid.ransac_iterations = 0;
+  EXPECT_EQ(r.Validate().rfind("rigid.ransac_iterations: ", 0), 0u) << r.Validate();
+  // The rigid method's RANSAC budget is its own default, not a floor applied behind the user.
+  EXPECT_EQ(CalibrationOptions{}.rigid.ransac_iterations, 10000);
+  EXPECT_EQ(CalibrationOptions{}.ransac.iterations, 3000);
+}
+
+TEST(Termination, OneSpellingEachWayRoundTrips) {
+  for (const Termination t :
+       {Termination::kNotRun, Termination::kConverged, Termination::kMaxIterations,
+        Termination::kNoData, Termination::kNoOverlap, Termination::kInitialisationFailed,
+        Termination::kNoConvergence, Termination::kResidualTooHigh,
+        Termination::kDegenerateGeometry, Termination::kTooFewCorrespondences,
+        Termination::kNumericalFailure, Termination::kInvalidInput, Termination::kNoCapture})
+    EXPECT_EQ(geometry::ParseTermination(geometry::ToString(t)), t);
+  // The spellings files and studies' CSVs carry.
+  EXPECT_STREQ(geometry::ToString(Termination::kConverged), "converged");
+  EXPECT_STREQ(geometry::ToString(Termination::kNoOverlap), "no_overlap");
+  EXPECT_STREQ(geometry::ToString(Termination::kResidualTooHigh), "residual_too_high");
+  EXPECT_STREQ(geometry::ToString(Termination::kInitialisationFailed), "initialisation_failed");
+  EXPECT_THROW(geometry::ParseTermination("done"), InputError);
+}
+
+}  // namespace
+}  // namespace mirrorcal::calib

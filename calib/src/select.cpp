@@ -82,7 +82,7 @@ std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
                                                         const CalibrationOptions& o) {
   constexpr Eigen::Index kMaxSamples = 250000;
   if (full.cols() == 0) return nullptr;
-  const double voxel_m = o.normal_radius_m / 3.0;
+  const double voxel_m = o.select.normal_radius_m / 3.0;
   // A finite cloud within the budget is its own stride subsample (stride 1).
   if (full.cols() <= kMaxSamples && full.allFinite())
     return std::make_shared<const solvers::KdTree>(solvers::VoxelDownsample(full, voxel_m));
@@ -97,7 +97,7 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
                     const solvers::KdTree* reference, Eigen::Index max_floor,
                     Eigen::Index max_structure, const CalibrationOptions& o, Points3* points,
                     Points3* normals) {
-  *points = Gather(full, FloorAndStructureIndices(full, heights, o.floor_band_m, max_floor,
+  *points = Gather(full, FloorAndStructureIndices(full, heights, o.select.floor_band_m, max_floor,
                                                   max_structure));
   if (points->cols() < 3 || reference == nullptr) {
     points->resize(3, 0);
@@ -105,9 +105,9 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
     return;
   }
   std::vector<double> spread;
-  *normals = solvers::EstimateNormalsRadius(*points, *reference, o.normal_radius_m, 24,
+  *normals = solvers::EstimateNormalsRadius(*points, *reference, o.select.normal_radius_m, 24,
                                             Vec3::Zero(), &spread, o.threads);
-  KeepSurfacePoints(points, normals, spread, o.max_normal_spread_m);
+  KeepSurfacePoints(points, normals, spread, o.select.max_normal_spread_m);
 }
 
 }  // namespace
@@ -115,8 +115,8 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
 Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o) {
   Scene scene;
   scene.direct = &problem.direct_points_base;
-  scene.target_floor_budget = o.max_target_points;
-  scene.target_structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  scene.target_floor_budget = o.select.max_target_points;
+  scene.target_structure_budget = 2 * Eigen::Index{o.select.max_structure_points};
   scene.scans.resize(problem.reflection_scans.size());
   std::vector<int> ambiguous(problem.reflection_scans.size(), 0);
   // Stage 1: a point seen at tilt theta is virtual when the ray from the tilted optical centre
@@ -128,13 +128,13 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
     const auto& scan = problem.reflection_scans[k];
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
-    const geometry::RayClassifier classify(problem.nominal_mirror, C, o.split_margin_m);
+    const geometry::RayClassifier classify(problem.nominal_mirror, C, o.select.split_margin_m);
     const Points3& P = scan.points_tilted;
     std::vector<signed char> kind(P.cols(), 0);  // 0 dropped, 1 virtual, 2 direct
     Eigen::Index n_virtual = 0, n_direct = 0;
     for (Eigen::Index i = 0; i < P.cols(); ++i) {
       const Vec3 p = P.col(i);
-      if (!p.allFinite() || p.norm() > o.max_range_m) continue;
+      if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
       switch (classify(Apply(T_base_tilted, p))) {
         case geometry::RayPath::kDirect:
           kind[i] = 2;
@@ -202,7 +202,7 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   // Height above the floor, NaN when the robot-only selection (stage 2) drops the point.
   auto height = [&](const Vec3& X_B) {
     const double h = problem.floor_z_base_m - X_B.z();
-    return robot_only && h < o.robot_height_threshold_m ? nan : h;
+    return robot_only && h < o.select.robot_height_threshold_m ? nan : h;
   };
 
   // Target: the direct scan, downsampled. It does not depend on the estimate: computed once per
@@ -224,20 +224,20 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     const Points3& D = *scene.direct;
     std::vector<double> h(D.cols());
     for (Eigen::Index i = 0; i < D.cols(); ++i)
-      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.max_range_m ? height(D.col(i)) : nan;
+      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.select.max_range_m ? height(D.col(i)) : nan;
     SurfaceSamples(D, h, scene.direct_reference.get(), scene.target_floor_budget,
                    scene.target_structure_budget, o, &t->points, &t->normals);
     cached = finish(std::move(t));
   }
   prep.target_samples = cached;
-  const Eigen::Index floor_budget = o.max_target_points;
-  const Eigen::Index structure_budget = 2 * Eigen::Index{o.max_structure_points};
+  const Eigen::Index floor_budget = o.select.max_target_points;
+  const Eigen::Index structure_budget = 2 * Eigen::Index{o.select.max_structure_points};
   if (floor_budget < scene.target_floor_budget || structure_budget < scene.target_structure_budget) {
     const TargetSamples& full = *cached;
     std::vector<double> h(full.points.cols());
     for (Eigen::Index i = 0; i < full.points.cols(); ++i) h[i] = height(full.points.col(i));
     const std::vector<int> idx =
-        FloorAndStructureIndices(full.points, h, o.floor_band_m, floor_budget, structure_budget);
+        FloorAndStructureIndices(full.points, h, o.select.floor_band_m, floor_budget, structure_budget);
     auto t = std::make_shared<TargetSamples>();
     t->points = Gather(full.points, idx);
     t->normals = Gather(full.normals, idx);
@@ -254,8 +254,8 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     Source vs;
     vs.tilt_rad = split.tilt_rad;
     vs.via_mirror = true;
-    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.max_source_points,
-                   o.max_structure_points, o, &vs.points, &vs.normals);
+    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.select.max_source_points,
+                   o.select.max_structure_points, o, &vs.points, &vs.normals);
     prep.counts.virtual_raw += static_cast<int>(split.virtual_points.cols());
     prep.counts.virtual_selected += static_cast<int>(vs.points.cols());
     prep.sources.push_back(std::move(vs));
@@ -268,8 +268,8 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
       Source ds;
       ds.tilt_rad = split.tilt_rad;
       ds.via_mirror = false;
-      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.max_source_points,
-                     o.max_structure_points, o, &ds.points, &ds.normals);
+      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.select.max_source_points,
+                     o.select.max_structure_points, o, &ds.points, &ds.normals);
       prep.counts.tilted_direct_selected += static_cast<int>(ds.points.cols());
       prep.sources.push_back(std::move(ds));
     }

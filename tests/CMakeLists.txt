@@ -59,6 +59,11 @@ mirrorcal_add_gtest(calib_test
   DEPS mirrorcal::calib Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 
+# The reported standard deviations against the spread over noise seeds (Monte Carlo, heavy).
+mirrorcal_add_gtest(calib_honesty_test HEAVY
+  SOURCES calib/honesty_test.cpp
+  DEPS mirrorcal::calib)
+
 mirrorcal_add_gtest(calib_file_test
   SOURCES calib/calibration_file_test.cpp
   DEPS mirrorcal::calib)

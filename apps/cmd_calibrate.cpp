@@ -9,6 +9,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
@@ -109,7 +110,7 @@ int RunCalibrate(const CalibrateArgs& a) {
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
   if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
-  if (s.success) calib::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
+  if (s.success) datasets::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {
     std::cout << calib::CalibrationToJson(s, prov) << "\n";
   } else {

@@ -11,6 +11,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
@@ -95,7 +96,7 @@ int RunDemo(const DemoArgs& a) {
   prov.captures = {capture_dir};
   prov.capture_hashes = {datasets::HashCapture(capture_dir)};
   const std::string calib_path = (fs::path(a.out_dir) / "calibration.yaml").string();
-  calib::WriteFileAtomically(calib_path, calib::CalibrationToYaml(s, prov));
+  datasets::WriteFileAtomically(calib_path, calib::CalibrationToYaml(s, prov));
 
   // 3. Errors against the simulator's truth, before (nominal) and after.
   const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();

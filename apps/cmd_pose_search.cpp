@@ -14,6 +14,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/datasets/cell.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/calib/pose_search.hpp"
 #include "mirrorcal/calib/sensing_backend.hpp"
@@ -106,30 +107,7 @@ int Run(const PoseSearchArgs& a) {
 
   const calib::InformationPrediction& info = res.information;
   if (a.json) {
-    std::cout << "{\n"
-              << "  \"method\": \"" << a.method << "\",\n"
-              << "  \"cell\": \"" << cell.name << "\",\n"
-              << "  \"backend\": \"" << backend->name() << "\",\n"
-              << "  \"success\": " << (res.success ? "true" : "false") << ",\n"
-              << "  \"termination\": \"" << res.termination << "\",\n"
-              << "  \"joints_deg\": " << JointsDeg(res.joints_rad, 4) << ",\n"
-              << "  \"n_points\": " << Num(res.points.n_points, 1) << ",\n"
-              << "  \"n_direct\": " << res.points.direct << ",\n"
-              << "  \"n_reflect\": " << res.points.reflect << ",\n"
-              << "  \"objective\": " << Num(res.objective, 6) << ",\n"
-              << "  \"floor_clearance_mm\": " << Num(res.floor_clearance_m * 1e3, 1) << ",\n"
-              << "  \"overlap_points\": " << info.overlap_points << ",\n"
-              << "  \"predicted_normal_std_deg\": "
-              << (info.invertible ? Num(info.normal_std_rad * kRadToDeg, 6) : "null") << ",\n"
-              << "  \"predicted_offset_std_mm\": "
-              << (info.invertible ? Num(info.offset_std_m * 1e3, 6) : "null") << ",\n"
-              << "  \"predicted_radius_std_mm\": "
-              << (info.invertible ? Num(info.radius_std_m * 1e3, 6) : "null") << ",\n"
-              << "  \"captures_spent\": " << res.captures_spent << ",\n"
-              << "  \"model_evaluations\": " << res.model_evaluations << ",\n"
-              << "  \"objective_evaluations\": " << res.objective_evaluations << ",\n"
-              << "  \"seconds\": " << Num(res.seconds, 3) << "\n"
-              << "}\n";
+    std::cout << PoseSearchJson(a.method, cell.name, backend->name(), res);
   } else {
     std::cout << "pose search: method " << a.method << ", cell '" << cell.name << "', backend "
               << backend->name() << "\n"
@@ -162,6 +140,37 @@ int Run(const PoseSearchArgs& a) {
 }
 
 }  // namespace
+
+std::string PoseSearchJson(const std::string& method, const std::string& cell_name,
+                           const std::string& backend_name, const calib::PoseSearchResult& res) {
+  const calib::InformationPrediction& info = res.information;
+  std::ostringstream os;
+  os << "{\n"
+     << "  \"method\": " << datasets::JsonString(method) << ",\n"
+     << "  \"cell\": " << datasets::JsonString(cell_name) << ",\n"
+     << "  \"backend\": " << datasets::JsonString(backend_name) << ",\n"
+     << "  \"success\": " << (res.success ? "true" : "false") << ",\n"
+     << "  \"termination\": " << datasets::JsonString(res.termination) << ",\n"
+     << "  \"joints_deg\": " << JointsDeg(res.joints_rad, 4) << ",\n"
+     << "  \"n_points\": " << Num(res.points.n_points, 1) << ",\n"
+     << "  \"n_direct\": " << res.points.direct << ",\n"
+     << "  \"n_reflect\": " << res.points.reflect << ",\n"
+     << "  \"objective\": " << Num(res.objective, 6) << ",\n"
+     << "  \"floor_clearance_mm\": " << Num(res.floor_clearance_m * 1e3, 1) << ",\n"
+     << "  \"overlap_points\": " << info.overlap_points << ",\n"
+     << "  \"predicted_normal_std_deg\": "
+     << (info.invertible ? Num(info.normal_std_rad * kRadToDeg, 6) : "null") << ",\n"
+     << "  \"predicted_offset_std_mm\": "
+     << (info.invertible ? Num(info.offset_std_m * 1e3, 6) : "null") << ",\n"
+     << "  \"predicted_radius_std_mm\": "
+     << (info.invertible ? Num(info.radius_std_m * 1e3, 6) : "null") << ",\n"
+     << "  \"captures_spent\": " << res.captures_spent << ",\n"
+     << "  \"model_evaluations\": " << res.model_evaluations << ",\n"
+     << "  \"objective_evaluations\": " << res.objective_evaluations << ",\n"
+     << "  \"seconds\": " << Num(res.seconds, 3) << "\n"
+     << "}\n";
+  return os.str();
+}
 
 void RegisterPoseSearch(CLI::App& app, int& exit_code) {
   auto* cmd = app.add_subcommand("pose-search", "Choose the robot pose used as calibration target");

@@ -3,7 +3,6 @@
 // ground truth goes into separate files beside the clouds, never into the capture itself.
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <iomanip>
 #include <iostream>
 #include <sstream>
@@ -12,6 +11,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/datasets/eval_set.hpp"
@@ -258,11 +258,8 @@ int RunSimulate(const SimulateRequest& r) {
   for (auto& m : nominal.mirrors) m.displacement = {};
   datasets::SaveCell(nominal, (out / "cell.yaml").string());
   const geometry::Plane plane = sim.true_mirrors().at(0).plane().Canonical();
-  if (r.truth) {
-    std::ofstream t(out / "simulation_truth.yaml");
-    t << TruthYaml(r, state, plane);
-    if (!t) throw InputError((out / "simulation_truth.yaml").string(), "<file>", "cannot write");
-  }
+  if (r.truth)
+    datasets::WriteFileAtomically((out / "simulation_truth.yaml").string(), TruthYaml(r, state, plane));
   Log(LogLevel::kInfo, "simulate: wrote " + r.out_dir);
 
   std::size_t total = 0;

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "mirrorcal/calib/pose_search.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/studies/study.hpp"
@@ -22,6 +23,9 @@ void RegisterGeometry(CLI::App& app, int& exit_code);
 void RegisterCalibrate(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal pose-search`.
 void RegisterPoseSearch(CLI::App& app, int& exit_code);
+/// The `pose-search --json` document (one object, strings escaped with datasets::JsonString).
+std::string PoseSearchJson(const std::string& method, const std::string& cell_name,
+                           const std::string& backend_name, const calib::PoseSearchResult& result);
 
 /// Registers `mirrorcal simulate`.
 void RegisterSimulate(CLI::App& app, int& exit_code);

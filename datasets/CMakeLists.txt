@@ -1,7 +1,9 @@
-# mirrorcal::datasets: the cell model, the simulated cell (digital twin), the capture format on
-# disk and the evaluation-set generator.
+# mirrorcal::datasets: the atomic file writer (file_io), the cell model, the simulated cell
+# (digital twin), the capture format on disk and the evaluation-set generator.
 mirrorcal_add_library(datasets
   SOURCES
+    # the project's one atomic file writer and JSON string escaper
+    src/file_io.cpp
     # capture format (capture_io.hpp): the capture as a whole, and its files
     src/capture_io.cpp
     src/capture_io/common.cpp

@@ -41,7 +41,7 @@ mirrorcal_add_gtest(capture_io_test
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(datasets_test
-  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp
+  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/file_io_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test
@@ -83,8 +83,8 @@ if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
   return()
 endif()
 mirrorcal_add_gtest(apps_test HEAVY
-  SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp
-  DEPS mirrorcal_cli)
+  SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp apps/pose_search_json_test.cpp
+  DEPS mirrorcal_cli yaml-cpp)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)

@@ -3,19 +3,17 @@
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
-#include <cstdio>
 #include <ctime>
-#include <filesystem>
-#include <fstream>
 #include <iomanip>
 #include <sstream>
-#include <unistd.h>
 
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
 namespace {
 
+using datasets::JsonString;
 
 // Every numeric value written with full double precision (round trip exact).
 std::string Num(double v) {
@@ -35,27 +33,6 @@ std::string JsonMatrix(const Matrix& M) {
     os << "]";
   }
   os << "]";
-  return os.str();
-}
-
-std::string JsonString(const std::string& s) {
-  std::ostringstream os;
-  os << '"';
-  for (const char ch : s) {
-    switch (ch) {
-      case '"': os << "\\\""; break;
-      case '\\': os << "\\\\"; break;
-      case '\n': os << "\\n"; break;
-      case '\t': os << "\\t"; break;
-      default:
-        if (static_cast<unsigned char>(ch) < 0x20) {
-          os << "\\u" << std::hex << std::setw(4) << std::setfill('0') << int(ch) << std::dec;
-        } else {
-          os << ch;
-        }
-    }
-  }
-  os << '"';
   return os.str();
 }
 
@@ -216,32 +193,6 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"initial_cost\": " << Num(s.initial_cost) << ", \"final_cost\": " << Num(s.final_cost)
      << ", \"seconds\": " << Num(s.seconds) << "}}";
   return os.str();
-}
-
-void WriteFileAtomically(const std::string& path, const std::string& text) {
-  namespace fs = std::filesystem;
-  const fs::path target(path);
-  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir))
-    throw InputError(path, "<file>", "the directory " + dir.string() + " does not exist");
-  const fs::path tmp = dir / ("." + target.filename().string() + ".tmp-" +
-                              std::to_string(::getpid()));
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    f << text;
-    f.flush();
-    if (!f) {
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      throw InputError(path, "<file>", "cannot write the temporary file " + tmp.string());
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw InputError(path, "<file>", "cannot replace the file: " + ec.message());
-  }
 }
 
 namespace {

@@ -4,11 +4,11 @@
 
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <limits>
 #include <sstream>
 
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 
@@ -186,9 +186,7 @@ void RecordedBackend::WriteIndex(const std::string& dir, const std::vector<Recor
         << YAML::EndMap;
   }
   out << YAML::EndSeq << YAML::EndMap;
-  std::ofstream f(path);
-  f << out.c_str() << "\n";
-  if (!f) throw InputError(path, "<file>", "cannot write the pose index");
+  datasets::WriteFileAtomically(path, std::string(out.c_str()) + "\n");
 }
 
 ScanPair RecordedBackend::DoSense(const std::vector<double>& joints_rad) {

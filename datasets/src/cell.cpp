@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "hash.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/frames.hpp"
 
@@ -668,10 +669,7 @@ std::string CellToYaml(const CellConfig& c) {
 }
 
 void SaveCell(const CellConfig& cell, const std::string& path) {
-  std::ofstream out(path);
-  if (!out) throw InputError(path, "<file>", "cannot write cell file");
-  out << CellToYaml(cell);
-  if (!out) throw InputError(path, "<file>", "write failed");
+  WriteFileAtomically(path, CellToYaml(cell));
 }
 
 CellConfig DefaultCell() {

@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 
@@ -98,14 +99,10 @@ void EmitDeg(YAML::Emitter& e, const std::vector<double>& rad) {
   e << YAML::EndSeq;
 }
 
-void WriteText(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    if (!out) throw InputError(path, "<file>", "cannot write");
-  }
-  fs::rename(tmp, path);
+void CreateDirectories(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw InputError(dir.string(), "<dir>", "cannot create: " + ec.message());
 }
 
 // Pose search: does the arm, seen from the sensor centre, project onto a box top? A cheap
@@ -216,7 +213,7 @@ void WritePgm(const std::string& path, int width, int height,
   if (!comment.empty()) os << "# " << comment << "\n";
   os << width << " " << height << "\n255\n";
   os.write(reinterpret_cast<const char*>(data.data()), static_cast<std::streamsize>(data.size()));
-  WriteText(path, os.str());
+  WriteFileAtomically(path, os.str());
 }
 
 std::vector<std::uint8_t> ReadPgm(const std::string& path, int* width, int* height) {
@@ -457,7 +454,7 @@ void PrepareDirectory(const std::string& dir, bool overwrite) {
   if (fs::exists(dir, ec) && !fs::is_empty(dir, ec)) {
     if (!overwrite)
       throw InputError(dir, "<dir>", "exists and is not empty (use overwrite / --overwrite)");
-    if (!fs::exists(fs::path(dir) / "eval_set.yaml"))
+    if (!fs::exists(fs::path(dir) / "eval_set.yaml", ec))
       throw InputError(dir, "<dir>", "holds no eval_set.yaml: refusing to replace it");
     fs::remove_all(dir, ec);
     if (ec) throw InputError(dir, "<dir>", "cannot remove: " + ec.message());
@@ -484,7 +481,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                              base.second_sensor->sensor.id + "', 1.5 m beside the cell on +x)");
   }
   summary.grid = MakeBevGrid(base.boxes, o.bev_resolution_m);
-  WriteText((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, false));
+  WriteFileAtomically((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, false));
 
   const int easy = (o.scenes + 1) / 2;
   const Vec3 C_world = base.T_world_base().topRightCorner<3, 1>();
@@ -517,7 +514,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                        "cannot place " + std::to_string(want) + " boxes in the cell's box region");
     const int B = static_cast<int>(sc.boxes.size());
     const fs::path scene_dir = fs::path(dir) / sc.dir;
-    fs::create_directories(scene_dir / "masks");
+    CreateDirectories(scene_dir / "masks");
     datasets::SaveCell(sc.cell, (scene_dir / "cell.yaml").string());
 
     // Ground-truth BEV masks.
@@ -537,7 +534,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
     }
     WritePgm((scene_dir / "bev_instances.pgm").string(), g.width_px, g.height_px, instances,
              "mirrorcal BEV instances: 0 free, i + 1 = box i");
-    WriteText((scene_dir / "boxes.yaml").string(), BoxesYaml(sc, si, g));
+    WriteFileAtomically((scene_dir / "boxes.yaml").string(), BoxesYaml(sc, si, g));
 
     // Arm-free references for the occlusion test (box i has label BoxLabel(0, i) there).
     datasets::CellConfig free_cell = sc.cell;
@@ -651,7 +648,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                              " frames, " + std::to_string(attempts) + " candidate poses");
     summary.scenes.push_back(std::move(sc));
   }
-  WriteText((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, true));
+  WriteFileAtomically((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, true));
   return summary;
 }
 

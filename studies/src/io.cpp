@@ -1,9 +1,12 @@
 // Study files: results/poses/summary CSV, JSONL, config; reading, merging, tables.
 #include "study_internal.hpp"
 
+#include "mirrorcal/datasets/file_io.hpp"
+
 namespace mirrorcal::studies {
 
 using namespace internal;
+using datasets::JsonString;
 
 // ---------------------------------------------------------------------------------------------
 // Files
@@ -27,15 +30,7 @@ const char* kSummaryHeader =
 std::string Bool(bool b) { return b ? "true" : "false"; }
 
 void WriteFile(const std::filesystem::path& path, const std::string& text) {
-  const std::filesystem::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream f(tmp, std::ios::binary);
-    f << text;
-    if (!f) throw InputError(path.string(), "<file>", "cannot write");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) throw InputError(path.string(), "<file>", "cannot write: " + ec.message());
+  datasets::WriteFileAtomically(path.string(), text);
 }
 
 std::string ReadText(const std::filesystem::path& path) {
@@ -75,15 +70,16 @@ std::string ResultsJsonl(const StudyResult& r) {
   std::ostringstream os;
   for (const StudyRecord& x : r.records) {
     const StudyRun& u = x.run;
-    os << "{\"run_index\":" << u.index << ",\"run_id\":\"" << u.id << "\",\"study\":\""
-       << ToString(r.options.kind) << "\",\"pose\":\"" << u.pose
-       << "\",\"joints_deg\":" << JointsJson(u.joints_rad)
-       << ",\"mirror_deg\":" << Fmt(u.angle_deg, 3) << ",\"method\":\"" << u.method
-       << "\",\"repetition\":" << u.repetition << ",\"study_seed\":" << r.options.seed
+    os << "{\"run_index\":" << u.index << ",\"run_id\":" << JsonString(u.id)
+       << ",\"study\":" << JsonString(ToString(r.options.kind)) << ",\"pose\":" << JsonString(u.pose)
+       << ",\"joints_deg\":" << JointsJson(u.joints_rad)
+       << ",\"mirror_deg\":" << Fmt(u.angle_deg, 3) << ",\"method\":" << JsonString(u.method)
+       << ",\"repetition\":" << u.repetition << ",\"study_seed\":" << r.options.seed
        << ",\"capture_seed\":" << u.capture_seed << ",\"run_seed\":" << u.run_seed
        << ",\"decimation\":" << r.options.decimation << ",\"n_points\":" << Fmt(x.n_points, 1)
-       << ",\"success\":" << Bool(x.success) << ",\"termination\":\"" << x.termination
-       << "\",\"converged\":" << Bool(x.converged)
+       << ",\"success\":" << Bool(x.success)
+       << ",\"termination\":" << JsonString(geometry::ToString(x.termination))
+       << ",\"converged\":" << Bool(x.converged)
        << ",\"rotation_deg\":" << JsonNum(x.rotation_deg, 6)
        << ",\"translation_mm\":" << JsonNum(x.translation_mm, 6)
        << ",\"normal_deg\":" << JsonNum(x.normal_deg, 6)
@@ -91,8 +87,8 @@ std::string ResultsJsonl(const StudyResult& r) {
        << ",\"radius_mm\":" << JsonNum(x.radius_mm, 6)
        << ",\"radius_error_mm\":" << JsonNum(x.radius_error_mm, 6)
        << ",\"virtual_points\":" << x.virtual_points << ",\"inliers\":" << x.inliers
-       << ",\"residual_rms_mm\":" << JsonNum(x.residual_rms_mm, 6) << ",\"failure_reason\":\""
-       << x.failure_reason << "\"}\n";
+       << ",\"residual_rms_mm\":" << JsonNum(x.residual_rms_mm, 6)
+       << ",\"failure_reason\":" << JsonString(x.failure_reason) << "}\n";
   }
   return os.str();
 }

@@ -4,9 +4,8 @@
 #include <unistd.h>
 
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
@@ -43,16 +42,9 @@ CalibrationProvenance Prov() {
   return p;
 }
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 TEST(CalibrationFile, RoundTripsExactly) {
   const fs::path path = Tmp("ok.yaml");
-  WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
+  datasets::WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
   const LoadedCalibration c = LoadCalibrationFile(path.string());
   EXPECT_EQ(c.method, "constrained");
   EXPECT_EQ(c.plane.n, Example().plane.n);  // 17 significant digits: bit-exact
@@ -76,7 +68,7 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
     ASSERT_NE(at, std::string::npos) << b.from;
     text.replace(at, b.from.size(), b.to);
     const fs::path path = Tmp("bad.yaml");
-    WriteFileAtomically(path.string(), text);
+    datasets::WriteFileAtomically(path.string(), text);
     try {
       LoadCalibrationFile(path.string());
       FAIL() << "accepted " << b.to;
@@ -86,17 +78,6 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
     }
   }
   EXPECT_THROW(LoadCalibrationFile(Tmp("missing.yaml").string()), InputError);
-}
-
-TEST(CalibrationFile, AtomicWriteReplacesOrKeepsTheOldFile) {
-  const fs::path path = Tmp("atomic.yaml");
-  WriteFileAtomically(path.string(), "first\n");
-  WriteFileAtomically(path.string(), "second\n");
-  EXPECT_EQ(Slurp(path), "second\n");
-  // A directory that does not exist: an error naming the file, nothing created.
-  const fs::path nowhere = Tmp("no/such/dir/x.yaml");
-  EXPECT_THROW(WriteFileAtomically(nowhere.string(), "x"), InputError);
-  EXPECT_FALSE(fs::exists(nowhere));
 }
 
 TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {

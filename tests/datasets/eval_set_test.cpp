@@ -231,6 +231,31 @@ TEST(ArmPoseTest, RandomPosesAreFreeAndDeterministic) {
   EXPECT_FALSE(ArmPoseIsFree(cell, {}, 0, {0.0, 100.0 * M_PI / 180, 100.0 * M_PI / 180, 0, 0, 0}));
 }
 
+TEST(PgmTest, AFailedWriteIsAnInputErrorAndLeavesNoTemporaryFile) {
+  // The mask's name is taken by a non-empty directory, so the final rename fails.
+  const fs::path dir = TmpDir("pgm");
+  const fs::path path = dir / "box_00.pgm";
+  fs::create_directories(path);
+  std::ofstream(path / "keep.txt") << "keep";
+  try {
+    WritePgm(path.string(), 2, 1, {0, 255});
+    FAIL() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), path.string());
+    EXPECT_EQ(e.field(), "<file>");
+  }
+  std::vector<std::string> entries;
+  for (const auto& e : fs::directory_iterator(dir)) entries.push_back(e.path().filename().string());
+  EXPECT_EQ(entries, std::vector<std::string>{"box_00.pgm"});
+  // And a good write reads back.
+  WritePgm((dir / "ok.pgm").string(), 2, 1, {0, 255}, "comment");
+  int w = 0, h = 0;
+  EXPECT_EQ(ReadPgm((dir / "ok.pgm").string(), &w, &h), (std::vector<std::uint8_t>{0, 255}));
+  EXPECT_EQ(w, 2);
+  EXPECT_EQ(h, 1);
+  fs::remove_all(dir);
+}
+
 TEST(EvalSetOptionsTest, ValidateNamesTheField) {
   EvalSetOptions o;
   o.frames = 0;

@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -184,6 +186,61 @@ TEST(Study, FiguresAreRenderedFromASmallStudy) {
       }
     }
   }
+}
+
+// A study written without running it: one pose, the tiny plan, one successful record per
+// capture group and the others failed (nan errors, as a failed calibration leaves them).
+StudyResult HandMadeStudy() {
+  StudyResult r;
+  r.options = TinyMirrorAngle();
+  r.cell_name = "default";
+  r.cell_hash = "0123456789abcdef";
+  StudyPose p;
+  p.name = "pose1";
+  p.source = "random";
+  p.joints_rad = {0.1, 0.2, 1.5, 0.0, 1.0, 0.0};
+  p.points.n_points = 6099.0;
+  p.points.direct = 5131;
+  p.points.reflect = 484;
+  p.information.overlap_points = 30;
+  p.information.log_det = 55.44;
+  p.information.invertible = true;
+  p.information.normal_std_rad = 0.004;
+  p.floor_clearance_m = 0.1;
+  p.attempts = 3;
+  r.poses = {p};
+  for (const StudyRun& run : PlanStudyRuns(r.options, r.poses)) {
+    StudyRecord x;
+    x.run = run;
+    x.n_points = 6099.0;
+    x.success = run.repetition == 0;
+    x.termination =
+        x.success ? geometry::Termination::kConverged : geometry::Termination::kNoOverlap;
+    const double v = x.success ? 0.25 : std::nan("");
+    x.rotation_deg = x.translation_mm = x.normal_deg = x.offset_mm = v;
+    x.radius_mm = x.radius_error_mm = x.residual_rms_mm = v;
+    x.virtual_points = 1200;
+    x.inliers = 900;
+    r.records.push_back(x);
+  }
+  r.planned_runs = static_cast<int>(r.records.size());
+  return r;
+}
+
+TEST(Study, AFailedWriteLeavesNoTemporaryFiles) {
+  // results.csv is taken by a non-empty directory: WriteStudy fails naming it, and no
+  // temporary file is left in the study directory.
+  const fs::path dir = TmpDir("failed_write");
+  fs::create_directories(dir / "results.csv");
+  std::ofstream(dir / "results.csv" / "keep.txt") << "keep";
+  try {
+    WriteStudy(HandMadeStudy(), dir.string());
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), (dir / "results.csv").string());
+  }
+  for (const auto& e : fs::directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
 }
 
 std::string FieldOf(const std::vector<std::string>& args) {

@@ -1,7 +1,7 @@
 #pragma once
 /// @file calibration_file.hpp
 /// The calibration file written by `mirrorcal calibrate` (YAML, documented in docs/formats.md)
-/// and its JSON twin for `--json`. SI units inside the file's numeric fields unless the key
+/// and its JSON twin for `--json`. Write it with datasets::WriteFileAtomically. SI units inside the file's numeric fields unless the key
 /// names the unit (`*_mm`, `*_deg`).
 
 #include <string>
@@ -36,11 +36,6 @@ std::string CalibrationToYaml(const calib::CalibrationSummary& summary,
 /// "success": false and the failure reason, and no mirror estimate).
 std::string CalibrationToJson(const calib::CalibrationSummary& summary,
                               const CalibrationProvenance& provenance);
-
-/// Writes `text` to `path` atomically: a temporary file beside it, flushed, then renamed over the
-/// target, so a crash never leaves a half-written calibration and a failed write leaves the
-/// previous file as it was. Throws InputError(path, "<file>") when it cannot be written.
-void WriteFileAtomically(const std::string& path, const std::string& text);
 
 /// A calibration read back from its file (what downstream users need).
 struct LoadedCalibration {

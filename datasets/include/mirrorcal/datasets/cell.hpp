@@ -163,7 +163,8 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source = "<stri
 CellConfig LoadCell(const std::string& path);
 /// The YAML text of a cell (degrees/mm at the edge); ParseCell(CellToYaml(c)) reproduces c.
 std::string CellToYaml(const CellConfig& cell);
-/// Writes CellToYaml(cell) to path (InputError if the file cannot be written).
+/// Writes CellToYaml(cell) to path atomically (WriteFileAtomically; InputError if the file
+/// cannot be written).
 void SaveCell(const CellConfig& cell, const std::string& path);
 
 /// Checks the whole configuration; throws InputError(source, field, ...) on the first problem.

@@ -1,6 +1,10 @@
 // Study files: results/poses/summary CSV, JSONL, config; reading, merging, tables.
 #include "study_internal.hpp"
 
+#include <cctype>
+#include <cerrno>
+#include <limits>
+
 #include "mirrorcal/datasets/file_io.hpp"
 
 namespace mirrorcal::studies {
@@ -138,11 +142,72 @@ std::string TimingsCsv(const StudyResult& r) {
   return os.str();
 }
 
+// Checked number parsing for the study files: the whole text must be the number (no leading
+// space, no trailing characters), integers must fit their type, and a double must be finite
+// unless the column may hold nan/inf (the error metrics of a failed run, the information of a
+// singular pose: written as "nan", "inf", "-inf" by %f). InputError(source, field) otherwise.
+[[noreturn]] void BadNumber(const std::string& source, const std::string& field,
+                            const std::string& text, const std::string& expected,
+                            const std::string& where) {
+  throw InputError(source, field, "'" + text + "' is not " + expected + where);
+}
+
+bool StartsLikeANumber(const std::string& s) {
+  return !s.empty() && !std::isspace(static_cast<unsigned char>(s[0]));
+}
+
+enum class Finite { kRequired, kNotRequired };
+
+double ParseDouble(const std::string& s, Finite finite, const std::string& source,
+                   const std::string& field, const std::string& where = "") {
+  const char* expected = finite == Finite::kRequired ? "a finite number" : "a number";
+  if (!StartsLikeANumber(s)) BadNumber(source, field, s, expected, where);
+  char* end = nullptr;
+  errno = 0;
+  const double v = std::strtod(s.c_str(), &end);
+  // ERANGE on underflow still gives the nearest double; only overflow makes it infinite.
+  if (end != s.c_str() + s.size() || (errno == ERANGE && std::isinf(v)) ||
+      (finite == Finite::kRequired && !std::isfinite(v)))
+    BadNumber(source, field, s, expected, where);
+  return v;
+}
+
+int ParseInt(const std::string& s, const std::string& source, const std::string& field,
+             const std::string& where = "") {
+  if (!StartsLikeANumber(s)) BadNumber(source, field, s, "an integer", where);
+  char* end = nullptr;
+  errno = 0;
+  const long long v = std::strtoll(s.c_str(), &end, 10);
+  if (end != s.c_str() + s.size() || errno == ERANGE || v < std::numeric_limits<int>::min() ||
+      v > std::numeric_limits<int>::max())
+    BadNumber(source, field, s, "an integer in the range of int", where);
+  return static_cast<int>(v);
+}
+
+std::uint64_t ParseSeed(const std::string& s, const std::string& source, const std::string& field,
+                        const std::string& where = "") {
+  // strtoull accepts a sign and wraps "-1" to 2^64 - 1: digits only.
+  if (s.empty() || s.find_first_not_of("0123456789") != std::string::npos)
+    BadNumber(source, field, s, "an unsigned 64-bit integer", where);
+  errno = 0;
+  const unsigned long long v = std::strtoull(s.c_str(), nullptr, 10);
+  if (errno == ERANGE) BadNumber(source, field, s, "an unsigned 64-bit integer", where);
+  return v;
+}
+
+bool ParseBool(const std::string& s, const std::string& source, const std::string& field,
+               const std::string& where = "") {
+  if (s == "true") return true;
+  if (s == "false") return false;
+  BadNumber(source, field, s, "true or false", where);
+}
+
 // CSV reading: our own files (no quoting), header checked.
 struct Table {
   std::filesystem::path path;
   std::vector<std::string> header;
   std::vector<std::vector<std::string>> rows;
+  std::vector<int> lines;  ///< file line of each row (the header is line 1)
 };
 Table ReadCsv(const std::filesystem::path& path, const std::string& expected_header) {
   Table t;
@@ -162,15 +227,46 @@ Table ReadCsv(const std::filesystem::path& path, const std::string& expected_hea
                        "has " + std::to_string(cells.size()) + " cells, expected " +
                            std::to_string(t.header.size()));
     t.rows.push_back(std::move(cells));
+    t.lines.push_back(n);
   }
   return t;
 }
-double ToD(const std::string& s) { return std::strtod(s.c_str(), nullptr); }
-std::vector<double> JointsFromDeg(const std::string& s) {
-  std::vector<double> q;
-  for (const auto& p : Split(s, ';')) q.push_back(ToD(p) * kDegToRad);
-  return q;
-}
+
+// One row of a Table, its cells parsed checked. Errors name the file (source), the row and the
+// column (field "row 3:rotation_deg", rows 1-based below the header) and the line.
+class Row {
+ public:
+  Row(const Table& t, std::size_t r) : t_(t), r_(r) {}
+  const std::string& Text(std::size_t col) const { return t_.rows[r_][col]; }
+  double Number(std::size_t col) const {
+    return ParseDouble(Text(col), Finite::kRequired, Source(), Field(col), Where());
+  }
+  double NumberOrNonFinite(std::size_t col) const {
+    return ParseDouble(Text(col), Finite::kNotRequired, Source(), Field(col), Where());
+  }
+  int Int(std::size_t col) const { return ParseInt(Text(col), Source(), Field(col), Where()); }
+  std::uint64_t Seed(std::size_t col) const {
+    return ParseSeed(Text(col), Source(), Field(col), Where());
+  }
+  bool Bool(std::size_t col) const { return ParseBool(Text(col), Source(), Field(col), Where()); }
+  // "j1;j2;..." in degrees (JointsDeg) -> radians.
+  std::vector<double> JointsRad(std::size_t col) const {
+    std::vector<double> q;
+    for (const auto& p : Split(Text(col), ';'))
+      q.push_back(ParseDouble(p, Finite::kRequired, Source(), Field(col), Where()) * kDegToRad);
+    return q;
+  }
+  std::string Source() const { return t_.path.string(); }
+  std::string Field(std::size_t col) const {
+    return "row " + std::to_string(r_ + 1) + ":" + t_.header[col];
+  }
+
+ private:
+  std::string Where() const { return " (line " + std::to_string(t_.lines[r_]) + ")"; }
+
+  const Table& t_;
+  std::size_t r_;
+};
 
 StudyOptions ParseConfig(const std::string& text, const std::string& source, std::string* cell,
                          std::string* cell_hash) {
@@ -187,10 +283,13 @@ StudyOptions ParseConfig(const std::string& text, const std::string& source, std
     if (it == kv.end()) throw InputError(source, k, "missing");
     return it->second;
   };
-  auto geti = [&](const std::string& k) { return std::atoi(get(k).c_str()); };
+  auto geti = [&](const std::string& k) { return ParseInt(get(k), source, k); };
+  auto getd = [&](const std::string& k) {
+    return ParseDouble(get(k), Finite::kRequired, source, k);
+  };
   StudyOptions o;
   o.kind = ParseStudyKind(get("study"), "study");
-  o.seed = std::strtoull(get("seed").c_str(), nullptr, 10);
+  o.seed = ParseSeed(get("seed"), source, "seed");
   o.runs = geti("runs");
   o.decimation = geti("decimation");
   o.search_decimation = geti("search_decimation");
@@ -200,18 +299,19 @@ StudyOptions ParseConfig(const std::string& text, const std::string& source, std
   o.searches = Split(get("searches"), ',');
   o.poses = Split(get("poses"), ',');
   o.min_reflect_points = geti("min_reflect_points");
-  o.floor_margin_m = ToD(get("floor_margin_m"));
+  o.floor_margin_m = getd("floor_margin_m");
   o.max_pose_attempts = geti("max_pose_attempts");
   o.alg1_samples = geti("alg1_samples");
   o.nlopt_max_evaluations = geti("nlopt_max_evaluations");
-  o.counting.alpha = ToD(get("alpha"));
-  o.counting.height_threshold_m = ToD(get("height_threshold_m"));
-  o.counting.mirror_margin_m = ToD(get("mirror_margin_m"));
-  o.displacement_deg = ToD(get("displacement_deg"));
+  o.counting.alpha = getd("alpha");
+  o.counting.height_threshold_m = getd("height_threshold_m");
+  o.counting.mirror_margin_m = getd("mirror_margin_m");
+  o.displacement_deg = getd("displacement_deg");
   o.angles_deg.clear();
-  for (const auto& a : Split(get("angles_deg"), ',')) o.angles_deg.push_back(ToD(a));
-  o.converge_rotation_deg = ToD(get("converge_rotation_deg"));
-  o.converge_translation_mm = ToD(get("converge_translation_mm"));
+  for (const auto& a : Split(get("angles_deg"), ','))
+    o.angles_deg.push_back(ParseDouble(a, Finite::kRequired, source, "angles_deg"));
+  o.converge_rotation_deg = getd("converge_rotation_deg");
+  o.converge_translation_mm = getd("converge_translation_mm");
   *cell = get("cell");
   *cell_hash = get("cell_hash");
   try {
@@ -250,78 +350,96 @@ StudyResult ReadStudy(const std::string& dir) {
   r.options = ParseConfig(ReadText(d / "config.txt"), (d / "config.txt").string(), &r.cell_name,
                           &r.cell_hash);
   {
+    const std::string source = (d / "shard.txt").string();
     std::istringstream is(ReadText(d / "shard.txt"));
     std::string line;
     while (std::getline(is, line)) {
-      if (line.rfind("planned_runs=", 0) == 0) r.planned_runs = std::atoi(line.c_str() + 13);
-      if (line.rfind("shard=", 0) == 0 &&
-          std::sscanf(line.c_str() + 6, "%d/%d", &r.options.shard_index, &r.options.shard_count) !=
-              2)
-        throw InputError((d / "shard.txt").string(), "shard", "malformed");
+      if (line.rfind("planned_runs=", 0) == 0)
+        r.planned_runs = ParseInt(line.substr(13), source, "planned_runs");
+      if (line.rfind("shard=", 0) == 0) {
+        const std::vector<std::string> kn = Split(line.substr(6), '/');
+        if (kn.size() != 2) throw InputError(source, "shard", "malformed");
+        r.options.shard_index = ParseInt(kn[0], source, "shard");
+        r.options.shard_count = ParseInt(kn[1], source, "shard");
+      }
     }
   }
   const Table poses = ReadCsv(d / "poses.csv", kPosesHeader);
-  for (const auto& c : poses.rows) {
+  for (std::size_t i = 0; i < poses.rows.size(); ++i) {
+    const Row c(poses, i);
     StudyPose p;
-    p.name = c[0];
-    p.source = c[1];
-    p.joints_rad = JointsFromDeg(c[2]);
-    p.points.n_points = ToD(c[3]);
-    p.points.direct = std::atoi(c[4].c_str());
-    p.points.reflect = std::atoi(c[5].c_str());
-    p.information.overlap_points = std::atoi(c[7].c_str());
-    p.information.log_det = ToD(c[8]);
-    p.information.invertible = std::isfinite(ToD(c[9]));
-    p.information.normal_std_rad = ToD(c[9]) * kDegToRad;
-    p.information.offset_std_m = ToD(c[10]) * 1e-3;
-    p.information.radius_std_m = ToD(c[11]) * 1e-3;
-    p.floor_clearance_m = ToD(c[12]) * 1e-3;
-    p.captures_spent = std::atoi(c[13].c_str());
-    p.model_evaluations = std::atoi(c[14].c_str());
-    p.attempts = std::atoi(c[15].c_str());
+    p.name = c.Text(0);
+    p.source = c.Text(1);
+    p.joints_rad = c.JointsRad(2);
+    p.points.n_points = c.Number(3);
+    p.points.direct = c.Int(4);
+    p.points.reflect = c.Int(5);
+    c.Int(6);  // search_decimation: a copy of the configuration's
+    p.information.overlap_points = c.Int(7);
+    p.information.log_det = c.NumberOrNonFinite(8);  // -inf when singular
+    const double normal_std_deg = c.NumberOrNonFinite(9);  // nan when not invertible
+    p.information.invertible = std::isfinite(normal_std_deg);
+    p.information.normal_std_rad = normal_std_deg * kDegToRad;
+    p.information.offset_std_m = c.NumberOrNonFinite(10) * 1e-3;
+    p.information.radius_std_m = c.NumberOrNonFinite(11) * 1e-3;
+    p.floor_clearance_m = c.NumberOrNonFinite(12) * 1e-3;  // inf for an arm with no link
+    p.captures_spent = c.Int(13);
+    p.model_evaluations = c.Int(14);
+    p.attempts = c.Int(15);
     r.poses.push_back(p);
   }
   const Table res = ReadCsv(d / "results.csv", kResultsHeader);
-  for (const auto& c : res.rows) {
+  for (std::size_t i = 0; i < res.rows.size(); ++i) {
+    const Row c(res, i);
     StudyRecord x;
-    x.run.index = std::atoi(c[0].c_str());
-    x.run.id = c[1];
-    x.run.pose = c[3];
-    x.run.joints_rad = JointsFromDeg(c[4]);
-    x.run.angle_deg = ToD(c[5]);
-    x.run.method = c[6];
-    x.run.repetition = std::atoi(c[7].c_str());
-    x.run.capture_seed = std::strtoull(c[9].c_str(), nullptr, 10);
-    x.run.run_seed = std::strtoull(c[10].c_str(), nullptr, 10);
-    x.n_points = ToD(c[12]);
-    x.success = c[13] == "true";
-    x.termination = geometry::ParseTermination(c[14], "termination", (d / "results.csv").string());
-    x.converged = c[15] == "true";
-    x.rotation_deg = ToD(c[16]);
-    x.translation_mm = ToD(c[17]);
-    x.normal_deg = ToD(c[18]);
-    x.offset_mm = ToD(c[19]);
-    x.radius_mm = ToD(c[20]);
-    x.radius_error_mm = ToD(c[21]);
-    x.virtual_points = std::atoi(c[22].c_str());
-    x.inliers = std::atoi(c[23].c_str());
-    x.residual_rms_mm = ToD(c[24]);
-    x.failure_reason = c[25];
+    x.run.index = c.Int(0);
+    x.run.id = c.Text(1);
+    x.run.pose = c.Text(3);
+    x.run.joints_rad = c.JointsRad(4);
+    x.run.angle_deg = c.Number(5);
+    x.run.method = c.Text(6);
+    x.run.repetition = c.Int(7);
+    c.Seed(8);  // study_seed, decimation: copies of the configuration's
+    x.run.capture_seed = c.Seed(9);
+    x.run.run_seed = c.Seed(10);
+    c.Int(11);
+    x.n_points = c.Number(12);
+    x.success = c.Bool(13);
+    x.termination = geometry::ParseTermination(c.Text(14), c.Field(14), c.Source());
+    x.converged = c.Bool(15);
+    // The error metrics of a failed run may be nan.
+    x.rotation_deg = c.NumberOrNonFinite(16);
+    x.translation_mm = c.NumberOrNonFinite(17);
+    x.normal_deg = c.NumberOrNonFinite(18);
+    x.offset_mm = c.NumberOrNonFinite(19);
+    x.radius_mm = c.NumberOrNonFinite(20);
+    x.radius_error_mm = c.NumberOrNonFinite(21);
+    x.virtual_points = c.Int(22);
+    x.inliers = c.Int(23);
+    x.residual_rms_mm = c.NumberOrNonFinite(24);
+    x.failure_reason = c.Text(25);
     r.records.push_back(x);
   }
   // Wall times, when present.
   std::error_code ec;
   if (fs::exists(d / "timings.csv", ec)) {
+    const std::string source = (d / "timings.csv").string();
     std::map<int, double> run_s;
     std::map<std::string, double> pose_s;
     std::istringstream is(ReadText(d / "timings.csv"));
     std::string line;
-    while (std::getline(is, line)) {
+    for (int n = 1; std::getline(is, line); ++n) {
       const auto c = Split(line, ',');
       if (c.size() != 3) continue;
-      if (c[0] == "run") run_s[std::atoi(c[1].c_str())] = ToD(c[2]);
-      if (c[0] == "pose") pose_s[c[1]] = ToD(c[2]);
-      if (c[0] == "study") r.seconds = ToD(c[2]);
+      // Rows 1-based below the header "kind,name,seconds", as in Row.
+      const std::string row = "row " + std::to_string(n - 1) + ":";
+      const std::string where = " (line " + std::to_string(n) + ")";
+      const std::string field = row + "seconds";
+      if (c[0] == "run")
+        run_s[ParseInt(c[1], source, row + "name", where)] =
+            ParseDouble(c[2], Finite::kRequired, source, field, where);
+      if (c[0] == "pose") pose_s[c[1]] = ParseDouble(c[2], Finite::kRequired, source, field, where);
+      if (c[0] == "study") r.seconds = ParseDouble(c[2], Finite::kRequired, source, field, where);
     }
     for (auto& x : r.records)
       if (run_s.count(x.run.index)) x.seconds = run_s[x.run.index];

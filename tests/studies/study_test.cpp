@@ -227,6 +227,113 @@ StudyResult HandMadeStudy() {
   return r;
 }
 
+// Replaces the cell (data row `row`, 1-based, column `column`) of a study table.
+void SetCell(const fs::path& file, int row, const std::string& column, const std::string& text) {
+  std::istringstream is(Slurp(file));
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(is, line);) lines.push_back(line);
+  auto split = [](const std::string& line) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    if (!line.empty() && line.back() == ',') cells.push_back("");
+    return cells;
+  };
+  const std::vector<std::string> header = split(lines.at(0));
+  const auto col = std::find(header.begin(), header.end(), column) - header.begin();
+  ASSERT_LT(col, static_cast<long>(header.size())) << column;
+  std::vector<std::string> cells = split(lines.at(row));
+  cells.at(col) = text;
+  std::string joined;
+  for (std::size_t i = 0; i < cells.size(); ++i) joined += (i ? "," : "") + cells[i];
+  lines.at(row) = joined;
+  std::ofstream out(file, std::ios::binary | std::ios::trunc);
+  for (const std::string& line : lines) out << line << "\n";
+}
+
+// Replaces the line starting with `key=` of a key=value file.
+void SetValue(const fs::path& file, const std::string& key, const std::string& value) {
+  std::istringstream is(Slurp(file));
+  std::string text;
+  for (std::string line; std::getline(is, line);)
+    text += (line.rfind(key + "=", 0) == 0 ? key + "=" + value : line) + "\n";
+  std::ofstream(file, std::ios::binary | std::ios::trunc) << text;
+}
+
+TEST(Study, ReadStudyRoundTripsAndKeepsTheNanOfFailedRuns) {
+  const fs::path dir = TmpDir("readback");
+  const StudyResult r = HandMadeStudy();
+  WriteStudy(r, dir.string());
+  const StudyResult back = ReadStudy(dir.string());
+  ASSERT_EQ(back.records.size(), r.records.size());
+  EXPECT_EQ(back.planned_runs, r.planned_runs);
+  EXPECT_EQ(back.options.ConfigText(), r.options.ConfigText());
+  for (std::size_t i = 0; i < r.records.size(); ++i) {
+    EXPECT_EQ(back.records[i].run.capture_seed, r.records[i].run.capture_seed);
+    EXPECT_EQ(back.records[i].success, r.records[i].success);
+    if (r.records[i].success)
+      EXPECT_EQ(back.records[i].rotation_deg, 0.25);
+    else
+      EXPECT_TRUE(std::isnan(back.records[i].rotation_deg));
+  }
+  ASSERT_EQ(back.poses.size(), 1u);
+  EXPECT_EQ(back.poses[0].points.direct, 5131);
+}
+
+TEST(Study, ReadStudyRejectsACorruptNumberNamingTheFileRowAndColumn) {
+  struct Case {
+    std::string file;  // row > 0: a table's SetCell(row, column); else SetValue(column)
+    int row;
+    std::string column, text, field;
+  };
+  const std::vector<Case> cases = {
+      {"results.csv", 3, "rotation_deg", "abc", "row 3:rotation_deg"},
+      {"results.csv", 1, "translation_mm", "1.5mm", "row 1:translation_mm"},
+      {"results.csv", 2, "residual_rms_mm", "", "row 2:residual_rms_mm"},
+      {"results.csv", 1, "mirror_deg", "nan", "row 1:mirror_deg"},  // must be finite
+      {"results.csv", 2, "run_index", "1.5", "row 2:run_index"},
+      {"results.csv", 2, "inliers", "99999999999", "row 2:inliers"},  // beyond int
+      {"results.csv", 1, "capture_seed", "-1", "row 1:capture_seed"},
+      {"results.csv", 1, "success", "tru", "row 1:success"},
+      {"results.csv", 4, "joints_deg", "1;2;x;4;5;6", "row 4:joints_deg"},
+      {"results.csv", 1, "n_points", " 6099.0", "row 1:n_points"},
+      {"poses.csv", 1, "n_points", "1e999", "row 1:n_points"},
+      {"poses.csv", 1, "attempts", "3x", "row 1:attempts"},
+      {"config.txt", 0, "runs", "2x", "runs"},
+      {"config.txt", 0, "seed", "-7", "seed"},
+      {"config.txt", 0, "floor_margin_m", "0.02.1", "floor_margin_m"},
+      {"config.txt", 0, "angles_deg", "-1,two", "angles_deg"},
+      {"shard.txt", 0, "planned_runs", "4x", "planned_runs"},
+      {"shard.txt", 0, "shard", "1/1x", "shard"},
+  };
+  for (const Case& c : cases) {
+    const fs::path dir = TmpDir("corrupt");
+    WriteStudy(HandMadeStudy(), dir.string());
+    if (c.row > 0)
+      SetCell(dir / c.file, c.row, c.column, c.text);
+    else
+      SetValue(dir / c.file, c.column, c.text);
+    try {
+      ReadStudy(dir.string());
+      ADD_FAILURE() << c.file << " " << c.field << " = '" << c.text << "' was accepted";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.source(), (dir / c.file).string()) << e.what();
+      EXPECT_EQ(e.field(), c.field) << e.what();
+    }
+  }
+  // timings.csv: "run,<index>,<seconds>" lines.
+  const fs::path dir = TmpDir("corrupt_timings");
+  WriteStudy(HandMadeStudy(), dir.string());
+  std::ofstream(dir / "timings.csv", std::ios::trunc) << "kind,name,seconds\nrun,0,fast\n";
+  try {
+    ReadStudy(dir.string());
+    ADD_FAILURE() << "timings.csv seconds 'fast' was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), (dir / "timings.csv").string());
+    EXPECT_EQ(e.field(), "row 1:seconds");
+  }
+}
+
 TEST(Study, AFailedWriteLeavesNoTemporaryFiles) {
   // results.csv is taken by a non-empty directory: WriteStudy fails naming it, and no
   // temporary file is left in the study directory.

@@ -217,7 +217,11 @@ std::vector<StudySummaryRow> SummarizeStudy(const StudyResult& result);
 /// `dir` (created). InputError on I/O failure.
 void WriteStudy(const StudyResult& result, const std::string& dir);
 
-/// Reads a study directory written by WriteStudy (InputError naming the file and line).
+/// Reads a study directory written by WriteStudy. Every number is parsed checked (the whole
+/// cell, integers in range, finite except the columns that hold nan for failed runs or
+/// singular poses); InputError naming the file and the row and column of a bad cell (field
+/// "row 3:rotation_deg", rows 1-based below the header), the key of config.txt and shard.txt,
+/// or the line of a table with the wrong number of cells.
 StudyResult ReadStudy(const std::string& dir);
 
 /// Joins shard directories into `out_dir`: the configurations must match, every planned run

@@ -61,7 +61,7 @@ target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 
 mirrorcal_add_gtest(calib_file_test
   SOURCES calib/calibration_file_test.cpp
-  DEPS mirrorcal::calib)
+  DEPS mirrorcal::calib yaml-cpp)
 
 # Calibration from full-resolution simulated captures (heavy).
 mirrorcal_add_gtest(calib_sim_test HEAVY

@@ -157,7 +157,9 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"failure_reason\": " << JsonString(s.failure_reason)
      << ", \"method\": " << JsonString(calib::ToString(s.method))
      << ", \"point_selection\": " << JsonString(calib::ToString(s.selection))
-     << ", \"inputs\": {\"cell\": " << JsonString(p.cell) << ", \"captures\": [";
+     << ", \"inputs\": {\"cell\": " << JsonString(p.cell)
+     << ", \"mirror_index\": " << p.mirror_index << ", \"sensor_id\": " << JsonString(p.sensor_id)
+     << ", \"captures\": [";
   for (std::size_t i = 0; i < p.captures.size(); ++i) {
     os << (i ? ", " : "") << "{\"path\": " << JsonString(p.captures[i]) << ", \"hash\": "
        << JsonString(i < p.capture_hashes.size() ? p.capture_hashes[i] : "") << "}";
@@ -177,16 +179,25 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
        << ", \"uncertainty\": {\"normal_std_deg\": " << Num(s.normal_std_rad * kRadToDeg)
        << ", \"offset_std_mm\": " << Num(s.offset_std_m * 1e3)
        << ", \"radius_std_mm\": " << Num(s.radius_std_m * 1e3)
+       << ", \"encoder_zero_offset_std_rad\": " << Num(s.encoder_offset_std_rad)
        << ", \"covariance_order\": [\"n_x\", \"n_y\", \"n_z\", \"d_m\", \"r_m\"]"
-       << ", \"covariance\": " << JsonMatrix(s.covariance) << "}";
+       << ", \"covariance\": " << JsonMatrix(s.covariance)
+       << ", \"covariance_tangent_order\": [\"dn1_rad\", \"dn2_rad\", \"d_m\", \"r_m\"]"
+       << ", \"covariance_tangent\": " << JsonMatrix(s.covariance_tangent) << "}";
   }
   os << ", \"quality\": {\"residual_rms_mm\": " << Num(s.residual_rms_m * 1e3)
      << ", \"residual_median_mm\": " << Num(s.residual_median_m * 1e3)
      << ", \"residual_p95_mm\": " << Num(s.residual_p95_m * 1e3)
      << ", \"inliers\": " << s.inliers << ", \"inlier_ratio\": " << Num(s.inlier_ratio)
      << ", \"overlap\": " << Num(s.overlap)
-     << ", \"structure_support\": " << Num(s.structure_support) << "}"
-     << ", \"solver\": {\"ransac_inliers\": " << s.ransac_inliers
+     << ", \"structure_support\": " << Num(s.structure_support)
+     << ", \"points\": {\"virtual_raw\": " << s.points.virtual_raw
+     << ", \"virtual_selected\": " << s.points.virtual_selected
+     << ", \"tilted_direct_raw\": " << s.points.tilted_direct_raw
+     << ", \"tilted_direct_selected\": " << s.points.tilted_direct_selected
+     << ", \"target\": " << s.points.target << ", \"ambiguous\": " << s.points.ambiguous << "}}"
+     << ", \"solver\": {\"termination\": " << JsonString(geometry::ToString(s.termination))
+     << ", \"ransac_inliers\": " << s.ransac_inliers
      << ", \"icp_iterations\": " << s.icp_iterations
      << ", \"outer_iterations\": " << s.outer_iterations
      << ", \"ceres_iterations\": " << s.ceres_iterations

@@ -3,7 +3,10 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <yaml-cpp/yaml.h>
+
 #include <filesystem>
+#include <set>
 
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
@@ -78,6 +81,67 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
     }
   }
   EXPECT_THROW(LoadCalibrationFile(Tmp("missing.yaml").string()), InputError);
+}
+
+// Every key path of a YAML (or JSON: YAML's flow style is a superset) document: "a.b" for
+// nested maps, "a[].b" for maps inside lists; lists of scalars (matrices) are leaves.
+void KeyPaths(const YAML::Node& node, const std::string& prefix, std::set<std::string>* out) {
+  if (node.IsMap()) {
+    for (const auto& kv : node) {
+      const std::string key = prefix + kv.first.as<std::string>();
+      out->insert(key);
+      KeyPaths(kv.second, key + ".", out);
+    }
+  } else if (node.IsSequence()) {
+    for (const auto& item : node)
+      if (item.IsMap()) KeyPaths(item, prefix.substr(0, prefix.size() - 1) + "[].", out);
+  }
+}
+
+std::set<std::string> KeyPaths(const std::string& text) {
+  std::set<std::string> out;
+  KeyPaths(YAML::Load(text), "", &out);
+  return out;
+}
+
+TEST(CalibrationFile, JsonCarriesEveryKeyOfTheYaml) {
+  CalibrationSummary s = Example();
+  s.covariance_tangent = Eigen::Matrix4d::Identity() * 1e-8;
+  s.points.virtual_raw = 1200;
+  s.points.target = 900;
+  const std::set<std::string> yaml = KeyPaths(CalibrationToYaml(s, Prov()));
+  const std::set<std::string> json = KeyPaths(CalibrationToJson(s, Prov()));
+  for (const char* key : {"uncertainty.covariance_tangent", "uncertainty.covariance_tangent_order",
+                          "quality.points.virtual_raw", "quality.points.ambiguous",
+                          "inputs.captures[].hash", "solver.termination"})
+    EXPECT_EQ(yaml.count(key), 1u) << key;
+  std::set<std::string> json_only;
+  for (const std::string& k : json)
+    if (!yaml.count(k)) json_only.insert(k);
+  for (const std::string& k : yaml) EXPECT_EQ(json.count(k), 1u) << "JSON lacks " << k;
+  EXPECT_EQ(json_only, (std::set<std::string>{"success", "termination", "failure_reason",
+                                              "tilt_unit.encoder_zero_offset_std_rad"}));
+  // And the values agree where the JSON adds them.
+  const YAML::Node j = YAML::Load(CalibrationToJson(s, Prov()));
+  EXPECT_EQ(j["quality"]["points"]["virtual_raw"].as<int>(), 1200);
+  EXPECT_EQ(j["uncertainty"]["covariance_tangent"][3][3].as<double>(), 1e-8);
+  EXPECT_EQ(j["inputs"]["sensor_id"].as<std::string>(), "main");
+}
+
+TEST(CalibrationFile, JsonOfAFailureLeavesOutOnlyTheEstimate) {
+  CalibrationSummary s;
+  s.success = false;
+  s.termination = geometry::Termination::kNoOverlap;
+  std::set<std::string> expected;
+  const auto estimate = [](const std::string& k) {
+    for (const std::string block : {"mirror", "tilt_unit", "uncertainty"})
+      if (k == block || k.rfind(block + ".", 0) == 0) return true;
+    return false;
+  };
+  for (const std::string& k : KeyPaths(CalibrationToYaml(Example(), Prov())))
+    if (!estimate(k)) expected.insert(k);
+  expected.insert({"success", "termination", "failure_reason"});
+  EXPECT_EQ(KeyPaths(CalibrationToJson(s, Prov())), expected);
 }
 
 TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {

@@ -32,8 +32,11 @@ std::string UtcNow();
 std::string CalibrationToYaml(const calib::CalibrationSummary& summary,
                               const CalibrationProvenance& provenance);
 
-/// The same content as JSON (one object), also for failed calibrations (then with
-/// "success": false and the failure reason, and no mirror estimate).
+/// The same document as JSON (one object): every key of CalibrationToYaml at the same path,
+/// plus "success", "termination" and "failure_reason" at the top level, and
+/// tilt_unit.encoder_zero_offset_std_rad (a copy of the uncertainty's, where earlier JSON
+/// readers found it). Also for failed calibrations: then "success" is false and the mirror,
+/// tilt_unit and uncertainty blocks (no estimate) are left out.
 std::string CalibrationToJson(const calib::CalibrationSummary& summary,
                               const CalibrationProvenance& provenance);
 

@@ -1,7 +1,6 @@
 #include "mirrorcal/geometry/tilt.hpp"
 
 #include <cmath>
-#include <sstream>
 
 namespace mirrorcal::geometry {
 
@@ -44,18 +43,17 @@ Mat4 TiltUnitModel::TBaseTilted(double theta_cmd) const {
 }
 
 std::string TiltUnitModel::Validate() const {
-  std::ostringstream os;
   if (!axis_direction.allFinite() || std::abs(axis_direction.norm() - 1.0) > 1e-9)
-    os << "axis_direction: must be a finite unit vector";
-  else if (!axis_point.allFinite())
-    os << "axis_point: must be finite";
-  else if (!std::isfinite(zero_offset_rad) || std::abs(zero_offset_rad) > 0.5)
-    os << "zero_offset_rad: must be finite and within +-0.5 rad";
-  else if (!std::isfinite(resolution_rad) || resolution_rad < 0.0 || resolution_rad > 0.1)
-    os << "resolution_rad: must be in [0, 0.1] rad";
-  else if (!(min_angle_rad < max_angle_rad) || min_angle_rad < -M_PI || max_angle_rad > M_PI)
-    os << "min_angle_rad/max_angle_rad: need -pi <= min < max <= pi";
-  return os.str();
+    return "axis_direction: must be a finite unit vector";
+  if (!axis_point.allFinite()) return "axis_point: must be finite";
+  if (!std::isfinite(zero_offset_rad) || std::abs(zero_offset_rad) > 0.5)
+    return "zero_offset_rad: must be finite and within +-0.5 rad";
+  if (!std::isfinite(resolution_rad) || resolution_rad < 0.0 || resolution_rad > 0.1)
+    return "resolution_rad: must be in [0, 0.1] rad";
+  if (!(min_angle_rad >= -M_PI)) return "min_angle_rad: must be >= -pi";
+  if (!(max_angle_rad <= M_PI)) return "max_angle_rad: must be <= pi";
+  if (!(min_angle_rad < max_angle_rad)) return "min_angle_rad: must be < max_angle_rad";
+  return "";
 }
 
 }  // namespace mirrorcal::geometry

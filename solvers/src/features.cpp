@@ -13,15 +13,16 @@
 
 namespace mirrorcal::solvers {
 
-void FpfhOptions::Validate() const {
+std::string FpfhOptions::Validate() const {
   if (!(std::isfinite(radius_m) && radius_m > 0.0))
-    throw InputError("<options>", "radius_m", "must be finite and > 0 (metres)");
-  if (threads < 1) throw InputError("<options>", "threads", "must be >= 1");
+    return "radius_m: must be finite and > 0 (metres)";
+  if (threads < 1) return "threads: must be >= 1";
+  return "";
 }
 
 Features ComputeFpfh(const Points3& points, const Points3& normals, const FpfhOptions& options,
                      std::vector<bool>* valid) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   MIRRORCAL_CHECK(points.cols() == normals.cols(),
                   "points and normals differ in size: " << points.cols() << " vs "
                                                         << normals.cols());

@@ -17,14 +17,15 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-void CheckCommon(int max_iterations, double confidence, double threshold, int subset, int top_k) {
-  if (max_iterations < 1) throw InputError("<options>", "max_iterations", "must be >= 1");
-  if (!(confidence > 0.0 && confidence <= 1.0))
-    throw InputError("<options>", "confidence", "must be in (0, 1]");
+std::string CheckCommon(int max_iterations, double confidence, double threshold, int subset,
+                        int top_k) {
+  if (max_iterations < 1) return "max_iterations: must be >= 1";
+  if (!(confidence > 0.0 && confidence <= 1.0)) return "confidence: must be in (0, 1]";
   if (!(std::isfinite(threshold) && threshold > 0.0))
-    throw InputError("<options>", "inlier_threshold_m", "must be finite and > 0 (metres)");
-  if (subset < 1) throw InputError("<options>", "scoring_subset_size", "must be >= 1");
-  if (top_k < 1) throw InputError("<options>", "rescore_top_k", "must be >= 1");
+    return "inlier_threshold_m: must be finite and > 0 (metres)";
+  if (subset < 1) return "scoring_subset_size: must be >= 1";
+  if (top_k < 1) return "rescore_top_k: must be >= 1";
+  return "";
 }
 
 void CheckCorrespondences(const Correspondences& c, Eigen::Index n_source, Eigen::Index n_target) {
@@ -142,25 +143,31 @@ int MinScoreToEnterTop(const std::vector<Candidate>& top, int k) {
 
 }  // namespace
 
-void ReflectionRansacOptions::Validate() const {
-  CheckCommon(max_iterations, confidence, inlier_threshold_m, scoring_subset_size,
-              rescore_top_k);
+std::string ReflectionRansacOptions::Validate() const {
+  if (std::string e = CheckCommon(max_iterations, confidence, inlier_threshold_m,
+                                  scoring_subset_size, rescore_top_k);
+      !e.empty())
+    return e;
   if (!(prior.n.allFinite() && std::abs(prior.n.norm() - 1.0) < 1e-6 && std::isfinite(prior.d)))
-    throw InputError("<options>", "prior", "normal must be unit and finite, offset finite");
+    return "prior: normal must be unit and finite, offset finite";
   if (!(max_normal_deviation_rad > 0.0 && max_normal_deviation_rad <= kPi))
-    throw InputError("<options>", "max_normal_deviation_rad", "must be in (0, pi] (radians)");
+    return "max_normal_deviation_rad: must be in (0, pi] (radians)";
   if (!(std::isfinite(max_offset_deviation_m) && max_offset_deviation_m > 0.0))
-    throw InputError("<options>", "max_offset_deviation_m", "must be finite and > 0 (metres)");
-  if (refine_iterations < 0) throw InputError("<options>", "refine_iterations", "must be >= 0");
+    return "max_offset_deviation_m: must be finite and > 0 (metres)";
+  if (refine_iterations < 0) return "refine_iterations: must be >= 0";
+  return "";
 }
 
-void RigidRansacOptions::Validate() const {
-  CheckCommon(max_iterations, confidence, inlier_threshold_m, scoring_subset_size,
-              rescore_top_k);
+std::string RigidRansacOptions::Validate() const {
+  if (std::string e = CheckCommon(max_iterations, confidence, inlier_threshold_m,
+                                  scoring_subset_size, rescore_top_k);
+      !e.empty())
+    return e;
   if (!(edge_length_similarity >= 0.0 && edge_length_similarity <= 1.0))
-    throw InputError("<options>", "edge_length_similarity", "must be in [0, 1]");
+    return "edge_length_similarity: must be in [0, 1]";
   if (!(std::isfinite(min_sample_edge_m) && min_sample_edge_m >= 0.0))
-    throw InputError("<options>", "min_sample_edge_m", "must be finite and >= 0 (metres)");
+    return "min_sample_edge_m: must be finite and >= 0 (metres)";
+  return "";
 }
 
 std::optional<geometry::Plane> FitReflection(const Points3& v, const Points3& p) {
@@ -186,7 +193,7 @@ ReflectionRansacResult ReflectionRansac(const Points3& virtual_points,
                                         const Points3& target_points,
                                         const Correspondences& correspondences,
                                         const ReflectionRansacOptions& options) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   CheckCorrespondences(correspondences, virtual_points.cols(), target_points.cols());
   ReflectionRansacResult result;
   const Correspondences corr =
@@ -316,7 +323,7 @@ std::optional<Mat4> FitRigid(const Points3& S, const Points3& T) {
 RigidRansacResult RigidRansac(const Points3& source_points, const Points3& target_points,
                               const Correspondences& correspondences,
                               const RigidRansacOptions& options) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   CheckCorrespondences(correspondences, source_points.cols(), target_points.cols());
   RigidRansacResult result;
   const Correspondences corr =

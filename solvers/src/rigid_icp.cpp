@@ -11,26 +11,22 @@
 
 namespace mirrorcal::solvers {
 
-void RigidIcpOptions::Validate() const {
-  if (max_iterations < 1) throw InputError("<options>", "max_iterations", "must be >= 1");
+std::string RigidIcpOptions::Validate() const {
+  if (max_iterations < 1) return "max_iterations: must be >= 1";
   if (!(std::isfinite(max_correspondence_distance_m) && max_correspondence_distance_m > 0.0))
-    throw InputError("<options>", "max_correspondence_distance_m",
-                     "must be finite and > 0 (metres)");
+    return "max_correspondence_distance_m: must be finite and > 0 (metres)";
   if (!(gate_shrink_factor > 0.0 && gate_shrink_factor <= 1.0))
-    throw InputError("<options>", "gate_shrink_factor", "must be in (0, 1]");
+    return "gate_shrink_factor: must be in (0, 1]";
   if (!(std::isfinite(min_correspondence_distance_m) && min_correspondence_distance_m > 0.0))
-    throw InputError("<options>", "min_correspondence_distance_m",
-                     "must be finite and > 0 (metres)");
+    return "min_correspondence_distance_m: must be finite and > 0 (metres)";
   if (!(std::isfinite(kernel_scale_m) && kernel_scale_m > 0.0))
-    throw InputError("<options>", "kernel_scale_m", "must be finite and > 0 (metres)");
-  if (!(rotation_tolerance_rad >= 0.0))
-    throw InputError("<options>", "rotation_tolerance_rad", "must be >= 0 (radians)");
-  if (!(translation_tolerance_m >= 0.0))
-    throw InputError("<options>", "translation_tolerance_m", "must be >= 0 (metres)");
-  if (min_correspondences < 6)
-    throw InputError("<options>", "min_correspondences", "must be >= 6");
+    return "kernel_scale_m: must be finite and > 0 (metres)";
+  if (!(rotation_tolerance_rad >= 0.0)) return "rotation_tolerance_rad: must be >= 0 (radians)";
+  if (!(translation_tolerance_m >= 0.0)) return "translation_tolerance_m: must be >= 0 (metres)";
+  if (min_correspondences < 6) return "min_correspondences: must be >= 6";
   if (!(degeneracy_ratio >= 0.0 && degeneracy_ratio < 1.0))
-    throw InputError("<options>", "degeneracy_ratio", "must be in [0, 1)");
+    return "degeneracy_ratio: must be in [0, 1)";
+  return "";
 }
 
 namespace {
@@ -90,7 +86,7 @@ Linearisation Linearise(const Points3& src, const Points3& normals, const KdTree
 RigidIcpResult RigidIcp(const Points3& source_points, const Points3& target_points,
                         const Points3& target_normals, const Mat4& T_target_source_init,
                         const RigidIcpOptions& options) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   RigidIcpResult result;
   result.T_target_source = T_target_source_init;
   if (target_points.cols() != target_normals.cols())

@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
+
+#include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::geometry {
 namespace {
@@ -68,15 +71,33 @@ TEST(TiltUnitModel, QuantisesToResolution) {
 TEST(TiltUnitModel, ValidateNamesTheField) {
   TiltUnitModel m;
   EXPECT_EQ(m.Validate(), "");
+  // "<field>: <reason>", the field a path that ThrowIfInvalid can name (error.hpp).
+  auto field_of = [](const TiltUnitModel& t) {
+    const std::string e = t.Validate();
+    return e.substr(0, e.find(": "));
+  };
   m.axis_direction = Vec3(0, 2, 0);
-  EXPECT_NE(m.Validate().find("axis_direction"), std::string::npos);
+  EXPECT_EQ(field_of(m), "axis_direction");
   m = TiltUnitModel();
   m.resolution_rad = -1;
-  EXPECT_NE(m.Validate().find("resolution_rad"), std::string::npos);
+  EXPECT_EQ(field_of(m), "resolution_rad");
   m = TiltUnitModel();
   m.min_angle_rad = 1.0;
   m.max_angle_rad = 0.0;
-  EXPECT_NE(m.Validate().find("min_angle_rad"), std::string::npos);
+  EXPECT_EQ(field_of(m), "min_angle_rad");
+  m = TiltUnitModel();
+  m.max_angle_rad = 4.0;
+  EXPECT_EQ(field_of(m), "max_angle_rad");
+  m = TiltUnitModel();
+  m.min_angle_rad = std::nan("");
+  EXPECT_EQ(field_of(m), "min_angle_rad");
+  try {
+    ThrowIfInvalid(m.Validate(), "cell.yaml");
+    ADD_FAILURE() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "cell.yaml");
+    EXPECT_EQ(e.field(), "min_angle_rad");
+  }
 }
 
 }  // namespace

@@ -127,17 +127,21 @@ TEST(Fpfh, InvalidPointsAreZeroedAndFlagged) {
 }
 
 TEST(Fpfh, OptionsValidateNamesTheField) {
+  EXPECT_EQ(FpfhOptions{}.Validate(), "");
   FpfhOptions o;
   o.radius_m = 0.0;
+  EXPECT_EQ(o.Validate().rfind("radius_m: ", 0), 0u) << o.Validate();
+  // ComputeFpfh, the API boundary, turns it into InputError("<options>", field).
   try {
-    o.Validate();
+    ComputeFpfh(Points3::Zero(3, 1), Points3::Zero(3, 1), o);
     FAIL() << "expected InputError";
   } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
     EXPECT_EQ(e.field(), "radius_m");
   }
   o = FpfhOptions{};
   o.threads = 0;
-  EXPECT_THROW(o.Validate(), InputError);
+  EXPECT_EQ(o.Validate().rfind("threads: ", 0), 0u) << o.Validate();
   EXPECT_THROW(ComputeFpfh(Points3(3, 2), Points3(3, 1), FpfhOptions{}), LogicError);
   EXPECT_EQ(ComputeFpfh(Points3(3, 0), Points3(3, 0), FpfhOptions{}).cols(), 0);
 }

@@ -3,8 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <limits>
 #include <random>
+#include <string>
 
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
@@ -249,9 +251,52 @@ TEST(RigidIcp, FailurePathsKeepTheInitialGuess) {
   const auto deg = RigidIcp(plane, plane, normals, Mat4::Identity(), RigidIcpOptions{});
   EXPECT_FALSE(deg.converged);
   EXPECT_EQ(deg.termination, geometry::Termination::kDegenerateGeometry);
-  RigidIcpOptions bad;
-  bad.gate_shrink_factor = 0.0;
-  EXPECT_THROW(bad.Validate(), InputError);
+}
+
+// Validate() returns "<field>: <reason>" (geometry/error.hpp); the solvers throw it as
+// InputError("<options>", field).
+template <typename Solve>
+void ExpectRejected(const std::string& error, const std::string& field, Solve solve) {
+  EXPECT_EQ(error.rfind(field + ": ", 0), 0u) << error;
+  try {
+    solve();
+    ADD_FAILURE() << field << ": no InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
+    EXPECT_EQ(e.field(), field);
+  }
+}
+
+TEST(SolverOptions, ValidateNamesTheFieldOutOfRange) {
+  const test::Scene s = test::MakeCellScene(0.1, 1);
+  EXPECT_EQ(RigidIcpOptions{}.Validate(), "");
+  EXPECT_EQ(ReflectionRansacOptions{}.Validate(), "");
+  EXPECT_EQ(RigidRansacOptions{}.Validate(), "");
+
+  RigidIcpOptions icp;
+  icp.gate_shrink_factor = 0.0;
+  ExpectRejected(icp.Validate(), "gate_shrink_factor",
+                 [&] { RigidIcp(s.points, s.points, s.normals, Mat4::Identity(), icp); });
+  icp = RigidIcpOptions{};
+  icp.min_correspondences = 5;
+  EXPECT_EQ(icp.Validate().rfind("min_correspondences: ", 0), 0u);
+
+  ReflectionRansacOptions rr;
+  rr.confidence = 1.5;  // the checks shared with RigidRansacOptions
+  ExpectRejected(rr.Validate(), "confidence", [&] { ReflectionRansac(s.points, s.points, {}, rr); });
+  rr = ReflectionRansacOptions{};
+  rr.prior.n = Vec3(0.0, 0.0, 2.0);
+  ExpectRejected(rr.Validate(), "prior", [&] { ReflectionRansac(s.points, s.points, {}, rr); });
+  rr = ReflectionRansacOptions{};
+  rr.refine_iterations = -1;
+  EXPECT_EQ(rr.Validate().rfind("refine_iterations: ", 0), 0u);
+
+  RigidRansacOptions gr;
+  gr.min_sample_edge_m = std::nan("");
+  ExpectRejected(gr.Validate(), "min_sample_edge_m", [&] { RigidRansac(s.points, s.points, {}, gr); });
+  gr = RigidRansacOptions{};
+  gr.max_iterations = 0;
+  ExpectRejected(gr.Validate(), "max_iterations", [&] { RigidRansac(s.points, s.points, {}, gr); });
 }
 
 TEST(RigidRansac, FailurePathsReportAReason) {

@@ -49,7 +49,7 @@ struct TiltUnitModel {
   /// T_base_tilted for a commanded angle (quantised first).
   Mat4 TBaseTilted(double theta_cmd_rad) const;
 
-  /// Empty when valid, else the name of the offending field and why.
+  /// "" or "<field>: <reason>" for the first field out of range (error.hpp).
   std::string Validate() const;
 };
 

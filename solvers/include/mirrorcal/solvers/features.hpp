@@ -10,6 +10,7 @@
 /// pre-reflected with a nominal mirror before their features are compared with real ones
 /// (docs/conventions.md, "Mirror planes").
 
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -25,8 +26,8 @@ struct FpfhOptions {
   /// not depend on this value.
   int threads = 1;
 
-  /// Throws InputError("<options>", "<field>", ...) naming the first out-of-range field.
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
+  std::string Validate() const;
 };
 
 /// One 33-bin FPFH histogram per column (three 11-bin sub-histograms, each summing to 100).
@@ -38,7 +39,7 @@ using Features = Eigen::Matrix<float, 33, Eigen::Dynamic>;
 /// `(*valid)[i] = false`. All-zero columns are ignored by MatchFeatures.
 /// @param points 3 x N, metres.
 /// @param normals 3 x N unit normals (same N as points; throws LogicError otherwise).
-/// @param options validated with Validate().
+/// @param options validated with Validate(); out of range throws InputError("<options>", field).
 /// @param valid optional, receives N flags.
 Features ComputeFpfh(const Points3& points, const Points3& normals, const FpfhOptions& options,
                      std::vector<bool>* valid = nullptr);

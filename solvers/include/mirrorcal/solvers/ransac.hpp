@@ -45,8 +45,8 @@ struct ReflectionRansacOptions {
   int rescore_top_k = 5;            ///< best hypotheses rescored on all virtual points (>= 1)
   int refine_iterations = 3;        ///< closed-form refits on inlier correspondences (>= 0)
 
-  /// Throws InputError("<options>", "<field>", ...) naming the first out-of-range field.
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
+  std::string Validate() const;
 };
 
 struct ReflectionRansacResult {
@@ -98,7 +98,8 @@ struct RigidRansacOptions {
   int scoring_subset_size = 1000;    ///< source points scored per hypothesis (>= 1)
   int rescore_top_k = 5;             ///< best hypotheses rescored on all source points (>= 1)
 
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
+  std::string Validate() const;
 };
 
 struct RigidRansacResult {

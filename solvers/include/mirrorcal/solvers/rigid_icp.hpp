@@ -35,7 +35,8 @@ struct RigidIcpOptions {
   /// declared degenerate (e.g. one plane only), in [0, 1).
   double degeneracy_ratio = 1e-9;
 
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
+  std::string Validate() const;
 };
 
 

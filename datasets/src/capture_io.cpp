@@ -102,12 +102,14 @@ void ValidateForSave(const Capture& c, const SaveOptions& o) {
 
 }  // namespace
 
-void LoadOptions::Validate() const {
-  if (std::isnan(max_median_range_m)) Fail("<options>", "max_median_range_m", "must not be NaN");
+std::string LoadOptions::Validate() const {
+  if (std::isnan(max_median_range_m)) return "max_median_range_m: must not be NaN";
+  return "";
 }
 
-void SaveOptions::Validate() const {
-  if (std::isnan(max_median_range_m)) Fail("<options>", "max_median_range_m", "must not be NaN");
+std::string SaveOptions::Validate() const {
+  if (std::isnan(max_median_range_m)) return "max_median_range_m: must not be NaN";
+  return "";
 }
 
 Points3 ReadCloud(const std::string& path, int* width, int* height) {
@@ -119,7 +121,7 @@ Points3 ReadCloud(const std::string& path, int* width, int* height) {
 }
 
 Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   const Manifest m = internal::ParseManifest(dir);
   const std::string src = ManifestPath(dir);
   Capture c;
@@ -184,7 +186,7 @@ Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
 }
 
 void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptions& options) {
-  options.Validate();
+  ThrowIfInvalid(options.Validate());
   ValidateForSave(capture, options);
   fs::path target = fs::path(dir).lexically_normal();
   if (target.filename().empty()) target = target.parent_path();  // trailing slash

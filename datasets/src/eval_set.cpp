@@ -142,33 +142,30 @@ double MaxOf(const std::vector<double>& v) {
 
 // ---------------------------------------------------------------------------------------------
 
-void EvalSetOptions::Validate() const {
-  const std::string src = "<options>";
-  auto require = [&](bool ok, const char* field, const char* msg) {
-    if (!ok) throw InputError(src, field, msg);
-  };
-  require(scenes >= 1 && scenes <= 1000, "scenes", "must be in [1, 1000]");
-  require(frames >= 1 && frames <= 1000, "frames", "must be in [1, 1000]");
-  require(decimation >= 1 && decimation <= 256, "decimation", "must be in [1, 256]");
-  require(easy_min_boxes >= 1 && easy_min_boxes <= easy_max_boxes, "easy_min_boxes",
-          "need 1 <= easy_min_boxes <= easy_max_boxes");
-  require(hard_min_boxes >= 1 && hard_min_boxes <= hard_max_boxes, "hard_min_boxes",
-          "need 1 <= hard_min_boxes <= hard_max_boxes");
-  require(hard_max_boxes <= 100, "hard_max_boxes", "must be <= 100");
-  require(min_hidden_fraction > 0.0 && min_hidden_fraction <= 1.0, "min_hidden_fraction",
-          "must be in (0, 1]");
-  require(std::isfinite(reach_radius_m) && reach_radius_m > 0.0, "reach_radius_m",
-          "must be positive");
-  require(search_decimation >= 1 && search_decimation <= 256, "search_decimation",
-          "must be in [1, 256]");
-  require(max_pose_attempts >= 1, "max_pose_attempts", "must be >= 1");
-  require(std::isfinite(clearance_m) && clearance_m >= 0.0 && clearance_m < 0.5, "clearance_m",
-          "must be in [0, 0.5) m");
-  require(reflection_tilts >= 1 && reflection_tilts <= 10, "reflection_tilts",
-          "must be in [1, 10]");
-  require(std::isfinite(bev_resolution_m) && bev_resolution_m >= 1e-4 && bev_resolution_m <= 0.1,
-          "bev_resolution_m", "must be in [0.0001, 0.1] m");
-  require(num_threads >= 0 && num_threads <= 256, "num_threads", "must be in [0, 256]");
+std::string EvalSetOptions::Validate() const {
+  if (!(scenes >= 1 && scenes <= 1000)) return "scenes: must be in [1, 1000]";
+  if (!(frames >= 1 && frames <= 1000)) return "frames: must be in [1, 1000]";
+  if (!(decimation >= 1 && decimation <= 256)) return "decimation: must be in [1, 256]";
+  if (!(easy_min_boxes >= 1 && easy_min_boxes <= easy_max_boxes))
+    return "easy_min_boxes: need 1 <= easy_min_boxes <= easy_max_boxes";
+  if (!(hard_min_boxes >= 1 && hard_min_boxes <= hard_max_boxes))
+    return "hard_min_boxes: need 1 <= hard_min_boxes <= hard_max_boxes";
+  if (!(hard_max_boxes <= 100)) return "hard_max_boxes: must be <= 100";
+  if (!(min_hidden_fraction > 0.0 && min_hidden_fraction <= 1.0))
+    return "min_hidden_fraction: must be in (0, 1]";
+  if (!(std::isfinite(reach_radius_m) && reach_radius_m > 0.0))
+    return "reach_radius_m: must be positive";
+  if (!(search_decimation >= 1 && search_decimation <= 256))
+    return "search_decimation: must be in [1, 256]";
+  if (!(max_pose_attempts >= 1)) return "max_pose_attempts: must be >= 1";
+  if (!(std::isfinite(clearance_m) && clearance_m >= 0.0 && clearance_m < 0.5))
+    return "clearance_m: must be in [0, 0.5) m";
+  if (!(reflection_tilts >= 1 && reflection_tilts <= 10))
+    return "reflection_tilts: must be in [1, 10]";
+  if (!(std::isfinite(bev_resolution_m) && bev_resolution_m >= 1e-4 && bev_resolution_m <= 0.1))
+    return "bev_resolution_m: must be in [0.0001, 0.1] m";
+  if (!(num_threads >= 0 && num_threads <= 256)) return "num_threads: must be in [0, 256]";
+  return "";
 }
 
 Vec2 BevGrid::PixelCentre(int col, int row) const {
@@ -467,7 +464,7 @@ void PrepareDirectory(const std::string& dir, bool overwrite) {
 
 EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::string& dir,
                                const EvalSetOptions& o) {
-  o.Validate();
+  ThrowIfInvalid(o.Validate());
   datasets::ValidateCell(cell_in, "<cell>");
   if (cell_in.robots.empty()) throw InputError("<cell>", "robots", "the eval set needs a robot");
   PrepareDirectory(dir, o.overwrite);

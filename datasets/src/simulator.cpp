@@ -477,14 +477,10 @@ SensorConfig Decimated(SensorConfig s, int decimation) {
   s.height_px = std::max(1, s.height_px / decimation);
   return s;
 }
-void CheckOptions(const RenderOptions& opt) {
-  const std::string err = opt.Validate();
-  if (!err.empty()) throw InputError("<options>", err.substr(0, err.find(':')), err);
-}
 }  // namespace
 
 RenderedScan Simulator::Render(double theta_cmd_rad, const RenderOptions& opt) const {
-  CheckOptions(opt);
+  ThrowIfInvalid(opt.Validate());
   const double theta_q = impl_->tilt_true.Quantize(theta_cmd_rad);
   if (!std::isfinite(theta_q) || theta_q < impl_->tilt_true.min_angle_rad - 1e-12 ||
       theta_q > impl_->tilt_true.max_angle_rad + 1e-12)
@@ -495,7 +491,7 @@ RenderedScan Simulator::Render(double theta_cmd_rad, const RenderOptions& opt) c
 }
 
 RenderedScan Simulator::RenderSecondSensor(const RenderOptions& opt) const {
-  CheckOptions(opt);
+  ThrowIfInvalid(opt.Validate());
   if (!impl_->cell.second_sensor)
     throw InputError("<cell>", "second_sensor", "the cell has no second sensor");
   SensorView view{Decimated(impl_->cell.second_sensor->sensor, opt.decimation),

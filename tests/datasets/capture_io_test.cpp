@@ -957,12 +957,18 @@ TEST(SampleCapture, HashIsFnv1aOfTheDocumentedByteSequence) {
 }
 
 TEST(Options, ValidateRejectsNaN) {
+  EXPECT_EQ(LoadOptions{}.Validate(), "");
+  EXPECT_EQ(SaveOptions{}.Validate(), "");
   LoadOptions lo;
   lo.max_median_range_m = kNaN;
-  ExpectInputError([&] { lo.Validate(); }, "max_median_range_m", "<options>");
+  EXPECT_EQ(lo.Validate().rfind("max_median_range_m: ", 0), 0u) << lo.Validate();
+  const fs::path dir = TestDir() / "cap";
+  ExpectInputError([&] { LoadCapture(dir.string(), lo); }, "max_median_range_m", "<options>");
   SaveOptions so;
   so.max_median_range_m = kNaN;
-  ExpectInputError([&] { so.Validate(); }, "max_median_range_m", "<options>");
+  EXPECT_EQ(so.Validate().rfind("max_median_range_m: ", 0), 0u) << so.Validate();
+  ExpectInputError([&] { SaveCapture(Capture{}, dir.string(), so); }, "max_median_range_m",
+                   "<options>");
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -257,17 +258,26 @@ TEST(PgmTest, AFailedWriteIsAnInputErrorAndLeavesNoTemporaryFile) {
 }
 
 TEST(EvalSetOptionsTest, ValidateNamesTheField) {
+  EXPECT_EQ(EvalSetOptions{}.Validate(), "");
   EvalSetOptions o;
   o.frames = 0;
+  EXPECT_EQ(o.Validate().rfind("frames: ", 0), 0u) << o.Validate();
+  // GenerateEvalSet, the API boundary, throws it before touching the directory.
+  const std::string dir = TmpDir("bad_options");
   try {
-    o.Validate();
+    GenerateEvalSet(datasets::DefaultCell(), dir, o);
     FAIL() << "no throw";
   } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
     EXPECT_EQ(e.field(), "frames");
   }
+  EXPECT_FALSE(fs::exists(dir));
   o = EvalSetOptions{};
   o.easy_min_boxes = 4;  // > easy_max_boxes
-  EXPECT_THROW(o.Validate(), InputError);
+  EXPECT_EQ(o.Validate().rfind("easy_min_boxes: ", 0), 0u) << o.Validate();
+  o = EvalSetOptions{};
+  o.bev_resolution_m = std::nan("");
+  EXPECT_EQ(o.Validate().rfind("bev_resolution_m: ", 0), 0u) << o.Validate();
 }
 
 }  // namespace

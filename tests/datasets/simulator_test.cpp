@@ -387,6 +387,25 @@ TEST(SimulatorTest, RejectsInconsistentSceneState) {
   EXPECT_THROW(Simulator(c, s), InputError);
 }
 
+TEST(SimulatorTest, RenderOptionsValidateNamesTheField) {
+  EXPECT_EQ(RenderOptions{}.Validate(), "");
+  RenderOptions o = LowRes(16);
+  o.decimation = 0;
+  EXPECT_EQ(o.Validate().rfind("decimation: ", 0), 0u) << o.Validate();
+  const Simulator sim(DefaultCell());
+  try {
+    sim.Render(0.0, o);
+    FAIL() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
+    EXPECT_EQ(e.field(), "decimation");
+    EXPECT_EQ(std::string(e.what()), "<options>: field 'decimation': must be in [1, 256]");
+  }
+  o = LowRes(16);
+  o.num_threads = -1;
+  EXPECT_EQ(o.Validate().rfind("num_threads: ", 0), 0u) << o.Validate();
+}
+
 TEST(SimulatorTest, CaptureHasOneTruthPerScan) {
   const Simulator sim(DefaultCell());
   const Capture cap = sim.RenderCapture({0.0, 20.0 * kDegToRad}, LowRes(16));

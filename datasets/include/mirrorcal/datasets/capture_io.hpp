@@ -36,8 +36,9 @@ struct LoadOptions {
   /// Sanity check against clouds written in millimetres (metres). A scan whose median range
   /// |p| over finite points exceeds this is rejected. <= 0 disables the check.
   double max_median_range_m = 50.0;
-  /// Rejects a field() naming the option that is out of range; throws InputError("<options>").
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp);
+  /// LoadCapture throws it as InputError("<options>", field).
+  std::string Validate() const;
 };
 
 /// Storage precision of PCD coordinates.
@@ -55,8 +56,9 @@ struct SaveOptions {
   bool write_truth = true;
   /// Same check as LoadOptions::max_median_range_m (metres), so a saved capture always loads.
   double max_median_range_m = 50.0;
-  /// Throws InputError("<options>", field) when a field is out of range.
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp);
+  /// SaveCapture throws it as InputError("<options>", field).
+  std::string Validate() const;
 };
 
 /// Loads the capture in directory `dir`: parses and validates `capture.yaml`, reads every

@@ -46,8 +46,9 @@ struct EvalSetOptions {
   int num_threads = 2;  ///< simulator worker threads (results do not depend on it)
   bool overwrite = false;  ///< replace an existing set (only a directory holding eval_set.yaml)
 
-  /// Throws InputError("<options>", field, ...) naming the first field out of range.
-  void Validate() const;
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp);
+  /// GenerateEvalSet throws it as InputError("<options>", field).
+  std::string Validate() const;
 };
 
 /// A bird's-eye-view grid on the floor of W. Pixel (col c, row r) covers

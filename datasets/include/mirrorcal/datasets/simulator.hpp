@@ -48,7 +48,8 @@ struct RenderOptions {
   int num_threads = 2;           ///< worker threads over image rows; 0 = hardware concurrency
   std::uint64_t scan_index = 0;  ///< mixed into the per-pixel hash (distinct noise per scan)
 
-  /// Empty when valid, else "field: reason".
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp); the
+  /// Simulator throws it as InputError("<options>", field).
   std::string Validate() const;
 };
 

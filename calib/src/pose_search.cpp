@@ -21,10 +21,6 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-void ThrowIfInvalid(const std::string& err) {
-  if (!err.empty()) throw InputError("<options>", err.substr(0, err.find(':')), err);
-}
-
 std::string ValidateJointList(const std::vector<int>& joints) {
   if (joints.empty()) return "joints: at least one joint must be searched";
   for (std::size_t i = 0; i < joints.size(); ++i) {
@@ -123,8 +119,7 @@ PointCount CountRobotPoints(const ScanPair& pair, const datasets::CellConfig& ce
 // Predicted information
 
 std::string InformationOptions::Validate() const {
-  const std::string c = counting.Validate();
-  if (!c.empty()) return "counting." + c;
+  if (std::string e = NestedError("counting", counting.Validate()); !e.empty()) return e;
   if (!std::isfinite(overlap_distance_m) || overlap_distance_m <= 0.0)
     return "overlap_distance_m: must be > 0";
   if (normal_neighbours < 3) return "normal_neighbours: must be >= 3";
@@ -240,13 +235,11 @@ std::string Algorithm1Options::Validate() const {
   std::string e = ValidateJointList(joints);
   if (!e.empty()) return e;
   if (samples_per_joint < 1) return "samples_per_joint: must be >= 1";
-  e = counting.Validate();
-  if (!e.empty()) return "counting." + e;
+  e = NestedError("counting", counting.Validate());
+  if (!e.empty()) return e;
   if (!std::isfinite(floor_margin_m)) return "floor_margin_m: must be finite";
   if (robot_index < 0) return "robot_index: must be >= 0";
-  e = information.Validate();
-  if (!e.empty()) return "information." + e;
-  return "";
+  return NestedError("information", information.Validate());
 }
 
 PoseSearchResult RunAlgorithm1(SensingBackend& backend, const datasets::CellConfig& cell,
@@ -455,11 +448,9 @@ std::string ModelSearchOptions::Validate() const {
     return "local_initial_step_rad: must be > 0";
   if (!std::isfinite(floor_margin_m)) return "floor_margin_m: must be finite";
   if (robot_index < 0) return "robot_index: must be >= 0";
-  e = counting.Validate();
-  if (!e.empty()) return "counting." + e;
-  e = information.Validate();
-  if (!e.empty()) return "information." + e;
-  return "";
+  e = NestedError("counting", counting.Validate());
+  if (!e.empty()) return e;
+  return NestedError("information", information.Validate());
 }
 
 PoseSearchResult RunModelSearch(SensingBackend& model, const datasets::CellConfig& cell,

@@ -56,8 +56,7 @@ std::string SimulatorBackendOptions::Validate() const {
 
 SimulatorBackend::SimulatorBackend(datasets::CellConfig cell, SimulatorBackendOptions options)
     : cell_(std::move(cell)), options_(options) {
-  const std::string err = options_.Validate();
-  if (!err.empty()) throw InputError("<options>", err.substr(0, err.find(':')), err);
+  ThrowIfInvalid(options_.Validate());
   datasets::ValidateCell(cell_, "<cell>");
   if (options_.robot_index >= static_cast<int>(cell_.robots.size()))
     throw InputError("<options>", "robot_index",

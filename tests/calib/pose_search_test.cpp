@@ -392,6 +392,48 @@ TEST(Options, ValidationNamesTheField) {
   EXPECT_EQ(toy.captures_spent(), 1);  // only the CountRobotPoints case sensed
 }
 
+TEST(Options, NestedOptionsPrefixTheirMemberName) {
+  // geometry/error.hpp: "" when valid, "<field path>: <reason>" otherwise, nested structs
+  // prefixed with their member name (NestedError).
+  EXPECT_EQ(PointCountOptions{}.Validate(), "");
+  EXPECT_EQ(InformationOptions{}.Validate(), "");
+  EXPECT_EQ(Algorithm1Options{}.Validate(), "");
+  EXPECT_EQ(ModelSearchOptions{}.Validate(), "");
+  EXPECT_EQ(SimulatorBackendOptions{}.Validate(), "");
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  ToyBackend toy(cell, 0.0, 1.0);
+  const std::vector<double> q = DefaultJoints(cell);
+
+  InformationOptions info;
+  info.counting.mirror_index = -1;
+  EXPECT_EQ(info.Validate().rfind("counting.mirror_index: ", 0), 0u) << info.Validate();
+  Algorithm1Options a;
+  a.information.counting.alpha = -1.0;
+  EXPECT_EQ(a.Validate().rfind("information.counting.alpha: ", 0), 0u) << a.Validate();
+  ExpectFieldError([&] { RunAlgorithm1(toy, cell, q, a); }, "information.counting.alpha");
+  ModelSearchOptions m;
+  m.information.max_planarity = 2.0;
+  EXPECT_EQ(m.Validate().rfind("information.max_planarity: ", 0), 0u) << m.Validate();
+  ExpectFieldError([&] { RunModelSearch(toy, cell, q, m); }, "information.max_planarity");
+  m = ModelSearchOptions{};
+  m.counting.mirror_margin_m = std::nan("");
+  EXPECT_EQ(m.Validate().rfind("counting.mirror_margin_m: ", 0), 0u) << m.Validate();
+  SimulatorBackendOptions so;
+  so.fixed_tilt_rad = std::nan("");
+  EXPECT_EQ(so.Validate().rfind("fixed_tilt_rad: ", 0), 0u) << so.Validate();
+  ExpectFieldError([&] { SimulatorBackend(cell, so); }, "fixed_tilt_rad");
+
+  // The InputError states the reason once (it used to repeat the field: "x': x: ...").
+  Algorithm1Options b;
+  b.samples_per_joint = 0;
+  try {
+    RunAlgorithm1(toy, cell, q, b);
+    ADD_FAILURE() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(std::string(e.what()), "<options>: field 'samples_per_joint': must be >= 1");
+  }
+}
+
 TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
   namespace fs = std::filesystem;
   const fs::path dir = fs::path(MIRRORCAL_TEST_TMP_DIR) / "recorded_poses";

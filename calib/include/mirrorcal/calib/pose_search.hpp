@@ -34,7 +34,7 @@ struct PointCountOptions {
   double mirror_margin_m = 0.0;
   int mirror_index = 0;              ///< nominal mirror used for the reflection view
 
-  /// Empty when valid, else "field: reason".
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
   std::string Validate() const;
 };
 
@@ -75,6 +75,7 @@ struct InformationOptions {
   /// decimated rendering.
   bool scale_to_full_resolution = true;
 
+  /// "" or "<field path>: <reason>"; counting's fields prefixed "counting.".
   std::string Validate() const;
 };
 
@@ -158,6 +159,7 @@ struct Algorithm1Options {
   bool predict_information = true;
   InformationOptions information;
 
+  /// "" or "<field path>: <reason>"; nested fields prefixed "counting.", "information.".
   std::string Validate() const;
 };
 
@@ -196,6 +198,7 @@ struct ModelSearchOptions {
   PointCountOptions counting;
   InformationOptions information;
 
+  /// "" or "<field path>: <reason>"; nested fields prefixed "counting.", "information.".
   std::string Validate() const;
 };
 

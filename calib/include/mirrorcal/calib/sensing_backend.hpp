@@ -75,7 +75,8 @@ struct SimulatorBackendOptions {
   double fixed_tilt_rad = 48.0 * M_PI / 180.0;  ///< commanded tilt for kFixed (radians)
   bool keep_truth = true;              ///< copy the simulator truth into the ScanPair
 
-  /// Empty when valid, else "field: reason".
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp); the
+  /// SimulatorBackend constructor throws it as InputError("<options>", field).
   std::string Validate() const;
 };
 

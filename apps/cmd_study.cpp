@@ -197,7 +197,7 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
     o.shard_count = n;
   }
   try {
-    o.Validate();
+    ThrowIfInvalid(o.Validate());
   } catch (const InputError& e) {
     const auto& m = FlagOfField();
     const auto it = m.find(e.field());

@@ -314,11 +314,7 @@ StudyOptions ParseConfig(const std::string& text, const std::string& source, std
   o.converge_translation_mm = getd("converge_translation_mm");
   *cell = get("cell");
   *cell_hash = get("cell_hash");
-  try {
-    o.Validate();
-  } catch (const InputError& e) {
-    throw InputError(source, e.field(), e.what());
-  }
+  ThrowIfInvalid(o.Validate(), source);
   return o;
 }
 

@@ -15,14 +15,24 @@ StudyKind ParseStudyKind(const std::string& s, const std::string& field) {
   throw InputError(kOpt, field, "'" + s + "' is not a study (poses, mirror-angle)");
 }
 
-StudyMethod ParseStudyMethod(const std::string& name, const std::string& field) {
-  if (name == "rigid") return {name, calib::Method::kRigid, calib::PointSelection::kRobotOnly};
+namespace {
+std::optional<StudyMethod> FindStudyMethod(const std::string& name) {
+  if (name == "rigid")
+    return StudyMethod{name, calib::Method::kRigid, calib::PointSelection::kRobotOnly};
   if (name == "constrained-robot")
-    return {name, calib::Method::kConstrained, calib::PointSelection::kRobotOnly};
+    return StudyMethod{name, calib::Method::kConstrained, calib::PointSelection::kRobotOnly};
   if (name == "constrained")
-    return {name, calib::Method::kConstrained, calib::PointSelection::kStaticSurfaces};
-  throw InputError(kOpt, field,
-                   "'" + name + "' is not a method (rigid, constrained-robot, constrained)");
+    return StudyMethod{name, calib::Method::kConstrained, calib::PointSelection::kStaticSurfaces};
+  return std::nullopt;
+}
+std::string NotAMethod(const std::string& name) {
+  return "'" + name + "' is not a method (rigid, constrained-robot, constrained)";
+}
+}  // namespace
+
+StudyMethod ParseStudyMethod(const std::string& name, const std::string& field) {
+  if (const std::optional<StudyMethod> m = FindStudyMethod(name)) return *m;
+  throw InputError(kOpt, field, NotAMethod(name));
 }
 
 bool IsSearchPoseName(const std::string& n) {
@@ -38,26 +48,23 @@ std::vector<std::string> StudyOptions::EffectivePoses() const {
   return out;
 }
 
-void StudyOptions::Validate() const {
-  auto require = [](bool ok, const char* field, const std::string& why) {
-    if (!ok) throw InputError(kOpt, field, why);
-  };
-  require(runs >= 1 && runs <= 100000, "runs", "must be in [1, 100000]");
-  require(decimation >= 1 && decimation <= 64, "decimation", "must be in [1, 64]");
-  require(search_decimation >= 1 && search_decimation <= 64, "search_decimation",
-          "must be in [1, 64]");
-  require(reflection_tilts >= 1 && reflection_tilts <= 8, "reflection_tilts", "must be in [1, 8]");
-  require(!methods.empty(), "methods", "must name at least one method");
+std::string StudyOptions::Validate() const {
+  if (!(runs >= 1 && runs <= 100000)) return "runs: must be in [1, 100000]";
+  if (!(decimation >= 1 && decimation <= 64)) return "decimation: must be in [1, 64]";
+  if (!(search_decimation >= 1 && search_decimation <= 64))
+    return "search_decimation: must be in [1, 64]";
+  if (!(reflection_tilts >= 1 && reflection_tilts <= 8)) return "reflection_tilts: must be in [1, 8]";
+  if (methods.empty()) return "methods: must name at least one method";
   for (std::size_t i = 0; i < methods.size(); ++i) {
-    ParseStudyMethod(methods[i], "methods");
+    if (!FindStudyMethod(methods[i])) return "methods: " + NotAMethod(methods[i]);
     for (std::size_t j = 0; j < i; ++j)
-      require(methods[i] != methods[j], "methods", "'" + methods[i] + "' is listed twice");
+      if (methods[i] == methods[j]) return "methods: '" + methods[i] + "' is listed twice";
   }
-  require(random_poses >= 0 && random_poses <= 100, "random_poses", "must be in [0, 100]");
+  if (!(random_poses >= 0 && random_poses <= 100)) return "random_poses: must be in [0, 100]";
   for (const auto& s : searches)
-    require(IsSearchPoseName(s), "searches", "'" + s + "' is not alg1, nlopt-points, nlopt-info");
+    if (!IsSearchPoseName(s)) return "searches: '" + s + "' is not alg1, nlopt-points, nlopt-info";
   const std::vector<std::string> eff = EffectivePoses();
-  require(!eff.empty(), "poses", "no pose to study");
+  if (eff.empty()) return "poses: no pose to study";
   for (std::size_t i = 0; i < eff.size(); ++i) {
     const std::string& p = eff[i];
     bool ok = IsSearchPoseName(p);
@@ -66,38 +73,38 @@ void StudyOptions::Validate() const {
       const int k = std::atoi(p.c_str() + 4);
       ok = k >= 1 && k <= random_poses;
     }
-    require(ok, "poses",
-            "'" + p + "' is not pose1..pose" + std::to_string(random_poses) +
-                ", alg1, nlopt-points or nlopt-info");
+    if (!ok)
+      return "poses: '" + p + "' is not pose1..pose" + std::to_string(random_poses) +
+             ", alg1, nlopt-points or nlopt-info";
     for (std::size_t j = 0; j < i; ++j)
-      require(eff[j] != p, "poses", "'" + p + "' is listed twice");
+      if (eff[j] == p) return "poses: '" + p + "' is listed twice";
   }
-  require(min_reflect_points >= 1, "min_reflect_points", "must be >= 1");
-  require(std::isfinite(floor_margin_m) && floor_margin_m >= 0.0, "floor_margin_m", "must be >= 0");
-  require(max_pose_attempts >= 1, "max_pose_attempts", "must be >= 1");
-  require(alg1_samples >= 2 && alg1_samples <= 1000, "alg1_samples", "must be in [2, 1000]");
-  require(nlopt_max_evaluations >= 2, "nlopt_max_evaluations", "must be >= 2");
-  const std::string c = counting.Validate();
-  require(c.empty(), "counting", c);
-  require(std::isfinite(displacement_deg) && std::abs(displacement_deg) <= 30.0, "displacement_deg",
-          "must be in [-30, 30] degrees");
-  require(!angles_deg.empty(), "angles_deg", "must hold at least one angle");
+  if (!(min_reflect_points >= 1)) return "min_reflect_points: must be >= 1";
+  if (!(std::isfinite(floor_margin_m) && floor_margin_m >= 0.0)) return "floor_margin_m: must be >= 0";
+  if (!(max_pose_attempts >= 1)) return "max_pose_attempts: must be >= 1";
+  if (!(alg1_samples >= 2 && alg1_samples <= 1000)) return "alg1_samples: must be in [2, 1000]";
+  if (!(nlopt_max_evaluations >= 2)) return "nlopt_max_evaluations: must be >= 2";
+  if (std::string e = NestedError("counting", counting.Validate()); !e.empty()) return e;
+  if (!(std::isfinite(displacement_deg) && std::abs(displacement_deg) <= 30.0))
+    return "displacement_deg: must be in [-30, 30] degrees";
+  if (angles_deg.empty()) return "angles_deg: must hold at least one angle";
   for (std::size_t i = 0; i < angles_deg.size(); ++i) {
-    require(std::isfinite(angles_deg[i]) && std::abs(angles_deg[i]) <= 30.0, "angles_deg",
-            "every angle must be in [-30, 30] degrees");
+    if (!(std::isfinite(angles_deg[i]) && std::abs(angles_deg[i]) <= 30.0))
+      return "angles_deg: every angle must be in [-30, 30] degrees";
     for (std::size_t j = 0; j < i; ++j)
-      require(std::abs(angles_deg[i] - angles_deg[j]) >= 5e-4, "angles_deg",
-              "angle " + Fmt(angles_deg[i], 3) + " is listed twice");
+      if (!(std::abs(angles_deg[i] - angles_deg[j]) >= 5e-4))
+        return "angles_deg: angle " + Fmt(angles_deg[i], 3) + " is listed twice";
   }
-  require(std::isfinite(converge_rotation_deg) && converge_rotation_deg > 0.0,
-          "converge_rotation_deg", "must be > 0");
-  require(std::isfinite(converge_translation_mm) && converge_translation_mm > 0.0,
-          "converge_translation_mm", "must be > 0");
-  require(shard_count >= 1, "shard_count", "must be >= 1");
-  require(shard_index >= 1 && shard_index <= shard_count, "shard_index",
-          "must be in [1, shard_count]");
-  require(jobs >= 1 && jobs <= 256, "jobs", "must be in [1, 256]");
-  require(render_threads >= 1 && render_threads <= 256, "render_threads", "must be in [1, 256]");
+  if (!(std::isfinite(converge_rotation_deg) && converge_rotation_deg > 0.0))
+    return "converge_rotation_deg: must be > 0";
+  if (!(std::isfinite(converge_translation_mm) && converge_translation_mm > 0.0))
+    return "converge_translation_mm: must be > 0";
+  if (!(shard_count >= 1)) return "shard_count: must be >= 1";
+  if (!(shard_index >= 1 && shard_index <= shard_count))
+    return "shard_index: must be in [1, shard_count]";
+  if (!(jobs >= 1 && jobs <= 256)) return "jobs: must be in [1, 256]";
+  if (!(render_threads >= 1 && render_threads <= 256)) return "render_threads: must be in [1, 256]";
+  return "";
 }
 
 std::string StudyOptions::ConfigText() const {
@@ -133,7 +140,7 @@ std::string StudyOptions::ConfigText() const {
 
 std::vector<StudyPose> ResolveStudyPoses(const datasets::CellConfig& cell_in, const StudyOptions& o,
                                          const StudyProgress& progress) {
-  o.Validate();
+  ThrowIfInvalid(o.Validate());
   if (cell_in.robots.empty()) throw InputError("<cell>", "robots", "the cell has no robot");
   if (cell_in.mirrors.empty()) throw InputError("<cell>", "mirrors", "the cell has no mirror");
   // "The cell" the poses are found in: the mirror displaced as in the poses study (Algorithm 1

@@ -81,7 +81,7 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
 
 StudyResult RunStudy(const datasets::CellConfig& cell, const StudyOptions& o,
                      const StudyProgress& progress) {
-  o.Validate();
+  ThrowIfInvalid(o.Validate());
   const auto t0 = std::chrono::steady_clock::now();
   StudyResult result;
   result.options = o;

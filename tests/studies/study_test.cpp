@@ -350,6 +350,40 @@ TEST(Study, AFailedWriteLeavesNoTemporaryFiles) {
     EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << e.path();
 }
 
+TEST(StudyOptions, ValidateNamesTheFieldPath) {
+  EXPECT_EQ(StudyOptions{}.Validate(), "");
+  EXPECT_EQ(TinyMirrorAngle().Validate(), "");
+  StudyOptions o;
+  o.runs = 0;
+  EXPECT_EQ(o.Validate(), "runs: must be in [1, 100000]");
+  o = StudyOptions{};
+  o.methods = {"rigid", "bogus"};
+  EXPECT_EQ(o.Validate().rfind("methods: 'bogus' is not a method", 0), 0u) << o.Validate();
+  o = StudyOptions{};
+  o.counting.alpha = -1.0;  // nested: prefixed with the member name
+  EXPECT_EQ(o.Validate().rfind("counting.alpha: ", 0), 0u) << o.Validate();
+  try {
+    RunStudy(datasets::DefaultCell(), o);
+    ADD_FAILURE() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
+    EXPECT_EQ(e.field(), "counting.alpha");
+  }
+  // Read back from a study directory, the error names config.txt and states the reason once.
+  const fs::path dir = TmpDir("bad_config");
+  WriteStudy(HandMadeStudy(), dir.string());
+  SetValue(dir / "config.txt", "runs", "0");
+  try {
+    ReadStudy(dir.string());
+    ADD_FAILURE() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), (dir / "config.txt").string());
+    EXPECT_EQ(e.field(), "runs");
+    EXPECT_EQ(std::string(e.what()),
+              (dir / "config.txt").string() + ": field 'runs': must be in [1, 100000]");
+  }
+}
+
 std::string FieldOf(const std::vector<std::string>& args) {
   try {
     apps::ParseStudyArgs(args);

@@ -99,8 +99,10 @@ struct StudyOptions {
   int jobs = 1;            ///< capture groups calibrated concurrently
   int render_threads = 2;  ///< simulator threads per render
 
-  /// Throws InputError("<options>", field, ...) naming the first field out of range.
-  void Validate() const;
+  /// "" or "<field path>: <reason>" for the first field out of range (geometry/error.hpp;
+  /// counting's fields prefixed "counting."). RunStudy and ResolveStudyPoses throw it as
+  /// InputError("<options>", field), ReadStudy as InputError(<config.txt>, field).
+  std::string Validate() const;
   /// The options that determine the results, one "key=value" line each (canonical order,
   /// without the shard and the execution knobs): written to config.txt, compared by merge.
   std::string ConfigText() const;

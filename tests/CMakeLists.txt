@@ -76,6 +76,11 @@ mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
+# Study files and options, without running a study.
+mirrorcal_add_gtest(study_io_test
+  SOURCES studies/study_io_test.cpp
+  DEPS mirrorcal::studies)
+
 # The command-line tool (needs the apps) and the studies: argument parsing through the
 # mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
 # study sharding/merging, seeds, figures (plot_study.py).

@@ -41,7 +41,7 @@ mirrorcal_add_gtest(capture_io_test
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(datasets_test
-  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp
+  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/file_io_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test
@@ -66,7 +66,7 @@ mirrorcal_add_gtest(calib_honesty_test HEAVY
 
 mirrorcal_add_gtest(calib_file_test
   SOURCES calib/calibration_file_test.cpp
-  DEPS mirrorcal::calib)
+  DEPS mirrorcal::calib yaml-cpp)
 
 # Calibration from full-resolution simulated captures (heavy).
 mirrorcal_add_gtest(calib_sim_test HEAVY
@@ -81,6 +81,11 @@ mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
+# Study files and options, without running a study.
+mirrorcal_add_gtest(study_io_test
+  SOURCES studies/study_io_test.cpp
+  DEPS mirrorcal::studies)
+
 # The command-line tool (needs the apps) and the studies: argument parsing through the
 # mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
 # study sharding/merging, seeds, figures (plot_study.py).
@@ -88,8 +93,8 @@ if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
   return()
 endif()
 mirrorcal_add_gtest(apps_test HEAVY
-  SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp
-  DEPS mirrorcal_cli)
+  SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp apps/pose_search_json_test.cpp
+  DEPS mirrorcal_cli yaml-cpp)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)

@@ -3,19 +3,17 @@
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
-#include <cstdio>
 #include <ctime>
-#include <filesystem>
-#include <fstream>
 #include <iomanip>
 #include <sstream>
-#include <unistd.h>
 
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
 namespace {
 
+using datasets::JsonString;
 
 // Every numeric value written with full double precision (round trip exact).
 std::string Num(double v) {
@@ -35,27 +33,6 @@ std::string JsonMatrix(const Matrix& M) {
     os << "]";
   }
   os << "]";
-  return os.str();
-}
-
-std::string JsonString(const std::string& s) {
-  std::ostringstream os;
-  os << '"';
-  for (const char ch : s) {
-    switch (ch) {
-      case '"': os << "\\\""; break;
-      case '\\': os << "\\\\"; break;
-      case '\n': os << "\\n"; break;
-      case '\t': os << "\\t"; break;
-      default:
-        if (static_cast<unsigned char>(ch) < 0x20) {
-          os << "\\u" << std::hex << std::setw(4) << std::setfill('0') << int(ch) << std::dec;
-        } else {
-          os << ch;
-        }
-    }
-  }
-  os << '"';
   return os.str();
 }
 
@@ -180,7 +157,9 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"failure_reason\": " << JsonString(s.failure_reason)
      << ", \"method\": " << JsonString(calib::ToString(s.method))
      << ", \"point_selection\": " << JsonString(calib::ToString(s.selection))
-     << ", \"inputs\": {\"cell\": " << JsonString(p.cell) << ", \"captures\": [";
+     << ", \"inputs\": {\"cell\": " << JsonString(p.cell)
+     << ", \"mirror_index\": " << p.mirror_index << ", \"sensor_id\": " << JsonString(p.sensor_id)
+     << ", \"captures\": [";
   for (std::size_t i = 0; i < p.captures.size(); ++i) {
     os << (i ? ", " : "") << "{\"path\": " << JsonString(p.captures[i]) << ", \"hash\": "
        << JsonString(i < p.capture_hashes.size() ? p.capture_hashes[i] : "") << "}";
@@ -200,48 +179,31 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
        << ", \"uncertainty\": {\"normal_std_deg\": " << Num(s.normal_std_rad * kRadToDeg)
        << ", \"offset_std_mm\": " << Num(s.offset_std_m * 1e3)
        << ", \"radius_std_mm\": " << Num(s.radius_std_m * 1e3)
+       << ", \"encoder_zero_offset_std_rad\": " << Num(s.encoder_offset_std_rad)
        << ", \"covariance_order\": [\"n_x\", \"n_y\", \"n_z\", \"d_m\", \"r_m\"]"
-       << ", \"covariance\": " << JsonMatrix(s.covariance) << "}";
+       << ", \"covariance\": " << JsonMatrix(s.covariance)
+       << ", \"covariance_tangent_order\": [\"dn1_rad\", \"dn2_rad\", \"d_m\", \"r_m\"]"
+       << ", \"covariance_tangent\": " << JsonMatrix(s.covariance_tangent) << "}";
   }
   os << ", \"quality\": {\"residual_rms_mm\": " << Num(s.residual_rms_m * 1e3)
      << ", \"residual_median_mm\": " << Num(s.residual_median_m * 1e3)
      << ", \"residual_p95_mm\": " << Num(s.residual_p95_m * 1e3)
      << ", \"inliers\": " << s.inliers << ", \"inlier_ratio\": " << Num(s.inlier_ratio)
      << ", \"overlap\": " << Num(s.overlap)
-     << ", \"structure_support\": " << Num(s.structure_support) << "}"
-     << ", \"solver\": {\"ransac_inliers\": " << s.ransac_inliers
+     << ", \"structure_support\": " << Num(s.structure_support)
+     << ", \"points\": {\"virtual_raw\": " << s.points.virtual_raw
+     << ", \"virtual_selected\": " << s.points.virtual_selected
+     << ", \"tilted_direct_raw\": " << s.points.tilted_direct_raw
+     << ", \"tilted_direct_selected\": " << s.points.tilted_direct_selected
+     << ", \"target\": " << s.points.target << ", \"ambiguous\": " << s.points.ambiguous << "}}"
+     << ", \"solver\": {\"termination\": " << JsonString(geometry::ToString(s.termination))
+     << ", \"ransac_inliers\": " << s.ransac_inliers
      << ", \"icp_iterations\": " << s.icp_iterations
      << ", \"outer_iterations\": " << s.outer_iterations
      << ", \"ceres_iterations\": " << s.ceres_iterations
      << ", \"initial_cost\": " << Num(s.initial_cost) << ", \"final_cost\": " << Num(s.final_cost)
      << ", \"seconds\": " << Num(s.seconds) << "}}";
   return os.str();
-}
-
-void WriteFileAtomically(const std::string& path, const std::string& text) {
-  namespace fs = std::filesystem;
-  const fs::path target(path);
-  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir))
-    throw InputError(path, "<file>", "the directory " + dir.string() + " does not exist");
-  const fs::path tmp = dir / ("." + target.filename().string() + ".tmp-" +
-                              std::to_string(::getpid()));
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    f << text;
-    f.flush();
-    if (!f) {
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      throw InputError(path, "<file>", "cannot write the temporary file " + tmp.string());
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    throw InputError(path, "<file>", "cannot replace the file: " + ec.message());
-  }
 }
 
 namespace {

@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 
@@ -98,14 +99,10 @@ void EmitDeg(YAML::Emitter& e, const std::vector<double>& rad) {
   e << YAML::EndSeq;
 }
 
-void WriteText(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary);
-    out << text;
-    if (!out) throw InputError(path, "<file>", "cannot write");
-  }
-  fs::rename(tmp, path);
+void CreateDirectories(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw InputError(dir.string(), "<dir>", "cannot create: " + ec.message());
 }
 
 // Pose search: does the arm, seen from the sensor centre, project onto a box top? A cheap
@@ -145,33 +142,30 @@ double MaxOf(const std::vector<double>& v) {
 
 // ---------------------------------------------------------------------------------------------
 
-void EvalSetOptions::Validate() const {
-  const std::string src = "<options>";
-  auto require = [&](bool ok, const char* field, const char* msg) {
-    if (!ok) throw InputError(src, field, msg);
-  };
-  require(scenes >= 1 && scenes <= 1000, "scenes", "must be in [1, 1000]");
-  require(frames >= 1 && frames <= 1000, "frames", "must be in [1, 1000]");
-  require(decimation >= 1 && decimation <= 256, "decimation", "must be in [1, 256]");
-  require(easy_min_boxes >= 1 && easy_min_boxes <= easy_max_boxes, "easy_min_boxes",
-          "need 1 <= easy_min_boxes <= easy_max_boxes");
-  require(hard_min_boxes >= 1 && hard_min_boxes <= hard_max_boxes, "hard_min_boxes",
-          "need 1 <= hard_min_boxes <= hard_max_boxes");
-  require(hard_max_boxes <= 100, "hard_max_boxes", "must be <= 100");
-  require(min_hidden_fraction > 0.0 && min_hidden_fraction <= 1.0, "min_hidden_fraction",
-          "must be in (0, 1]");
-  require(std::isfinite(reach_radius_m) && reach_radius_m > 0.0, "reach_radius_m",
-          "must be positive");
-  require(search_decimation >= 1 && search_decimation <= 256, "search_decimation",
-          "must be in [1, 256]");
-  require(max_pose_attempts >= 1, "max_pose_attempts", "must be >= 1");
-  require(std::isfinite(clearance_m) && clearance_m >= 0.0 && clearance_m < 0.5, "clearance_m",
-          "must be in [0, 0.5) m");
-  require(reflection_tilts >= 1 && reflection_tilts <= 10, "reflection_tilts",
-          "must be in [1, 10]");
-  require(std::isfinite(bev_resolution_m) && bev_resolution_m >= 1e-4 && bev_resolution_m <= 0.1,
-          "bev_resolution_m", "must be in [0.0001, 0.1] m");
-  require(num_threads >= 0 && num_threads <= 256, "num_threads", "must be in [0, 256]");
+std::string EvalSetOptions::Validate() const {
+  if (!(scenes >= 1 && scenes <= 1000)) return "scenes: must be in [1, 1000]";
+  if (!(frames >= 1 && frames <= 1000)) return "frames: must be in [1, 1000]";
+  if (!(decimation >= 1 && decimation <= 256)) return "decimation: must be in [1, 256]";
+  if (!(easy_min_boxes >= 1 && easy_min_boxes <= easy_max_boxes))
+    return "easy_min_boxes: need 1 <= easy_min_boxes <= easy_max_boxes";
+  if (!(hard_min_boxes >= 1 && hard_min_boxes <= hard_max_boxes))
+    return "hard_min_boxes: need 1 <= hard_min_boxes <= hard_max_boxes";
+  if (!(hard_max_boxes <= 100)) return "hard_max_boxes: must be <= 100";
+  if (!(min_hidden_fraction > 0.0 && min_hidden_fraction <= 1.0))
+    return "min_hidden_fraction: must be in (0, 1]";
+  if (!(std::isfinite(reach_radius_m) && reach_radius_m > 0.0))
+    return "reach_radius_m: must be positive";
+  if (!(search_decimation >= 1 && search_decimation <= 256))
+    return "search_decimation: must be in [1, 256]";
+  if (!(max_pose_attempts >= 1)) return "max_pose_attempts: must be >= 1";
+  if (!(std::isfinite(clearance_m) && clearance_m >= 0.0 && clearance_m < 0.5))
+    return "clearance_m: must be in [0, 0.5) m";
+  if (!(reflection_tilts >= 1 && reflection_tilts <= 10))
+    return "reflection_tilts: must be in [1, 10]";
+  if (!(std::isfinite(bev_resolution_m) && bev_resolution_m >= 1e-4 && bev_resolution_m <= 0.1))
+    return "bev_resolution_m: must be in [0.0001, 0.1] m";
+  if (!(num_threads >= 0 && num_threads <= 256)) return "num_threads: must be in [0, 256]";
+  return "";
 }
 
 Vec2 BevGrid::PixelCentre(int col, int row) const {
@@ -216,7 +210,7 @@ void WritePgm(const std::string& path, int width, int height,
   if (!comment.empty()) os << "# " << comment << "\n";
   os << width << " " << height << "\n255\n";
   os.write(reinterpret_cast<const char*>(data.data()), static_cast<std::streamsize>(data.size()));
-  WriteText(path, os.str());
+  WriteFileAtomically(path, os.str());
 }
 
 std::vector<std::uint8_t> ReadPgm(const std::string& path, int* width, int* height) {
@@ -457,7 +451,7 @@ void PrepareDirectory(const std::string& dir, bool overwrite) {
   if (fs::exists(dir, ec) && !fs::is_empty(dir, ec)) {
     if (!overwrite)
       throw InputError(dir, "<dir>", "exists and is not empty (use overwrite / --overwrite)");
-    if (!fs::exists(fs::path(dir) / "eval_set.yaml"))
+    if (!fs::exists(fs::path(dir) / "eval_set.yaml", ec))
       throw InputError(dir, "<dir>", "holds no eval_set.yaml: refusing to replace it");
     fs::remove_all(dir, ec);
     if (ec) throw InputError(dir, "<dir>", "cannot remove: " + ec.message());
@@ -470,7 +464,7 @@ void PrepareDirectory(const std::string& dir, bool overwrite) {
 
 EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::string& dir,
                                const EvalSetOptions& o) {
-  o.Validate();
+  ThrowIfInvalid(o.Validate());
   datasets::ValidateCell(cell_in, "<cell>");
   if (cell_in.robots.empty()) throw InputError("<cell>", "robots", "the eval set needs a robot");
   PrepareDirectory(dir, o.overwrite);
@@ -484,7 +478,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                              base.second_sensor->sensor.id + "', 1.5 m beside the cell on +x)");
   }
   summary.grid = MakeBevGrid(base.boxes, o.bev_resolution_m);
-  WriteText((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, false));
+  WriteFileAtomically((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, false));
 
   const int easy = (o.scenes + 1) / 2;
   const Vec3 C_world = base.T_world_base().topRightCorner<3, 1>();
@@ -517,7 +511,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                        "cannot place " + std::to_string(want) + " boxes in the cell's box region");
     const int B = static_cast<int>(sc.boxes.size());
     const fs::path scene_dir = fs::path(dir) / sc.dir;
-    fs::create_directories(scene_dir / "masks");
+    CreateDirectories(scene_dir / "masks");
     datasets::SaveCell(sc.cell, (scene_dir / "cell.yaml").string());
 
     // Ground-truth BEV masks.
@@ -537,7 +531,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
     }
     WritePgm((scene_dir / "bev_instances.pgm").string(), g.width_px, g.height_px, instances,
              "mirrorcal BEV instances: 0 free, i + 1 = box i");
-    WriteText((scene_dir / "boxes.yaml").string(), BoxesYaml(sc, si, g));
+    WriteFileAtomically((scene_dir / "boxes.yaml").string(), BoxesYaml(sc, si, g));
 
     // Arm-free references for the occlusion test (box i has label BoxLabel(0, i) there).
     datasets::CellConfig free_cell = sc.cell;
@@ -651,7 +645,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
                              " frames, " + std::to_string(attempts) + " candidate poses");
     summary.scenes.push_back(std::move(sc));
   }
-  WriteText((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, true));
+  WriteFileAtomically((fs::path(dir) / "eval_set.yaml").string(), IndexYaml(o, summary, true));
   return summary;
 }
 

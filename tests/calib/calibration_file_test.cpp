@@ -3,10 +3,12 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
-#include <filesystem>
-#include <fstream>
-#include <sstream>
+#include <yaml-cpp/yaml.h>
 
+#include <filesystem>
+#include <set>
+
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
@@ -43,16 +45,9 @@ CalibrationProvenance Prov() {
   return p;
 }
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 TEST(CalibrationFile, RoundTripsExactly) {
   const fs::path path = Tmp("ok.yaml");
-  WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
+  datasets::WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
   const LoadedCalibration c = LoadCalibrationFile(path.string());
   EXPECT_EQ(c.method, "constrained");
   EXPECT_EQ(c.plane.n, Example().plane.n);  // 17 significant digits: bit-exact
@@ -76,7 +71,7 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
     ASSERT_NE(at, std::string::npos) << b.from;
     text.replace(at, b.from.size(), b.to);
     const fs::path path = Tmp("bad.yaml");
-    WriteFileAtomically(path.string(), text);
+    datasets::WriteFileAtomically(path.string(), text);
     try {
       LoadCalibrationFile(path.string());
       FAIL() << "accepted " << b.to;
@@ -88,15 +83,65 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
   EXPECT_THROW(LoadCalibrationFile(Tmp("missing.yaml").string()), InputError);
 }
 
-TEST(CalibrationFile, AtomicWriteReplacesOrKeepsTheOldFile) {
-  const fs::path path = Tmp("atomic.yaml");
-  WriteFileAtomically(path.string(), "first\n");
-  WriteFileAtomically(path.string(), "second\n");
-  EXPECT_EQ(Slurp(path), "second\n");
-  // A directory that does not exist: an error naming the file, nothing created.
-  const fs::path nowhere = Tmp("no/such/dir/x.yaml");
-  EXPECT_THROW(WriteFileAtomically(nowhere.string(), "x"), InputError);
-  EXPECT_FALSE(fs::exists(nowhere));
+// Every key path of a YAML (or JSON: YAML's flow style is a superset) document: "a.b" for
+// nested maps, "a[].b" for maps inside lists; lists of scalars (matrices) are leaves.
+void KeyPaths(const YAML::Node& node, const std::string& prefix, std::set<std::string>* out) {
+  if (node.IsMap()) {
+    for (const auto& kv : node) {
+      const std::string key = prefix + kv.first.as<std::string>();
+      out->insert(key);
+      KeyPaths(kv.second, key + ".", out);
+    }
+  } else if (node.IsSequence()) {
+    for (const auto& item : node)
+      if (item.IsMap()) KeyPaths(item, prefix.substr(0, prefix.size() - 1) + "[].", out);
+  }
+}
+
+std::set<std::string> KeyPaths(const std::string& text) {
+  std::set<std::string> out;
+  KeyPaths(YAML::Load(text), "", &out);
+  return out;
+}
+
+TEST(CalibrationFile, JsonCarriesEveryKeyOfTheYaml) {
+  CalibrationSummary s = Example();
+  s.covariance_tangent = Eigen::Matrix4d::Identity() * 1e-8;
+  s.points.virtual_raw = 1200;
+  s.points.target = 900;
+  const std::set<std::string> yaml = KeyPaths(CalibrationToYaml(s, Prov()));
+  const std::set<std::string> json = KeyPaths(CalibrationToJson(s, Prov()));
+  for (const char* key : {"uncertainty.covariance_tangent", "uncertainty.covariance_tangent_order",
+                          "quality.points.virtual_raw", "quality.points.ambiguous",
+                          "inputs.captures[].hash", "solver.termination"})
+    EXPECT_EQ(yaml.count(key), 1u) << key;
+  std::set<std::string> json_only;
+  for (const std::string& k : json)
+    if (!yaml.count(k)) json_only.insert(k);
+  for (const std::string& k : yaml) EXPECT_EQ(json.count(k), 1u) << "JSON lacks " << k;
+  EXPECT_EQ(json_only, (std::set<std::string>{"success", "termination", "failure_reason",
+                                              "tilt_unit.encoder_zero_offset_std_rad"}));
+  // And the values agree where the JSON adds them.
+  const YAML::Node j = YAML::Load(CalibrationToJson(s, Prov()));
+  EXPECT_EQ(j["quality"]["points"]["virtual_raw"].as<int>(), 1200);
+  EXPECT_EQ(j["uncertainty"]["covariance_tangent"][3][3].as<double>(), 1e-8);
+  EXPECT_EQ(j["inputs"]["sensor_id"].as<std::string>(), "main");
+}
+
+TEST(CalibrationFile, JsonOfAFailureLeavesOutOnlyTheEstimate) {
+  CalibrationSummary s;
+  s.success = false;
+  s.termination = geometry::Termination::kNoOverlap;
+  std::set<std::string> expected;
+  const auto estimate = [](const std::string& k) {
+    for (const std::string block : {"mirror", "tilt_unit", "uncertainty"})
+      if (k == block || k.rfind(block + ".", 0) == 0) return true;
+    return false;
+  };
+  for (const std::string& k : KeyPaths(CalibrationToYaml(Example(), Prov())))
+    if (!estimate(k)) expected.insert(k);
+  expected.insert({"success", "termination", "failure_reason"});
+  EXPECT_EQ(KeyPaths(CalibrationToJson(s, Prov())), expected);
 }
 
 TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {

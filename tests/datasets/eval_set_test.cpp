@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -231,18 +232,52 @@ TEST(ArmPoseTest, RandomPosesAreFreeAndDeterministic) {
   EXPECT_FALSE(ArmPoseIsFree(cell, {}, 0, {0.0, 100.0 * M_PI / 180, 100.0 * M_PI / 180, 0, 0, 0}));
 }
 
-TEST(EvalSetOptionsTest, ValidateNamesTheField) {
-  EvalSetOptions o;
-  o.frames = 0;
+TEST(PgmTest, AFailedWriteIsAnInputErrorAndLeavesNoTemporaryFile) {
+  // The mask's name is taken by a non-empty directory, so the final rename fails.
+  const fs::path dir = TmpDir("pgm");
+  const fs::path path = dir / "box_00.pgm";
+  fs::create_directories(path);
+  std::ofstream(path / "keep.txt") << "keep";
   try {
-    o.Validate();
+    WritePgm(path.string(), 2, 1, {0, 255});
     FAIL() << "no throw";
   } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), path.string());
+    EXPECT_EQ(e.field(), "<file>");
+  }
+  std::vector<std::string> entries;
+  for (const auto& e : fs::directory_iterator(dir)) entries.push_back(e.path().filename().string());
+  EXPECT_EQ(entries, std::vector<std::string>{"box_00.pgm"});
+  // And a good write reads back.
+  WritePgm((dir / "ok.pgm").string(), 2, 1, {0, 255}, "comment");
+  int w = 0, h = 0;
+  EXPECT_EQ(ReadPgm((dir / "ok.pgm").string(), &w, &h), (std::vector<std::uint8_t>{0, 255}));
+  EXPECT_EQ(w, 2);
+  EXPECT_EQ(h, 1);
+  fs::remove_all(dir);
+}
+
+TEST(EvalSetOptionsTest, ValidateNamesTheField) {
+  EXPECT_EQ(EvalSetOptions{}.Validate(), "");
+  EvalSetOptions o;
+  o.frames = 0;
+  EXPECT_EQ(o.Validate().rfind("frames: ", 0), 0u) << o.Validate();
+  // GenerateEvalSet, the API boundary, throws it before touching the directory.
+  const std::string dir = TmpDir("bad_options");
+  try {
+    GenerateEvalSet(datasets::DefaultCell(), dir, o);
+    FAIL() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "<options>");
     EXPECT_EQ(e.field(), "frames");
   }
+  EXPECT_FALSE(fs::exists(dir));
   o = EvalSetOptions{};
   o.easy_min_boxes = 4;  // > easy_max_boxes
-  EXPECT_THROW(o.Validate(), InputError);
+  EXPECT_EQ(o.Validate().rfind("easy_min_boxes: ", 0), 0u) << o.Validate();
+  o = EvalSetOptions{};
+  o.bev_resolution_m = std::nan("");
+  EXPECT_EQ(o.Validate().rfind("bev_resolution_m: ", 0), 0u) << o.Validate();
 }
 
 }  // namespace

@@ -99,8 +99,10 @@ struct StudyOptions {
   int jobs = 1;            ///< capture groups calibrated concurrently
   int render_threads = 2;  ///< simulator threads per render
 
-  /// Throws InputError("<options>", field, ...) naming the first field out of range.
-  void Validate() const;
+  /// "" or "<field path>: <reason>" for the first field out of range (geometry/error.hpp;
+  /// counting's fields prefixed "counting."). RunStudy and ResolveStudyPoses throw it as
+  /// InputError("<options>", field), ReadStudy as InputError(<config.txt>, field).
+  std::string Validate() const;
   /// The options that determine the results, one "key=value" line each (canonical order,
   /// without the shard and the execution knobs): written to config.txt, compared by merge.
   std::string ConfigText() const;
@@ -217,7 +219,11 @@ std::vector<StudySummaryRow> SummarizeStudy(const StudyResult& result);
 /// `dir` (created). InputError on I/O failure.
 void WriteStudy(const StudyResult& result, const std::string& dir);
 
-/// Reads a study directory written by WriteStudy (InputError naming the file and line).
+/// Reads a study directory written by WriteStudy. Every number is parsed checked (the whole
+/// cell, integers in range, finite except the columns that hold nan for failed runs or
+/// singular poses); InputError naming the file and the row and column of a bad cell (field
+/// "row 3:rotation_deg", rows 1-based below the header), the key of config.txt and shard.txt,
+/// or the line of a table with the wrong number of cells.
 StudyResult ReadStudy(const std::string& dir);
 
 /// Joins shard directories into `out_dir`: the configurations must match, every planned run

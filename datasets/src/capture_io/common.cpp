@@ -1,4 +1,5 @@
 #include "common.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 
 #include <fcntl.h>
 #include <sys/mman.h>
@@ -156,25 +157,8 @@ std::string TempSuffix() {
 }
 
 void WriteFileAtomic(const std::string& path, const std::string& bytes) {
-  const std::string tmp = path + ".tmp-" + TempSuffix();
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) Fail(path, "<file>", "cannot open for writing: " + std::string(std::strerror(errno)));
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.flush();
-    if (!out) {
-      std::error_code ec;
-      fs::remove(tmp, ec);
-      Fail(path, "<file>", "write failed");
-    }
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    std::error_code ec2;
-    fs::remove(tmp, ec2);
-    Fail(path, "<file>", "cannot rename temporary file into place: " + ec.message());
-  }
+  // The project's one writer (temporary file, fsync, rename, fsync of the directory).
+  WriteFileAtomically(path, bytes);
 }
 
 // ---- records -------------------------------------------------------------------------------

@@ -11,6 +11,7 @@
 
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "study_fixtures.hpp"
 #include "mirrorcal/studies/study.hpp"
 
 namespace mirrorcal::studies {
@@ -18,35 +19,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  EXPECT_TRUE(f.good()) << p;
-  std::ostringstream os;
-  os << f.rdbuf();
-  return os.str();
-}
-
-fs::path TmpDir(const std::string& name) {
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "study_io" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-StudyOptions TinyMirrorAngle() {
-  StudyOptions o;
-  o.kind = StudyKind::kMirrorAngle;
-  o.seed = 7;
-  o.runs = 2;
-  o.decimation = 8;
-  o.search_decimation = 8;
-  o.random_poses = 1;
-  o.poses = {"pose1"};
-  o.methods = {"rigid"};
-  o.angles_deg = {-1.0, 2.0};
-  o.min_reflect_points = 5;
-  return o;
-}
+using test::Slurp;
+using test::TinyMirrorAngle;
+fs::path TmpDir(const std::string& name) { return test::TmpDir("study_io", name); }
 
 // A study written without running it: one pose, the tiny plan, one successful record per
 // capture group and the others failed (nan errors, as a failed calibration leaves them).

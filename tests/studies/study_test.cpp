@@ -1,4 +1,4 @@
-// Studies (pipeline/study.hpp, apps/cmd_study.cpp): sharding and merging reproduce the unsharded
+// Studies (studies/study.hpp, apps/cmd_study.cpp): sharding and merging reproduce the unsharded
 // files byte for byte, run seeds depend on the run's parameters only, figures are rendered, and
 // CLI errors name the flag.
 #include "mirrorcal/studies/study.hpp"
@@ -15,43 +15,16 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "study_fixtures.hpp"
 
 namespace mirrorcal::studies {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  EXPECT_TRUE(f.good()) << p;
-  std::ostringstream os;
-  os << f.rdbuf();
-  return os.str();
-}
-
-fs::path TmpDir(const std::string& name) {
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "study" / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-// A study small enough for a unit test: one random pose, two angles, two repetitions, one
-// method, coarse renders.
-StudyOptions TinyMirrorAngle() {
-  StudyOptions o;
-  o.kind = StudyKind::kMirrorAngle;
-  o.seed = 7;
-  o.runs = 2;
-  o.decimation = 8;
-  o.search_decimation = 8;
-  o.random_poses = 1;
-  o.poses = {"pose1"};
-  o.methods = {"rigid"};
-  o.angles_deg = {-1.0, 2.0};
-  o.min_reflect_points = 5;
-  return o;
-}
+using test::Slurp;
+using test::TinyMirrorAngle;
+fs::path TmpDir(const std::string& name) { return test::TmpDir("study", name); }
 
 const std::vector<std::string> kComparedFiles = {"config.txt", "poses.csv", "results.csv",
                                                  "results.jsonl", "summary.csv"};

@@ -11,6 +11,8 @@
 #include <utility>
 
 #include "capture_io/common.hpp"
+#include "file_io_internal.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "capture_io/manifest.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
@@ -28,7 +30,7 @@ using internal::ManifestPath;
 using internal::ManifestRobot;
 using internal::ManifestScan;
 using internal::ScanFileName;
-using internal::TempSuffix;
+using internal::UniqueSuffix;
 using internal::ValidatePoints;
 
 namespace {
@@ -210,7 +212,7 @@ void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptio
   }
 
   const bool with_truth = options.write_truth && !capture.truth.empty();
-  const fs::path tmp = parent / ("." + name + ".tmp-" + TempSuffix());
+  const fs::path tmp = parent / ("." + name + ".tmp-" + UniqueSuffix());
   if (!fs::create_directory(tmp, ec) || ec) {
     Fail(dir, "<dir>", "cannot create temporary directory '" + tmp.string() + "': " + ec.message());
   }
@@ -224,7 +226,7 @@ void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptio
                    s.height);
       }
     }
-    internal::WriteFileAtomic((tmp / kCaptureManifestName).string(),
+    WriteFileAtomically((tmp / kCaptureManifestName).string(),
                               internal::ManifestText(capture, with_truth));
   } catch (...) {
     fs::remove_all(tmp, ec);
@@ -235,7 +237,7 @@ void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptio
   // moved aside and restored if the second rename fails; it is deleted only after success.
   fs::path old;
   if (exists) {
-    old = parent / ("." + name + ".old-" + TempSuffix());
+    old = parent / ("." + name + ".old-" + UniqueSuffix());
     fs::rename(target, old, ec);
     if (ec) {
       std::error_code ec2;

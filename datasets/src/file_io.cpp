@@ -1,5 +1,7 @@
 #include "mirrorcal/datasets/file_io.hpp"
 
+#include "file_io_internal.hpp"
+
 #include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -13,15 +15,19 @@
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::datasets {
+
+namespace internal {
+std::string UniqueSuffix() {
+  static std::atomic<unsigned> counter{0};
+  return std::to_string(static_cast<long>(::getpid())) + "-" + std::to_string(counter++);
+}
+}  // namespace internal
+
 namespace {
 
 namespace fs = std::filesystem;
 
 std::string SystemError(int err) { return std::strerror(err); }
-
-// Distinct temporary names for concurrent writers of one process (threads) and of several
-// processes (the pid); a name already taken is skipped (O_EXCL).
-std::atomic<unsigned> g_temp_counter{0};
 
 // Closes the descriptor and removes the temporary file unless released (every error path).
 class TempFile {
@@ -77,8 +83,7 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
   std::string tmp;
   int err = 0;
   for (int attempt = 0; attempt < 100 && fd < 0; ++attempt) {
-    tmp = (dir / ("." + target.filename().string() + ".tmp-" + std::to_string(::getpid()) + "-" +
-                  std::to_string(g_temp_counter++)))
+    tmp = (dir / ("." + target.filename().string() + ".tmp-" + internal::UniqueSuffix()))
               .string();
     fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
     err = errno;

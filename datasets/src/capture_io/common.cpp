@@ -1,5 +1,4 @@
 #include "common.hpp"
-#include "mirrorcal/datasets/file_io.hpp"
 
 #include <fcntl.h>
 #include <sys/mman.h>
@@ -7,7 +6,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cctype>
 #include <cerrno>
 #include <cmath>
@@ -15,7 +13,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <limits>
 #include <system_error>
 #include <type_traits>
@@ -146,19 +143,6 @@ std::string FileReader::ReadRest() {
   char chunk[4096];
   for (std::size_t got; (got = Read(chunk, sizeof(chunk))) > 0;) out.append(chunk, got);
   return out;
-}
-
-namespace {
-std::atomic<unsigned> g_temp_counter{0};
-}  // namespace
-
-std::string TempSuffix() {
-  return std::to_string(static_cast<long>(::getpid())) + "-" + std::to_string(g_temp_counter++);
-}
-
-void WriteFileAtomic(const std::string& path, const std::string& bytes) {
-  // The project's one writer (temporary file, fsync, rename, fsync of the directory).
-  WriteFileAtomically(path, bytes);
 }
 
 // ---- records -------------------------------------------------------------------------------

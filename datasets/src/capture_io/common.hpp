@@ -74,10 +74,6 @@ class FileReader {
 // glibc's mmap threshold (so the buffers are recycled heap memory, not fresh pages).
 inline constexpr std::size_t kChunkBytes = std::size_t{1} << 16;
 
-// A suffix unique within this process and across processes: "<pid>-<counter>".
-std::string TempSuffix();
-// Writes to "<path>.tmp-<suffix>" and renames over `path`, so readers never see a partial file.
-void WriteFileAtomic(const std::string& path, const std::string& bytes);
 
 template <typename T>
 void AppendRaw(std::string* out, T v) {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "common.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
@@ -26,7 +27,6 @@ using internal::ParseLong;
 using internal::Scalar;
 using internal::ScalarSize;
 using internal::SplitWs;
-using internal::WriteFileAtomic;
 
 namespace {
 
@@ -210,7 +210,7 @@ void WritePcdBinary(const std::string& path, const Points3& points, int width, i
       }
     }
   }
-  WriteFileAtomic(path, bytes);
+  WriteFileAtomically(path, bytes);
 }
 
 ScanTruth ReadTruth(const std::string& path, int* width, int* height) {
@@ -274,7 +274,7 @@ void WriteTruth(const std::string& path, const ScanTruth& truth, int width, int 
     AppendRaw(&bytes, truth.via_mirror[i]);
     AppendRaw(&bytes, truth.mirror_index[i]);
   }
-  WriteFileAtomic(path, bytes);
+  WriteFileAtomically(path, bytes);
 }
 
 }  // namespace mirrorcal::datasets

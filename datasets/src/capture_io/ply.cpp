@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "common.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
@@ -18,7 +19,6 @@ using internal::AppendRaw;
 using internal::Column;
 using internal::Fail;
 using internal::Scalar;
-using internal::WriteFileAtomic;
 
 namespace {
 
@@ -135,7 +135,7 @@ void WritePlyColored(const std::string& path, const Points3& points,
     for (int k = 0; k < 3; ++k) AppendRaw(&bytes, static_cast<float>(points(k, i)));
     for (int k = 0; k < 3; ++k) AppendRaw(&bytes, colours(k, i));
   }
-  WriteFileAtomic(path, bytes);
+  WriteFileAtomically(path, bytes);
 }
 
 }  // namespace mirrorcal::datasets

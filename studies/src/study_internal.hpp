@@ -36,12 +36,9 @@ constexpr const char* kOpt = "<options>";
 using datasets::Mix64;
 inline std::uint64_t Key(std::uint64_t a, std::uint64_t b) { return datasets::HashCombine(a, b); }
 inline std::uint64_t Fnv1a(const std::string& s) {
-  std::uint64_t h = 0xcbf29ce484222325ULL;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 0x100000001b3ULL;
-  }
-  return h;
+  datasets::Fnv1a64 h;
+  h.Update(s);
+  return h.h;
 }
 // Joints and angles enter the hash quantised (micro-radians, milli-degrees), so a pose read
 // back from its printed form hashes the same.

@@ -8,24 +8,10 @@
 #include "common.hpp"
 #include "manifest.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/random.hpp"
 
 namespace mirrorcal::datasets {
 namespace {
-
-// FNV-1a 64 (Fowler, Noll, Vo; offset basis 14695981039346656037, prime 2^40 + 2^8 + 0xb3).
-// Its value is part of the format (docs/formats.md): calibration files and evaluation-set
-// indexes store it, so it cannot change. Each step is h = (h ^ byte) * prime, a serial chain of
-// one xor and one multiply per byte.
-struct Fnv1a64 {
-  std::uint64_t h = 14695981039346656037ull;
-  void Update(const void* data, std::size_t n) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    std::uint64_t x = h;
-    for (std::size_t i = 0; i < n; ++i) x = (x ^ p[i]) * 1099511628211ull;
-    h = x;
-  }
-  void Update(const std::string& s) { Update(s.data(), s.size()); }
-};
 
 // Hashes the bytes of `path` as they stream in, preceded by their count (little-endian
 // uint64).

@@ -59,9 +59,7 @@ FusedCloud FuseToWorld(const datasets::CellConfig& cell, const datasets::Capture
       const Mat4 T_direct = T_world_base * T_base_tilted;
       const bool tilted = std::abs(scan.tilt_rad) > 1e-12;
       const Mat4 T_virtual = T_world_base * H_m * T_base_tilted;
-      const Mat3 R = T_base_tilted.topLeftCorner<3, 3>();
-      const Vec3 o = T_base_tilted.topRightCorner<3, 1>();
-      const geometry::RayClassifier via_mirror(rect, o);
+      const geometry::RayClassifier via_mirror(rect, T_base_tilted.topRightCorner<3, 1>());
       for (Eigen::Index i = 0; i < scan.points.cols(); ++i) {
         const Vec3 p = scan.points.col(i);
         if (!p.allFinite()) continue;
@@ -69,7 +67,7 @@ FusedCloud FuseToWorld(const datasets::CellConfig& cell, const datasets::Capture
           push(Apply(T_direct, p), PointSource::kDirect, scan_id, i);
           continue;
         }
-        if (via_mirror(o + R * p) == geometry::RayPath::kViaMirror)
+        if (via_mirror(Apply(T_base_tilted, p)) == geometry::RayPath::kViaMirror)
           push(Apply(T_virtual, p), PointSource::kViaMirror, scan_id, i);
         else
           push(Apply(T_direct, p), PointSource::kDirectInTilted, scan_id, i);

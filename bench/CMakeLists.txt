@@ -30,3 +30,16 @@ mirrorcal_warnings(bench_calibration)
 add_executable(bench_init_range bench_init_range.cpp)
 target_link_libraries(bench_init_range PRIVATE mirrorcal::pipeline)
 mirrorcal_warnings(bench_init_range)
+
+# Per-stage error on noise-free captures of varied scenes (a diagnostic app; calib internals).
+find_package(Ceres REQUIRED)
+add_executable(bench_bias bench_bias.cpp)
+target_link_libraries(bench_bias PRIVATE mirrorcal::calib Ceres::ceres)
+target_include_directories(bench_bias PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
+mirrorcal_warnings(bench_bias)
+
+# Calibration over varied scenes (scene grid): acceptance targets, honesty of the reported std,
+# noise-free bias, and error over the full-data Cramér-Rao bound (an app).
+add_executable(bench_scene_grid bench_scene_grid.cpp information_bound.cpp)
+target_link_libraries(bench_scene_grid PRIVATE mirrorcal::calib)
+mirrorcal_warnings(bench_scene_grid)

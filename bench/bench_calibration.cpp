@@ -43,10 +43,18 @@
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
+#include "bench_util.hpp"
 
 namespace {
 
 using namespace mirrorcal;
+using bench::Hostname;
+using bench::Max;
+using bench::Mean;
+using bench::Median;
+using bench::PassFail;
+using bench::ReadFirstLine;
+using bench::Std;
 
 
 // Targets of the acceptance protocol (user-facing units, named as such).
@@ -154,29 +162,6 @@ struct Run {
   double seconds = 0.0;  // wall time of Calibrate
 };
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-double Max(const std::vector<double>& v) {
-  return v.empty() ? std::numeric_limits<double>::quiet_NaN() : *std::max_element(v.begin(), v.end());
-}
-double Mean(const std::vector<double>& v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  double s = 0.0;
-  for (double x : v) s += x;
-  return s / static_cast<double>(v.size());
-}
-// Sample standard deviation (N - 1).
-double Std(const std::vector<double>& v) {
-  if (v.size() < 2) return std::numeric_limits<double>::quiet_NaN();
-  const double m = Mean(v);
-  double s = 0.0;
-  for (double x : v) s += (x - m) * (x - m);
-  return std::sqrt(s / static_cast<double>(v.size() - 1));
-}
 // Spread of unit normals: sqrt(trace of their sample covariance). For small spreads this is
 // the RMS angle to the mean normal, the same quantity as normal_std_rad (sqrt of the trace of
 // the tangent 2x2 block of the reported covariance).
@@ -195,30 +180,6 @@ bool SameResult(const calib::CalibrationSummary& a, const calib::CalibrationSumm
   return SameBits(a.plane.n.x(), b.plane.n.x()) && SameBits(a.plane.n.y(), b.plane.n.y()) &&
          SameBits(a.plane.n.z(), b.plane.n.z()) && SameBits(a.plane.d, b.plane.d) &&
          SameBits(a.tilt_radius_m, b.tilt_radius_m);
-}
-
-const char* PassFail(bool ok) { return ok ? "PASS" : "FAIL"; }
-
-std::string ReadFirstLine(const char* path, const char* key = nullptr) {
-  std::ifstream in(path);
-  std::string line;
-  while (std::getline(in, line)) {
-    if (!key || line.rfind(key, 0) == 0) {
-      if (key) {
-        const auto colon = line.find(':');
-        if (colon != std::string::npos) line = line.substr(colon + 1);
-        line.erase(0, line.find_first_not_of(" \t"));
-      }
-      return line;
-    }
-  }
-  return "unknown";
-}
-
-std::string Hostname() {
-  char buf[256] = {};
-  if (gethostname(buf, sizeof(buf) - 1) != 0) return "unknown";
-  return buf;
 }
 
 // Observation-based summaries of a set of runs (converged runs only for the error stats).

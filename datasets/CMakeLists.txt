@@ -16,6 +16,7 @@ mirrorcal_add_library(datasets
     src/cell.cpp
     src/simulator.cpp
     src/simulated_calibration.cpp
+    src/scene_grid.cpp
     # evaluation set (scenes, BEV ground truth, PGM)
     src/eval_set.cpp
   PUBLIC_DEPS mirrorcal::geometry

@@ -42,6 +42,7 @@ mirrorcal_add_gtest(capture_io_test
 
 mirrorcal_add_gtest(datasets_test
   SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/file_io_test.cpp
+    datasets/scene_grid_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test

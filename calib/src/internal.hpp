@@ -47,6 +47,9 @@ struct TargetSamples {
   Points3 points;
   Points3 normals;
   std::vector<LocalSurface> surfaces;  ///< tangent plane of the direct surface at each point
+  /// Per sample: its distance to the nearest other sample (m) on the structure above the floor;
+  /// +inf on the floor, whose plane extrapolates exactly past the edge of what was sampled.
+  std::vector<double> spacing;
   std::shared_ptr<const solvers::KdTree> tree;
 };
 
@@ -118,10 +121,14 @@ struct Pair {
   int target = 0;     ///< index into Prepared::target / surfaces
 };
 
-/// Associates every source point with the target under `state` (gate, normal test).
+/// Associates every source point with the target under `state` (gate, normal test). With
+/// tangential_factor > 0 a pair is also dropped when its source point lies farther from the
+/// target sample along the sample's tangent plane than tangential_factor x the sample's spacing
+/// (NlsOptions::tangential_gate_factor explains why). `matched_virtual` counts the virtual
+/// points within the gate, before the tangential test.
 std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double gate_m,
                                double max_normal_angle_rad, int* matched_virtual,
-                               int* total_virtual);
+                               int* total_virtual, double tangential_factor = 0.0);
 
 /// Point-to-surface residual of a pair under a state (metres).
 double Residual(const Prepared& prep, const Pair& pair, const State& state);

@@ -51,7 +51,8 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   StageTimer nls_timer("joint NLS and covariance");
   for (int outer = 0; outer < nls_o.max_outer_iterations; ++outer) {
     int matched = 0, total = 0;
-    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total,
+                         nls_o.tangential_gate_factor);
     if (outer == 0) out->overlap = total > 0 ? double(matched) / total : 0.0;
     if (matched < o.gates.min_overlap_points) {
       std::ostringstream os;
@@ -83,7 +84,8 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   }
 
   int matched = 0, total = 0;
-  pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+  pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total,
+                         nls_o.tangential_gate_factor);
   solvers::RobustStats st = PairStats(prep, pairs, state);
   Covariance cov = ComputeCovariance(prep, pairs, state, estimate_r, nls_o);
   // Observable only when estimated: with r held its covariance row is zero, which says nothing.
@@ -106,7 +108,8 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     last_solve_converged = nls.converged;
     out->final_cost = nls.final_cost;
     state = nls.state;
-    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total);
+    pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total,
+                         nls_o.tangential_gate_factor);
     st = PairStats(prep, pairs, state);
     cov = ComputeCovariance(prep, pairs, state, false, nls_o);
   }

@@ -126,6 +126,7 @@ std::string NlsOptions::Validate() const {
   c.Positive(huber_m, "huber_m");
   c.Positive(max_normal_angle_rad, "max_normal_angle_rad");
   c.Require(max_normal_angle_rad <= M_PI, "max_normal_angle_rad", "must be <= pi");
+  c.AtLeast(tangential_gate_factor, 0.0, "tangential_gate_factor");
   c.AtLeast(max_outer_iterations, 1, "max_outer_iterations");
   c.AtLeast(convergence_step, 0.0, "convergence_step");
   c.AtLeast(ceres_max_iterations, 1, "ceres_max_iterations");

@@ -215,17 +215,7 @@ double FloorClearance(const datasets::CellConfig& cell, int robot_index,
                       const std::vector<double>& joints_rad) {
   MIRRORCAL_CHECK(robot_index >= 0 && robot_index < static_cast<int>(cell.robots.size()),
                   "robot_index " << robot_index << " out of range");
-  const datasets::RobotConfig& robot = cell.robots[robot_index];
-  const datasets::RobotFrames f =
-      datasets::ForwardKinematics(robot, joints_rad, InverseOrthogonal(cell.T_world_base()));
-  double clearance = kInf;
-  // Frames: 0 base, 1..6 joints, 7 flange; link k (capsule radius link_radii_m[k-1]) spans
-  // frames k and k+1. The floor is z_W = 0.
-  for (int k = 2; k <= datasets::kRobotJoints; ++k) {
-    const double z = std::min(f.T_world_link[k](2, 3), f.T_world_link[k + 1](2, 3));
-    clearance = std::min(clearance, z - robot.link_radii_m[k - 1]);
-  }
-  return clearance;
+  return datasets::LinkFloorClearance(cell.robots[robot_index], joints_rad);
 }
 
 // ---------------------------------------------------------------------------------------------

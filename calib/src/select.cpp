@@ -210,11 +210,22 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   // budgets (the coarse one) takes every k-th of those samples, with their normals. (A dense
   // target slows the early ICP iterations, whose queries lie centimetres off the surface.)
   std::shared_ptr<const TargetSamples>& cached = scene.target[robot_only ? 1 : 0];
-  auto finish = [](std::shared_ptr<TargetSamples> t) {
+  auto finish = [&](std::shared_ptr<TargetSamples> t) {
     t->tree = std::make_shared<const solvers::KdTree>(t->points);
-    t->surfaces.resize(t->points.cols());
-    for (Eigen::Index i = 0; i < t->points.cols(); ++i)
-      t->surfaces[i] = LocalSurface{t->points.col(i), t->normals.col(i)};
+    const Eigen::Index n = t->points.cols();
+    t->surfaces.resize(n);
+    t->spacing.assign(n, std::numeric_limits<double>::infinity());
+    ParallelFor(n, o.threads, [&](Eigen::Index begin, Eigen::Index end) {
+      std::vector<int> idx;
+      std::vector<double> d2;
+      for (Eigen::Index i = begin; i < end; ++i) {
+        const Vec3 q = t->points.col(i);
+        t->surfaces[i] = LocalSurface{q, t->normals.col(i)};
+        if (std::abs(problem.floor_z_base_m - q.z()) < o.select.floor_band_m) continue;
+        t->tree->KNearest(q, 2, &idx, &d2);  // itself, then its nearest neighbour
+        if (idx.size() == 2) t->spacing[i] = std::sqrt(d2[1]);
+      }
+    });
     return std::shared_ptr<const TargetSamples>(std::move(t));
   };
   if (!cached) {
@@ -300,7 +311,7 @@ Points3 StackVirtual(const Prepared& prep, double r, const Mat4& T_left, Points3
 
 std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double gate_m,
                                double max_normal_angle_rad, int* matched_virtual,
-                               int* total_virtual) {
+                               int* total_virtual, double tangential_factor) {
   std::vector<Pair> pairs;
   int mv = 0, tv = 0;
   for (std::size_t k = 0; k < prep.sources.size(); ++k) {
@@ -319,7 +330,14 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
       if (nx.allFinite() && nx.dot(-x) < std::sin(kMinDirectViewAngleRad) * x.norm()) continue;
       if (s.via_mirror) ++tv;
       if (match[i] < 0) continue;
-      if (s.via_mirror) ++mv;
+      if (s.via_mirror) ++mv;  // the overlap counts what lies within the gate
+      if (tangential_factor > 0.0) {
+        const LocalSurface& surf = prep.surface(match[i]);
+        const Vec3 w = x - surf.q;
+        const double along = w.dot(surf.n);
+        const double max_t = tangential_factor * prep.target_samples->spacing[match[i]];
+        if (w.squaredNorm() - along * along > max_t * max_t) continue;
+      }
       pairs.push_back(Pair{static_cast<int>(k), s.points.col(i), match[i]});
     }
   }

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -344,6 +345,18 @@ std::string JointsWithinLimits(const std::vector<double>& q) {
     }
   }
   return {};
+}
+
+double LinkFloorClearance(const RobotConfig& robot, const std::vector<double>& joints_rad) {
+  // W is the frame the clearance is measured in: any T_base_world gives the same T_world_link.
+  const RobotFrames f = ForwardKinematics(robot, joints_rad, Mat4::Identity());
+  double clearance = std::numeric_limits<double>::infinity();
+  // Frames: 0 base, 1..6 joints, 7 flange; link k (radius link_radii_m[k-1]) spans k and k+1.
+  for (int k = 2; k <= kRobotJoints; ++k) {
+    const double z = std::min(f.T_world_link[k](2, 3), f.T_world_link[k + 1](2, 3));
+    clearance = std::min(clearance, z - robot.link_radii_m[k - 1]);
+  }
+  return clearance;
 }
 
 geometry::MirrorRectangle DisplacedMirror(const MirrorConfig& m, const MirrorDisplacement& d) {

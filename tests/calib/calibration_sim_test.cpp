@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "mirrorcal/geometry/metrics.hpp"
+#include "mirrorcal/datasets/scene_grid.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 
@@ -67,6 +68,28 @@ TEST(CalibrationOnSimulator, ConvergesFromFifteenDegreesAndFiftyMillimetres) {
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, run.sim.true_plane);
     EXPECT_LT(e.rotation_rad, c.rot_tol_deg * kDegToRad) << c.h << " " << c.v << " " << c.t;
     EXPECT_LT(e.translation_m, c.trans_tol_m) << c.h << " " << c.v << " " << c.t;
+  }
+}
+
+TEST(CalibrationOnSimulator, NoiseFreeScenesCalibrateWithoutBias) {
+  // Without range noise the only error left is the estimator's own bias. Three scenes of the
+  // grid (no box, 2 boxes, 6 boxes; varied robot pose and mirror), full resolution. Before the
+  // tangential gate (NlsOptions::tangential_gate_factor) these gave 0.003-0.012 deg and
+  // 0.35-0.6 mm: pairs past the edge of the direct view's samples on the curved links.
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::RenderOptions ro;
+  ro.noise = false;
+  for (const int index : {0, 4, 7}) {
+    const datasets::SceneSample scene =
+        datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, index)[0];
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, ro);
+    const calib::CalibrationSummary s =
+        calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+    ASSERT_TRUE(s.success) << s.failure_reason << " " << datasets::Describe(scene);
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+    EXPECT_LT(e.rotation_rad, 0.002 * kDegToRad) << datasets::Describe(scene);
+    EXPECT_LT(e.translation_m, 0.0001) << datasets::Describe(scene);
+    EXPECT_LT(std::abs(s.tilt_radius_m - sim.true_radius_m), 0.00002) << datasets::Describe(scene);
   }
 }
 

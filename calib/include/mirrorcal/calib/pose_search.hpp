@@ -113,9 +113,7 @@ InformationPrediction PredictInformation(const ScanPair& pair, const datasets::C
 // ---------------------------------------------------------------------------------------------
 // Constraints
 
-/// Lowest clearance (m) between the floor and the link capsules 2..6 of the robot (link k from
-/// joint k to joint k+1, link 6 to the flange; capsule bottom = lowest end - radius), via
-/// datasets::ForwardKinematics. Link 1 stands on the base and is left out. Negative = collision.
+/// datasets::LinkFloorClearance of the cell's robot `robot_index` (m; negative = collision).
 double FloorClearance(const datasets::CellConfig& cell, int robot_index,
                       const std::vector<double>& joints_rad);
 

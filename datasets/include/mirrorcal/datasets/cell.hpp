@@ -192,6 +192,10 @@ RobotFrames ForwardKinematics(const RobotConfig& robot, const std::vector<double
                               const Mat4& T_base_world);
 /// Empty if all six angles are within the COBOTTA limits, else "joints[k]: ...".
 std::string JointsWithinLimits(const std::vector<double>& joints_rad);
+/// Lowest clearance (m) between the floor (z_W = 0) and the link capsules 2..6 of the robot at
+/// the given joints (link k from joint k to joint k+1, link 6 to the flange; capsule bottom =
+/// lowest end - radius). Link 1 stands on the base and is left out. Negative = collision.
+double LinkFloorClearance(const RobotConfig& robot, const std::vector<double>& joints_rad);
 
 /// A box resting on the floor, in W.
 struct BoxPlacement {

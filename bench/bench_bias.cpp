@@ -1,0 +1,185 @@
+// Per-stage error of the calibration on noise-free captures of varied scenes (diagnostic).
+//
+// For each scene of the grid (datasets/scene_grid.hpp), rendered WITHOUT range noise:
+//   calibrate   the full pipeline (defaults): error after RANSAC and at the end;
+//   at truth    the selection and association made with the TRUE plane and radius, then one
+//               joint solve from the truth with those pairs fixed. With noise-free data and an
+//               exact cost this stays at the truth: whatever it moves is the cost model's bias
+//               (tangent planes, normals, sampling), not the association or the search;
+//   rounds      the joint refinement's association rounds started from the truth.
+// Residuals at the truth are summarised per source kind (floor / structure of the virtual and
+// tilted-direct clouds): their mean is the bias each group pulls with.
+//
+// Usage: bench_bias [--scenes N] [--first K] [--seed S] [--noise]
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "internal.hpp"
+#include "joint_refinement.hpp"
+#include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/scene_grid.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+
+namespace {
+using namespace mirrorcal;
+
+struct Group {
+  double sum = 0, sum2 = 0;
+  int n = 0;
+  void Add(double e) { sum += e, sum2 += e * e, ++n; }
+  double Mean() const { return n ? sum / n : NAN; }
+  double Rms() const { return n ? std::sqrt(sum2 / n) : NAN; }
+};
+
+void Print(const char* what, const geometry::Plane& est, const geometry::Plane& truth, double r,
+           double r_true) {
+  const geometry::MirrorError e = geometry::ComputeMirrorError(est, truth);
+  std::printf("  %-22s rot %.5f deg  trans %.4f mm  normal %.5f deg  offset %+.4f mm  r %+.4f mm\n",
+              what, e.rotation_rad * kRadToDeg, e.translation_m * 1e3,
+              e.normal_angle_rad * kRadToDeg, (est.Canonical().d - truth.Canonical().d) * 1e3,
+              (r - r_true) * 1e3);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int scenes = 6, first = 0;
+  std::uint64_t seed = 1;
+  bool noise = false;
+  int spread = 0;  // > 0: per scene, this many noise seeds, only the full calibration
+  calib::CalibrationOptions o;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--scenes" && i + 1 < argc) scenes = std::atoi(argv[++i]);
+    else if (a == "--first" && i + 1 < argc) first = std::atoi(argv[++i]);
+    else if (a == "--seed" && i + 1 < argc) seed = std::strtoull(argv[++i], nullptr, 10);
+    else if (a == "--noise") noise = true;
+    else if (a == "--spread" && i + 1 < argc) spread = std::atoi(argv[++i]);
+    else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
+    else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);
+    else if (a == "--normal-radius-mm" && i + 1 < argc) o.select.normal_radius_m = 1e-3 * std::atof(argv[++i]);
+    else if (a == "--max-spread-mm" && i + 1 < argc) o.select.max_normal_spread_m = 1e-3 * std::atof(argv[++i]);
+    else {
+      std::fprintf(stderr, "usage: %s [--scenes N] [--first K] [--seed S] [--noise]\n", argv[0]);
+      return 2;
+    }
+  }
+  SetLogSink([](LogLevel level, const std::string& msg) {
+    if (level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  });
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::SceneGridOptions grid;
+  grid.seed = seed;
+  datasets::RenderOptions render;
+  render.noise = noise;
+  std::printf("# bench_bias: %d scenes from %d, grid seed %llu, noise %s\n", scenes, first,
+              static_cast<unsigned long long>(seed), noise ? "on" : "off");
+  for (datasets::SceneSample s : datasets::DrawScenes(cell, grid, scenes, first)) {
+    if (spread > 0) {
+      // The spread over noise seeds of one scene against the reported std.
+      std::printf("%s\n", datasets::Describe(s).c_str());
+      std::vector<double> en[3], eo, er, sn, so, sr;
+      for (int k = 0; k < spread; ++k) {
+        s.noise_seed = 1000 + k;
+        const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, render);
+        const calib::CalibrationSummary sum =
+            calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}), o);
+        if (!sum.success) continue;
+        Vec3 n = sum.plane.Canonical().n - sim.true_plane.Canonical().n;
+        for (int a = 0; a < 3; ++a) en[a].push_back(n[a]);
+        eo.push_back(sum.plane.Canonical().d - sim.true_plane.Canonical().d);
+        er.push_back(sum.tilt_radius_m - sim.true_radius_m);
+        sn.push_back(sum.normal_std_rad);
+        so.push_back(sum.offset_std_m);
+        sr.push_back(sum.radius_std_m);
+      }
+      auto mean = [](const std::vector<double>& v) {
+        double m = 0; for (double x : v) m += x; return v.empty() ? NAN : m / v.size(); };
+      auto sd = [&](const std::vector<double>& v) {
+        const double m = mean(v); double q = 0; for (double x : v) q += (x - m) * (x - m);
+        return v.size() < 2 ? NAN : std::sqrt(q / (v.size() - 1)); };
+      const double nspread = std::sqrt(sd(en[0]) * sd(en[0]) + sd(en[1]) * sd(en[1]) + sd(en[2]) * sd(en[2]));
+      const double nbias = std::sqrt(mean(en[0]) * mean(en[0]) + mean(en[1]) * mean(en[1]) + mean(en[2]) * mean(en[2]));
+      std::printf("  %zu runs: normal bias %.5f deg spread %.5f deg reported %.5f deg | offset bias %+.4f mm spread %.4f mm reported %.4f mm | r bias %+.4f spread %.4f reported %.4f mm\n",
+                  eo.size(), nbias * kRadToDeg, nspread * kRadToDeg, mean(sn) * kRadToDeg,
+                  mean(eo) * 1e3, sd(eo) * 1e3, mean(so) * 1e3, mean(er) * 1e3, sd(er) * 1e3,
+                  mean(sr) * 1e3);
+      std::fflush(stdout);
+      continue;
+    }
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, render);
+    const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+    std::printf("%s\n", datasets::Describe(s).c_str());
+    const calib::CalibrationSummary sum = calib::Calibrate(problem, o);
+    if (!sum.success) std::printf("  FAILED: %s\n", sum.failure_reason.c_str());
+    Print("after RANSAC", sum.initial_plane, sim.true_plane, sim.true_radius_m, sim.true_radius_m);
+    Print("calibrate", sum.plane, sim.true_plane, sum.tilt_radius_m, sim.true_radius_m);
+    std::printf("  %-22s normal std %.5f deg  offset std %.4f mm  r std %.4f mm  inliers %d\n", "",
+                sum.normal_std_rad * kRadToDeg, sum.offset_std_m * 1e3, sum.radius_std_m * 1e3,
+                sum.inliers);
+
+    // The same selection made with the truth.
+    calib::internal::Scene scene = calib::internal::SplitScans(problem, o);
+    const calib::internal::State truth{sim.true_plane, sim.true_radius_m};
+    const calib::internal::Prepared prep = calib::internal::Prepare(scene, problem, o, &truth);
+    int matched = 0, total = 0;
+    const std::vector<calib::internal::Pair> pairs = calib::internal::AssociateAll(
+        prep, truth, 0.01, o.nls.max_normal_angle_rad, &matched, &total);
+    Group g[2][2];  // [via_mirror][structure]
+    const double edges[] = {0.0, 1e-3, 2e-3, 4e-3, 8e-3, 1.0};
+    Group tang[5];
+    for (const auto& p : pairs) {
+      const auto& src = prep.sources[p.source];
+      const Vec3 x = Apply(calib::internal::SourceToReal(src, truth), p.p);
+      const bool structure = problem.floor_z_base_m - x.z() > o.select.floor_band_m;
+      const double e = calib::internal::Residual(prep, p, truth);
+      g[src.via_mirror][structure].Add(e);
+      if (src.via_mirror && structure) {
+        const auto& surf = prep.surface(p.target);
+        const Vec3 w = x - surf.q;
+        const double t = (w - w.dot(surf.n) * surf.n).norm();
+        for (int b = 0; b < 5; ++b)
+          if (t >= edges[b] && t < edges[b + 1]) tang[b].Add(e);
+      }
+    }
+    for (int b = 0; b < 5; ++b)
+      std::printf("  virtual structure, tangential %4.0f-%4.0f mm: n %6d mean %+.4f rms %.4f mm\n",
+                  edges[b] * 1e3, edges[b + 1] * 1e3, tang[b].n, tang[b].Mean() * 1e3,
+                  tang[b].Rms() * 1e3);
+    const char* names[2][2] = {{"tilted-direct floor", "tilted-direct struct"},
+                               {"virtual floor", "virtual structure"}};
+    for (int a = 1; a >= 0; --a)
+      for (int b = 0; b < 2; ++b)
+        std::printf("  residual at truth %-20s n %6d  mean %+.4f mm  rms %.4f mm\n", names[a][b],
+                    g[a][b].n, g[a][b].Mean() * 1e3, g[a][b].Rms() * 1e3);
+    std::printf("  target %d points, sources:", prep.counts.target);
+    for (const auto& src : prep.sources) std::printf(" %ld%s", static_cast<long>(src.points.cols()), src.via_mirror ? "v" : "d");
+    std::printf("\n");
+    const calib::internal::NlsResult fixed =
+        calib::internal::SolveJoint(prep, pairs, truth, true, o.nls, o.threads);
+    Print("fixed, no tangential", fixed.state.plane, sim.true_plane, fixed.state.r,
+          sim.true_radius_m);
+    // The same at truth with the tangential gate (NlsOptions::tangential_gate_factor).
+    for (const double factor : {0.75, 1.0, 1.5, 2.0}) {
+      const std::vector<calib::internal::Pair> kept = calib::internal::AssociateAll(
+          prep, truth, 0.01, o.nls.max_normal_angle_rad, nullptr, nullptr, factor);
+      const calib::internal::NlsResult f2 =
+          calib::internal::SolveJoint(prep, kept, truth, true, o.nls, o.threads);
+      char label[64];
+      std::snprintf(label, sizeof(label), "fixed, tangential %.2f", factor);
+      Print(label, f2.state.plane, sim.true_plane, f2.state.r, sim.true_radius_m);
+    }
+    calib::CalibrationSummary rounds;
+    calib::internal::RefineJoint(scene, problem, sim.true_plane, o, &rounds);
+    Print("rounds from truth", rounds.plane, sim.true_plane, rounds.tilt_radius_m,
+          sim.true_radius_m);
+    std::fflush(stdout);
+  }
+  return 0;
+}

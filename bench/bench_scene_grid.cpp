@@ -1,0 +1,310 @@
+// Calibration accuracy and uncertainty over varied scenes (docs/accuracy.md, "Over varied
+// scenes"): the acceptance targets, the honesty of the reported standard deviations, the
+// noise-free bias, and the error over the full-data Cramér-Rao bound.
+//
+// Each scene is drawn from the scene grid (datasets/scene_grid.hpp: mirror tip, yaw and shift,
+// robot pose, box count and placement, noise seed), rendered at full resolution on the default
+// cell (one direct and two auto-tilt reflection scans) and calibrated with the default options.
+// Errors are against the simulator's truth (geometry::ComputeMirrorError).
+//
+// Honesty: z = |error| / reported std, per quantity (normal: angle between the normals over
+// normal_std_rad; offset: |d error| / offset_std_m; r: |r error| / radius_std_m where r was
+// estimated). For an honest Gaussian report the percentiles are those printed as "expected"
+// (|N(0, 1)| for d and r; the angle of a 2-D isotropic normal over sqrt(trace) for n) and the
+// RMS of z is 1. The target: RMS z within [0.5, 2].
+//
+// Bound: the rotational error of H_m over the Cramér-Rao bound computed from all the capture's
+// overlapping points (information_bound.hpp; a noise-free rendering gives the true normals).
+//
+// Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
+//                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
+//   --quick       20 scenes (unless --scenes is given)
+//   --noise-free  render without range noise: the targets become the bias bound (every scene
+//                 <= 0.002 deg and <= 0.1 mm); honesty and bound are skipped
+// Results go to stdout, a progress line to stderr when it is a terminal. Exit code 0 whatever
+// the outcome (a benchmark: the PASS/FAIL lines are its verdict).
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "bench_util.hpp"
+#include "information_bound.hpp"
+#include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/scene_grid.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+
+namespace {
+
+using namespace mirrorcal;
+using bench::Max;
+using bench::Median;
+using bench::PassFail;
+using bench::Quantile;
+using bench::Rms;
+
+struct Flags {
+  int scenes = -1;
+  int first = 0;
+  std::uint64_t grid_seed = 1;
+  bool noise_free = false;
+  bool quick = false;
+  bool bound = true;
+  double tip_max_deg = NAN, yaw_max_deg = NAN;
+  std::string csv;
+};
+
+bool ParseFlags(int argc, char** argv, Flags& f) {
+  auto number = [&](int& i, double lo, double hi, double* out) {
+    if (i + 1 >= argc) return false;
+    char* end = nullptr;
+    const double v = std::strtod(argv[++i], &end);
+    if (*end != '\0' || !(v >= lo && v <= hi)) {
+      std::fprintf(stderr, "%s: expected a number in [%g, %g], got '%s'\n", argv[i - 1], lo, hi,
+                   argv[i]);
+      return false;
+    }
+    *out = v;
+    return true;
+  };
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    double v = 0.0;
+    if (a == "--scenes") {
+      if (!number(i, 1, 100000, &v)) return false;
+      f.scenes = static_cast<int>(v);
+    } else if (a == "--first") {
+      if (!number(i, 0, 1e9, &v)) return false;
+      f.first = static_cast<int>(v);
+    } else if (a == "--grid-seed") {
+      if (!number(i, 0, 1e15, &v)) return false;
+      f.grid_seed = static_cast<std::uint64_t>(v);
+    } else if (a == "--tip-max-deg") {
+      if (!number(i, 0, 30, &f.tip_max_deg)) return false;
+    } else if (a == "--yaw-max-deg") {
+      if (!number(i, 0, 30, &f.yaw_max_deg)) return false;
+    } else if (a == "--noise-free") {
+      f.noise_free = true;
+    } else if (a == "--quick") {
+      f.quick = true;
+    } else if (a == "--no-bound") {
+      f.bound = false;
+    } else if (a == "--csv" && i + 1 < argc) {
+      f.csv = argv[++i];
+    } else {
+      std::fprintf(stderr, "unknown or incomplete argument '%s'\n", a.c_str());
+      return false;
+    }
+  }
+  if (f.scenes < 0) f.scenes = f.quick ? 20 : 100;
+  if (f.noise_free) f.bound = false;
+  return true;
+}
+
+struct Result {
+  datasets::SceneSample scene;
+  calib::CalibrationSummary summary;
+  geometry::MirrorError error;
+  double offset_error_m = 0.0, radius_error_m = 0.0;
+  double seconds = 0.0;
+  bench::InformationBound bound;
+};
+
+void PrintPercentiles(const char* name, const std::vector<double>& z, const char* expected) {
+  std::printf("  %-8s n %4zu | p50 %6.2f  p90 %6.2f  p95 %6.2f  max %6.2f | RMS %5.2f %s | "
+              "expected %s\n",
+              name, z.size(), Quantile(z, 0.5), Quantile(z, 0.9), Quantile(z, 0.95), Max(z),
+              Rms(z), PassFail(Rms(z) >= 0.5 && Rms(z) <= 2.0), expected);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Flags flags;
+  if (!ParseFlags(argc, argv, flags)) {
+    std::fprintf(stderr,
+                 "usage: %s [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick] "
+                 "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]\n",
+                 argv[0]);
+    return 0;
+  }
+  const bool progress = isatty(STDERR_FILENO) != 0;
+  SetLogSink([](LogLevel level, const std::string& msg) {
+    if (level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  });
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::SceneGridOptions grid;
+  grid.seed = flags.grid_seed;
+  if (std::isfinite(flags.tip_max_deg)) grid.tip_max_rad = flags.tip_max_deg * kDegToRad;
+  if (std::isfinite(flags.yaw_max_deg)) grid.yaw_max_rad = flags.yaw_max_deg * kDegToRad;
+  datasets::RenderOptions render;
+  render.noise = !flags.noise_free;
+  datasets::RenderOptions clean = render;
+  clean.noise = false;
+  const calib::CalibrationOptions options;
+
+  std::printf("# bench_scene_grid: calibration over varied scenes\n\nconfiguration\n");
+  std::printf("  host              %s, %s, %ld logical CPUs, load %s\n", bench::Hostname().c_str(),
+              bench::ReadFirstLine("/proc/cpuinfo", "model name").c_str(),
+              sysconf(_SC_NPROCESSORS_ONLN), bench::ReadFirstLine("/proc/loadavg").c_str());
+  std::printf("  cell              %s, %dx%d px, sigma_2m %.2f mm%s, r %.1f mm\n",
+              cell.name.c_str(), cell.sensor.width_px, cell.sensor.height_px,
+              cell.sensor.sigma_2m_m * 1e3, flags.noise_free ? " (rendered WITHOUT noise)" : "",
+              cell.tilt.r_m * 1e3);
+  std::printf("  scenes            %d from index %d, grid seed %llu: tip +-%.1f deg, yaw +-%.1f "
+              "deg, shift +-%.0f mm (+-%.0f mm in plane), %d-%d boxes, robot pose spread "
+              "(%.0f, %.0f, %.0f, %.0f, %.0f, %.0f) deg\n",
+              flags.scenes, flags.first, static_cast<unsigned long long>(flags.grid_seed),
+              grid.tip_max_rad * kRadToDeg, grid.yaw_max_rad * kRadToDeg, grid.shift_max_m * 1e3,
+              grid.in_plane_shift_max_m * 1e3, grid.min_boxes, grid.max_boxes,
+              grid.joint_spread_rad[0] * kRadToDeg, grid.joint_spread_rad[1] * kRadToDeg,
+              grid.joint_spread_rad[2] * kRadToDeg, grid.joint_spread_rad[3] * kRadToDeg,
+              grid.joint_spread_rad[4] * kRadToDeg, grid.joint_spread_rad[5] * kRadToDeg);
+  std::printf("  calibration       defaults (threads %d); time = wall time of Calibrate\n",
+              options.threads);
+  std::printf("  bound             %s\n\n",
+              flags.bound ? "full-data Cramér-Rao bound per scene (noise-free re-rendering)"
+                          : "not computed");
+  std::fflush(stdout);
+
+  std::ofstream csv;
+  if (!flags.csv.empty()) {
+    csv.open(flags.csv);
+    if (!csv) {
+      std::fprintf(stderr, "--csv: cannot write '%s'\n", flags.csv.c_str());
+      return 0;
+    }
+    csv << "scene,tip_deg,yaw_deg,shift_mm,boxes,success,termination,rot_err_deg,trans_err_mm,"
+           "normal_err_deg,offset_err_mm,r_err_mm,normal_std_deg,offset_std_mm,r_std_mm,"
+           "radius_estimated,inliers,seconds,bound_rot_deg,bound_offset_mm,bound_r_mm,"
+           "bound_points\n";
+  }
+
+  std::printf("%6s %7s %7s %7s %5s | %4s %9s %8s | %6s %6s %6s | %8s %6s\n", "scene", "tip",
+              "yaw", "shift", "boxes", "ok", "rot[deg]", "trans[mm]", "z_n", "z_d", "z_r",
+              "err/bnd", "t[s]");
+  std::vector<Result> results;
+  const auto t_start = std::chrono::steady_clock::now();
+  const std::vector<datasets::SceneSample> scenes =
+      datasets::DrawScenes(cell, grid, flags.scenes, flags.first);
+  for (const datasets::SceneSample& scene : scenes) {
+    Result res;
+    res.scene = scene;
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, render);
+    const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+    const auto t0 = std::chrono::steady_clock::now();
+    res.summary = calib::Calibrate(problem, options);
+    res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    res.error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), sim.true_plane);
+    res.offset_error_m = res.summary.plane.Canonical().d - sim.true_plane.d;
+    res.radius_error_m = res.summary.tilt_radius_m - sim.true_radius_m;
+    if (flags.bound)
+      res.bound = bench::ComputeInformationBound(
+          flags.noise_free ? sim : datasets::SimulateScene(cell, scene, clean));
+    const auto& s = res.summary;
+    const double tip = scene.displacement.rot_horizontal_rad * kRadToDeg;
+    const double yaw = scene.displacement.rot_vertical_rad * kRadToDeg;
+    const double shift =
+        scene.displacement.translation_m.dot(datasets::NominalMirror(cell, 0).normal) * 1e3;
+    const double z_n = s.normal_std_rad > 0 ? res.error.normal_angle_rad / s.normal_std_rad : NAN;
+    const double z_d = s.offset_std_m > 0 ? std::abs(res.offset_error_m) / s.offset_std_m : NAN;
+    const double z_r = s.radius_estimated && s.radius_std_m > 0
+                           ? std::abs(res.radius_error_m) / s.radius_std_m
+                           : NAN;
+    const double err_bound = res.bound.ok ? res.error.rotation_rad / res.bound.rotation_std_rad : NAN;
+    std::printf("%6d %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f\n",
+                scene.index, tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
+                res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r,
+                err_bound, res.seconds);
+    if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
+    if (csv) {
+      char buf[1024];
+      std::snprintf(buf, sizeof(buf),
+                    "%d,%.4f,%.4f,%.3f,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%d,"
+                    "%.4f,%.9g,%.9g,%.9g,%d\n",
+                    scene.index, tip, yaw, shift, scene.box_count, s.success ? 1 : 0,
+                    geometry::ToString(s.termination), res.error.rotation_rad * kRadToDeg,
+                    res.error.translation_m * 1e3, res.error.normal_angle_rad * kRadToDeg,
+                    res.offset_error_m * 1e3, res.radius_error_m * 1e3,
+                    s.normal_std_rad * kRadToDeg, s.offset_std_m * 1e3, s.radius_std_m * 1e3,
+                    s.radius_estimated ? 1 : 0, s.inliers, res.seconds,
+                    res.bound.rotation_std_rad * kRadToDeg, res.bound.offset_std_m * 1e3,
+                    res.bound.radius_std_m * 1e3, res.bound.virtual_points);
+      csv << buf;
+      csv.flush();
+    }
+    std::fflush(stdout);
+    results.push_back(std::move(res));
+    if (progress) {
+      const double el =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      std::fprintf(stderr, "\r[%zu/%zu] %.0f s elapsed   ", results.size(), scenes.size(), el);
+    }
+  }
+  if (progress) std::fprintf(stderr, "\n");
+
+  std::vector<double> rot, trans, rerr, t, zn, zd, zr, eb, std_over_bound, bound_points;
+  int converged = 0;
+  for (const Result& r : results) {
+    t.push_back(r.seconds);
+    if (!r.summary.success) continue;
+    ++converged;
+    rot.push_back(r.error.rotation_rad * kRadToDeg);
+    trans.push_back(r.error.translation_m * 1e3);
+    rerr.push_back(std::abs(r.radius_error_m) * 1e3);
+    const auto& s = r.summary;
+    if (s.normal_std_rad > 0) zn.push_back(r.error.normal_angle_rad / s.normal_std_rad);
+    if (s.offset_std_m > 0) zd.push_back(std::abs(r.offset_error_m) / s.offset_std_m);
+    if (s.radius_estimated && s.radius_std_m > 0)
+      zr.push_back(std::abs(r.radius_error_m) / s.radius_std_m);
+    if (r.bound.ok) {
+      eb.push_back(r.error.rotation_rad / r.bound.rotation_std_rad);
+      std_over_bound.push_back(s.normal_std_rad / r.bound.normal_std_rad);
+      bound_points.push_back(r.bound.virtual_points);
+    }
+  }
+  const int n = static_cast<int>(results.size());
+  std::printf("\nsummary over %d scenes (error statistics over converged runs)\n", n);
+  std::printf("  converged                 %d/%d\n", converged, n);
+  std::printf("  rotational error [deg]    median %.5f  worst %.5f\n", Median(rot), Max(rot));
+  std::printf("  translational error [mm]  median %.4f  worst %.4f\n", Median(trans), Max(trans));
+  std::printf("  |r error| [mm]            median %.4f  max %.4f\n", Median(rerr), Max(rerr));
+  std::printf("  time [s]                  median %.3f  max %.3f\n", Median(t), Max(t));
+  std::printf("\ntargets\n");
+  std::printf("  %s  convergence 100%%             %d/%d\n", PassFail(converged == n), converged, n);
+  if (flags.noise_free) {
+    std::printf("  %s  noise-free bias: every scene <= 0.002 deg   worst %.5f deg\n",
+                PassFail(Max(rot) <= 0.002), Max(rot));
+    std::printf("  %s  noise-free bias: every scene <= 0.1 mm      worst %.4f mm\n",
+                PassFail(Max(trans) <= 0.1), Max(trans));
+  } else {
+    std::printf("  %s  median rotational error <= 0.03 deg    %.5f\n", PassFail(Median(rot) <= 0.03), Median(rot));
+    std::printf("  %s  worst rotational error <= 0.1 deg      %.5f\n", PassFail(Max(rot) <= 0.1), Max(rot));
+    std::printf("  %s  median translation <= 1 mm            %.4f\n", PassFail(Median(trans) <= 1.0), Median(trans));
+    std::printf("  %s  max |r error| <= 0.5 mm               %.4f\n", PassFail(Max(rerr) <= 0.5), Max(rerr));
+    std::printf("  %s  max time <= 2 s                       %.3f\n", PassFail(Max(t) <= 2.0), Max(t));
+    std::printf("\nhonesty (z = |error| / reported std; target RMS z in [0.5, 2])\n");
+    PrintPercentiles("normal", zn, "p50 0.83 p90 1.52 p95 1.73 RMS 1");
+    PrintPercentiles("offset", zd, "p50 0.67 p90 1.64 p95 1.96 RMS 1");
+    PrintPercentiles("radius", zr, "p50 0.67 p90 1.64 p95 1.96 RMS 1");
+  }
+  if (!eb.empty()) {
+    std::printf("\nerror over the full-data bound (rotational error of H_m / its Cramér-Rao std)\n");
+    std::printf("  %s  median %.2f (goal <= 1.25)   p90 %.2f   %s  worst %.2f (goal <= 2)\n",
+                PassFail(Median(eb) <= 1.25), Median(eb), Quantile(eb, 0.9),
+                PassFail(Max(eb) <= 2.0), Max(eb));
+    std::printf("  reported normal std / bound: median %.2f; overlapping virtual points in the "
+                "bound: median %.0f\n",
+                Median(std_over_bound), Median(bound_points));
+    std::printf("  (an efficient estimator has err/bound distributed as sqrt(chi2_2 / 2): "
+                "median 0.83, p90 1.52, P(> 2) = 1.8 %%)\n");
+  }
+  return 0;
+}

@@ -52,7 +52,9 @@ int main(int argc, char** argv) {
   int scenes = 6, first = 0;
   std::uint64_t seed = 1;
   bool noise = false;
-  int spread = 0;  // > 0: per scene, this many noise seeds, only the full calibration
+  int spread = 0;
+  bool verbose = false;
+  std::string noise_where = "both";  // with --spread: which scans get range noise  // > 0: per scene, this many noise seeds, only the full calibration
   calib::CalibrationOptions o;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -60,6 +62,14 @@ int main(int argc, char** argv) {
     else if (a == "--first" && i + 1 < argc) first = std::atoi(argv[++i]);
     else if (a == "--seed" && i + 1 < argc) seed = std::strtoull(argv[++i], nullptr, 10);
     else if (a == "--noise") noise = true;
+    else if (a == "--dense-rounds" && i + 1 < argc) o.dense.rounds = std::atoi(argv[++i]);
+    else if (a == "--dense-iterations" && i + 1 < argc) o.dense.iterations = std::atoi(argv[++i]);
+    else if (a == "--dense-tangential" && i + 1 < argc) o.dense.tangential_gate_factor = std::atof(argv[++i]);
+    else if (a == "--verbose") verbose = true;
+    else if (a == "--threads" && i + 1 < argc) o.threads = std::atoi(argv[++i]);
+    else if (a == "--tile" && i + 1 < argc) o.dense.cluster_tile_bins = std::atoi(argv[++i]);
+    else if (a == "--normal-bins" && i + 1 < argc) o.dense.normal_half_bins = std::atoi(argv[++i]);
+    else if (a == "--noise-where" && i + 1 < argc) noise_where = argv[++i];
     else if (a == "--spread" && i + 1 < argc) spread = std::atoi(argv[++i]);
     else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
     else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);
@@ -70,8 +80,8 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  SetLogSink([](LogLevel level, const std::string& msg) {
-    if (level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  SetLogSink([verbose](LogLevel level, const std::string& msg) {
+    if (verbose || level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
   const datasets::CellConfig cell = datasets::DefaultCell();
   datasets::SceneGridOptions grid;
@@ -87,10 +97,37 @@ int main(int argc, char** argv) {
       std::vector<double> en[3], eo, er, sn, so, sr;
       for (int k = 0; k < spread; ++k) {
         s.noise_seed = 1000 + k;
-        const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, render);
+        datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, render);
+        if (noise_where != "both") {
+          // Re-render: noise only on the direct scan or only on the reflection scans.
+          datasets::RenderOptions on = render, off = render;
+          on.noise = true;
+          off.noise = false;
+          const datasets::Simulator simulator(sim.cell);
+          for (std::size_t sc = 0; sc < sim.capture.scans.size(); ++sc) {
+            datasets::RenderOptions ro = ((sc == 0) == (noise_where == "direct")) ? on : off;
+            ro.scan_index = sc;
+            datasets::RenderedScan r = simulator.Render(sim.capture.scans[sc].tilt_rad, ro);
+            sim.capture.scans[sc] = std::move(r.scan);
+            sim.capture.truth[sc] = std::move(r.truth);
+          }
+        }
         const calib::CalibrationSummary sum =
             calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}), o);
         if (!sum.success) continue;
+        {
+          calib::CalibrationOptions sparse = o;
+          sparse.dense.enabled = false;
+          const calib::CalibrationSummary s2 =
+              calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}), sparse);
+          const geometry::MirrorError e1 = geometry::ComputeMirrorError(sum.plane, sim.true_plane);
+          const geometry::MirrorError e2 = geometry::ComputeMirrorError(s2.plane, sim.true_plane);
+          std::printf("    seed %d: with dense offset %+.4f mm normal %.5f deg | sparse offset %+.4f mm normal %.5f deg | dense pairs %d\n",
+                      k, (sum.plane.Canonical().d - sim.true_plane.d) * 1e3, e1.normal_angle_rad * kRadToDeg,
+                      (s2.plane.Canonical().d - sim.true_plane.d) * 1e3, e2.normal_angle_rad * kRadToDeg,
+                      sum.points.dense_virtual);
+          std::printf("      dense tilted-direct pairs %d, sparse pairs %d\n", sum.points.dense_tilted_direct, s2.inliers);
+        }
         Vec3 n = sum.plane.Canonical().n - sim.true_plane.Canonical().n;
         for (int a = 0; a < 3; ++a) en[a].push_back(n[a]);
         eo.push_back(sum.plane.Canonical().d - sim.true_plane.Canonical().d);

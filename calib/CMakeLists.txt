@@ -12,6 +12,7 @@ mirrorcal_add_library(calib
     src/ransac_init.cpp
     src/start_search.cpp
     src/joint_refinement.cpp
+    src/dense_refinement.cpp
     src/nls.cpp
     src/gates.cpp
     src/rigid.cpp

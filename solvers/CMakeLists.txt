@@ -11,6 +11,7 @@ mirrorcal_add_library(solvers
     src/ransac.cpp
     src/rigid_icp.cpp
     src/reflection_icp.cpp
+    src/projective_index.cpp
   PUBLIC_DEPS mirrorcal::geometry
   PRIVATE_DEPS ${LZ4_LIBRARY} Threads::Threads)
 target_include_directories(mirrorcal_solvers SYSTEM PRIVATE ${FLANN_INCLUDE_DIR})

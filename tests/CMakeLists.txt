@@ -47,6 +47,7 @@ mirrorcal_add_gtest(datasets_test
 
 mirrorcal_add_gtest(solvers_test
   SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
+    solvers/projective_index_test.cpp
   DEPS mirrorcal::solvers)
 
 mirrorcal_add_gtest(eval_set_test

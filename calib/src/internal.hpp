@@ -14,6 +14,10 @@
 
 namespace mirrorcal::calib::internal {
 
+// The direct sensor loses returns below ~30 degrees grazing (docs/cell.md); surfaces seen
+// flatter than this from the origin cannot be matched in the direct scan.
+constexpr double kMinDirectViewAngleRad = 25.0 * M_PI / 180.0;
+
 // Logs the wall time of a stage at debug level when it goes out of scope.
 class StageTimer {
  public:

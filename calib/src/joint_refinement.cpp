@@ -5,6 +5,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "dense_refinement.hpp"
 #include "gates.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
@@ -87,7 +88,64 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total,
                          nls_o.tangential_gate_factor);
   solvers::RobustStats st = PairStats(prep, pairs, state);
-  Covariance cov = ComputeCovariance(prep, pairs, state, estimate_r, nls_o);
+  Covariance cov;
+  int inliers = static_cast<int>(pairs.size());
+  // The final estimate and its covariance. The covariance is stage 6's, on the rounds' pairs,
+  // in both cases. Stage 7 (over every point, when enabled) moves the estimate; its own
+  // sandwich, which treats the dense pairs as independent, came out 4-8x smaller than the
+  // spread of its estimates over noise seeds on the simulated cell (docs/accuracy.md, "Dense
+  // refinement"), while stage 6's bounds that spread: an honest figure beats a small one.
+  std::unique_ptr<DenseTarget> dense_target;
+  auto finish_estimate = [&](bool with_r) {
+    cov = ComputeCovariance(prep, pairs, state, with_r, nls_o);
+    if (!o.dense.enabled) return true;
+    StageTimer timer("dense refinement");
+    if (!dense_target) {
+      StageTimer t("dense: index");
+      dense_target = std::make_unique<DenseTarget>(problem.direct_points_base);
+    }
+    const double dense_gate = std::max(
+        o.dense.min_gate_m, o.dense.gate_residual_factor * kMadToSigma * st.median);
+    const DenseResult dense =
+        RefineDense(scene, *dense_target, problem, state, dense_gate, with_r, o);
+    if (!dense.ok) {
+      *out = Fail(*out, Termination::kNoConvergence, "dense refinement: " + dense.message);
+      return false;
+    }
+    {
+      std::ostringstream os;
+      os << "dense refinement: " << dense.virtual_pairs << " virtual + "
+         << dense.tilted_direct_pairs << " tilted-direct pairs, its own normal std "
+         << std::sqrt(dense.covariance.tangent(0, 0) + dense.covariance.tangent(1, 1)) * kRadToDeg
+         << " deg (reported: stage 6's " << std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1)) * kRadToDeg
+         << " deg)";
+      Log(LogLevel::kDebug, os.str());
+    }
+    // r's std from stage 7 when it had the points seen directly in the tilted views (they fix
+    // r; its figure for r then agreed with the spread over noise seeds, stage 6's was ~3x too
+    // large: it uses few of them); the correlations and the mirror's std from stage 6.
+    // C = S R S with R stage 6's correlation matrix stays PSD. Without those points r rests on
+    // the virtual points alone, where stage 7's sandwich is as optimistic as for the mirror.
+    if (with_r && dense.tilted_direct_pairs > 0 && dense.covariance.ok && cov.ok &&
+        cov.tangent(3, 3) > 0.0) {
+      const Eigen::Vector4d sd_old = cov.tangent.diagonal().cwiseSqrt();
+      Eigen::Vector4d sd_new = sd_old;
+      sd_new(3) = std::sqrt(dense.covariance.tangent(3, 3));
+      const Eigen::Vector4d scale = sd_new.cwiseQuotient(sd_old);
+      cov.tangent = scale.asDiagonal() * cov.tangent * scale.asDiagonal();
+      Eigen::Matrix<double, 5, 1> ambient_scale = Eigen::Matrix<double, 5, 1>::Ones();
+      ambient_scale(4) = scale(3);
+      cov.ambient = ambient_scale.asDiagonal() * cov.ambient * ambient_scale.asDiagonal();
+    }
+    state = dense.state;
+    st = dense.stats;
+    inliers = dense.virtual_pairs + dense.tilted_direct_pairs;
+    out->points.dense_virtual = dense.virtual_pairs;
+    out->points.dense_tilted_direct = dense.tilted_direct_pairs;
+    out->dense_iterations += dense.iterations;
+    return true;
+  };
+  if (!finish_estimate(estimate_r)) return;
   // Observable only when estimated: with r held its covariance row is zero, which says nothing.
   out->radius_observable =
       estimate_r && cov.ok && std::sqrt(cov.tangent(3, 3)) <= nls_o.radius_max_std_m;
@@ -111,7 +169,8 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     pairs = AssociateAll(prep, state, gate, nls_o.max_normal_angle_rad, &matched, &total,
                          nls_o.tangential_gate_factor);
     st = PairStats(prep, pairs, state);
-    cov = ComputeCovariance(prep, pairs, state, false, nls_o);
+    inliers = static_cast<int>(pairs.size());
+    if (!finish_estimate(false)) return;
   }
   out->radius_estimated = estimate_r;
   out->plane = state.plane.Canonical();
@@ -132,7 +191,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   out->residual_rms_m = st.rms;
   out->residual_median_m = st.median;
   out->residual_p95_m = st.p95;
-  out->inliers = static_cast<int>(pairs.size());
+  out->inliers = inliers;
   out->inlier_ratio = total > 0 ? double(matched) / total : 0.0;
   out->success = true;
   out->termination = rounds_converged && last_solve_converged ? Termination::kConverged

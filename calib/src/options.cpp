@@ -136,6 +136,22 @@ std::string NlsOptions::Validate() const {
   return c.error();
 }
 
+std::string DenseOptions::Validate() const {
+  Checker c;
+  c.AtLeast(rounds, 1, "rounds");
+  c.AtLeast(iterations, 1, "iterations");
+  c.Positive(gate_residual_factor, "gate_residual_factor");
+  c.Positive(min_gate_m, "min_gate_m");
+  c.AtLeast(normal_half_bins, 1, "normal_half_bins");
+  c.AtLeast(min_normal_points, 3, "min_normal_points");
+  c.AtLeast(step_half_bins, 1, "step_half_bins");
+  c.Positive(step_jump_m, "step_jump_m");
+  c.AtLeast(cluster_tile_bins, 1, "cluster_tile_bins");
+  c.AtLeast(tilted_direct_stride, 1, "tilted_direct_stride");
+  c.Positive(tangential_gate_factor, "tangential_gate_factor");
+  return c.error();
+}
+
 std::string RigidOptions::Validate() const {
   Checker c;
   c.Positive(fpfh_voxel_m, "fpfh_voxel_m");
@@ -169,6 +185,7 @@ std::string CalibrationOptions::Validate() const {
   c.Nested("icp", icp.Validate());
   c.Nested("start", start.Validate());
   c.Nested("nls", nls.Validate());
+  c.Nested("dense", dense.Validate());
   c.Nested("rigid", rigid.Validate());
   c.Nested("gates", gates.Validate());
   c.AtLeast(threads, 1, "threads");

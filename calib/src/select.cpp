@@ -13,10 +13,6 @@
 namespace mirrorcal::calib::internal {
 namespace {
 
-// The direct sensor loses returns below ~30 degrees grazing (docs/cell.md); surfaces seen
-// flatter than this from the origin cannot be matched in the direct scan.
-constexpr double kMinDirectViewAngleRad = 25.0 * M_PI / 180.0;
-
 // Keeps the columns whose neighbourhood is a surface: point-to-plane residuals are only
 // meaningful there, and the normals at edges and corners (which mix two faces) bias the fit.
 void KeepSurfacePoints(Points3* points, Points3* normals, const std::vector<double>& spread,

@@ -93,6 +93,38 @@ TEST(CalibrationOnSimulator, NoiseFreeScenesCalibrateWithoutBias) {
   }
 }
 
+TEST(CalibrationOnSimulator, DenseRefinementUsesEveryPointAndRemovesMoreBias) {
+  // Stage 7 pairs every virtual point with the full direct scan: > 10x the rounds' points, and
+  // on noise-free scenes a fraction of their translational error (measured: scene 0 0.044 ->
+  // 0.009 mm, scene 4 0.030 -> 0.003 mm). Threads 1 and 2 give the same bits.
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::RenderOptions ro;
+  ro.noise = false;
+  for (const int index : {0, 4}) {
+    const datasets::SceneSample scene =
+        datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, index)[0];
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, ro);
+    const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+    calib::CalibrationOptions with, without, one_thread;
+    without.dense.enabled = false;
+    one_thread.threads = 1;
+    const calib::CalibrationSummary a = calib::Calibrate(problem, with);
+    const calib::CalibrationSummary b = calib::Calibrate(problem, without);
+    const calib::CalibrationSummary c = calib::Calibrate(problem, one_thread);
+    ASSERT_TRUE(a.success && b.success && c.success) << datasets::Describe(scene);
+    EXPECT_GT(a.points.dense_virtual, 10 * a.points.virtual_selected) << datasets::Describe(scene);
+    EXPECT_EQ(b.points.dense_virtual, 0);
+    const geometry::MirrorError ea = geometry::ComputeMirrorError(a.plane, sim.true_plane);
+    const geometry::MirrorError eb = geometry::ComputeMirrorError(b.plane, sim.true_plane);
+    EXPECT_LT(ea.translation_m, 0.5 * eb.translation_m) << datasets::Describe(scene);
+    EXPECT_LT(ea.translation_m, 0.00003) << datasets::Describe(scene);
+    EXPECT_LT(ea.rotation_rad, 0.001 * kDegToRad) << datasets::Describe(scene);
+    EXPECT_EQ(a.plane.n, c.plane.n);
+    EXPECT_EQ(a.plane.d, c.plane.d);
+    EXPECT_EQ(a.tilt_radius_m, c.tilt_radius_m);
+  }
+}
+
 TEST(CalibrationOnSimulator, MirrorTippedOutOfViewFailsWithTheReason) {
   // Tipped 30 deg up about its horizontal axis, the mirror sends every ray that hits it above
   // the cell (a ray that meets it alpha below the horizontal leaves at alpha - 60 deg): nothing

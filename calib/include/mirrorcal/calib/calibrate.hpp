@@ -73,6 +73,10 @@ struct PointCounts {
   int virtual_selected = 0;     ///< after downsampling and selection
   int tilted_direct_selected = 0;
   int target = 0;               ///< direct-scan points after downsampling
+  /// Pairs of the dense refinement (stage 7; 0 when it is off): virtual points and points seen
+  /// directly in the tilted views, each paired with a point of the full direct scan.
+  int dense_virtual = 0;
+  int dense_tilted_direct = 0;
 };
 
 struct CalibrationSummary {
@@ -103,7 +107,7 @@ struct CalibrationSummary {
   double residual_rms_m = 0.0;
   double residual_median_m = 0.0;
   double residual_p95_m = 0.0;
-  int inliers = 0;                      ///< matched residual pairs (virtual + tilted direct)
+  int inliers = 0;                      ///< residual pairs of the final solve (virtual + tilted direct)
   double inlier_ratio = 0.0;            ///< matched / selected virtual points
   double overlap = 0.0;                 ///< same ratio at the first refinement association
   /// Fraction of the (coarse) virtual points above the floor within 1 cm of the direct surface
@@ -116,6 +120,7 @@ struct CalibrationSummary {
   int icp_iterations = 0;
   int outer_iterations = 0;
   int ceres_iterations = 0;             ///< summed over outer iterations
+  int dense_iterations = 0;             ///< Gauss-Newton iterations of the dense refinement
   double initial_cost = 0.0;            ///< Ceres cost at the first solve
   double final_cost = 0.0;
   /// Why the pipeline stopped. On success: kConverged, or kMaxIterations when the association

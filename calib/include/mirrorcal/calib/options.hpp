@@ -162,6 +162,42 @@ struct NlsOptions {
   std::string Validate() const;
 };
 
+/// Stage 7 of the constrained method: the dense refinement. The association rounds (stage 5)
+/// use a few tens of thousands of subsampled points; a capture holds 0.2-0.6 M virtual points
+/// that overlap the direct surface, and the estimate's variance falls with their number. From
+/// the rounds' estimate, every point of every tilted scan is paired with the point of the FULL
+/// direct scan seen in its direction (solvers::ProjectiveIndex::NearestInDirection), whose
+/// tangent plane comes from its neighbours in the direct scan, and the model is solved again by
+/// Gauss-Newton with fixed pairs (analytic Jacobians, Huber weights), re-associating `rounds`
+/// times.
+struct DenseOptions {
+  bool enabled = true;                  ///< false: the estimate of stage 5 is final
+  int rounds = 2;                       ///< associations (each followed by a solve)
+  int iterations = 1;                   ///< Gauss-Newton iterations per round
+  /// Pair gate (m): factor x 1.4826 MAD of the rounds' residuals, at least min_gate_m.
+  double gate_residual_factor = 4.0;
+  double min_gate_m = 0.004;
+  /// The tangent plane of a direct point: PCA of the points within +-normal_half_bins bins of
+  /// it (about a pixel each), at least min_normal_points of them.
+  int normal_half_bins = 2;
+  int min_normal_points = 6;
+  /// Direct points with a range step of more than step_jump_m (m) within +-step_half_bins bins
+  /// are not paired: their tangent plane ends at the step (a silhouette, a box edge), and the
+  /// points seen through the mirror just past it (the far side of a link, a box side the
+  /// direct view cannot see) would pair with it and pull one way.
+  int step_half_bins = 2;
+  double step_jump_m = 0.02;
+  /// As NlsOptions::tangential_gate_factor, against the full scan's spacing.
+  double tangential_gate_factor = 0.75;
+  /// Every k-th point seen directly in the tilted views (they constrain r only, and a quarter of
+  /// them fix it to a few micrometres; the virtual points are all used).
+  int tilted_direct_stride = 4;
+  /// The covariance's clusters: tiles of this many bins (pixels) square of the direct image.
+  int cluster_tile_bins = 16;
+
+  std::string Validate() const;
+};
+
 /// Method::kRigid, the paper's method: its own feature, RANSAC and ICP settings.
 struct RigidOptions {
   /// Robot-only clouds are small and smooth: finer features than the constrained method's.
@@ -218,6 +254,7 @@ struct CalibrationOptions {
   IcpOptions icp;                       ///< stage 4 (constrained)
   StartSearchOptions start;             ///< stage 4 (constrained)
   NlsOptions nls;                       ///< stages 5-6 (constrained)
+  DenseOptions dense;                   ///< stage 7 (constrained)
   RigidOptions rigid;                   ///< Method::kRigid
   GateOptions gates;                    ///< acceptance, both methods
 

@@ -1,0 +1,341 @@
+// Stage 7: the dense refinement (dense_refinement.hpp).
+#include "dense_refinement.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+
+#include "mirrorcal/geometry/manifold.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
+
+namespace mirrorcal::calib::internal {
+namespace {
+
+// Points per chunk of the parallel loops: each chunk's sums are kept apart and added in chunk
+// order, so the floating-point result is the same for any thread count.
+constexpr std::size_t kChunk = 8192;
+
+// A candidate of the association: a tilted-scan point and the direct point in its direction.
+struct Candidate {
+  int point;   // column of the scan's virtual_points / direct_points
+  int target;  // column of the full direct scan
+};
+
+// A pair, packed for the solver's passes (no scattered reads): the point in its tilted frame,
+// the tangent plane's normal m and m . q (q the direct point).
+struct DensePair {
+  Eigen::Vector3f v;
+  Eigen::Vector3f m;
+  double mq;
+  int target;  // column of the full direct scan (the covariance's clusters)
+  short scan;  // index into scene.scans
+  bool via;    // virtual point (else seen directly in the tilted view)
+};
+
+// What the model needs of one scan under a state, computed once per evaluation pass.
+struct ScanModel {
+  Mat4 H_S;       // T_base_tilted(theta, r)
+  Mat4 HH;        // H_m H_S
+  Vec3 dY_dr;     // d(H_S v)/dr
+};
+
+struct Model {
+  geometry::Plane plane;
+  Eigen::Matrix<double, 3, 2> B;  // tangent basis of the normal (SpherePlus)
+  std::vector<ScanModel> scans;
+};
+
+Model MakeModel(const Scene& scene, const State& state) {
+  Model m;
+  m.plane = state.plane;
+  m.B = geometry::SpherePlusJacobian(state.plane.n);
+  const Mat4 H_m = geometry::ReflectionMatrix(state.plane);
+  for (const SplitScan& s : scene.scans) {
+    ScanModel sm;
+    sm.H_S = geometry::TiltTransform(s.tilt_rad, state.r);
+    sm.HH = H_m * sm.H_S;
+    sm.dY_dr = Vec3(-std::sin(s.tilt_rad), 0.0, std::cos(s.tilt_rad) - 1.0);
+    m.scans.push_back(sm);
+  }
+  return m;
+}
+
+// Residual and its Jacobian over (dn1, dn2, dd, dr): X = Y - 2 (n.Y + d) n with Y = H_S v,
+// dX/dn = -2 ((n.Y + d) I + n Y^T), dX/dd = -2 n, dX/dr = (I - 2 n n^T) dY/dr
+// (calib::PointToPlaneJacobian); a tilted-direct point depends on r only.
+double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1, 4>* J) {
+  const ScanModel& sm = model.scans[p.scan];
+  const Vec3 Y = Apply(sm.H_S, Vec3(p.v.cast<double>()));
+  const Vec3 m = p.m.cast<double>();
+  if (!p.via) {
+    if (J) {
+      J->setZero();
+      (*J)(3) = m.dot(sm.dY_dr);
+    }
+    return m.dot(Y) - p.mq;
+  }
+  const Vec3& n = model.plane.n;
+  const double sd = n.dot(Y) + model.plane.d;
+  const Vec3 X = Y - 2.0 * sd * n;
+  if (J) {
+    // m^T dX/dn = -2 (sd m^T + (m.n) Y^T)
+    const Eigen::RowVector3d mdn = -2.0 * (sd * m.transpose() + m.dot(n) * Y.transpose());
+    J->head<2>() = mdn * model.B;
+    (*J)(2) = -2.0 * m.dot(n);
+    (*J)(3) = m.dot(sm.dY_dr - 2.0 * n * n.dot(sm.dY_dr));
+  }
+  return m.dot(X) - p.mq;
+}
+
+double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
+
+// The tangent plane of direct point j from its neighbourhood, or not usable (a range step
+// within +-step_half_bins bins, fewer than min_normal_points within +-normal_half_bins). One pass
+// over the larger window: the step test on squared ranges, the PCA sums on the inner one.
+void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
+  const int slot = t.slot[j];
+  const Points3& P = t.index.points();
+  const Vec3 q = P.col(j);
+  const double range = q.norm();
+  const double lo = std::max(0.0, range - o.step_jump_m), hi = range + o.step_jump_m;
+  const double lo2 = lo * lo, hi2 = hi * hi;
+  const int inner = o.normal_half_bins, outer = std::max(o.step_half_bins, inner);
+  bool step = false;
+  int count = 0;
+  Vec3 sum = Vec3::Zero();
+  Mat3 sum2 = Mat3::Zero();
+  t.index.ForEachInWindow(j, outer, [&](int k, int da, int db) {
+    const Vec3 p = P.col(k);
+    const double r2 = p.squaredNorm();
+    if (std::abs(da) <= o.step_half_bins && std::abs(db) <= o.step_half_bins &&
+        (r2 < lo2 || r2 > hi2))
+      step = true;
+    if (std::abs(da) <= inner && std::abs(db) <= inner) {
+      const Vec3 d = p - q;  // centred on q for conditioning
+      sum += d;
+      sum2.noalias() += d * d.transpose();
+      ++count;
+    }
+  });
+  if (step || count < o.min_normal_points) {
+    t.usable[slot] = 0;
+    return;
+  }
+  const Vec3 mean = sum / count;
+  const Mat3 C = sum2 / count - mean * mean.transpose();
+  Eigen::SelfAdjointEigenSolver<Mat3> eig;
+  eig.computeDirect(C);
+  Vec3 n = eig.eigenvectors().col(0).normalized();
+  if (!n.allFinite()) {
+    t.usable[slot] = 0;
+    return;
+  }
+  if (n.dot(q) > 0.0) n = -n;  // toward the sensor at the origin
+  t.normal[slot] = n.cast<float>();
+  t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
+  t.usable[slot] = 1;
+}
+
+}  // namespace
+
+DenseTarget::DenseTarget(const Points3& direct_points_base)
+    : index(direct_points_base), slot(direct_points_base.cols(), kNotComputed) {}
+
+DenseResult RefineDense(const Scene& scene, DenseTarget& target, const CalibrationProblem& problem,
+                        const State& start, double gate_m, bool estimate_radius,
+                        const CalibrationOptions& o) {
+  const DenseOptions& dense = o.dense;
+  const Points3& D = target.index.points();
+  DenseResult out;
+  out.state = start;
+  const double sin_view = std::sin(kMinDirectViewAngleRad);
+  const double huber = o.nls.huber_m;
+  const bool with_direct = o.use_direct_in_tilted && estimate_radius;
+
+  // The work is cut into tasks of at most kChunk points of one cloud; every per-task result is
+  // kept apart and combined in task order, so nothing depends on the thread count.
+  struct Task {
+    int scan;
+    bool via;
+    Eigen::Index begin, end;
+  };
+  std::vector<Task> tasks;
+  for (int k = 0; k < static_cast<int>(scene.scans.size()); ++k)
+    for (const bool via : {true, false}) {
+      if (!via && !with_direct) continue;
+      const Points3& P = via ? scene.scans[k].virtual_points : scene.scans[k].direct_points;
+      for (Eigen::Index b = 0; b < P.cols(); b += static_cast<Eigen::Index>(kChunk))
+        tasks.push_back({k, via, b, std::min(P.cols(), b + static_cast<Eigen::Index>(kChunk))});
+    }
+  const int n_tasks = static_cast<int>(tasks.size());
+  std::vector<std::vector<Candidate>> candidates(n_tasks);
+  std::vector<std::vector<DensePair>> pairs(n_tasks);
+
+  // Association of every tilted-scan point under `state`: candidates by direction, then the
+  // tangent planes of the direct points they reached (each computed once), then the tests.
+  auto associate = [&](const State& state) {
+    const Model model = MakeModel(scene, state);
+    ParallelTasks(n_tasks, o.threads, [&](int ti) {
+      const Task& task = tasks[ti];
+      const SplitScan& s = scene.scans[task.scan];
+      const Points3& P = task.via ? s.virtual_points : s.direct_points;
+      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      const Eigen::Index stride = task.via ? 1 : dense.tilted_direct_stride;
+      std::vector<Candidate>& mine = candidates[ti];
+      mine.clear();
+      mine.reserve(static_cast<std::size_t>((task.end - task.begin) / stride + 1));
+      for (Eigen::Index i = task.begin; i < task.end; ++i) {
+        if (i % stride != 0) continue;
+        const Vec3 x = Apply(T, Vec3(P.col(i)));
+        const int j = target.index.NearestInDirection(x);
+        if (j < 0 || (D.col(j) - x).squaredNorm() > 4.0 * gate_m * gate_m) continue;
+        mine.push_back({static_cast<int>(i), j});
+      }
+    });
+    // Tangent planes of the direct points reached for the first time: slots in index order,
+    // then computed in parallel (each slot written by one task).
+    const std::size_t first_slot = target.normal.size();
+    constexpr int kQueued = -2;
+    for (const auto& c : candidates)
+      for (const Candidate& cand : c)
+        if (target.slot[cand.target] == DenseTarget::kNotComputed) target.slot[cand.target] = kQueued;
+    std::vector<int> todo;
+    for (std::size_t j = 0; j < target.slot.size(); ++j)
+      if (target.slot[j] == kQueued) {
+        target.slot[j] = static_cast<int>(first_slot + todo.size());
+        todo.push_back(static_cast<int>(j));
+      }
+    target.normal.resize(first_slot + todo.size());
+    target.spacing.resize(first_slot + todo.size());
+    target.usable.resize(first_slot + todo.size());
+    ParallelFor(static_cast<Eigen::Index>(todo.size()), o.threads,
+                [&](Eigen::Index begin, Eigen::Index end) {
+                  for (Eigen::Index i = begin; i < end; ++i) ComputeSurface(target, todo[i], dense);
+                });
+    ParallelTasks(n_tasks, o.threads, [&](int ti) {
+      const Task& task = tasks[ti];
+      const SplitScan& s = scene.scans[task.scan];
+      const Points3& P = task.via ? s.virtual_points : s.direct_points;
+      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      std::vector<DensePair>& kept = pairs[ti];
+      kept.clear();
+      kept.reserve(candidates[ti].size());
+      for (const Candidate& cand : candidates[ti]) {
+        const int slot = target.slot[cand.target];
+        if (!target.usable[slot]) continue;
+        const Vec3 v = P.col(cand.point);
+        const Vec3 x = Apply(T, v);
+        const Vec3 m = target.normal[slot].cast<double>();
+        const Vec3 q = D.col(cand.target);
+        // Only surfaces the direct sensor sees at a non-grazing angle (as AssociateAll).
+        if (m.dot(-x) < sin_view * x.norm()) continue;
+        const Vec3 w = x - q;
+        const double along = m.dot(w);
+        if (std::abs(along) > gate_m) continue;
+        if (std::abs(problem.floor_z_base_m - q.z()) >= o.select.floor_band_m) {
+          const double max_t = dense.tangential_gate_factor * target.spacing[slot];
+          if (w.squaredNorm() - along * along > max_t * max_t) continue;
+        }
+        kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), m.dot(q), cand.target,
+                                 static_cast<short>(task.scan), task.via});
+      }
+    });
+  };
+
+  struct Normal {
+    Eigen::Matrix4d A = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d b = Eigen::Vector4d::Zero();
+  };
+  const int k = estimate_radius ? 4 : 3;
+  State state = start;
+  for (int round = 0; round < dense.rounds; ++round) {
+    {
+      StageTimer timer("dense: association");
+      associate(state);
+    }
+    std::size_t total = 0;
+    for (const auto& p : pairs) total += p.size();
+    if (total == 0) {
+      out.message = "no point of the tilted scans lies on the direct surface";
+      return out;
+    }
+    for (int it = 0; it < dense.iterations; ++it) {
+      const Model model = MakeModel(scene, state);
+      std::vector<Normal> part(n_tasks);
+      ParallelTasks(n_tasks, o.threads, [&](int ti) {
+        Eigen::Matrix<double, 1, 4> J;
+        for (const DensePair& p : pairs[ti]) {
+          const double e = Evaluate(model, p, &J);
+          const double w = HuberWeight(e, huber);
+          part[ti].A.noalias() += w * J.transpose() * J;
+          part[ti].b.noalias() += w * e * J.transpose();
+        }
+      });
+      Normal sum;
+      for (const Normal& n : part) sum.A += n.A, sum.b += n.b;
+      const Eigen::MatrixXd A = sum.A.topLeftCorner(k, k);
+      const Eigen::LDLT<Eigen::MatrixXd> ldlt(A);
+      if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
+        out.message = "the dense normal equations are singular";
+        return out;
+      }
+      const Eigen::VectorXd delta = ldlt.solve(-sum.b.head(k));
+      if (!delta.allFinite()) {
+        out.message = "the dense step is not finite";
+        return out;
+      }
+      state.plane = geometry::PlanePlus(state.plane, delta.head<3>());
+      if (estimate_radius) state.r += delta(3);
+      ++out.iterations;
+    }
+  }
+
+  // Residuals, bread and meat at the final state, robustified as Ceres does for stage 6
+  // (sqrt of the Huber weight scales the residual and its row). Clusters: tiles of the direct
+  // scan's image. Pairs that share a direct point share its noise, and neighbouring pairs share
+  // more (overlapping neighbourhoods give the tangent planes), so the sandwich sums the scores
+  // of a tile before squaring them: any correlation within a tile is then counted.
+  StageTimer timer("dense: covariance");
+  const Model model = MakeModel(scene, state);
+  std::vector<double> res;
+  std::vector<Eigen::Vector4d> tile_score;
+  Eigen::Matrix4d JtJ = Eigen::Matrix4d::Zero();
+  Eigen::Matrix<double, 1, 4> J;
+  for (const auto& task_pairs : pairs)
+    for (const DensePair& p : task_pairs) {
+      const double e = Evaluate(model, p, &J);
+      const double sw = std::sqrt(HuberWeight(e, huber));
+      res.push_back(std::abs(e));
+      const int tile = target.index.Tile(p.target, dense.cluster_tile_bins);
+      if (tile >= static_cast<int>(tile_score.size()))
+        tile_score.resize(static_cast<std::size_t>(tile) + 1, Eigen::Vector4d::Zero());
+      tile_score[tile] += (sw * e) * (sw * J).transpose();
+      JtJ.noalias() += (sw * J).transpose() * (sw * J);
+      ++(p.via ? out.virtual_pairs : out.tilted_direct_pairs);
+    }
+  Eigen::Matrix4d meat = Eigen::Matrix4d::Zero();
+  for (const Eigen::Vector4d& g : tile_score) meat.noalias() += g * g.transpose();
+  const Eigen::MatrixXd bread_k = JtJ.topLeftCorner(k, k);
+  const Eigen::LDLT<Eigen::MatrixXd> ldlt(bread_k);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) {
+    out.message = "the dense information matrix is singular";
+    return out;
+  }
+  const Eigen::MatrixXd bread = ldlt.solve(Eigen::MatrixXd::Identity(k, k));
+  const Eigen::MatrixXd sandwich = bread * meat.topLeftCorner(k, k) * bread;
+  Covariance& cov = out.covariance;
+  cov.tangent.topLeftCorner(k, k) = sandwich;
+  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(k + 1, k);
+  P.topLeftCorner<3, 2>() = geometry::SpherePlusJacobian(state.plane.n);
+  P.bottomRightCorner(k - 2, k - 2).setIdentity();
+  cov.ambient.topLeftCorner(k + 1, k + 1) = P * sandwich * P.transpose();
+  cov.ok = cov.tangent.allFinite() && cov.ambient.allFinite();
+
+  out.stats = solvers::ComputeStats(std::move(res));
+  out.state = state;
+  out.ok = true;
+  return out;
+}
+
+}  // namespace mirrorcal::calib::internal

@@ -1,0 +1,59 @@
+#pragma once
+// Stage 7 of the constrained method: the dense refinement (DenseOptions). Not installed.
+//
+// The association rounds (joint_refinement.hpp) solve over a few tens of thousands of
+// subsampled points: enough to find the minimum, not to use what the capture holds. Here every
+// point of every tilted scan is paired, under the rounds' estimate, with the point of the full
+// direct scan seen in its direction, and the same model is solved again with fixed pairs:
+//   virtual point v at tilt theta:  e = m . (H_m(n, d) H_S(theta, r) v - q),
+//   tilted-direct point p:          e = m . (H_S(theta, r) p - q),
+// q the direct point, m the normal of its neighbourhood in the direct scan. Choosing q by
+// direction rather than by 3-D distance keeps its range noise independent of the paired
+// point's, so each residual carries the noise of both views and the sandwich covariance sees
+// it (a 3-D nearest neighbour in a noisy cloud is chosen partly by its noise: the residuals
+// shrink and the reported std with them).
+// Gauss-Newton with the analytic Jacobian of calib::PointToPlaneJacobian (tangent coordinates
+// of geometry::SpherePlus, radians) and Huber weights as in the rounds; the normal equations
+// are summed over fixed-size chunks in a fixed order, so the result does not depend on the
+// thread count. The covariance is the cluster-robust sandwich of stage 6, clustered by direct
+// point.
+#include <memory>
+
+#include "internal.hpp"
+#include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/projective_index.hpp"
+
+namespace mirrorcal::calib::internal {
+
+/// The full direct scan indexed for the dense association, with the tangent planes of its
+/// points computed on first use (kept across the calls of one calibration). Memory is touched
+/// only for the points that are reached: fresh pages are expensive.
+struct DenseTarget {
+  explicit DenseTarget(const Points3& direct_points_base);
+  solvers::ProjectiveIndex index;
+  /// Per direct point: kNotComputed, or the slot of its tangent plane below.
+  std::vector<int> slot;
+  static constexpr int kNotComputed = -1;
+  std::vector<Eigen::Vector3f> normal;  ///< per slot
+  std::vector<float> spacing;           ///< per slot (m)
+  std::vector<signed char> usable;      ///< per slot: 1 usable, 0 not (a step nearby, ...)
+};
+
+struct DenseResult {
+  bool ok = false;
+  std::string message;
+  State state;
+  Covariance covariance;
+  solvers::RobustStats stats;  ///< |residual| of the final pairs under the final state
+  int virtual_pairs = 0;
+  int tilted_direct_pairs = 0;
+  int iterations = 0;          ///< Gauss-Newton iterations over all rounds
+};
+
+/// Stage 7 from `start` with the pair gate `gate_m` (m). r is held at start.r unless
+/// estimate_radius.
+DenseResult RefineDense(const Scene& scene, DenseTarget& target, const CalibrationProblem& problem,
+                        const State& start, double gate_m, bool estimate_radius,
+                        const CalibrationOptions& o);
+
+}  // namespace mirrorcal::calib::internal

@@ -3,22 +3,18 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
-#include <cstring>
 
-#include "mirrorcal/geometry/aiming.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "simulator_fixtures.hpp"
 
 namespace mirrorcal::datasets {
 namespace {
 
-
-// A cell with nothing but the floor and the mirror.
-CellConfig FlatCell() {
-  CellConfig c = DefaultCell();
-  c.robots.clear();
-  c.boxes.count = 0;
-  return c;
-}
+using test::BitwiseEqual;
+using test::FlatCell;
+using test::LowRes;
+using test::MirrorTilt;
+using test::Planes;
 
 // A cell whose true models differ from the nominal ones (mirror displaced, encoder offset).
 CellConfig PerturbedCell() {
@@ -26,26 +22,6 @@ CellConfig PerturbedCell() {
   c.tilt.zero_offset_rad = 0.4 * kDegToRad;
   c.mirrors[0].displacement = {1.5 * kDegToRad, -1.0 * kDegToRad, Vec3(0.005, -0.003, 0.004)};
   return c;
-}
-
-// The commanded tilt that sees the floor point under the sensor through mirror 0.
-double MirrorTilt(const Simulator& sim) {
-  const auto theta = geometry::ReflectionTiltAngle(sim.true_tilt(), sim.true_mirrors()[0].plane(),
-                                                   Vec3(0.0, 0.0, sim.cell().sensor.height_m));
-  EXPECT_TRUE(theta.has_value());
-  return theta.value_or(0.0);
-}
-
-std::vector<geometry::Plane> Planes(const std::vector<geometry::MirrorRectangle>& m) {
-  std::vector<geometry::Plane> p;
-  for (const auto& r : m) p.push_back(r.plane());
-  return p;
-}
-
-RenderOptions LowRes(int decimation = 4) {
-  RenderOptions o;
-  o.decimation = decimation;
-  return o;
 }
 
 // Distance of a point (B) to the surface of a floor box placement.
@@ -78,11 +54,6 @@ class NoiseCheck {
   int n_ = 0, beyond3_ = 0;
   double max_ = 0.0;
 };
-
-bool BitwiseEqual(const Points3& a, const Points3& b) {
-  return a.cols() == b.cols() &&
-         std::memcmp(a.data(), b.data(), sizeof(double) * 3 * a.cols()) == 0;
-}
 
 TEST(SimulatorTest, OrganisedOutputAndDecimation) {
   const Simulator sim(DefaultCell());

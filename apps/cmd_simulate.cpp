@@ -185,7 +185,7 @@ std::string TruthYaml(const SimulateRequest& r, const datasets::SceneState& stat
   e << YAML::Key << "translation_mm" << YAML::Value;
   vec(d.translation_m * 1e3);
   e << YAML::EndMap;
-  e << YAML::Key << "tilt_radius_m" << YAML::Value << r.cell.tilt.r_m;
+  e << YAML::Key << "tilt_radius_m" << YAML::Value << r.cell.tilt.True().radius();
   e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << r.cell.tilt.zero_offset_rad * kRadToDeg;
   e << YAML::Key << "robots" << YAML::Value << YAML::BeginSeq;
   for (const auto& rj : state.robots) {

@@ -41,7 +41,8 @@ mirrorcal_add_gtest(capture_io_test
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(datasets_test
-  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/file_io_test.cpp
+  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/realism_test.cpp
+          datasets/file_io_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test

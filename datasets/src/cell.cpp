@@ -74,6 +74,17 @@ class Fields {
       Fail(key, "must be an integer");
     }
   }
+  bool Bool(const std::string& key) {
+    const YAML::Node n = Get(key);
+    try {
+      return n.as<bool>();
+    } catch (const YAML::Exception&) {
+      Fail(key, "must be true or false");
+    }
+  }
+  bool Bool(const std::string& key, bool fallback) {
+    return Has(key) ? Bool(key) : (used_.insert(key), fallback);
+  }
   std::string String(const std::string& key) {
     const YAML::Node n = Get(key);
     if (!n.IsScalar()) Fail(key, "must be a string");
@@ -218,6 +229,54 @@ BoxesConfig ParseBoxes(Fields& f) {
   return b;
 }
 
+// The `simulation` block: every sub-block and every key optional, defaults from the struct,
+// except grazing_returns.enabled (a block that sets a floor but forgets to switch it on would
+// otherwise be silently ideal).
+SimulationConfig ParseSimulation(Fields& f) {
+  SimulationConfig c;
+  const std::string& src = f.source();
+  // A key given replaces the default (scaled from the file's unit); an absent one keeps it.
+  auto optional = [](Fields& g, const char* key, double to_si, double& out) {
+    if (g.Has(key)) out = g.Number(key) * to_si;
+  };
+  if (f.Has("grazing_returns")) {
+    Fields g(f.Get("grazing_returns"), f.Path("grazing_returns"), src);
+    auto& o = c.grazing_returns;
+    o.enabled = g.Bool("enabled");
+    optional(g, "floor_deg", kDegToRad, o.floor_rad);
+    optional(g, "max_noise_factor", 1.0, o.max_noise_factor);
+    g.Finish();
+  }
+  if (f.Has("mixed_pixels")) {
+    Fields g(f.Get("mixed_pixels"), f.Path("mixed_pixels"), src);
+    optional(g, "probability", 1.0, c.mixed_pixels.probability);
+    optional(g, "jump_mm", 1e-3, c.mixed_pixels.jump_m);
+    g.Finish();
+  }
+  if (f.Has("range_error")) {
+    Fields g(f.Get("range_error"), f.Path("range_error"), src);
+    optional(g, "scale_percent", 1e-2, c.range_error.scale);
+    optional(g, "bias_mm", 1e-3, c.range_error.bias_m);
+    g.Finish();
+  }
+  if (f.Has("mirror_glass")) {
+    Fields g(f.Get("mirror_glass"), f.Path("mirror_glass"), src);
+    optional(g, "thickness_mm", 1e-3, c.mirror_glass.thickness_m);
+    optional(g, "refractive_index", 1.0, c.mirror_glass.refractive_index);
+    optional(g, "group_index", 1.0, c.mirror_glass.group_index);
+    g.Finish();
+  }
+  if (f.Has("mirror_bow")) {
+    Fields g(f.Get("mirror_bow"), f.Path("mirror_bow"), src);
+    optional(g, "sagitta_height_mm", 1e-3, c.mirror_bow.sagitta_height_m);
+    optional(g, "sagitta_width_mm", 1e-3, c.mirror_bow.sagitta_width_m);
+    g.Finish();
+  }
+  c.unorganised = f.Bool("unorganised", c.unorganised);
+  f.Finish();
+  return c;
+}
+
 Mat3 RotationRpy(const Vec3& rpy_rad) {
   // Fixed-axis roll (x), pitch (y), yaw (z): R = Rz(yaw) Ry(pitch) Rx(roll).
   return (Eigen::AngleAxisd(rpy_rad.z(), Vec3::UnitZ()) *
@@ -279,7 +338,54 @@ geometry::TiltUnitModel TiltConfig::Nominal() const {
 geometry::TiltUnitModel TiltConfig::True() const {
   geometry::TiltUnitModel m = Nominal();
   m.zero_offset_rad = zero_offset_rad;
+  // Only touched when set, so that the ideal unit stays bit for bit Nominal()'s.
+  if (true_radius_offset_m != 0.0) m.axis_point = Vec3(0.0, 0.0, -(r_m + true_radius_offset_m));
+  if (true_axis_about_x_rad != 0.0 || true_axis_about_z_rad != 0.0) {
+    m.axis_direction = (Eigen::AngleAxisd(true_axis_about_z_rad, Vec3::UnitZ()) *
+                        Eigen::AngleAxisd(true_axis_about_x_rad, Vec3::UnitX())) *
+                       (-Vec3::UnitY());
+  }
   return m;
+}
+
+bool SimulationConfig::IsDefault() const {
+  const SimulationConfig d;
+  const auto& g = grazing_returns;
+  const auto& m = mixed_pixels;
+  const auto& glass = mirror_glass;
+  return g.enabled == d.grazing_returns.enabled && g.floor_rad == d.grazing_returns.floor_rad &&
+         g.max_noise_factor == d.grazing_returns.max_noise_factor &&
+         m.probability == d.mixed_pixels.probability && m.jump_m == d.mixed_pixels.jump_m &&
+         range_error.scale == d.range_error.scale && range_error.bias_m == d.range_error.bias_m &&
+         glass.thickness_m == d.mirror_glass.thickness_m &&
+         glass.refractive_index == d.mirror_glass.refractive_index &&
+         glass.group_index == d.mirror_glass.group_index &&
+         mirror_bow.sagitta_height_m == d.mirror_bow.sagitta_height_m &&
+         mirror_bow.sagitta_width_m == d.mirror_bow.sagitta_width_m && unorganised == d.unorganised;
+}
+
+std::string SimulationConfig::Validate() const {
+  auto in = [](double v, double lo, double hi) { return std::isfinite(v) && v >= lo && v <= hi; };
+  const auto& g = grazing_returns;
+  if (!in(g.floor_rad, 0.0, M_PI / 2) || g.floor_rad == M_PI / 2)
+    return "grazing_returns.floor_deg: must be in [0, 90) degrees";
+  if (!in(g.max_noise_factor, 1.0, 1000.0))
+    return "grazing_returns.max_noise_factor: must be in [1, 1000]";
+  if (!in(mixed_pixels.probability, 0.0, 1.0)) return "mixed_pixels.probability: must be in [0, 1]";
+  if (!in(mixed_pixels.jump_m, 0.0, 10.0) || mixed_pixels.jump_m == 0.0)
+    return "mixed_pixels.jump_mm: must be in (0, 10000] mm";
+  if (!in(range_error.scale, -0.1, 0.1)) return "range_error.scale_percent: must be within +-10 %";
+  if (!in(range_error.bias_m, -0.1, 0.1)) return "range_error.bias_mm: must be within +-100 mm";
+  if (!in(mirror_glass.thickness_m, 0.0, 0.05))
+    return "mirror_glass.thickness_mm: must be in [0, 50] mm";
+  if (!in(mirror_glass.refractive_index, 1.0, 3.0))
+    return "mirror_glass.refractive_index: must be in [1, 3]";
+  if (!in(mirror_glass.group_index, 1.0, 3.0)) return "mirror_glass.group_index: must be in [1, 3]";
+  if (!in(mirror_bow.sagitta_height_m, -0.02, 0.02))
+    return "mirror_bow.sagitta_height_mm: must be within +-20 mm";
+  if (!in(mirror_bow.sagitta_width_m, -0.02, 0.02))
+    return "mirror_bow.sagitta_width_mm: must be within +-20 mm";
+  return "";
 }
 
 Mat4 CellConfig::T_world_base() const { return geometry::DefaultWorldFromBase(sensor.height_m); }
@@ -429,6 +535,13 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
           src, "tilt.resolution_deg", "must be in [0, 5.7] degrees");
   Require(std::isfinite(t.zero_offset_rad) && std::abs(t.zero_offset_rad) <= 0.5, src,
           "tilt.encoder_zero_offset_deg", "must be within +-28 degrees");
+  Require(std::isfinite(t.true_radius_offset_m) && std::abs(t.true_radius_offset_m) <= 0.1 &&
+              t.r_m + t.true_radius_offset_m >= 0.0,
+          src, "tilt.true_radius_offset_mm", "must be within +-100 mm and keep r_m + offset >= 0");
+  Require(std::isfinite(t.true_axis_about_x_rad) && std::abs(t.true_axis_about_x_rad) <= 0.1, src,
+          "tilt.true_axis_about_x_deg", "must be within +-5.7 degrees");
+  Require(std::isfinite(t.true_axis_about_z_rad) && std::abs(t.true_axis_about_z_rad) <= 0.1, src,
+          "tilt.true_axis_about_z_deg", "must be within +-5.7 degrees");
   Require(!c.mirrors.empty(), src, "mirrors", "need at least one mirror");
   std::set<std::string> ids;
   for (std::size_t i = 0; i < c.mirrors.size(); ++i) {
@@ -481,6 +594,17 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
           src, "boxes.region_max_m", "must be > region_min_m");
   Require(std::isfinite(b.min_gap_m) && b.min_gap_m >= 0.0, src, "boxes.min_gap_m",
           "must not be negative");
+  ThrowIfInvalid(NestedError("simulation", c.simulation.Validate()), src);
+  // The bowed surface's slope 2 |s| / half size (at the rim) must stay small: the ray-surface
+  // intersection is a fixed-point iteration that converges at the rate of the slope.
+  const SimulationConfig::MirrorBow& bow = c.simulation.mirror_bow;
+  for (std::size_t i = 0; i < c.mirrors.size(); ++i) {
+    const double slope = 2.0 * std::abs(bow.sagitta_height_m) / (0.5 * c.mirrors[i].height_m) +
+                         2.0 * std::abs(bow.sagitta_width_m) / (0.5 * c.mirrors[i].width_m);
+    Require(slope <= 0.05, src, "simulation.mirror_bow",
+            "too steep for " + Indexed("mirrors", i) +
+                ": 4 |sagitta_height| / height + 4 |sagitta_width| / width must be <= 0.05");
+  }
   if (c.second_sensor) {
     ValidateSensor(c.second_sensor->sensor, src, "second_sensor", false);
     const Mat4& T = c.second_sensor->T_base_sensor;
@@ -517,6 +641,9 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
     c.tilt.max_angle_rad = lim.y();
     c.tilt.resolution_rad = f.NonNegative("resolution_deg") * kDegToRad;
     c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg") * kDegToRad;
+    c.tilt.true_radius_offset_m = f.Number("true_radius_offset_mm", 0.0) * 1e-3;
+    c.tilt.true_axis_about_x_rad = f.Number("true_axis_about_x_deg", 0.0) * kDegToRad;
+    c.tilt.true_axis_about_z_rad = f.Number("true_axis_about_z_deg", 0.0) * kDegToRad;
     f.Finish();
   }
   {
@@ -547,6 +674,10 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
         MakeTransform(RotationRpy(f.Vector3("rpy_deg") * kDegToRad), f.Vector3("position_m"));
     f.Finish();
     c.second_sensor = s;
+  }
+  if (top.Has("simulation")) {
+    Fields f(top.Get("simulation"), "simulation", source);
+    c.simulation = ParseSimulation(f);
   }
   top.Finish();
   ValidateCell(c, source);
@@ -585,6 +716,35 @@ void EmitSensor(YAML::Emitter& e, const SensorConfig& s, bool with_height) {
   e << YAML::Key << "seed" << YAML::Value << s.seed;
 }
 
+void EmitSimulation(YAML::Emitter& e, const SimulationConfig& s) {
+  auto key = [&](const char* k) -> YAML::Emitter& { return e << YAML::Key << k << YAML::Value; };
+  key("simulation") << YAML::BeginMap;
+  key("grazing_returns") << YAML::BeginMap;
+  key("enabled") << s.grazing_returns.enabled;
+  key("floor_deg") << s.grazing_returns.floor_rad * kRadToDeg;
+  key("max_noise_factor") << s.grazing_returns.max_noise_factor;
+  e << YAML::EndMap;
+  key("mixed_pixels") << YAML::BeginMap;
+  key("probability") << s.mixed_pixels.probability;
+  key("jump_mm") << s.mixed_pixels.jump_m * 1e3;
+  e << YAML::EndMap;
+  key("range_error") << YAML::BeginMap;
+  key("scale_percent") << s.range_error.scale * 1e2;
+  key("bias_mm") << s.range_error.bias_m * 1e3;
+  e << YAML::EndMap;
+  key("mirror_glass") << YAML::BeginMap;
+  key("thickness_mm") << s.mirror_glass.thickness_m * 1e3;
+  key("refractive_index") << s.mirror_glass.refractive_index;
+  key("group_index") << s.mirror_glass.group_index;
+  e << YAML::EndMap;
+  key("mirror_bow") << YAML::BeginMap;
+  key("sagitta_height_mm") << s.mirror_bow.sagitta_height_m * 1e3;
+  key("sagitta_width_mm") << s.mirror_bow.sagitta_width_m * 1e3;
+  e << YAML::EndMap;
+  key("unorganised") << s.unorganised;
+  e << YAML::EndMap;
+}
+
 }  // namespace
 
 std::string CellToYaml(const CellConfig& c) {
@@ -601,6 +761,16 @@ std::string CellToYaml(const CellConfig& c) {
   EmitVector(e, Vec2(c.tilt.min_angle_rad, c.tilt.max_angle_rad) * kRadToDeg);
   e << YAML::Key << "resolution_deg" << YAML::Value << c.tilt.resolution_rad * kRadToDeg;
   e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << c.tilt.zero_offset_rad * kRadToDeg;
+  // The true unit's axis deviations only when set: the text (and the studies' cell hash) of a
+  // cell without them stays what it was.
+  if (c.tilt.true_radius_offset_m != 0.0 || c.tilt.true_axis_about_x_rad != 0.0 ||
+      c.tilt.true_axis_about_z_rad != 0.0) {
+    e << YAML::Key << "true_radius_offset_mm" << YAML::Value << c.tilt.true_radius_offset_m * 1e3;
+    e << YAML::Key << "true_axis_about_x_deg" << YAML::Value
+      << c.tilt.true_axis_about_x_rad * kRadToDeg;
+    e << YAML::Key << "true_axis_about_z_deg" << YAML::Value
+      << c.tilt.true_axis_about_z_rad * kRadToDeg;
+  }
   e << YAML::EndMap;
   e << YAML::Key << "mirrors" << YAML::Value << YAML::BeginSeq;
   for (const MirrorConfig& m : c.mirrors) {
@@ -664,6 +834,7 @@ std::string CellToYaml(const CellConfig& c) {
     EmitVector(e, RpyFromRotation(c.second_sensor->T_base_sensor.topLeftCorner<3, 3>()) * kRadToDeg);
     e << YAML::EndMap;
   }
+  if (!c.simulation.IsDefault()) EmitSimulation(e, c.simulation);  // else: text as before
   e << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
 }

@@ -58,7 +58,7 @@ SimulatedCalibration SimulateCalibration(const CellConfig& cell_in,
   const Simulator sim(out.cell, state);
   out.capture = sim.RenderCapture(all, render);
   out.true_plane = TrueMirror(out.cell, 0).plane().Canonical();
-  out.true_radius_m = out.cell.tilt.r_m;
+  out.true_radius_m = sim.true_tilt().radius();  // r_m + tilt.true_radius_offset_m
   return out;
 }
 

@@ -22,6 +22,9 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // of its rays (see BuildTileLists), so the per-ray work is the floor plus the few primitives
 // that can actually be in view of that tile.
 constexpr int kTile = 16;
+// Key of the mixed-pixel random stream, combined with a scan's key so that it is independent of
+// the noise and dropout streams (which use the scan's key itself).
+constexpr std::uint64_t kMixedPixelStream = 0x6d69786564ULL;  // "mixed"
 
 // Scene primitives, all in the base frame B.
 struct Capsule {
@@ -153,6 +156,125 @@ inline bool SphereInCone(const Vec3& c, double r, const Cone& cone) {
   return w.dot(cone.axis) >= cos_sum * dist;
 }
 
+// The bounce of the ray o + t d off mirror m, whose plane it meets at t_plane from the reflecting
+// side: where the reflected leg starts, its direction, and the optical path from o to there.
+struct Bounce {
+  Vec3 origin, direction;
+  double path;
+};
+
+// Fixed-point iterations of the ray-surface intersection of a bowed mirror (see ReflectAtMirror);
+// each shrinks the error by about the surface slope times tan(incidence), < 0.1.
+constexpr int kBowIterations = 20;
+
+// Ideal: the first-surface reflection d' = d - 2 (n.d) n at the plane. With the cell's
+// SimulationConfig (docs/cell.md, "simulation"):
+//  - mirror_bow: the surface is the plane displaced along n by
+//    s(a, b) = s_w (1 - a^2 / hw^2) + s_h (1 - b^2 / hh^2) (a, b along u, v from the centre).
+//    The hit solves n.(o + t d - c) = s(a(t), b(t)) by fixed-point iteration from the plane's t;
+//    the local normal is (n - s_a u - s_b v) normalised (the cross product of the surface
+//    tangents u + s_a n and v + s_b n), and the reflection is about it. The outline test stays
+//    the plane's.
+//  - mirror_glass: a slab of thickness t_g and index n_glass in front of the reflecting layer,
+//    its front face at the (bowed) surface. Snell: sin(theta_t) = sin(theta_i) / n_glass; the
+//    refracted direction is eta d + (eta cos_i - cos_t) n (eta = 1 / n_glass, Pharr et al.,
+//    "Physically Based Rendering", Sec. 8.2), whose tangential part eta (d + cos_i n) carries
+//    the ray t_g tan(theta_t) sideways on each of its two crossings of length t_g / cos_t.
+//    The leg leaves the front face 2 t_g tan(theta_t) from the entry point, parallel to the
+//    first-surface reflection; the optical path in the glass counts group_index times.
+inline Bounce ReflectAtMirror(const geometry::MirrorRectangle& m, const Vec3& v_axis,
+                              const SimulationConfig& sim, const Vec3& o, const Vec3& d,
+                              double t_plane) {
+  Vec3 n = m.normal;
+  double t = t_plane;
+  const SimulationConfig::MirrorBow& bow = sim.mirror_bow;
+  if (bow.sagitta_height_m != 0.0 || bow.sagitta_width_m != 0.0) {
+    // s(a, b) = s0 - ka a^2 - kb b^2.
+    const double s0 = bow.sagitta_width_m + bow.sagitta_height_m;
+    const double ka = bow.sagitta_width_m / (m.half_width * m.half_width);
+    const double kb = bow.sagitta_height_m / (m.half_height * m.half_height);
+    const double nd = m.normal.dot(d), nc = m.normal.dot(m.center - o);
+    for (int it = 0; it < kBowIterations; ++it) {
+      const Vec3 q = o + t * d - m.center;
+      const double a = q.dot(m.u), b = q.dot(v_axis);
+      const double t_next = (nc + s0 - ka * a * a - kb * b * b) / nd;
+      const bool converged = std::abs(t_next - t) < 1e-13;
+      t = t_next;
+      if (converged) break;
+    }
+    const Vec3 q = o + t * d - m.center;
+    n = (m.normal + 2.0 * ka * q.dot(m.u) * m.u + 2.0 * kb * q.dot(v_axis) * v_axis).normalized();
+  }
+  Bounce out{o + t * d, d - 2.0 * n.dot(d) * n, t};
+  const SimulationConfig::MirrorGlass& glass = sim.mirror_glass;
+  if (glass.thickness_m > 0.0) {
+    const double cos_i = -n.dot(d);
+    const double eta = 1.0 / glass.refractive_index;
+    const double cos_t = std::sqrt(1.0 - eta * eta * (1.0 - cos_i * cos_i));
+    const double crossing = glass.thickness_m / cos_t;
+    out.origin += (2.0 * crossing * eta) * (d + cos_i * n);
+    out.path += 2.0 * glass.group_index * crossing;
+  }
+  return out;
+}
+
+// The mixed-pixel post-pass over an organised image (docs/cell.md, "simulation.mixed_pixels"):
+// a return whose range differs from a 4-neighbour's by more than jump_m becomes, with
+// probability p, a point on its own ray at a range uniform between its own and that
+// neighbour's (the neighbour with the largest jump; the first in the order left, right, up,
+// down on ties). Ranges are those before the pass, so the result does not depend on the order.
+// Random numbers: the counter-based stream of (key, pixel), as for noise and dropouts.
+void MixEdgePixels(const SimulationConfig::MixedPixels& mp, std::uint64_t key, int W, int H,
+                   Points3& points) {
+  const std::size_t N = static_cast<std::size_t>(W) * H;
+  std::vector<double> range(N);
+  for (std::size_t i = 0; i < N; ++i)
+    range[i] = points.col(i).allFinite() ? points.col(i).norm() : kNaN;
+  const std::uint64_t stream = internal::HashCombine(key, kMixedPixelStream);
+  for (int v = 0; v < H; ++v) {
+    for (int u = 0; u < W; ++u) {
+      const std::size_t i = static_cast<std::size_t>(v) * W + u;
+      if (!std::isfinite(range[i])) continue;
+      double jump = 0.0;
+      std::size_t j_max = i;
+      auto consider = [&](std::size_t j) {
+        const double diff = std::abs(range[j] - range[i]);  // NaN neighbours compare false
+        if (diff > jump) jump = diff, j_max = j;
+      };
+      if (u > 0) consider(i - 1);
+      if (u + 1 < W) consider(i + 1);
+      if (v > 0) consider(i - W);
+      if (v + 1 < H) consider(i + W);
+      if (!(jump > mp.jump_m)) continue;
+      if (internal::SplitMixUniform(stream, 2 * i) >= mp.probability) continue;
+      const double w = internal::SplitMixUniform(stream, 2 * i + 1);
+      points.col(i) *= (range[i] + w * (range[j_max] - range[i])) / range[i];
+    }
+  }
+}
+
+// Keeps only the finite points, in image order (width = their number, height = 1), and the
+// truth entries alike.
+void CompactScan(RenderedScan& r) {
+  const Eigen::Index n = r.scan.points.cols();
+  Eigen::Index kept = 0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (!r.scan.points.col(i).allFinite()) continue;
+    r.scan.points.col(kept) = r.scan.points.col(i);
+    r.truth.label[kept] = r.truth.label[i];
+    r.truth.via_mirror[kept] = r.truth.via_mirror[i];
+    r.truth.mirror_index[kept] = r.truth.mirror_index[i];
+    ++kept;
+  }
+  r.scan.points.conservativeResize(3, kept);
+  const auto k = static_cast<std::size_t>(kept);
+  r.truth.label.resize(k);
+  r.truth.via_mirror.resize(k);
+  r.truth.mirror_index.resize(k);
+  r.scan.width = static_cast<int>(kept);
+  r.scan.height = 1;
+}
+
 struct SensorView {
   SensorConfig sensor;  // with the decimated resolution
   Mat4 T_base_sensor;
@@ -206,6 +328,9 @@ struct Simulator::Impl {
   std::vector<OrientedBox> boxes;
   std::vector<Primitive> prims;  // capsules, boxes and mirrors (not the floor)
   double floor_z = 0.0;
+  // Glass or bow on: reflected legs leave the ideal cone of the tile (shifted, turned), so
+  // their culling is skipped.
+  bool exact_mirrors = false;
 
   void Build();
   RenderedScan RenderView(const SensorView& view, const RenderOptions& opt,
@@ -254,11 +379,16 @@ void Simulator::Impl::Build() {
                      b.c, b.h.norm()});
     boxes.push_back(b);
   }
+  // A bowed surface stands off its plane by at most |s_h| + |s_w|.
+  const SimulationConfig::MirrorBow& bow = cell.simulation.mirror_bow;
+  const double bow_margin = std::abs(bow.sagitta_height_m) + std::abs(bow.sagitta_width_m);
   for (std::size_t k = 0; k < mirrors.size(); ++k) {
     const auto& m = mirrors[k];
-    prims.push_back({Kind::kMirror, static_cast<int>(k), -1, m.center,
-                     std::hypot(m.half_width, m.half_height)});
+    double radius = std::hypot(m.half_width, m.half_height);
+    if (bow_margin > 0.0) radius += bow_margin;
+    prims.push_back({Kind::kMirror, static_cast<int>(k), -1, m.center, radius});
   }
+  exact_mirrors = cell.simulation.mirror_glass.thickness_m > 0.0 || bow_margin > 0.0;
 }
 
 namespace {
@@ -309,6 +439,10 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
   const Mat3 R = view.T_base_sensor.topLeftCorner<3, 3>();
   const Vec3 o = view.T_base_sensor.topRightCorner<3, 1>();
   const double sin_graze = std::sin(s.min_grazing_rad);
+  const SimulationConfig& real = cell.simulation;
+  const SimulationConfig::GrazingReturns& grazing = real.grazing_returns;
+  const SimulationConfig::RangeError& range_error = real.range_error;
+  const double sin_floor = std::sin(grazing.floor_rad);
   auto dir_s = [&](double u, double v) {
     return Vec3((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1.0).normalized();
   };
@@ -330,21 +464,21 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
     if (hit.mirror >= 0) {
       if (!hit.mirror_front) return false;  // back of a mirror: no return
       const int k = hit.mirror;
-      const Vec3 n = mirrors[k].normal;
-      const Vec3 pm = o + hit.t * d;
-      d_leg = d - 2.0 * n.dot(d) * n;
+      const Bounce b = ReflectAtMirror(mirrors[k], mirror_v[k], real, o, d, hit.t);
+      d_leg = b.direction;
       Hit hit2;
-      Cast(pm, d_leg, floor_z, list2[k], prims, capsules, boxes, mirrors, mirror_v, hit2);
+      Cast(b.origin, d_leg, floor_z, list2[k], prims, capsules, boxes, mirrors, mirror_v, hit2);
       if (hit2.mirror >= 0 || !std::isfinite(hit2.t)) return false;  // one bounce only
-      L = hit.t + hit2.t;
+      L = b.path + hit2.t;
       hit = hit2;
       via = k;
     }
     if (!std::isfinite(L) || hit.label < 0) return false;
     const std::uint64_t ctr = 2 * static_cast<std::uint64_t>(idx);
+    // Sine of the angle between the ray and the surface plane: |d . n|.
+    const double sin_alpha = std::abs(d_leg.dot(hit.n));
     if (opt.dropouts) {
-      // Angle between the ray and the surface plane = asin |d . n|.
-      if (std::abs(d_leg.dot(hit.n)) < sin_graze) return false;
+      if (sin_alpha < (grazing.enabled ? sin_floor : sin_graze)) return false;
       if (L < s.min_range_m || L > s.max_range_m) return false;
       if (via >= 0) {
         const double rho = cell.mirrors[via].reflectance;
@@ -352,8 +486,12 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
       }
     }
     double range = L;
+    if (range_error.scale != 0.0 || range_error.bias_m != 0.0)
+      range = (1.0 + range_error.scale) * L + range_error.bias_m;
     if (opt.noise && s.sigma_2m_m > 0.0) {
-      range += s.Sigma(L) * internal::NormalQuantile(internal::SplitMixUniform(key, ctr + 1));
+      double sigma = s.Sigma(L);
+      if (grazing.enabled) sigma *= std::min(1.0 / sin_alpha, grazing.max_noise_factor);
+      range += sigma * internal::NormalQuantile(internal::SplitMixUniform(key, ctr + 1));
     }
     out.scan.points.col(idx) = range * ds;
     out.truth.label[idx] = hit.label;
@@ -384,6 +522,12 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
             return prims[i].kind == Kind::kMirror && prims[i].index == static_cast<int>(k);
           }) != list1.end();
       if (!in_view) continue;
+      if (exact_mirrors) {
+        for (int i = 0; i < static_cast<int>(prims.size()); ++i)
+          if (!(prims[i].kind == Kind::kMirror && prims[i].index == static_cast<int>(k)))
+            list2[k].push_back(i);
+        continue;
+      }
       const geometry::Plane pl = mirrors[k].plane();
       const Cone cone2{geometry::Reflect(pl, o), axis - 2.0 * pl.n.dot(axis) * pl.n, cone1.cos_half,
                        cone1.sin_half};
@@ -435,6 +579,10 @@ RenderedScan Simulator::Impl::RenderView(const SensorView& view, const RenderOpt
   // Rows are handed out dynamically; each pixel's result depends only on its own hash, so the
   // output is identical for any thread count and schedule.
   ParallelTasks(tile_rows, threads, [&](int row) { RenderTileRow(view, opt, key, row, out); });
+  const SimulationConfig& real = cell.simulation;
+  if (real.mixed_pixels.probability > 0.0)
+    MixEdgePixels(real.mixed_pixels, key, W, H, out.scan.points);
+  if (real.unorganised) CompactScan(out);
   return out;
 }
 

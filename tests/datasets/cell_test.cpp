@@ -154,6 +154,156 @@ TEST(CellTest, RejectsBadFieldsNamingTheField) {
   EXPECT_EQ(FieldOfError("name: [1"), "<root>");
 }
 
+// Every realism option and true-tilt deviation set away from its default.
+CellConfig RealisticCell() {
+  CellConfig c = DefaultCell();
+  c.tilt.true_radius_offset_m = 0.003;
+  c.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
+  c.tilt.true_axis_about_z_rad = -0.2 * kDegToRad;
+  SimulationConfig& s = c.simulation;
+  s.grazing_returns = {true, 7.5 * kDegToRad, 4.0};
+  s.mixed_pixels = {0.4, 0.03};
+  s.range_error = {0.001, 0.0012};
+  s.mirror_glass = {0.006, 1.51, 1.53};
+  s.mirror_bow = {0.0015, -0.0005};
+  s.unorganised = true;
+  return c;
+}
+
+TEST(CellTest, IdealSimulationAndTrueTiltLeaveTheYamlAsItWas) {
+  // Off by default: no `simulation` block and no true-tilt keys, so the text (and the studies'
+  // cell hash of it) of every existing cell is unchanged.
+  const std::string y = CellToYaml(DefaultCell());
+  EXPECT_EQ(y.find("simulation"), std::string::npos);
+  EXPECT_EQ(y.find("true_"), std::string::npos);
+  EXPECT_TRUE(DefaultCell().simulation.IsDefault());
+  EXPECT_EQ(SimulationConfig{}.Validate(), "");
+  const CellConfig c = LoadCell(DefaultPath());
+  EXPECT_TRUE(c.simulation.IsDefault());
+  EXPECT_EQ(c.tilt.true_radius_offset_m, 0.0);
+  // The true unit of an ideal cell is the nominal one bit for bit, but for the encoder offset.
+  const geometry::TiltUnitModel n = c.tilt.Nominal(), t = c.tilt.True();
+  EXPECT_EQ(n.axis_direction, t.axis_direction);
+  EXPECT_EQ(n.axis_point, t.axis_point);
+  EXPECT_FALSE(RealisticCell().simulation.IsDefault());
+}
+
+TEST(CellTest, SimulationBlockAndTrueTiltRoundTrip) {
+  const CellConfig c = RealisticCell();
+  const std::string yaml = CellToYaml(c);
+  EXPECT_NE(yaml.find("simulation:"), std::string::npos);
+  const CellConfig b = ParseCell(yaml, "roundtrip");
+  EXPECT_NEAR(b.tilt.true_radius_offset_m, 0.003, 1e-15);
+  EXPECT_NEAR(b.tilt.true_axis_about_x_rad, 0.3 * kDegToRad, 1e-15);
+  EXPECT_NEAR(b.tilt.true_axis_about_z_rad, -0.2 * kDegToRad, 1e-15);
+  const SimulationConfig& s = b.simulation;
+  EXPECT_TRUE(s.grazing_returns.enabled);
+  EXPECT_NEAR(s.grazing_returns.floor_rad, 7.5 * kDegToRad, 1e-15);
+  EXPECT_EQ(s.grazing_returns.max_noise_factor, 4.0);
+  EXPECT_EQ(s.mixed_pixels.probability, 0.4);
+  EXPECT_NEAR(s.mixed_pixels.jump_m, 0.03, 1e-15);
+  EXPECT_NEAR(s.range_error.scale, 0.001, 1e-15);
+  EXPECT_NEAR(s.range_error.bias_m, 0.0012, 1e-15);
+  EXPECT_NEAR(s.mirror_glass.thickness_m, 0.006, 1e-15);
+  EXPECT_EQ(s.mirror_glass.refractive_index, 1.51);
+  EXPECT_EQ(s.mirror_glass.group_index, 1.53);
+  EXPECT_NEAR(s.mirror_bow.sagitta_height_m, 0.0015, 1e-15);
+  EXPECT_NEAR(s.mirror_bow.sagitta_width_m, -0.0005, 1e-15);
+  EXPECT_TRUE(s.unorganised);
+  // The file's units: millimetres, degrees, percent.
+  EXPECT_NE(yaml.find("true_radius_offset_mm: 3"), std::string::npos) << yaml;
+  EXPECT_NE(yaml.find("thickness_mm: 6"), std::string::npos) << yaml;
+  EXPECT_NE(yaml.find("scale_percent: 0.1"), std::string::npos) << yaml;
+}
+
+TEST(CellTest, SimulationKeysAreOptionalWithTheStructDefaults) {
+  const std::string y = ReadDefault() +
+                        "\nsimulation:\n  mixed_pixels:\n    probability: 0.5\n"
+                        "  mirror_glass:\n    thickness_mm: 4\n  grazing_returns:\n"
+                        "    enabled: true\n";
+  const CellConfig c = ParseCell(y, "partial");
+  const SimulationConfig d;
+  EXPECT_EQ(c.simulation.mixed_pixels.probability, 0.5);
+  EXPECT_EQ(c.simulation.mixed_pixels.jump_m, d.mixed_pixels.jump_m);
+  EXPECT_NEAR(c.simulation.mirror_glass.thickness_m, 0.004, 1e-15);
+  EXPECT_EQ(c.simulation.mirror_glass.refractive_index, 1.5);
+  EXPECT_TRUE(c.simulation.grazing_returns.enabled);
+  EXPECT_EQ(c.simulation.grazing_returns.floor_rad, d.grazing_returns.floor_rad);
+  EXPECT_EQ(c.simulation.range_error.bias_m, 0.0);
+  EXPECT_FALSE(c.simulation.unorganised);
+  EXPECT_TRUE(ParseCell(ReadDefault() + "\nsimulation: {}\n", "empty").simulation.IsDefault());
+}
+
+TEST(CellTest, BadSimulationAndTrueTiltFieldsAreNamed) {
+  const std::string y = ReadDefault();
+  auto sim = [&](const std::string& block) { return FieldOfError(y + "\nsimulation:\n" + block); };
+  EXPECT_EQ(sim("  mixed_pixels:\n    probability: 1.5\n"), "simulation.mixed_pixels.probability");
+  EXPECT_EQ(sim("  mixed_pixels:\n    jump_mm: 0\n"), "simulation.mixed_pixels.jump_mm");
+  EXPECT_EQ(sim("  mixed_pixels:\n    jump_mm: .nan\n"), "simulation.mixed_pixels.jump_mm");
+  EXPECT_EQ(sim("  mixed_pixels:\n    probabilty: 0.5\n"), "simulation.mixed_pixels.probabilty");
+  EXPECT_EQ(sim("  grazing_returns:\n    floor_deg: 5\n"), "simulation.grazing_returns.enabled");
+  EXPECT_EQ(sim("  grazing_returns:\n    enabled: maybe\n"), "simulation.grazing_returns.enabled");
+  EXPECT_EQ(sim("  grazing_returns:\n    enabled: true\n    floor_deg: 90\n"),
+            "simulation.grazing_returns.floor_deg");
+  EXPECT_EQ(sim("  grazing_returns:\n    enabled: true\n    max_noise_factor: 0.5\n"),
+            "simulation.grazing_returns.max_noise_factor");
+  EXPECT_EQ(sim("  range_error:\n    scale_percent: 20\n"), "simulation.range_error.scale_percent");
+  EXPECT_EQ(sim("  range_error:\n    bias_mm: -200\n"), "simulation.range_error.bias_mm");
+  EXPECT_EQ(sim("  mirror_glass:\n    thickness_mm: -1\n"), "simulation.mirror_glass.thickness_mm");
+  EXPECT_EQ(sim("  mirror_glass:\n    refractive_index: 0.9\n"),
+            "simulation.mirror_glass.refractive_index");
+  EXPECT_EQ(sim("  mirror_glass:\n    group_index: x\n"), "simulation.mirror_glass.group_index");
+  EXPECT_EQ(sim("  mirror_bow:\n    sagitta_height_mm: 30\n"),
+            "simulation.mirror_bow.sagitta_height_mm");
+  // 4 * 14 mm / 1.2 m = 0.047 alone is fine; with 4 * 1 mm / 0.9 m over the width it is too steep.
+  EXPECT_EQ(sim("  mirror_bow:\n    sagitta_height_mm: 14\n"), "<no error>");
+  EXPECT_EQ(sim("  mirror_bow:\n    sagitta_height_mm: 14\n    sagitta_width_mm: 1\n"),
+            "simulation.mirror_bow");
+  EXPECT_EQ(sim("  unorganised: 3\n"), "simulation.unorganised");
+  EXPECT_EQ(sim("  noise: 1\n"), "simulation.noise");
+  EXPECT_EQ(sim("  - 1\n"), "simulation");
+  const std::string tilt = "  encoder_zero_offset_deg: 0.0";
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, tilt, tilt + "\n  true_radius_offset_mm: 200")),
+            "tilt.true_radius_offset_mm");
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, tilt, tilt + "\n  true_radius_offset_mm: -61")),
+            "tilt.true_radius_offset_mm");  // r + offset < 0
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, tilt, tilt + "\n  true_axis_about_x_deg: 6")),
+            "tilt.true_axis_about_x_deg");
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, tilt, tilt + "\n  true_axis_about_z_deg: .inf")),
+            "tilt.true_axis_about_z_deg");
+  // In-memory configs are checked with the same names.
+  CellConfig c = DefaultCell();
+  c.simulation.mirror_glass.group_index = 5.0;
+  try {
+    ValidateCell(c, "mem");
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.source(), "mem");
+    EXPECT_EQ(e.field(), "simulation.mirror_glass.group_index");
+  }
+}
+
+TEST(CellTest, TrueTiltUnitHasTheOffsetRadiusAndTurnedAxis) {
+  CellConfig c = DefaultCell();
+  c.tilt.true_radius_offset_m = 0.004;
+  c.tilt.true_axis_about_x_rad = 0.01;
+  c.tilt.true_axis_about_z_rad = -0.02;
+  c.tilt.zero_offset_rad = 0.003;
+  const geometry::TiltUnitModel t = c.tilt.True(), n = c.tilt.Nominal();
+  EXPECT_NEAR(t.radius(), 0.064, 1e-15);
+  EXPECT_NEAR(n.radius(), 0.06, 1e-15);
+  // R_z(g) R_x(b) (0, -1, 0) = (sin g cos b, -cos g cos b, -sin b).
+  EXPECT_LT((t.axis_direction - Vec3(std::sin(-0.02) * std::cos(0.01),
+                                     -std::cos(-0.02) * std::cos(0.01), -std::sin(0.01)))
+                .norm(),
+            1e-15);
+  EXPECT_NEAR(t.axis_direction.norm(), 1.0, 1e-15);
+  EXPECT_EQ(t.zero_offset_rad, 0.003);
+  EXPECT_EQ(n.zero_offset_rad, 0.0);
+  EXPECT_EQ(n.axis_direction, -Vec3::UnitY());
+  EXPECT_EQ(t.Validate(), "");
+}
+
 TEST(CellTest, MirrorFacingAwayIsRejected) {
   CellConfig c = DefaultCell();
   c.mirrors[0].normal = -Vec3::UnitX();

@@ -61,10 +61,19 @@ struct TiltConfig {
   /// True encoder zero offset (radians): physical = commanded + offset. Only the true model
   /// has it; the nominal model (what calibration starts from) has zero offset.
   double zero_offset_rad = 0.0;
+  /// How the true unit's axis differs from the nominal one (only True() has these): the true
+  /// radius is r_m + true_radius_offset_m (metres), and the true axis direction is the nominal
+  /// -y turned by true_axis_about_x_rad about x, then by true_axis_about_z_rad about z
+  /// (radians): a = R_z(about_z) R_x(about_x) (0, -1, 0), about (about_z, -1, -about_x) for small
+  /// angles. The axis still passes through (0, 0, -(r_m + true_radius_offset_m)) in B.
+  double true_radius_offset_m = 0.0;
+  double true_axis_about_x_rad = 0.0;
+  double true_axis_about_z_rad = 0.0;
 
   /// The paper's H_S unit with this radius, resolution and limits, zero offset 0.
   geometry::TiltUnitModel Nominal() const;
-  /// Nominal() with the encoder zero offset: what the simulator renders with.
+  /// Nominal() with the encoder zero offset, the radius offset and the turned axis: what the
+  /// simulator renders with.
   geometry::TiltUnitModel True() const;
 };
 
@@ -134,6 +143,65 @@ struct SecondSensorConfig {
   Mat4 T_base_sensor = Mat4::Identity();  ///< its optical frame in B
 };
 
+/// What the simulator does that the estimator's model does not: departures of the simulated
+/// sensor and mirrors from the ideal model (docs/cell.md, "simulation"). Every option is off by
+/// default, and then the simulator's output is bit for bit that of the ideal model. Only the
+/// Simulator reads these; the nominal models (TiltConfig::Nominal, NominalMirror) ignore them.
+/// They apply to every sensor and every mirror of the cell.
+struct SimulationConfig {
+  /// Returns at grazing incidence kept, with noise growing as the surface turns away: with
+  /// alpha the angle between the ray and the surface plane at the real hit,
+  /// sigma_eff = sigma(L) * min(1 / sin(alpha), max_noise_factor), and no return below
+  /// floor_rad. Replaces the sensor's min_grazing_rad dropout when enabled.
+  struct GrazingReturns {
+    bool enabled = false;
+    double floor_rad = 10.0 * kDegToRad;  ///< no return below this angle, [0, pi/2) radians
+    double max_noise_factor = 5.0;        ///< cap of 1 / sin(alpha), [1, 1000]
+  };
+  /// Mixed ("flying") pixels at depth discontinuities of the organised image.
+  struct MixedPixels {
+    /// Probability that a pixel with a range jump to a 4-neighbour becomes mixed, [0, 1];
+    /// 0 = off.
+    double probability = 0.0;
+    double jump_m = 0.05;  ///< range difference that counts as a discontinuity, (0, 10] metres
+  };
+  /// Range scale and bias on the unfolded optical path: L' = (1 + scale) L + bias.
+  struct RangeError {
+    double scale = 0.0;   ///< relative scale error (0.001 = 0.1 %), within +-0.1
+    double bias_m = 0.0;  ///< metres, within +-0.1
+  };
+  /// Second-surface mirrors: the reflecting layer lies behind a glass sheet whose front face is
+  /// the mirror plane.
+  struct MirrorGlass {
+    double thickness_m = 0.0;       ///< glass thickness, [0, 0.05] metres; 0 = first-surface
+    double refractive_index = 1.5;  ///< phase index (Snell's law), [1, 3]
+    double group_index = 1.5;       ///< group index (time of flight in the glass), [1, 3]
+  };
+  /// Mirrors that are not flat: the reflecting surface is displaced along the normal by
+  /// s(a, b) = sagitta_height (1 - (2 b / h)^2) + sagitta_width (1 - (2 a / w)^2), with a, b the
+  /// in-plane coordinates along u (width w) and v (height h) from the centre; positive values
+  /// bulge toward the sensor (convex).
+  struct MirrorBow {
+    double sagitta_height_m = 0.0;  ///< bow over the height, metres, within +-0.02
+    double sagitta_width_m = 0.0;   ///< bow over the width, metres, within +-0.02
+  };
+
+  GrazingReturns grazing_returns;
+  MixedPixels mixed_pixels;
+  RangeError range_error;
+  MirrorGlass mirror_glass;
+  MirrorBow mirror_bow;
+  /// Unorganised output: only the finite points (Scan::width = their number, height = 1), as
+  /// many drivers deliver them; ScanTruth compacted alike.
+  bool unorganised = false;
+
+  /// True when every field has its default (the ideal model).
+  bool IsDefault() const;
+  /// "" or "<field path>: <reason>" for the first field out of range, with the cell file's key
+  /// names ("mixed_pixels.jump_mm: ..."; error.hpp).
+  std::string Validate() const;
+};
+
 /// A complete cell.
 struct CellConfig {
   std::string name = "default";
@@ -143,6 +211,7 @@ struct CellConfig {
   std::vector<RobotConfig> robots;
   BoxesConfig boxes;
   std::optional<SecondSensorConfig> second_sensor;
+  SimulationConfig simulation;  ///< simulator-only departures from the ideal model
 
   /// T_world_base = geometry::DefaultWorldFromBase(sensor.height_m).
   Mat4 T_world_base() const;

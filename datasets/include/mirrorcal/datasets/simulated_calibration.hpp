@@ -32,7 +32,7 @@ struct SimulatedCalibration {
   CellConfig cell;                    ///< the cell with the true displacement applied
   Capture capture;                    ///< direct scan first, then the reflection scans
   geometry::Plane true_plane;         ///< true mirror plane in B (canonical)
-  double true_radius_m = 0.0;
+  double true_radius_m = 0.0;         ///< true tilt radius: TiltConfig::True().radius()
 };
 
 /// Renders one direct and the given reflection scans of `cell` with its mirror 0 displaced by

@@ -14,6 +14,13 @@
 /// range_m, and for reflected rays with probability 1 - reflectance^2 (light crosses the mirror
 /// twice: projector and camera). Every random number is a hash of (seed, scan index, sensor,
 /// quantised tilt, pixel), so scans are reproducible and independent of the thread count.
+///
+/// That is the ideal model the estimator assumes. CellConfig::simulation departs from it (each
+/// option off by default; docs/cell.md, "simulation"): grazing returns kept with
+/// angle-dependent noise, mixed pixels at depth discontinuities, range scale and bias,
+/// second-surface (glass) mirrors, bowed mirrors, and unorganised output. The true tilt unit
+/// (TiltConfig::True) may differ from the nominal one in radius, axis direction and encoder
+/// zero offset.
 
 #include <cstdint>
 #include <memory>

@@ -59,29 +59,10 @@ class Fields {
     return v;
   }
   std::uint64_t Seed(const std::string& key) {
-    const YAML::Node n = Get(key);
-    try {
-      return n.as<std::uint64_t>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "must be a non-negative integer");
-    }
+    return Scalar<std::uint64_t>(key, "must be a non-negative integer");
   }
-  int Int(const std::string& key) {
-    const YAML::Node n = Get(key);
-    try {
-      return n.as<int>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "must be an integer");
-    }
-  }
-  bool Bool(const std::string& key) {
-    const YAML::Node n = Get(key);
-    try {
-      return n.as<bool>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "must be true or false");
-    }
-  }
+  int Int(const std::string& key) { return Scalar<int>(key, "must be an integer"); }
+  bool Bool(const std::string& key) { return Scalar<bool>(key, "must be true or false"); }
   bool Bool(const std::string& key, bool fallback) {
     return Has(key) ? Bool(key) : (used_.insert(key), fallback);
   }
@@ -112,6 +93,16 @@ class Fields {
   }
 
  private:
+  // The key's value as T (yaml-cpp's conversion), else `what`.
+  template <class T>
+  T Scalar(const std::string& key, const char* what) {
+    const YAML::Node n = Get(key);
+    try {
+      return n.as<T>();
+    } catch (const YAML::Exception&) {
+      Fail(key, what);
+    }
+  }
   double ToNumber(const YAML::Node& n, const std::string& field) const {
     if (!n.IsScalar()) throw InputError(source_, field, "must be a number");
     double v = 0.0;
@@ -229,47 +220,44 @@ BoxesConfig ParseBoxes(Fields& f) {
   return b;
 }
 
-// The `simulation` block: every sub-block and every key optional, defaults from the struct,
-// except grazing_returns.enabled (a block that sets a floor but forgets to switch it on would
-// otherwise be silently ideal).
+// The numeric keys of the `simulation` block, in file order: sub-block, key, the factor from the
+// file's unit to SI and back, and the field. One table for the parser and the emitter.
+struct SimulationKey {
+  const char* block;
+  const char* key;
+  double to_si, from_si;
+  double* field;
+};
+std::vector<SimulationKey> SimulationKeys(SimulationConfig& c) {
+  return {
+      {"grazing_returns", "floor_deg", kDegToRad, kRadToDeg, &c.grazing_returns.floor_rad},
+      {"grazing_returns", "max_noise_factor", 1.0, 1.0, &c.grazing_returns.max_noise_factor},
+      {"mixed_pixels", "probability", 1.0, 1.0, &c.mixed_pixels.probability},
+      {"mixed_pixels", "jump_mm", 1e-3, 1e3, &c.mixed_pixels.jump_m},
+      {"range_error", "scale_percent", 1e-2, 1e2, &c.range_error.scale},
+      {"range_error", "bias_mm", 1e-3, 1e3, &c.range_error.bias_m},
+      {"mirror_glass", "thickness_mm", 1e-3, 1e3, &c.mirror_glass.thickness_m},
+      {"mirror_glass", "refractive_index", 1.0, 1.0, &c.mirror_glass.refractive_index},
+      {"mirror_glass", "group_index", 1.0, 1.0, &c.mirror_glass.group_index},
+      {"mirror_bow", "sagitta_height_mm", 1e-3, 1e3, &c.mirror_bow.sagitta_height_m},
+      {"mirror_bow", "sagitta_width_mm", 1e-3, 1e3, &c.mirror_bow.sagitta_width_m},
+  };
+}
+constexpr const char* kSimulationBlocks[] = {"grazing_returns", "mixed_pixels", "range_error",
+                                             "mirror_glass", "mirror_bow"};
+
+// Every sub-block and every key optional, defaults from the struct, except
+// grazing_returns.enabled (a block that sets a floor but forgets to switch it on would otherwise
+// be silently ideal).
 SimulationConfig ParseSimulation(Fields& f) {
   SimulationConfig c;
-  const std::string& src = f.source();
-  // A key given replaces the default (scaled from the file's unit); an absent one keeps it.
-  auto optional = [](Fields& g, const char* key, double to_si, double& out) {
-    if (g.Has(key)) out = g.Number(key) * to_si;
-  };
-  if (f.Has("grazing_returns")) {
-    Fields g(f.Get("grazing_returns"), f.Path("grazing_returns"), src);
-    auto& o = c.grazing_returns;
-    o.enabled = g.Bool("enabled");
-    optional(g, "floor_deg", kDegToRad, o.floor_rad);
-    optional(g, "max_noise_factor", 1.0, o.max_noise_factor);
-    g.Finish();
-  }
-  if (f.Has("mixed_pixels")) {
-    Fields g(f.Get("mixed_pixels"), f.Path("mixed_pixels"), src);
-    optional(g, "probability", 1.0, c.mixed_pixels.probability);
-    optional(g, "jump_mm", 1e-3, c.mixed_pixels.jump_m);
-    g.Finish();
-  }
-  if (f.Has("range_error")) {
-    Fields g(f.Get("range_error"), f.Path("range_error"), src);
-    optional(g, "scale_percent", 1e-2, c.range_error.scale);
-    optional(g, "bias_mm", 1e-3, c.range_error.bias_m);
-    g.Finish();
-  }
-  if (f.Has("mirror_glass")) {
-    Fields g(f.Get("mirror_glass"), f.Path("mirror_glass"), src);
-    optional(g, "thickness_mm", 1e-3, c.mirror_glass.thickness_m);
-    optional(g, "refractive_index", 1.0, c.mirror_glass.refractive_index);
-    optional(g, "group_index", 1.0, c.mirror_glass.group_index);
-    g.Finish();
-  }
-  if (f.Has("mirror_bow")) {
-    Fields g(f.Get("mirror_bow"), f.Path("mirror_bow"), src);
-    optional(g, "sagitta_height_mm", 1e-3, c.mirror_bow.sagitta_height_m);
-    optional(g, "sagitta_width_mm", 1e-3, c.mirror_bow.sagitta_width_m);
+  const std::vector<SimulationKey> keys = SimulationKeys(c);
+  for (const char* block : kSimulationBlocks) {
+    if (!f.Has(block)) continue;
+    Fields g(f.Get(block), f.Path(block), f.source());
+    if (std::string(block) == "grazing_returns") c.grazing_returns.enabled = g.Bool("enabled");
+    for (const SimulationKey& k : keys)
+      if (std::string(k.block) == block && g.Has(k.key)) *k.field = g.Number(k.key) * k.to_si;
     g.Finish();
   }
   c.unorganised = f.Bool("unorganised", c.unorganised);
@@ -349,19 +337,12 @@ geometry::TiltUnitModel TiltConfig::True() const {
 }
 
 bool SimulationConfig::IsDefault() const {
-  const SimulationConfig d;
-  const auto& g = grazing_returns;
-  const auto& m = mixed_pixels;
-  const auto& glass = mirror_glass;
-  return g.enabled == d.grazing_returns.enabled && g.floor_rad == d.grazing_returns.floor_rad &&
-         g.max_noise_factor == d.grazing_returns.max_noise_factor &&
-         m.probability == d.mixed_pixels.probability && m.jump_m == d.mixed_pixels.jump_m &&
-         range_error.scale == d.range_error.scale && range_error.bias_m == d.range_error.bias_m &&
-         glass.thickness_m == d.mirror_glass.thickness_m &&
-         glass.refractive_index == d.mirror_glass.refractive_index &&
-         glass.group_index == d.mirror_glass.group_index &&
-         mirror_bow.sagitta_height_m == d.mirror_bow.sagitta_height_m &&
-         mirror_bow.sagitta_width_m == d.mirror_bow.sagitta_width_m && unorganised == d.unorganised;
+  SimulationConfig self = *this, ideal;
+  const std::vector<SimulationKey> a = SimulationKeys(self), b = SimulationKeys(ideal);
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (*a[i].field != *b[i].field) return false;
+  return grazing_returns.enabled == ideal.grazing_returns.enabled &&
+         unorganised == ideal.unorganised;
 }
 
 std::string SimulationConfig::Validate() const {
@@ -716,32 +697,19 @@ void EmitSensor(YAML::Emitter& e, const SensorConfig& s, bool with_height) {
   e << YAML::Key << "seed" << YAML::Value << s.seed;
 }
 
-void EmitSimulation(YAML::Emitter& e, const SimulationConfig& s) {
-  auto key = [&](const char* k) -> YAML::Emitter& { return e << YAML::Key << k << YAML::Value; };
-  key("simulation") << YAML::BeginMap;
-  key("grazing_returns") << YAML::BeginMap;
-  key("enabled") << s.grazing_returns.enabled;
-  key("floor_deg") << s.grazing_returns.floor_rad * kRadToDeg;
-  key("max_noise_factor") << s.grazing_returns.max_noise_factor;
-  e << YAML::EndMap;
-  key("mixed_pixels") << YAML::BeginMap;
-  key("probability") << s.mixed_pixels.probability;
-  key("jump_mm") << s.mixed_pixels.jump_m * 1e3;
-  e << YAML::EndMap;
-  key("range_error") << YAML::BeginMap;
-  key("scale_percent") << s.range_error.scale * 1e2;
-  key("bias_mm") << s.range_error.bias_m * 1e3;
-  e << YAML::EndMap;
-  key("mirror_glass") << YAML::BeginMap;
-  key("thickness_mm") << s.mirror_glass.thickness_m * 1e3;
-  key("refractive_index") << s.mirror_glass.refractive_index;
-  key("group_index") << s.mirror_glass.group_index;
-  e << YAML::EndMap;
-  key("mirror_bow") << YAML::BeginMap;
-  key("sagitta_height_mm") << s.mirror_bow.sagitta_height_m * 1e3;
-  key("sagitta_width_mm") << s.mirror_bow.sagitta_width_m * 1e3;
-  e << YAML::EndMap;
-  key("unorganised") << s.unorganised;
+void EmitSimulation(YAML::Emitter& e, SimulationConfig s) {
+  e << YAML::Key << "simulation" << YAML::Value << YAML::BeginMap;
+  const std::vector<SimulationKey> keys = SimulationKeys(s);
+  for (const char* block : kSimulationBlocks) {
+    e << YAML::Key << block << YAML::Value << YAML::BeginMap;
+    if (std::string(block) == "grazing_returns")
+      e << YAML::Key << "enabled" << YAML::Value << s.grazing_returns.enabled;
+    for (const SimulationKey& k : keys)
+      if (std::string(k.block) == block)
+        e << YAML::Key << k.key << YAML::Value << *k.field * k.from_si;
+    e << YAML::EndMap;
+  }
+  e << YAML::Key << "unorganised" << YAML::Value << s.unorganised;
   e << YAML::EndMap;
 }
 

@@ -21,6 +21,7 @@
 #include <utility>
 #include <vector>
 
+#include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::datasets {
@@ -166,26 +167,53 @@ void ExpectSameCapture(const Capture& a, const Capture& b, double point_tol) {
   }
 }
 
-// ---- round trips -------------------------------------------------------------------------
+void ExpectSameTruth(const std::vector<ScanTruth>& a, const std::vector<ScanTruth>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].label, b[i].label);
+    EXPECT_EQ(a[i].via_mirror, b[i].via_mirror);
+    EXPECT_EQ(a[i].mirror_index, b[i].mirror_index);
+  }
+}
 
-TEST(CaptureRoundTrip, Float64IsExactIncludingNaNAndTruth) {
+// Saves with float64 coordinates and loads back with the truth: an exact round trip.
+Capture SaveAndLoadExactly(const Capture& c) {
   const fs::path dir = TestDir() / "cap";
-  const Capture c = MakeCapture();
   SaveOptions so;
   so.precision = PcdPrecision::kFloat64;
   SaveCapture(c, dir.string(), so);
   LoadOptions lo;
   lo.load_truth = true;
-  const Capture d = LoadCapture(dir.string(), lo);
+  return LoadCapture(dir.string(), lo);
+}
+
+// ---- round trips -------------------------------------------------------------------------
+
+TEST(CaptureRoundTrip, Float64IsExactIncludingNaNAndTruth) {
+  const Capture c = MakeCapture();
+  const Capture d = SaveAndLoadExactly(c);
   ExpectSameCapture(c, d, 0.0);
   EXPECT_EQ(d.scans[0].CountValid(), c.scans[0].CountValid());
   EXPECT_LT(d.scans[0].CountValid(), 48u);
   ASSERT_EQ(d.truth.size(), 3u);
-  for (std::size_t i = 0; i < 3; ++i) {
-    EXPECT_EQ(d.truth[i].label, c.truth[i].label);
-    EXPECT_EQ(d.truth[i].via_mirror, c.truth[i].via_mirror);
-    EXPECT_EQ(d.truth[i].mirror_index, c.truth[i].mirror_index);
+  ExpectSameTruth(c.truth, d.truth);
+}
+
+TEST(CaptureRoundTrip, SimulatedUnorganisedScans) {
+  // The simulator's unorganised output (CellConfig::simulation.unorganised): 1-row clouds of
+  // finite points (formats.md), truth compacted alike.
+  CellConfig cell = DefaultCell();
+  cell.simulation.unorganised = true;
+  RenderOptions ro;
+  ro.decimation = 8;
+  const Capture c = Simulator(cell).RenderCapture({0.0, 48.0 * kPi / 180.0}, ro);
+  for (const Scan& s : c.scans) {
+    EXPECT_EQ(s.height, 1);
+    EXPECT_EQ(s.CountValid(), static_cast<std::size_t>(s.width));
   }
+  const Capture d = SaveAndLoadExactly(c);
+  ExpectSameCapture(c, d, 0.0);
+  ExpectSameTruth(c.truth, d.truth);
 }
 
 TEST(CaptureRoundTrip, Float32WithinFloatPrecisionAndTruthOnlyOnRequest) {

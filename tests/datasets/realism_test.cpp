@@ -3,19 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
-#include <filesystem>
 
-#include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 #include "simulator_fixtures.hpp"
 
 namespace mirrorcal::datasets {
 namespace {
 
-using test::BitwiseEqual;
-using test::FlatCell;
-using test::LowRes;
-using test::MirrorTilt;
+using namespace test;  // NOLINT(google-build-using-namespace): the shared fixtures
 
 // The floor alone: the one mirror the cell needs stands far out of view.
 CellConfig FloorOnlyCell() {
@@ -392,7 +387,8 @@ TEST(RealismTest, TrueTiltAxisAndZeroOffsetTipTheNominalFloorByTheFirstOrderAngl
 
 // ---- 7. unorganised output ------------------------------------------------------------------
 
-TEST(RealismTest, UnorganisedScanIsTheOrganisedOnesFinitePointsAndRoundTrips) {
+// Capture I/O of such scans: capture_io_test (CaptureRoundTrip.SimulatedUnorganisedScans).
+TEST(RealismTest, UnorganisedScanIsTheOrganisedOnesFinitePoints) {
   CellConfig c = DefaultCell();
   const Simulator organised(c);
   c.simulation.unorganised = true;
@@ -418,28 +414,6 @@ TEST(RealismTest, UnorganisedScanIsTheOrganisedOnesFinitePointsAndRoundTrips) {
   }
   EXPECT_EQ(k, b.scan.width);
   EXPECT_GT(via, 1000);
-
-  // Capture I/O keeps it: a 1-row cloud of finite points (docs/formats.md), truth alike.
-  const Capture cap = unorganised.RenderCapture({0.0, theta}, LowRes(8));
-  const std::filesystem::path dir =
-      std::filesystem::path(MIRRORCAL_TEST_TMP_DIR) / "realism" / "unorganised";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir.parent_path());
-  SaveOptions so;
-  so.precision = PcdPrecision::kFloat64;
-  SaveCapture(cap, dir.string(), so);
-  LoadOptions lo;
-  lo.load_truth = true;
-  const Capture back = LoadCapture(dir.string(), lo);
-  ASSERT_EQ(back.scans.size(), 2u);
-  for (std::size_t s = 0; s < 2; ++s) {
-    EXPECT_EQ(back.scans[s].width, cap.scans[s].width);
-    EXPECT_EQ(back.scans[s].height, 1);
-    EXPECT_TRUE(BitwiseEqual(back.scans[s].points, cap.scans[s].points));
-    EXPECT_EQ(back.truth[s].label, cap.truth[s].label);
-    EXPECT_EQ(back.truth[s].via_mirror, cap.truth[s].via_mirror);
-    EXPECT_EQ(back.truth[s].mirror_index, cap.truth[s].mirror_index);
-  }
 }
 
 }  // namespace

@@ -10,11 +10,7 @@
 namespace mirrorcal::datasets {
 namespace {
 
-using test::BitwiseEqual;
-using test::FlatCell;
-using test::LowRes;
-using test::MirrorTilt;
-using test::Planes;
+using namespace test;  // NOLINT(google-build-using-namespace): the shared fixtures
 
 // A cell whose true models differ from the nominal ones (mirror displaced, encoder offset).
 CellConfig PerturbedCell() {

@@ -467,6 +467,10 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
   ThrowIfInvalid(o.Validate());
   datasets::ValidateCell(cell_in, "<cell>");
   if (cell_in.robots.empty()) throw InputError("<cell>", "robots", "the eval set needs a robot");
+  // The occlusion test compares the truth of the arm scene and the arm-free scene pixel by pixel.
+  if (cell_in.simulation.unorganised)
+    throw InputError("<cell>", "simulation.unorganised",
+                     "the eval set compares organised scans pixel by pixel; switch it off");
   PrepareDirectory(dir, o.overwrite);
 
   EvalSetSummary summary;

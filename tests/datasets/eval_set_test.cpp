@@ -127,6 +127,20 @@ TEST_F(EvalSetTest, ExistingDirectoryIsNotReplacedWithoutOverwrite) {
   EXPECT_TRUE(fs::exists(fs::path(foreign) / "precious.txt"));
 }
 
+// (Not in the fixture's suite: nothing needs the shared set.)
+TEST(EvalSetCellTest, UnorganisedScansAreRefusedNamingTheField) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.simulation.unorganised = true;
+  const std::string dir = TmpDir("unorganised");
+  try {
+    GenerateEvalSet(cell, dir, Tiny());
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "simulation.unorganised");
+  }
+  EXPECT_FALSE(fs::exists(dir));
+}
+
 TEST_F(EvalSetTest, ArmOccludesABoxInEveryDirectView) {
   for (const EvalScene& sc : summary_->scenes) {
     const int B = static_cast<int>(sc.boxes.size());

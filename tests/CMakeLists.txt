@@ -41,8 +41,8 @@ mirrorcal_add_gtest(capture_io_test
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(datasets_test
-  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/file_io_test.cpp
-    datasets/scene_grid_test.cpp
+  SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/realism_test.cpp
+          datasets/file_io_test.cpp datasets/scene_grid_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test
@@ -58,6 +58,7 @@ mirrorcal_add_gtest(eval_set_test
 find_package(Ceres REQUIRED)
 mirrorcal_add_gtest(calib_test
   SOURCES calib/calibrate_test.cpp calib/cost_test.cpp calib/stages_test.cpp
+          calib/capture_problem_test.cpp
   DEPS mirrorcal::calib Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 

@@ -60,20 +60,12 @@ class Fields {
     return v;
   }
   std::uint64_t Seed(const std::string& key) {
-    const YAML::Node n = Get(key);
-    try {
-      return n.as<std::uint64_t>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "must be a non-negative integer");
-    }
+    return Scalar<std::uint64_t>(key, "must be a non-negative integer");
   }
-  int Int(const std::string& key) {
-    const YAML::Node n = Get(key);
-    try {
-      return n.as<int>();
-    } catch (const YAML::Exception&) {
-      Fail(key, "must be an integer");
-    }
+  int Int(const std::string& key) { return Scalar<int>(key, "must be an integer"); }
+  bool Bool(const std::string& key) { return Scalar<bool>(key, "must be true or false"); }
+  bool Bool(const std::string& key, bool fallback) {
+    return Has(key) ? Bool(key) : (used_.insert(key), fallback);
   }
   std::string String(const std::string& key) {
     const YAML::Node n = Get(key);
@@ -102,6 +94,16 @@ class Fields {
   }
 
  private:
+  // The key's value as T (yaml-cpp's conversion), else `what`.
+  template <class T>
+  T Scalar(const std::string& key, const char* what) {
+    const YAML::Node n = Get(key);
+    try {
+      return n.as<T>();
+    } catch (const YAML::Exception&) {
+      Fail(key, what);
+    }
+  }
   double ToNumber(const YAML::Node& n, const std::string& field) const {
     if (!n.IsScalar()) throw InputError(source_, field, "must be a number");
     double v = 0.0;
@@ -219,6 +221,51 @@ BoxesConfig ParseBoxes(Fields& f) {
   return b;
 }
 
+// The numeric keys of the `simulation` block, in file order: sub-block, key, the factor from the
+// file's unit to SI and back, and the field. One table for the parser and the emitter.
+struct SimulationKey {
+  const char* block;
+  const char* key;
+  double to_si, from_si;
+  double* field;
+};
+std::vector<SimulationKey> SimulationKeys(SimulationConfig& c) {
+  return {
+      {"grazing_returns", "floor_deg", kDegToRad, kRadToDeg, &c.grazing_returns.floor_rad},
+      {"grazing_returns", "max_noise_factor", 1.0, 1.0, &c.grazing_returns.max_noise_factor},
+      {"mixed_pixels", "probability", 1.0, 1.0, &c.mixed_pixels.probability},
+      {"mixed_pixels", "jump_mm", 1e-3, 1e3, &c.mixed_pixels.jump_m},
+      {"range_error", "scale_percent", 1e-2, 1e2, &c.range_error.scale},
+      {"range_error", "bias_mm", 1e-3, 1e3, &c.range_error.bias_m},
+      {"mirror_glass", "thickness_mm", 1e-3, 1e3, &c.mirror_glass.thickness_m},
+      {"mirror_glass", "refractive_index", 1.0, 1.0, &c.mirror_glass.refractive_index},
+      {"mirror_glass", "group_index", 1.0, 1.0, &c.mirror_glass.group_index},
+      {"mirror_bow", "sagitta_height_mm", 1e-3, 1e3, &c.mirror_bow.sagitta_height_m},
+      {"mirror_bow", "sagitta_width_mm", 1e-3, 1e3, &c.mirror_bow.sagitta_width_m},
+  };
+}
+constexpr const char* kSimulationBlocks[] = {"grazing_returns", "mixed_pixels", "range_error",
+                                             "mirror_glass", "mirror_bow"};
+
+// Every sub-block and every key optional, defaults from the struct, except
+// grazing_returns.enabled (a block that sets a floor but forgets to switch it on would otherwise
+// be silently ideal).
+SimulationConfig ParseSimulation(Fields& f) {
+  SimulationConfig c;
+  const std::vector<SimulationKey> keys = SimulationKeys(c);
+  for (const char* block : kSimulationBlocks) {
+    if (!f.Has(block)) continue;
+    Fields g(f.Get(block), f.Path(block), f.source());
+    if (std::string(block) == "grazing_returns") c.grazing_returns.enabled = g.Bool("enabled");
+    for (const SimulationKey& k : keys)
+      if (std::string(k.block) == block && g.Has(k.key)) *k.field = g.Number(k.key) * k.to_si;
+    g.Finish();
+  }
+  c.unorganised = f.Bool("unorganised", c.unorganised);
+  f.Finish();
+  return c;
+}
+
 Mat3 RotationRpy(const Vec3& rpy_rad) {
   // Fixed-axis roll (x), pitch (y), yaw (z): R = Rz(yaw) Ry(pitch) Rx(roll).
   return (Eigen::AngleAxisd(rpy_rad.z(), Vec3::UnitZ()) *
@@ -280,7 +327,47 @@ geometry::TiltUnitModel TiltConfig::Nominal() const {
 geometry::TiltUnitModel TiltConfig::True() const {
   geometry::TiltUnitModel m = Nominal();
   m.zero_offset_rad = zero_offset_rad;
+  // Only touched when set, so that the ideal unit stays bit for bit Nominal()'s.
+  if (true_radius_offset_m != 0.0) m.axis_point = Vec3(0.0, 0.0, -(r_m + true_radius_offset_m));
+  if (true_axis_about_x_rad != 0.0 || true_axis_about_z_rad != 0.0) {
+    m.axis_direction = (Eigen::AngleAxisd(true_axis_about_z_rad, Vec3::UnitZ()) *
+                        Eigen::AngleAxisd(true_axis_about_x_rad, Vec3::UnitX())) *
+                       (-Vec3::UnitY());
+  }
   return m;
+}
+
+bool SimulationConfig::IsDefault() const {
+  SimulationConfig self = *this, ideal;
+  const std::vector<SimulationKey> a = SimulationKeys(self), b = SimulationKeys(ideal);
+  for (std::size_t i = 0; i < a.size(); ++i)
+    if (*a[i].field != *b[i].field) return false;
+  return grazing_returns.enabled == ideal.grazing_returns.enabled &&
+         unorganised == ideal.unorganised;
+}
+
+std::string SimulationConfig::Validate() const {
+  auto in = [](double v, double lo, double hi) { return std::isfinite(v) && v >= lo && v <= hi; };
+  const auto& g = grazing_returns;
+  if (!in(g.floor_rad, 0.0, M_PI / 2) || g.floor_rad == M_PI / 2)
+    return "grazing_returns.floor_deg: must be in [0, 90) degrees";
+  if (!in(g.max_noise_factor, 1.0, 1000.0))
+    return "grazing_returns.max_noise_factor: must be in [1, 1000]";
+  if (!in(mixed_pixels.probability, 0.0, 1.0)) return "mixed_pixels.probability: must be in [0, 1]";
+  if (!in(mixed_pixels.jump_m, 0.0, 10.0) || mixed_pixels.jump_m == 0.0)
+    return "mixed_pixels.jump_mm: must be in (0, 10000] mm";
+  if (!in(range_error.scale, -0.1, 0.1)) return "range_error.scale_percent: must be within +-10 %";
+  if (!in(range_error.bias_m, -0.1, 0.1)) return "range_error.bias_mm: must be within +-100 mm";
+  if (!in(mirror_glass.thickness_m, 0.0, 0.05))
+    return "mirror_glass.thickness_mm: must be in [0, 50] mm";
+  if (!in(mirror_glass.refractive_index, 1.0, 3.0))
+    return "mirror_glass.refractive_index: must be in [1, 3]";
+  if (!in(mirror_glass.group_index, 1.0, 3.0)) return "mirror_glass.group_index: must be in [1, 3]";
+  if (!in(mirror_bow.sagitta_height_m, -0.02, 0.02))
+    return "mirror_bow.sagitta_height_mm: must be within +-20 mm";
+  if (!in(mirror_bow.sagitta_width_m, -0.02, 0.02))
+    return "mirror_bow.sagitta_width_mm: must be within +-20 mm";
+  return "";
 }
 
 Mat4 CellConfig::T_world_base() const { return geometry::DefaultWorldFromBase(sensor.height_m); }
@@ -442,6 +529,13 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
           src, "tilt.resolution_deg", "must be in [0, 5.7] degrees");
   Require(std::isfinite(t.zero_offset_rad) && std::abs(t.zero_offset_rad) <= 0.5, src,
           "tilt.encoder_zero_offset_deg", "must be within +-28 degrees");
+  Require(std::isfinite(t.true_radius_offset_m) && std::abs(t.true_radius_offset_m) <= 0.1 &&
+              t.r_m + t.true_radius_offset_m >= 0.0,
+          src, "tilt.true_radius_offset_mm", "must be within +-100 mm and keep r_m + offset >= 0");
+  Require(std::isfinite(t.true_axis_about_x_rad) && std::abs(t.true_axis_about_x_rad) <= 0.1, src,
+          "tilt.true_axis_about_x_deg", "must be within +-5.7 degrees");
+  Require(std::isfinite(t.true_axis_about_z_rad) && std::abs(t.true_axis_about_z_rad) <= 0.1, src,
+          "tilt.true_axis_about_z_deg", "must be within +-5.7 degrees");
   Require(!c.mirrors.empty(), src, "mirrors", "need at least one mirror");
   std::set<std::string> ids;
   for (std::size_t i = 0; i < c.mirrors.size(); ++i) {
@@ -494,6 +588,17 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
           src, "boxes.region_max_m", "must be > region_min_m");
   Require(std::isfinite(b.min_gap_m) && b.min_gap_m >= 0.0, src, "boxes.min_gap_m",
           "must not be negative");
+  ThrowIfInvalid(NestedError("simulation", c.simulation.Validate()), src);
+  // The bowed surface's slope 2 |s| / half size (at the rim) must stay small: the ray-surface
+  // intersection is a fixed-point iteration that converges at the rate of the slope.
+  const SimulationConfig::MirrorBow& bow = c.simulation.mirror_bow;
+  for (std::size_t i = 0; i < c.mirrors.size(); ++i) {
+    const double slope = 2.0 * std::abs(bow.sagitta_height_m) / (0.5 * c.mirrors[i].height_m) +
+                         2.0 * std::abs(bow.sagitta_width_m) / (0.5 * c.mirrors[i].width_m);
+    Require(slope <= 0.05, src, "simulation.mirror_bow",
+            "too steep for " + Indexed("mirrors", i) +
+                ": 4 |sagitta_height| / height + 4 |sagitta_width| / width must be <= 0.05");
+  }
   if (c.second_sensor) {
     ValidateSensor(c.second_sensor->sensor, src, "second_sensor", false);
     const Mat4& T = c.second_sensor->T_base_sensor;
@@ -530,6 +635,9 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
     c.tilt.max_angle_rad = lim.y();
     c.tilt.resolution_rad = f.NonNegative("resolution_deg") * kDegToRad;
     c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg") * kDegToRad;
+    c.tilt.true_radius_offset_m = f.Number("true_radius_offset_mm", 0.0) * 1e-3;
+    c.tilt.true_axis_about_x_rad = f.Number("true_axis_about_x_deg", 0.0) * kDegToRad;
+    c.tilt.true_axis_about_z_rad = f.Number("true_axis_about_z_deg", 0.0) * kDegToRad;
     f.Finish();
   }
   {
@@ -560,6 +668,10 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
         MakeTransform(RotationRpy(f.Vector3("rpy_deg") * kDegToRad), f.Vector3("position_m"));
     f.Finish();
     c.second_sensor = s;
+  }
+  if (top.Has("simulation")) {
+    Fields f(top.Get("simulation"), "simulation", source);
+    c.simulation = ParseSimulation(f);
   }
   top.Finish();
   ValidateCell(c, source);
@@ -598,6 +710,22 @@ void EmitSensor(YAML::Emitter& e, const SensorConfig& s, bool with_height) {
   e << YAML::Key << "seed" << YAML::Value << s.seed;
 }
 
+void EmitSimulation(YAML::Emitter& e, SimulationConfig s) {
+  e << YAML::Key << "simulation" << YAML::Value << YAML::BeginMap;
+  const std::vector<SimulationKey> keys = SimulationKeys(s);
+  for (const char* block : kSimulationBlocks) {
+    e << YAML::Key << block << YAML::Value << YAML::BeginMap;
+    if (std::string(block) == "grazing_returns")
+      e << YAML::Key << "enabled" << YAML::Value << s.grazing_returns.enabled;
+    for (const SimulationKey& k : keys)
+      if (std::string(k.block) == block)
+        e << YAML::Key << k.key << YAML::Value << *k.field * k.from_si;
+    e << YAML::EndMap;
+  }
+  e << YAML::Key << "unorganised" << YAML::Value << s.unorganised;
+  e << YAML::EndMap;
+}
+
 }  // namespace
 
 std::string CellToYaml(const CellConfig& c) {
@@ -614,6 +742,16 @@ std::string CellToYaml(const CellConfig& c) {
   EmitVector(e, Vec2(c.tilt.min_angle_rad, c.tilt.max_angle_rad) * kRadToDeg);
   e << YAML::Key << "resolution_deg" << YAML::Value << c.tilt.resolution_rad * kRadToDeg;
   e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << c.tilt.zero_offset_rad * kRadToDeg;
+  // The true unit's axis deviations only when set: the text (and the studies' cell hash) of a
+  // cell without them stays what it was.
+  if (c.tilt.true_radius_offset_m != 0.0 || c.tilt.true_axis_about_x_rad != 0.0 ||
+      c.tilt.true_axis_about_z_rad != 0.0) {
+    e << YAML::Key << "true_radius_offset_mm" << YAML::Value << c.tilt.true_radius_offset_m * 1e3;
+    e << YAML::Key << "true_axis_about_x_deg" << YAML::Value
+      << c.tilt.true_axis_about_x_rad * kRadToDeg;
+    e << YAML::Key << "true_axis_about_z_deg" << YAML::Value
+      << c.tilt.true_axis_about_z_rad * kRadToDeg;
+  }
   e << YAML::EndMap;
   e << YAML::Key << "mirrors" << YAML::Value << YAML::BeginSeq;
   for (const MirrorConfig& m : c.mirrors) {
@@ -677,6 +815,7 @@ std::string CellToYaml(const CellConfig& c) {
     EmitVector(e, RpyFromRotation(c.second_sensor->T_base_sensor.topLeftCorner<3, 3>()) * kRadToDeg);
     e << YAML::EndMap;
   }
+  if (!c.simulation.IsDefault()) EmitSimulation(e, c.simulation);  // else: text as before
   e << YAML::EndMap;
   return std::string(e.c_str()) + "\n";
 }

@@ -281,11 +281,7 @@ int main(int argc, char** argv) {
 
   std::ofstream csv;
   if (!flags.csv.empty()) {
-    csv.open(flags.csv);
-    if (!csv) {
-      std::fprintf(stderr, "--csv: cannot write '%s'\n", flags.csv.c_str());
-      return 0;
-    }
+    if (!bench::OpenCsv(flags.csv, &csv)) return 0;
     WriteCsvHeader(csv);
   }
 

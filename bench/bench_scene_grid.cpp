@@ -176,11 +176,7 @@ int main(int argc, char** argv) {
 
   std::ofstream csv;
   if (!flags.csv.empty()) {
-    csv.open(flags.csv);
-    if (!csv) {
-      std::fprintf(stderr, "--csv: cannot write '%s'\n", flags.csv.c_str());
-      return 0;
-    }
+    if (!bench::OpenCsv(flags.csv, &csv)) return 0;
     csv << "scene,tip_deg,yaw_deg,shift_mm,boxes,success,termination,rot_err_deg,trans_err_mm,"
            "normal_err_deg,offset_err_mm,r_err_mm,normal_std_deg,offset_std_mm,r_std_mm,"
            "radius_estimated,inliers,seconds,bound_rot_deg,bound_offset_mm,bound_r_mm,"

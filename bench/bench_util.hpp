@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <limits>
 #include <string>
@@ -58,6 +59,14 @@ inline double Rms(const std::vector<double>& v) {
 }
 
 inline const char* PassFail(bool ok) { return ok ? "PASS" : "FAIL"; }
+
+// Opens the file of --csv for writing; false, with the reason on stderr, when it cannot be.
+inline bool OpenCsv(const std::string& path, std::ofstream* out) {
+  out->open(path);
+  if (*out) return true;
+  std::fprintf(stderr, "--csv: cannot write '%s'\n", path.c_str());
+  return false;
+}
 
 // The first line of a file, or with `key` the value of the first line starting with it
 // ("model name : ..." in /proc/cpuinfo).

@@ -18,9 +18,12 @@
 //
 // Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
 //                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
+//                         [--realism PRESET]
 //   --quick       20 scenes (unless --scenes is given)
 //   --noise-free  render without range noise: the targets become the bias bound (every scene
 //                 <= 0.002 deg and <= 0.1 mm); honesty and bound are skipped
+//   --realism P   one departure from the estimator's model (ApplyRealism below); errors are
+//                 against the simulator's truth: the front glass face, the true tilt radius
 // Results go to stdout, a progress line to stderr when it is a terminal. Exit code 0 whatever
 // the outcome (a benchmark: the PASS/FAIL lines are its verdict).
 #include <unistd.h>
@@ -58,8 +61,45 @@ struct Flags {
   bool quick = false;
   bool bound = true;
   double tip_max_deg = NAN, yaw_max_deg = NAN;
+  std::string realism = "none";
   std::string csv;
 };
+
+// The realism presets of --realism (docs/cell.md, "simulation:"): one departure from the model
+// the estimator assumes, at a size a real cell shows.
+const char* const kRealismPresets =
+    "none, grazing, flying-pixels, range-error, glass, bow, tilt-radius, tilt-axis, encoder, "
+    "unorganised";
+
+bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
+  datasets::SimulationConfig& sim = cell->simulation;
+  if (name == "none") return true;
+  if (name == "grazing") {
+    sim.grazing_returns.enabled = true;  // floor 10 deg, noise x5 at most
+  } else if (name == "flying-pixels") {
+    sim.mixed_pixels.probability = 0.5;
+    sim.mixed_pixels.jump_m = 0.05;
+  } else if (name == "range-error") {
+    sim.range_error.bias_m = 0.001;
+    sim.range_error.scale = 0.001;
+  } else if (name == "glass") {
+    sim.mirror_glass.thickness_m = 0.004;
+  } else if (name == "bow") {
+    sim.mirror_bow.sagitta_height_m = 0.0003;
+  } else if (name == "tilt-radius") {
+    cell->tilt.true_radius_offset_m = 0.003;
+  } else if (name == "tilt-axis") {
+    cell->tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
+    cell->tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
+  } else if (name == "encoder") {
+    cell->tilt.zero_offset_rad = 0.1 * kDegToRad;
+  } else if (name == "unorganised") {
+    sim.unorganised = true;
+  } else {
+    return false;
+  }
+  return true;
+}
 
 bool ParseFlags(int argc, char** argv, Flags& f) {
   auto number = [&](int& i, double lo, double hi, double* out) {
@@ -96,6 +136,14 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
       f.quick = true;
     } else if (a == "--no-bound") {
       f.bound = false;
+    } else if (a == "--realism" && i + 1 < argc) {
+      f.realism = argv[++i];
+      datasets::CellConfig probe = datasets::DefaultCell();
+      if (!ApplyRealism(f.realism, &probe)) {
+        std::fprintf(stderr, "--realism: unknown preset '%s' (one of: %s)\n", f.realism.c_str(),
+                     kRealismPresets);
+        return false;
+      }
     } else if (a == "--csv" && i + 1 < argc) {
       f.csv = argv[++i];
     } else {
@@ -131,7 +179,8 @@ int main(int argc, char** argv) {
   if (!ParseFlags(argc, argv, flags)) {
     std::fprintf(stderr,
                  "usage: %s [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick] "
-                 "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]\n",
+                 "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE] "
+                 "[--realism PRESET]\n",
                  argv[0]);
     return 0;
   }
@@ -139,7 +188,9 @@ int main(int argc, char** argv) {
   SetLogSink([](LogLevel level, const std::string& msg) {
     if (level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
-  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::CellConfig cell = datasets::DefaultCell();
+  ApplyRealism(flags.realism, &cell);
+  if (flags.realism != "none") flags.bound = false;  // the bound assumes the ideal model
   datasets::SceneGridOptions grid;
   grid.seed = flags.grid_seed;
   if (std::isfinite(flags.tip_max_deg)) grid.tip_max_rad = flags.tip_max_deg * kDegToRad;
@@ -167,6 +218,7 @@ int main(int argc, char** argv) {
               grid.joint_spread_rad[0] * kRadToDeg, grid.joint_spread_rad[1] * kRadToDeg,
               grid.joint_spread_rad[2] * kRadToDeg, grid.joint_spread_rad[3] * kRadToDeg,
               grid.joint_spread_rad[4] * kRadToDeg, grid.joint_spread_rad[5] * kRadToDeg);
+  std::printf("  realism           %s (--realism: %s)\n", flags.realism.c_str(), kRealismPresets);
   std::printf("  calibration       defaults (threads %d); time = wall time of Calibrate\n",
               options.threads);
   std::printf("  bound             %s\n\n",

@@ -18,7 +18,9 @@
 //
 // Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
 //                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
-//                         [--realism PRESET]
+//                         [--realism PRESET] [--rounds-only] [--no-tangential-gate]
+//   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential
+//                 gate of the rounds (both: the estimator before the bias was found)
 //   --quick       20 scenes (unless --scenes is given)
 //   --noise-free  render without range noise: the targets become the bias bound (every scene
 //                 <= 0.002 deg and <= 0.1 mm); honesty and bound are skipped
@@ -63,6 +65,9 @@ struct Flags {
   double tip_max_deg = NAN, yaw_max_deg = NAN;
   std::string realism = "none";
   std::string csv;
+  bool rounds_only = false;  // --rounds-only: no stage 7 (dense.enabled = false)
+  bool no_tangential = false;  // --no-tangential-gate: nls.tangential_gate_factor = 0
+  double tangential_factor = NAN;  // --tangential-gate F: nls.tangential_gate_factor = F
 };
 
 // The realism presets of --realism (docs/cell.md, "simulation:"): one departure from the model
@@ -136,6 +141,12 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
       f.quick = true;
     } else if (a == "--no-bound") {
       f.bound = false;
+    } else if (a == "--rounds-only") {
+      f.rounds_only = true;
+    } else if (a == "--no-tangential-gate") {
+      f.no_tangential = true;
+    } else if (a == "--tangential-gate") {
+      if (!number(i, 0, 100, &f.tangential_factor)) return false;
     } else if (a == "--realism" && i + 1 < argc) {
       f.realism = argv[++i];
       datasets::CellConfig probe = datasets::DefaultCell();
@@ -180,7 +191,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "usage: %s [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick] "
                  "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE] "
-                 "[--realism PRESET]\n",
+                 "[--realism PRESET] [--rounds-only] [--no-tangential-gate]\n",
                  argv[0]);
     return 0;
   }
@@ -199,7 +210,11 @@ int main(int argc, char** argv) {
   render.noise = !flags.noise_free;
   datasets::RenderOptions clean = render;
   clean.noise = false;
-  const calib::CalibrationOptions options;
+  calib::CalibrationOptions options;
+  if (flags.rounds_only) options.dense.enabled = false;
+  if (flags.no_tangential) options.nls.tangential_gate_factor = 0.0;
+  if (std::isfinite(flags.tangential_factor))
+    options.nls.tangential_gate_factor = flags.tangential_factor;
 
   std::printf("# bench_scene_grid: calibration over varied scenes\n\nconfiguration\n");
   std::printf("  host              %s, %s, %ld logical CPUs, load %s\n", bench::Hostname().c_str(),
@@ -219,8 +234,9 @@ int main(int argc, char** argv) {
               grid.joint_spread_rad[2] * kRadToDeg, grid.joint_spread_rad[3] * kRadToDeg,
               grid.joint_spread_rad[4] * kRadToDeg, grid.joint_spread_rad[5] * kRadToDeg);
   std::printf("  realism           %s (--realism: %s)\n", flags.realism.c_str(), kRealismPresets);
-  std::printf("  calibration       defaults (threads %d); time = wall time of Calibrate\n",
-              options.threads);
+  std::printf("  calibration       defaults (threads %d)%s%s; time = wall time of Calibrate\n",
+              options.threads, flags.rounds_only ? ", stage 7 off (--rounds-only)" : "",
+              flags.no_tangential ? ", no tangential gate (--no-tangential-gate)" : "");
   std::printf("  bound             %s\n\n",
               flags.bound ? "full-data Cramér-Rao bound per scene (noise-free re-rendering)"
                           : "not computed");

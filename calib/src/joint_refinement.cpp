@@ -93,8 +93,9 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   // The final estimate and its covariance. The covariance is stage 6's, on the rounds' pairs,
   // in both cases. Stage 7 (over every point, when enabled) moves the estimate; its own
   // sandwich, which treats the dense pairs as independent, came out 4-8x smaller than the
-  // spread of its estimates over noise seeds on the simulated cell (docs/accuracy.md, "Dense
-  // refinement"), while stage 6's bounds that spread: an honest figure beats a small one.
+  // spread of its estimates over noise seeds on the simulated cell (docs/accuracy.md, "Over
+  // varied scenes"), for r too (RMS z 2-2.5 over 30-100 scenes), while stage 6's covers that
+  // spread (conservatively for r): an honest figure beats a small one.
   std::unique_ptr<DenseTarget> dense_target;
   auto finish_estimate = [&](bool with_r) {
     cov = ComputeCovariance(prep, pairs, state, with_r, nls_o);
@@ -120,22 +121,6 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
          << " deg (reported: stage 6's " << std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1)) * kRadToDeg
          << " deg)";
       Log(LogLevel::kDebug, os.str());
-    }
-    // r's std from stage 7 when it had the points seen directly in the tilted views (they fix
-    // r; its figure for r then agreed with the spread over noise seeds, stage 6's was ~3x too
-    // large: it uses few of them); the correlations and the mirror's std from stage 6.
-    // C = S R S with R stage 6's correlation matrix stays PSD. Without those points r rests on
-    // the virtual points alone, where stage 7's sandwich is as optimistic as for the mirror.
-    if (with_r && dense.tilted_direct_pairs > 0 && dense.covariance.ok && cov.ok &&
-        cov.tangent(3, 3) > 0.0) {
-      const Eigen::Vector4d sd_old = cov.tangent.diagonal().cwiseSqrt();
-      Eigen::Vector4d sd_new = sd_old;
-      sd_new(3) = std::sqrt(dense.covariance.tangent(3, 3));
-      const Eigen::Vector4d scale = sd_new.cwiseQuotient(sd_old);
-      cov.tangent = scale.asDiagonal() * cov.tangent * scale.asDiagonal();
-      Eigen::Matrix<double, 5, 1> ambient_scale = Eigen::Matrix<double, 5, 1>::Ones();
-      ambient_scale(4) = scale(3);
-      cov.ambient = ambient_scale.asDiagonal() * cov.ambient * ambient_scale.asDiagonal();
     }
     state = dense.state;
     st = dense.stats;

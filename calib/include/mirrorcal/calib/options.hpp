@@ -141,13 +141,15 @@ struct NlsOptions {
   double max_normal_angle_rad = 0.7;    ///< normal-compatibility test of the associations (rad)
   /// Pairs on the structure whose source point lies farther from its direct-scan sample along
   /// the sample's tangent plane than this x the sample's spacing (the distance to its nearest
-  /// neighbour) are not associated; 0 = no such test. Such a point is past the edge of what the
-  /// direct view sampled (the far side of a link, beside a silhouette), where the tangent plane
-  /// is an extrapolation that is one-sided on curved links: on noise-free captures these pairs
-  /// had mean residuals of -0.4 to -1.4 mm at 2-8 mm from their samples and biased the mirror
-  /// offset by +0.2-0.3 mm (docs/accuracy.md, "Bias"). Inside the sampled surface every point
-  /// is within ~0.7 spacing of a sample (0.75: noise-free bias 0.0013 deg, 0.05 mm; 1.0 and 1.5 kept more of it). The floor is exempt: a plane extrapolates exactly.
-  double tangential_gate_factor = 0.75;
+  /// neighbour) are not associated; 0 = no such test (the default). Such a point is past the
+  /// edge of what the direct view sampled (the far side of a link, beside a silhouette), where
+  /// the tangent plane is an extrapolation that is one-sided on curved links: on noise-free
+  /// captures these pairs had mean residuals of -0.4 to -1.4 mm at 2-8 mm from their samples and
+  /// biased the offset by +0.2-0.3 mm; 0.75 removed most of it (docs/accuracy.md, "Over varied
+  /// scenes"). With noise the test also drops good pairs (their noise moves them along the
+  /// surface) and the rounds' error grew (30 noisy scenes: median 0.0081 -> 0.0109 deg), while
+  /// stage 7 (DenseOptions) removes the bias by itself: so it is off unless stage 7 is.
+  double tangential_gate_factor = 0.0;
   int max_outer_iterations = 6;         ///< association / Ceres solve rounds
   /// The rounds have converged when the state moves less than this between two rounds
   /// (|PlaneMinus| + |delta r|, rad + m).

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <iomanip>
 #include <iostream>
+#include <limits>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -29,7 +30,8 @@ struct PoseSearchArgs {
   std::vector<int> joints = {2, 3};
   int n = 10;
   double alpha = 2.0;
-  double height_threshold_mm = 50.0;
+  /// Explicit override of the cell's height threshold (mm); NaN: the cell's.
+  double height_threshold_mm = std::numeric_limits<double>::quiet_NaN();
   int decimation = 4;
   int max_evals = 200;
   std::uint64_t seed = 1;
@@ -63,7 +65,8 @@ int Run(const PoseSearchArgs& a) {
                                cell.robots[0].joints_rad.end());
   calib::PointCountOptions counting;
   counting.alpha = a.alpha;
-  counting.height_threshold_m = a.height_threshold_mm * 1e-3;
+  if (!std::isnan(a.height_threshold_mm))
+    counting.height_threshold_override_m = a.height_threshold_mm * 1e-3;
 
   calib::SimulatorBackendOptions so;
   so.decimation = a.decimation;
@@ -113,8 +116,11 @@ int Run(const PoseSearchArgs& a) {
               << backend->name() << "\n"
               << "  searched joints:";
     for (int j : a.joints) std::cout << " " << j;
-    std::cout << " (alpha " << a.alpha << ", height threshold " << a.height_threshold_mm
-              << " mm)\n"
+    std::cout << " (alpha " << a.alpha << ", height threshold "
+              << calib::EffectiveHeightThreshold(cell, counting) * 1e3 << " mm, "
+              << (counting.height_threshold_override_m ? "--height-threshold-mm override"
+                                                       : "the cell's")
+              << ")\n"
               << "  result: " << (res.success ? "ok" : "FAILED") << " (" << res.termination
               << ")\n"
               << "  chosen joints (deg): " << JointsDeg(res.joints_rad) << "\n"
@@ -183,7 +189,8 @@ void RegisterPoseSearch(CLI::App& app, int& exit_code) {
   cmd->add_option("--n", args.n, "alg1: angles per joint, evenly across its limits (paper: 10)");
   cmd->add_option("--alpha", args.alpha, "Weight of reflected points in N_points (paper: 2)");
   cmd->add_option("--height-threshold-mm", args.height_threshold_mm,
-                  "Robot points are higher than this above the floor (mm)");
+                  "Override of the cell's height threshold (mm above the floor; default: the "
+                  "cell's height_threshold_m, docs/cell.md)");
   cmd->add_option("--decimation", args.decimation, "Simulator pixel decimation");
   cmd->add_option("--max-evals", args.max_evals, "nlopt: objective evaluations (global + local)");
   cmd->add_option("--seed", args.seed, "nlopt: random seed (stochastic algorithms)");

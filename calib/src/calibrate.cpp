@@ -34,10 +34,15 @@ PointSelection ParseSelection(const std::string& s, const std::string& field) {
                    "unknown point selection '" + s + "' (expected static-surfaces or robot-only)");
 }
 
-std::string CalibrationProblem::Validate() const {
+std::string CalibrationProblem::Validate(bool robot_only) const {
   if (!std::isfinite(floor_z_base_m))
     return "floor_z_base_m: must be finite (metres; the floor is the plane z_B = floor_z_base_m, "
            "the cell's sensor height)";
+  if (robot_only && std::isnan(height_threshold_m))
+    return "height_threshold_m: required by the robot-only selection (metres above the floor; "
+           "the cell's height threshold, datasets::CellConfig::HeightThreshold())";
+  if (!std::isnan(height_threshold_m) && !(std::isfinite(height_threshold_m) && height_threshold_m > 0.0))
+    return "height_threshold_m: must be finite and > 0 (metres above the floor)";
   return "";
 }
 
@@ -100,7 +105,9 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
 
 CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const CalibrationOptions& o) {
   ThrowIfInvalid(o.Validate(), "<options>");
-  ThrowIfInvalid(problem_in.Validate(), "<input>");
+  ThrowIfInvalid(problem_in.Validate(o.method == Method::kRigid ||
+                                      o.selection == PointSelection::kRobotOnly),
+                 "<input>");
   const auto t0 = std::chrono::steady_clock::now();
   CalibrationSummary out;
   out.method = o.method;

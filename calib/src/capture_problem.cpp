@@ -16,6 +16,7 @@ CalibrationProblem MakeCalibrationProblem(const datasets::CellConfig& cell,
   pb.nominal_mirror = datasets::NominalMirror(cell, mirror_index);
   pb.nominal_tilt = cell.tilt.Nominal();
   pb.floor_z_base_m = cell.sensor.height_m;
+  pb.height_threshold_m = cell.HeightThreshold();
   std::vector<const Points3*> direct;
   Eigen::Index n_direct = 0;
   for (const auto& cap : captures) {

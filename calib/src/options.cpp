@@ -48,7 +48,6 @@ class Checker {
 std::string SelectionOptions::Validate() const {
   Checker c;
   c.Positive(split_margin_m, "split_margin_m");
-  c.Positive(robot_height_threshold_m, "robot_height_threshold_m");
   c.Positive(max_range_m, "max_range_m");
   c.AtLeast(max_target_points, 100, "max_target_points");
   c.AtLeast(max_source_points, 100, "max_source_points");

@@ -57,12 +57,18 @@ double Seconds(std::chrono::steady_clock::time_point t0) {
 
 std::string PointCountOptions::Validate() const {
   if (!std::isfinite(alpha) || alpha < 0.0) return "alpha: must be finite and >= 0";
-  if (!std::isfinite(height_threshold_m) || height_threshold_m < 0.0)
-    return "height_threshold_m: must be finite and >= 0";
+  if (height_threshold_override_m &&
+      (!std::isfinite(*height_threshold_override_m) || *height_threshold_override_m < 0.0))
+    return "height_threshold_override_m: must be finite and >= 0";
   if (!std::isfinite(mirror_margin_m) || mirror_margin_m < 0.0)
     return "mirror_margin_m: must be finite and >= 0";
   if (mirror_index < 0) return "mirror_index: must be >= 0";
   return "";
+}
+
+double EffectiveHeightThreshold(const datasets::CellConfig& cell, const PointCountOptions& options) {
+  return options.height_threshold_override_m ? *options.height_threshold_override_m
+                                             : cell.HeightThreshold();
 }
 
 PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cell,
@@ -75,7 +81,7 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
   const geometry::MirrorRectangle mirror = datasets::NominalMirror(cell, options.mirror_index);
   const Mat4 H_real_virtual = geometry::ReflectionMatrix(mirror.plane());
   const double floor_z = cell.sensor.height_m;
-  const double thr = options.height_threshold_m;
+  const double thr = EffectiveHeightThreshold(cell, options);
 
   PointMasks masks;
   const Points3& D = pair.direct.points;

@@ -202,7 +202,7 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   // Height above the floor, NaN when the robot-only selection (stage 2) drops the point.
   auto height = [&](const Vec3& X_B) {
     const double h = problem.floor_z_base_m - X_B.z();
-    return robot_only && h < o.select.robot_height_threshold_m ? nan : h;
+    return robot_only && h < problem.height_threshold_m ? nan : h;
   };
 
   // Target: the direct scan, downsampled. It does not depend on the estimate: computed once per

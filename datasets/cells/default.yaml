@@ -55,6 +55,11 @@ boxes:                        # optional (default: none)
   min_gap_m: 0.05             # clearance between footprints (and robot bases), metres
   seed: 7                     # placement seed
 
+# Optional: the paper's robot height threshold above the floor, metres (docs/cell.md). Absent,
+# it is the tallest object allowed in the cell plus 5 cm: max(boxes.size_max_m z = 0.25, the
+# robots' base_box_size_m z = 0.10) + 0.05 = 0.30 m here.
+# height_threshold_m: 0.30
+
 # Optional fixed second sensor (the paper's "two sensors" baseline), no tilt unit:
 # second_sensor:
 #   id: aux

@@ -284,6 +284,17 @@ geometry::TiltUnitModel TiltConfig::True() const {
 
 Mat4 CellConfig::T_world_base() const { return geometry::DefaultWorldFromBase(sensor.height_m); }
 
+double CellConfig::DefaultHeightThreshold() const {
+  double tallest = 0.0;
+  if (boxes.count > 0) tallest = boxes.size_max_m.z();
+  for (const RobotConfig& r : robots) tallest = std::max(tallest, r.base_box_size_m.z());
+  return tallest + kHeightThresholdMarginM;
+}
+
+double CellConfig::HeightThreshold() const {
+  return height_threshold_m ? *height_threshold_m : DefaultHeightThreshold();
+}
+
 geometry::Plane CellConfig::FloorPlane() const {
   return geometry::Plane{Vec3(0.0, 0.0, -1.0), sensor.height_m};
 }
@@ -481,6 +492,16 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
           src, "boxes.region_max_m", "must be > region_min_m");
   Require(std::isfinite(b.min_gap_m) && b.min_gap_m >= 0.0, src, "boxes.min_gap_m",
           "must not be negative");
+  // The threshold must lie between the floor and the sensor, or the robot-only selection keeps
+  // the floor (<= 0) or nothing (>= the sensor height).
+  if (c.height_threshold_m)
+    Require(std::isfinite(*c.height_threshold_m) && *c.height_threshold_m > 0.0 &&
+                *c.height_threshold_m < c.sensor.height_m,
+            src, "height_threshold_m", "must be in (0, sensor.height_m) m");
+  else
+    Require(c.DefaultHeightThreshold() < c.sensor.height_m, src, "height_threshold_m",
+            "the default (tallest box or robot base box + margin) reaches the sensor height: "
+            "set height_threshold_m");
   if (c.second_sensor) {
     ValidateSensor(c.second_sensor->sensor, src, "second_sensor", false);
     const Mat4& T = c.second_sensor->T_base_sensor;
@@ -539,6 +560,7 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
     Fields f(top.Get("boxes"), "boxes", source);
     c.boxes = ParseBoxes(f);
   }
+  if (top.Has("height_threshold_m")) c.height_threshold_m = top.Positive("height_threshold_m");
   if (top.Has("second_sensor")) {
     Fields f(top.Get("second_sensor"), "second_sensor", source);
     SecondSensorConfig s;
@@ -655,6 +677,9 @@ std::string CellToYaml(const CellConfig& c) {
   e << YAML::Key << "min_gap_m" << YAML::Value << b.min_gap_m;
   e << YAML::Key << "seed" << YAML::Value << b.seed;
   e << YAML::EndMap;
+  // Only when set: an unset threshold follows the boxes and robots it is derived from.
+  if (c.height_threshold_m)
+    e << YAML::Key << "height_threshold_m" << YAML::Value << *c.height_threshold_m;
   if (c.second_sensor) {
     e << YAML::Key << "second_sensor" << YAML::Value << YAML::BeginMap;
     EmitSensor(e, c.second_sensor->sensor, false);

@@ -304,7 +304,9 @@ StudyOptions ParseConfig(const std::string& text, const std::string& source, std
   o.alg1_samples = geti("alg1_samples");
   o.nlopt_max_evaluations = geti("nlopt_max_evaluations");
   o.counting.alpha = getd("alpha");
-  o.counting.height_threshold_m = getd("height_threshold_m");
+  // "cell": the cell's own height threshold (no override).
+  if (get("height_threshold_override_m") != "cell")
+    o.counting.height_threshold_override_m = getd("height_threshold_override_m");
   o.counting.mirror_margin_m = getd("mirror_margin_m");
   o.displacement_deg = getd("displacement_deg");
   o.angles_deg.clear();

@@ -127,7 +127,10 @@ std::string StudyOptions::ConfigText() const {
      << "alg1_samples=" << alg1_samples << "\n"
      << "nlopt_max_evaluations=" << nlopt_max_evaluations << "\n"
      << "alpha=" << Exact(counting.alpha) << "\n"
-     << "height_threshold_m=" << Exact(counting.height_threshold_m) << "\n"
+     << "height_threshold_override_m="
+     << (counting.height_threshold_override_m ? Exact(*counting.height_threshold_override_m)
+                                              : std::string("cell"))
+     << "\n"
      << "mirror_margin_m=" << Exact(counting.mirror_margin_m) << "\n"
      << "displacement_deg=" << Exact(displacement_deg) << "\n"
      << "angles_deg=" << Join(angles, ',') << "\n"

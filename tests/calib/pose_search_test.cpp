@@ -232,7 +232,7 @@ TruthCounts CountWithTruth(const ScanPair& pair, const datasets::CellConfig& cel
   TruthCounts t;
   for (Eigen::Index i = 0; i < pair.direct.points.cols(); ++i) {
     const bool robot = is_robot(pair.direct_truth->label[i]);
-    t.direct += robot && floor_z - pair.direct.points(2, i) > co.height_threshold_m;
+    t.direct += robot && floor_z - pair.direct.points(2, i) > EffectiveHeightThreshold(cell, co);
     t.false_direct += m.direct[i] && !robot;
   }
   const Mat4 H_T_true = geometry::ReflectionMatrix(datasets::TrueMirror(cell, 0).plane()) *
@@ -243,17 +243,20 @@ TruthCounts CountWithTruth(const ScanPair& pair, const datasets::CellConfig& cel
     t.false_reflect += m.reflect[i] && !robot;
     if (!robot) continue;
     const Vec3 X = Apply(H_T_true, Vec3(pair.reflection.points.col(i)));
-    t.reflect += floor_z - X.z() > co.height_threshold_m;
+    t.reflect += floor_z - X.z() > EffectiveHeightThreshold(cell, co);
   }
   return t;
 }
 
 TEST(PointCount, ConsistentWithTruthLabelsOnASimulatedPair) {
   datasets::CellConfig cell = datasets::DefaultCell();
-  cell.boxes.count = 0;  // boxes are high too: N_points cannot tell them from the robot
+  // No boxes: the cell's threshold is the base box's 0.10 m + 5 cm (CellThresholdCounts...
+  // below covers the boxes).
+  cell.boxes.count = 0;
   SimulatorBackendOptions so;
   so.decimation = 4;
   const PointCountOptions co;
+  ASSERT_DOUBLE_EQ(EffectiveHeightThreshold(cell, co), 0.15);
   {
     // True mirror = nominal mirror: the counts are the truth's exactly.
     SimulatorBackend sim(cell, so);
@@ -261,7 +264,7 @@ TEST(PointCount, ConsistentWithTruthLabelsOnASimulatedPair) {
     ASSERT_TRUE(pair.direct_truth && pair.reflection_truth);
     const PointCount c = CountRobotPoints(pair, cell, co);
     const TruthCounts t = CountWithTruth(pair, cell, co);
-    ASSERT_GT(t.direct, 500);
+    ASSERT_GT(t.direct, 250);
     ASSERT_GT(t.reflect, 100);
     EXPECT_EQ(c.direct, t.direct);
     EXPECT_EQ(c.reflect, t.reflect);
@@ -270,8 +273,8 @@ TEST(PointCount, ConsistentWithTruthLabelsOnASimulatedPair) {
   }
   {
     // Displaced mirror: pre-reflecting with the nominal mirror moves heights by ~1 cm, so
-    // points near the threshold (the base box's lower sides) may fall out; never more than a
-    // few percent, and nothing that is not the robot comes in.
+    // points near the threshold (on the lowest links) may fall out; never more than a few
+    // percent, and nothing that is not the robot comes in.
     cell.mirrors[0].displacement.rot_horizontal_rad = 0.4 * kDegToRad;
     SimulatorBackend sim(cell, so);
     const ScanPair pair = sim.Sense(DefaultJoints(cell));
@@ -281,6 +284,54 @@ TEST(PointCount, ConsistentWithTruthLabelsOnASimulatedPair) {
     EXPECT_NEAR(c.reflect, t.reflect, 0.10 * t.reflect);
     EXPECT_EQ(t.false_direct, 0);
     EXPECT_EQ(t.false_reflect, 0);
+  }
+}
+
+// N_points with the cell's height threshold (0.30 m on the default cell: the tallest box is
+// 0.25 m) counts no box and no floor point, in either view; the old fixed 5 cm counted boxes.
+TEST(PointCount, CellThresholdCountsNoBoxPointOnTheDefaultCell) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  ASSERT_GT(cell.boxes.count, 0);
+  SimulatorBackendOptions so;
+  so.decimation = 4;
+  SimulatorBackend sim(cell, so);
+  // A pose that lifts the arm above the boxes (elbow up), and the cell's default pose.
+  for (const std::vector<double>& q :
+       {DefaultJoints(cell), std::vector<double>{0.0, 0.0, 60.0 * kDegToRad, 0.0, 30.0 * kDegToRad, 0.0}}) {
+    const ScanPair pair = sim.Sense(q);
+    ASSERT_TRUE(pair.direct_truth && pair.reflection_truth);
+    const datasets::ScanTruth& td = *pair.direct_truth;
+    const datasets::ScanTruth& tr = *pair.reflection_truth;
+    const int robots = static_cast<int>(cell.robots.size());
+    auto is_box = [&](std::int32_t label) { return label >= datasets::BoxLabel(robots, 0); };
+    auto count = [&](const PointCountOptions& co, int* robot, int* box, int* floor) {
+      const PointMasks m = RobotPointMasks(pair, cell, co);
+      *robot = *box = *floor = 0;
+      for (std::size_t i = 0; i < m.direct.size(); ++i) {
+        if (!m.direct[i]) continue;
+        const std::int32_t l = td.label[i];
+        ++(l == 0 ? *floor : is_box(l) ? *box : *robot);
+      }
+      for (std::size_t i = 0; i < m.reflect.size(); ++i) {
+        if (!m.reflect[i]) continue;
+        const std::int32_t l = tr.label[i];
+        ++(l == 0 ? *floor : is_box(l) ? *box : *robot);
+      }
+    };
+    int robot = 0, box = 0, floor = 0;
+    count(PointCountOptions{}, &robot, &box, &floor);
+    EXPECT_EQ(EffectiveHeightThreshold(cell, PointCountOptions{}), 0.30);
+    EXPECT_GT(robot, 50);
+    EXPECT_EQ(box, 0);
+    EXPECT_EQ(floor, 0);
+    // The objective itself: N_points is made of those robot points only.
+    const PointCount c = CountRobotPoints(pair, cell);
+    EXPECT_EQ(c.direct + c.reflect, robot);
+    // The test can fail: with the former fixed 5 cm (now an explicit override) boxes count.
+    PointCountOptions low;
+    low.height_threshold_override_m = 0.05;
+    count(low, &robot, &box, &floor);
+    EXPECT_GT(box, 100);
   }
 }
 
@@ -320,8 +371,12 @@ TEST(Information, MoreOverlapPointsGiveSmallerPredictedStd) {
   // folded low (little above the threshold).
   const std::vector<double> big = {0, 30 * kDegToRad, 30 * kDegToRad, 0, 60 * kDegToRad, 0};
   const std::vector<double> small = {0, -40 * kDegToRad, 140 * kDegToRad, 0, 0, 0};
-  const InformationPrediction a = PredictInformation(sim.Sense(big), cell);
-  const InformationPrediction b = PredictInformation(sim.Sense(small), cell);
+  // The folded arm must keep some points for its information to be invertible: an explicit
+  // 5 cm threshold (the cell's 15 cm leaves it almost nothing).
+  InformationOptions io;
+  io.counting.height_threshold_override_m = 0.05;
+  const InformationPrediction a = PredictInformation(sim.Sense(big), cell, io);
+  const InformationPrediction b = PredictInformation(sim.Sense(small), cell, io);
   ASSERT_TRUE(a.invertible);
   ASSERT_TRUE(b.invertible);
   EXPECT_GT(a.overlap_points, b.overlap_points);
@@ -375,8 +430,8 @@ TEST(Options, ValidationNamesTheField) {
   }
   {
     PointCountOptions o;
-    o.height_threshold_m = -0.1;
-    ExpectFieldError([&] { CountRobotPoints(toy.Sense(q), cell, o); }, "height_threshold_m");
+    o.height_threshold_override_m = -0.1;
+    ExpectFieldError([&] { CountRobotPoints(toy.Sense(q), cell, o); }, "height_threshold_override_m");
   }
   {
     SimulatorBackendOptions o;
@@ -465,7 +520,11 @@ TEST(RecordedBackend, ReturnsTheMatchingCaptureAndNamesTheIndexOtherwise) {
   EXPECT_NEAR(p.joints_rad[1], q1[1], 1e-9);
   EXPECT_EQ(p.direct.tilt_rad, 0.0);
   EXPECT_NE(p.reflection.tilt_rad, 0.0);
-  EXPECT_GT(CountRobotPoints(p, cell).reflect, 0);
+  // The reflection scan of that pose, seen through the mirror (a 5 cm threshold: a
+  // decimation-32 scan keeps few points above the cell's 0.30 m).
+  PointCountOptions low;
+  low.height_threshold_override_m = 0.05;
+  EXPECT_GT(CountRobotPoints(p, cell, low).reflect, 0);
   EXPECT_EQ(rec.captures_spent(), 1);
 
   q[1] = 60 * kDegToRad;

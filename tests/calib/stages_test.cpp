@@ -2,12 +2,16 @@
 // search, the joint refinement and the gates; and the defects found while splitting them.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <map>
 
 #include "gates.hpp"
 #include "internal.hpp"
 #include "joint_refinement.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "start_search.hpp"
@@ -199,6 +203,102 @@ CalibrationSummary Passing() {
   s.residual_rms_m = 0.001;
   s.inlier_ratio = 0.8;
   return s;
+}
+
+// --- Selection ----------------------------------------------------------------------------
+
+// The robot-only selection with the cell's height threshold (0.30 m on the default cell) keeps
+// no box and no floor point, in the direct target, the virtual sources and the tilted-direct
+// sources; judged by the simulator's truth labels (datasets::CellTruthLabels).
+TEST(Selection, RobotOnlyWithTheCellThresholdKeepsNoBoxOrFloorPoint) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  ASSERT_GT(cell.boxes.count, 0);
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const datasets::SimulatedCalibration sim =
+      datasets::SimulateCalibration(cell, datasets::MirrorDisplacement{}, {}, 3, ro);
+  const CalibrationProblem pb = MakeCalibrationProblem(sim.cell, {sim.capture});
+  EXPECT_DOUBLE_EQ(pb.height_threshold_m, 0.30);
+
+  // Every scan point by its exact coordinates (the selection copies points, never moves them;
+  // the direct scan's T_base_tilted(0) is the identity), frame S(theta) per tilt.
+  using Key = std::array<double, 4>;
+  std::map<Key, std::int32_t> label_of;
+  for (std::size_t k = 0; k < sim.capture.scans.size(); ++k) {
+    const datasets::Scan& scan = sim.capture.scans[k];
+    for (Eigen::Index i = 0; i < scan.points.cols(); ++i)
+      if (scan.points.col(i).allFinite())
+        label_of[{scan.tilt_rad, scan.points(0, i), scan.points(1, i), scan.points(2, i)}] =
+            sim.capture.truth[k].label[i];
+  }
+  const int robots = static_cast<int>(cell.robots.size());
+  struct Tally {
+    int robot = 0, box = 0, floor = 0, unknown = 0;
+  };
+  auto tally = [&](double tilt, const Points3& P, Tally* t) {
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      const auto it = label_of.find({tilt, P(0, i), P(1, i), P(2, i)});
+      if (it == label_of.end()) {
+        ++t->unknown;
+      } else if (it->second == 0) {
+        ++t->floor;
+      } else if (it->second >= datasets::BoxLabel(robots, 0)) {
+        ++t->box;
+      } else {
+        ++t->robot;
+      }
+    }
+  };
+  for (const Method method : {Method::kConstrained, Method::kRigid}) {
+    CalibrationOptions o;
+    o.method = method;
+    o.selection = PointSelection::kRobotOnly;
+    internal::Scene scene = internal::SplitScans(pb, o);
+    const internal::Prepared prep = internal::Prepare(scene, pb, o);
+    Tally target, virt, direct;
+    tally(0.0, prep.target(), &target);
+    for (const internal::Source& src : prep.sources)
+      tally(src.tilt_rad, src.points, src.via_mirror ? &virt : &direct);
+    SCOPED_TRACE(ToString(method));
+    EXPECT_GT(target.robot, 300);
+    EXPECT_GT(virt.robot, 300);
+    for (const Tally* t : {&target, &virt, &direct}) {
+      EXPECT_EQ(t->box, 0);
+      EXPECT_EQ(t->floor, 0);
+      EXPECT_EQ(t->unknown, 0);
+    }
+  }
+  // And the test can fail: a 5 cm threshold keeps boxes in the target.
+  CalibrationProblem low = pb;
+  low.height_threshold_m = 0.05;
+  CalibrationOptions o;
+  o.selection = PointSelection::kRobotOnly;
+  internal::Scene scene = internal::SplitScans(low, o);
+  Tally target;
+  tally(0.0, internal::Prepare(scene, low, o).target(), &target);
+  EXPECT_GT(target.box, 100);
+}
+
+// A robot-only calibration needs the cell's threshold: no silent default.
+TEST(Selection, RobotOnlyNeedsTheHeightThreshold) {
+  Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  s.problem.height_threshold_m = CalibrationProblem{}.height_threshold_m;
+  for (const bool rigid : {false, true}) {
+    CalibrationOptions o;
+    o.method = rigid ? Method::kRigid : Method::kConstrained;
+    o.selection = PointSelection::kRobotOnly;
+    try {
+      Calibrate(s.problem, o);
+      FAIL() << "expected InputError";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.field(), "height_threshold_m");
+      EXPECT_EQ(e.source(), "<input>");
+    }
+  }
+  // The default selection does not use it.
+  EXPECT_NO_THROW(Calibrate(s.problem));
+  s.problem.height_threshold_m = -0.1;
+  EXPECT_THROW(Calibrate(s.problem), InputError);
 }
 
 TEST(Gates, PassingResultIsUnchanged) {

@@ -125,6 +125,7 @@ inline calib::CalibrationProblem MakeProblem(const SyntheticCell& cell,
   std::mt19937_64 rng(seed);
   calib::CalibrationProblem pb;
   pb.floor_z_base_m = cell.floor_z;
+  pb.height_threshold_m = 0.30;  // the tallest box (0.25 m) + 5 cm, as a cell file would derive
   pb.nominal_tilt = geometry::TiltUnitModel::Paper(0.06);
   std::vector<Vec3> direct;
   for (const auto& s : cell.surface) {

@@ -154,6 +154,64 @@ TEST(CellTest, RejectsBadFieldsNamingTheField) {
   EXPECT_EQ(FieldOfError("name: [1"), "<root>");
 }
 
+// The paper's height threshold is the tallest object allowed in the cell plus the margin.
+TEST(CellTest, DefaultHeightThresholdComesFromTheBoxSizesAndRobotBases) {
+  CellConfig c = DefaultCell();
+  EXPECT_FALSE(c.height_threshold_m.has_value());
+  // Default cell: boxes up to 0.25 m, base box 0.10 m: 0.25 + 0.05.
+  EXPECT_DOUBLE_EQ(c.DefaultHeightThreshold(), 0.25 + kHeightThresholdMarginM);
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.30);
+  EXPECT_DOUBLE_EQ(LoadCell(DefaultPath()).HeightThreshold(), 0.30);
+  c.boxes.size_max_m.z() = 0.40;
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.45);
+  c.boxes.size_max_m.x() = 0.90;  // only the height counts
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.45);
+  // No boxes allowed: the robots' base boxes are the tallest objects.
+  c.boxes.count = 0;
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.10 + kHeightThresholdMarginM);
+  c.robots[0].base_box_size_m.z() = 0.20;
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.25);
+  c.robots.clear();
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), kHeightThresholdMarginM);
+  // An explicit value wins over the derived one.
+  c.height_threshold_m = 0.42;
+  EXPECT_DOUBLE_EQ(c.HeightThreshold(), 0.42);
+  EXPECT_DOUBLE_EQ(c.DefaultHeightThreshold(), kHeightThresholdMarginM);
+}
+
+TEST(CellTest, HeightThresholdRoundTripsAndStaysDerivedWhenUnset) {
+  CellConfig c = DefaultCell();
+  const CellConfig derived = ParseCell(CellToYaml(c), "roundtrip");
+  EXPECT_FALSE(derived.height_threshold_m.has_value());
+  EXPECT_EQ(CellToYaml(c).find("height_threshold_m"), std::string::npos);
+  c.height_threshold_m = 0.375;
+  const CellConfig set = ParseCell(CellToYaml(c), "roundtrip");
+  ASSERT_TRUE(set.height_threshold_m.has_value());
+  EXPECT_EQ(*set.height_threshold_m, 0.375);
+  const CellConfig from_file =
+      ParseCell(ReadDefault() + "\nheight_threshold_m: 0.5\n", "with_threshold.yaml");
+  EXPECT_DOUBLE_EQ(from_file.HeightThreshold(), 0.5);
+}
+
+TEST(CellTest, BadHeightThresholdIsRejectedNamingTheField) {
+  const std::string y = ReadDefault();
+  for (const char* bad : {"-0.1", "0", ".nan", "high", "2.5"})  // 2.5: above the 2.1 m sensor
+    EXPECT_EQ(FieldOfError(y + "\nheight_threshold_m: " + bad + "\n"), "height_threshold_m")
+        << bad;
+  // A derived threshold that reaches the sensor: boxes allowed up to 2.08 m.
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, "size_max_m: [0.35, 0.30, 0.25]",
+                                     "size_max_m: [0.35, 0.30, 2.08]")),
+            "height_threshold_m");
+  CellConfig c = DefaultCell();
+  c.height_threshold_m = 0.0;
+  try {
+    ValidateCell(c, "mem");
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "height_threshold_m");
+  }
+}
+
 TEST(CellTest, MirrorFacingAwayIsRejected) {
   CellConfig c = DefaultCell();
   c.mirrors[0].normal = -Vec3::UnitX();

@@ -60,9 +60,17 @@ struct CalibrationProblem {
   /// property of the cell (its sensor height), and a wrong value silently mis-splits floor and
   /// structure, so there is no default; Calibrate rejects a non-finite value.
   double floor_z_base_m = std::numeric_limits<double>::quiet_NaN();
+  /// The paper's robot height threshold (m above the floor): the robot-only selection and the
+  /// paper's method keep only the points higher than this, in both views. A property of the
+  /// cell (datasets::CellConfig::HeightThreshold(), which MakeCalibrationProblem copies), so
+  /// no default: Calibrate rejects a robot-only calibration (Method::kRigid or
+  /// PointSelection::kRobotOnly) whose threshold is unset; the default selection ignores it.
+  double height_threshold_m = std::numeric_limits<double>::quiet_NaN();
 
   /// Empty when valid, else "<field>: <reason>" (Calibrate throws InputError("<input>", ...)).
-  std::string Validate() const;
+  /// `robot_only`: the selection needs height_threshold_m (finite, > 0); otherwise only a set
+  /// (non-NaN) threshold is checked.
+  std::string Validate(bool robot_only = false) const;
 };
 
 /// Counts of points through the stages (for reports and failure diagnosis).

@@ -13,7 +13,8 @@ namespace mirrorcal::calib {
 
 /// Builds the calibration problem from captures: every scan of `sensor_id` with commanded tilt
 /// 0 is direct (their points are concatenated, in B), every other scan is a reflection scan.
-/// The nominal mirror and tilt unit come from the cell. Throws InputError naming `source` when
+/// The nominal mirror, the tilt unit, the floor and the robot height threshold
+/// (CellConfig::HeightThreshold()) come from the cell. Throws InputError naming `source` when
 /// no direct or no reflection scan exists or the mirror index is out of range.
 CalibrationProblem MakeCalibrationProblem(const datasets::CellConfig& cell,
                                           const std::vector<datasets::Capture>& captures,

@@ -18,13 +18,12 @@ enum class Method {
 };
 enum class PointSelection {
   kStaticSurfaces,  ///< every surface seen in both views: robot, boxes, floor (default)
-  kRobotOnly,       ///< the paper's height-threshold selection
+  kRobotOnly,       ///< the paper's: above CalibrationProblem::height_threshold_m, both views
 };
 
 /// Stages 1-2: the split of the tilted scans at the nominal mirror, and the points kept.
 struct SelectionOptions {
   double split_margin_m = 0.06;         ///< ambiguous band around the nominal mirror edges (m)
-  double robot_height_threshold_m = 0.06;  ///< robot-only selection: height above floor (m)
   double max_range_m = 6.0;             ///< ignore returns farther than this (m)
   /// Point budgets after subsampling (every k-th point, which keeps the noise zero-mean):
   int max_target_points = 30000;        ///< floor points of the direct (target) cloud

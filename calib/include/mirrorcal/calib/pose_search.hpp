@@ -13,6 +13,7 @@
 ///  - RunModelSearch: a derivative-free global search (NLopt) on the digital twin, maximising
 ///    N_points or the information, with joint limits, floor clearance and mirror visibility.
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -28,7 +29,10 @@ namespace mirrorcal::calib {
 
 struct PointCountOptions {
   double alpha = 2.0;                ///< weight of reflected points (paper: 2), >= 0
-  double height_threshold_m = 0.05;  ///< points count when higher than this above the floor (m)
+  /// Points count when higher than the cell's height threshold above the floor
+  /// (datasets::CellConfig::HeightThreshold(), docs/cell.md). This is an explicit OVERRIDE of
+  /// that property for experiments (m, >= 0); unset (the default), the cell's value is used.
+  std::optional<double> height_threshold_override_m;
   /// Rays within this of the nominal mirror edges are not counted as reflected (m, >= 0): the
   /// true mirror may be displaced from the nominal one.
   double mirror_margin_m = 0.0;
@@ -45,8 +49,11 @@ struct PointCount {
   double n_points = 0.0; ///< N_direct + alpha * N_reflect
 };
 
-/// Robot points after the height-threshold filter. Height = floor_z - z_B with the floor
-/// z_B = cell.sensor.height_m. N_direct: finite points of the direct scan (T_base_tilted(0) p,
+/// The height threshold CountRobotPoints applies: the override when set, else the cell's.
+double EffectiveHeightThreshold(const datasets::CellConfig& cell, const PointCountOptions& options);
+
+/// Robot points after the height-threshold filter (EffectiveHeightThreshold). Height =
+/// floor_z - z_B with the floor z_B = cell.sensor.height_m. N_direct: finite points of the direct scan (T_base_tilted(0) p,
 /// nominal tilt) above the threshold. N_reflect: finite points of the reflection scan whose ray
 /// from the tilted optical centre crosses the NOMINAL mirror rectangle (shrunk by the margin)
 /// and whose pre-reflected position H_m,nominal T_base_tilted p is above the threshold.

@@ -134,6 +134,11 @@ struct SecondSensorConfig {
   Mat4 T_base_sensor = Mat4::Identity();  ///< its optical frame in B
 };
 
+/// Margin of the default height threshold above the tallest object allowed in the cell (m):
+/// several sigma of the range noise at the floor, and the few millimetres a box may stand
+/// proud of its nominal size.
+inline constexpr double kHeightThresholdMarginM = 0.05;
+
 /// A complete cell.
 struct CellConfig {
   std::string name = "default";
@@ -143,6 +148,18 @@ struct CellConfig {
   std::vector<RobotConfig> robots;
   BoxesConfig boxes;
   std::optional<SecondSensorConfig> second_sensor;
+  /// The paper's robot height threshold (m above the floor; Sec. III-D): a point higher than
+  /// this is a robot point, as nothing else in the cell is allowed to be that tall. Used by the
+  /// pose objective N_points (Algorithm 1 and the model searches), the robot-only selection and
+  /// the paper's method. Unset: DefaultHeightThreshold(). Read it through HeightThreshold().
+  std::optional<double> height_threshold_m;
+
+  /// height_threshold_m when set, else DefaultHeightThreshold() (m).
+  double HeightThreshold() const;
+  /// The tallest object allowed in the cell plus kHeightThresholdMarginM (m): the larger of
+  /// boxes.size_max_m.z() (when boxes.count > 0) and every robot's base_box_size_m.z(). A cell
+  /// without boxes or robots gives the margin alone.
+  double DefaultHeightThreshold() const;
 
   /// T_world_base = geometry::DefaultWorldFromBase(sensor.height_m).
   Mat4 T_world_base() const;

@@ -80,7 +80,8 @@ struct StudyOptions {
   int max_pose_attempts = 2000;     ///< random candidates per pose before giving up
   int alg1_samples = 10;            ///< Algorithm 1: angles per joint (paper: 10)
   int nlopt_max_evaluations = 200;  ///< nlopt-points / nlopt-info objective evaluations
-  calib::PointCountOptions counting;       ///< N_points definition (alpha 2, 50 mm threshold)
+  /// N_points definition (alpha 2; the cell's height threshold unless overridden).
+  calib::PointCountOptions counting;
 
   // Mirror displacement
   /// Poses study: the fixed true rotation of the mirror about its horizontal axis (degrees,

@@ -30,3 +30,12 @@ mirrorcal_warnings(bench_calibration)
 add_executable(bench_init_range bench_init_range.cpp)
 target_link_libraries(bench_init_range PRIVATE mirrorcal::pipeline)
 mirrorcal_warnings(bench_init_range)
+
+# The paper's method reproduced (ours-rigid) against ours-constrained and an independent Open3D
+# implementation (bench/peers/open3d_paper_baseline.py, run when python3-open3d is present), on
+# the same captures written to disk: docs/accuracy.md, "The paper's method, reproduced".
+add_executable(bench_paper_baseline bench_paper_baseline.cpp)
+target_link_libraries(bench_paper_baseline PRIVATE mirrorcal::calib)
+target_compile_definitions(bench_paper_baseline PRIVATE
+  MIRRORCAL_PEER_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers/open3d_paper_baseline.py")
+mirrorcal_warnings(bench_paper_baseline)

@@ -155,8 +155,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   // Stages 1-2. The paper's method selects the robot by a height threshold in both views.
   CalibrationOptions eff = o;
   eff.selection = out.selection;
-  // Coarse pass for the initialisation and the start search (the rigid method uses it
-  // throughout, at full budget: it has no second pass).
+  // Coarse pass for the initialisation and the start search (the constrained method).
   CalibrationOptions coarse = eff;
   if (o.method == Method::kConstrained) {
     // The robot-only choice applies to the joint solve, whose selection uses the start search's
@@ -168,13 +167,19 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     coarse.select.max_structure_points /= o.select.coarse_budget_divisor;
   }
   internal::Scene scene;
+  {
+    StageTimer t("split");
+    scene = internal::SplitScans(problem, eff);
+  }
+  if (o.method == Method::kRigid) {
+    // The paper's method selects and samples its robot clouds itself (rigid.cpp).
+    StageTimer timer("rigid");
+    internal::CalibrateRigid(scene, problem, eff, &out);
+    return finish(internal::ApplyResultGates(std::move(out), o.gates));
+  }
   Prepared prep;
   {
     StageTimer timer("select");
-    {
-      StageTimer t("split");
-      scene = internal::SplitScans(problem, eff);
-    }
     prep = internal::Prepare(scene, problem, coarse);
   }
   out.points = prep.counts;
@@ -200,9 +205,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     return finish(internal::Fail(out, Termination::kNoOverlap, os.str()));
   }
 
-  if (o.method == Method::kRigid) {
-    internal::CalibrateRigid(prep, problem, eff, &out);
-  } else {
+  {
     // Stage 3: RANSAC (or the nominal plane).
     if (o.ransac.enabled) {
       StageTimer timer("RANSAC initialisation");

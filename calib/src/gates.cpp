@@ -28,6 +28,21 @@ std::optional<GateFailure> CheckStructureSupport(int support, int structure,
   return GateFailure{Termination::kNoConvergence, os.str()};
 }
 
+std::optional<GateFailure> CheckRigidProjection(const geometry::ReflectionProjection& p,
+                                                const RigidOptions& rig) {
+  if (p.rotation_residual_rad <= rig.max_projection_rotation_rad &&
+      p.translation_residual <= rig.max_projection_translation_m)
+    return std::nullopt;
+  std::ostringstream os;
+  os << "the rigid correction is not a mirror displacement: projecting it to a reflection "
+        "discards a rotation of "
+     << p.rotation_residual_rad * kRadToDeg << " deg (limit "
+     << rig.max_projection_rotation_rad * kRadToDeg << ") and a translation of "
+     << p.translation_residual * 1e3 << " mm (limit " << rig.max_projection_translation_m * 1e3
+     << "): the registration locked onto a wrong alignment of the robot";
+  return GateFailure{Termination::kNoConvergence, os.str()};
+}
+
 CalibrationSummary ApplyResultGates(CalibrationSummary s, const GateOptions& gates) {
   if (s.success && s.inliers < gates.min_overlap_points) {
     std::ostringstream os;

@@ -11,6 +11,9 @@
 //    the sensor noise: a wrong association or a moved scene shows as centimetres);
 //  - inlier ratio: at least min_inlier_ratio of the selected virtual points are matched (coarse:
 //    occlusions alone leave 5-40 % unmatched);
+//  - projection (the paper's method): its rigid correction composed with the nominal mirror
+//    must be a reflection; what the projection to one discards (a rotation about the normal, a
+//    glide along the plane) is what a wrong registration leaves;
 //  - structure support (constrained method, after the start search): the floor cannot tell a
 //    shift along the normal or a turn about the vertical from the right plane, the structure
 //    above it can; a plane that brings almost none of the structure onto the direct surface is
@@ -19,6 +22,7 @@
 #include <string>
 
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
 
 namespace mirrorcal::calib::internal {
 
@@ -37,6 +41,13 @@ CalibrationSummary Fail(CalibrationSummary s, geometry::Termination termination,
 /// tell a wrong minimum). Fails with kNoConvergence.
 std::optional<GateFailure> CheckStructureSupport(int support, int structure,
                                                  const GateOptions& gates);
+
+/// The paper's method: the registered T H_nominal must be a reflection up to
+/// rig.max_projection_rotation_rad / max_projection_translation_m (the rotation about the
+/// mirror normal and the glide along the plane the projection discards). Fails with
+/// kNoConvergence naming both.
+std::optional<GateFailure> CheckRigidProjection(const geometry::ReflectionProjection& projection,
+                                                const RigidOptions& rig);
 
 /// The result gates, in order overlap, residual, inlier ratio, on a successful summary; the
 /// first that fails marks it failed. A failed summary is returned unchanged.

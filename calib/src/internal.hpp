@@ -170,8 +170,9 @@ struct InitResult {
 InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& problem,
                             const CalibrationOptions& options);
 
-/// The paper's method (rigid.cpp): fills plane, residual figures and termination of `out`.
-void CalibrateRigid(const Prepared& prep, const CalibrationProblem& problem,
+/// The paper's method (rigid.cpp) on the split scans: fills the point counts, plane, residual
+/// figures and termination of `out`, and applies its own acceptance gates.
+void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
                     const CalibrationOptions& options, CalibrationSummary* out);
 
 }  // namespace mirrorcal::calib::internal

@@ -136,18 +136,23 @@ std::string NlsOptions::Validate() const {
 
 std::string RigidOptions::Validate() const {
   Checker c;
-  c.Positive(fpfh_voxel_m, "fpfh_voxel_m");
+  c.Positive(voxel_m, "voxel_m");
+  c.Positive(normal_radius_m, "normal_radius_m");
+  c.AtLeast(normal_max_neighbours, 3, "normal_max_neighbours");
   c.Positive(fpfh_radius_m, "fpfh_radius_m");
   c.AtLeast(min_mutual_matches, 0, "min_mutual_matches");
   c.AtLeast(ransac_iterations, 1, "ransac_iterations");
+  c.Require(ransac_confidence > 0.0 && ransac_confidence <= 1.0, "ransac_confidence",
+            "must be in (0, 1]");
   c.Positive(ransac_inlier_m, "ransac_inlier_m");
-  c.Positive(icp_initial_gate_m, "icp_initial_gate_m");
-  c.Positive(icp_min_gate_m, "icp_min_gate_m");
-  c.Positive(icp_kernel_m, "icp_kernel_m");
-  c.Positive(support_radius_m, "support_radius_m");
-  c.Positive(max_normal_angle_rad, "max_normal_angle_rad");
-  c.Require(max_normal_angle_rad <= M_PI, "max_normal_angle_rad", "must be <= pi");
-  c.Positive(final_gate_rms_factor, "final_gate_rms_factor");
+  c.Require(ransac_edge_similarity >= 0.0 && ransac_edge_similarity <= 1.0,
+            "ransac_edge_similarity", "must be in [0, 1]");
+  c.Positive(icp_max_correspondence_m, "icp_max_correspondence_m");
+  c.AtLeast(icp_max_iterations, 1, "icp_max_iterations");
+  c.Positive(evaluation_distance_m, "evaluation_distance_m");
+  c.Positive(max_projection_rotation_rad, "max_projection_rotation_rad");
+  c.Positive(max_projection_translation_m, "max_projection_translation_m");
+  c.InHalfOpenUnit(min_fitness, "min_fitness");
   return c.error();
 }
 

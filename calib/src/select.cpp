@@ -160,12 +160,15 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
     }
   };
   // The reference clouds: the direct scan's, then each scan's direct and virtual ones (largest
-  // first, so that the last to start are the short ones).
+  // first, so that the last to start are the short ones). The paper's method samples its own
+  // clouds (rigid.cpp) and needs none.
   const int n_scans = static_cast<int>(scene.scans.size());
-  const bool direct_references = o.use_direct_in_tilted && o.method == Method::kConstrained;
+  const bool constrained = o.method == Method::kConstrained;
+  const bool direct_references = o.use_direct_in_tilted && constrained;
   std::vector<std::function<void()>> references;
-  references.emplace_back(
-      [&] { scene.direct_reference = NormalReference(problem.direct_points_base, o); });
+  if (constrained)
+    references.emplace_back(
+        [&] { scene.direct_reference = NormalReference(problem.direct_points_base, o); });
   for (SplitScan& split : scene.scans) {
     if (direct_references)
       references.emplace_back([&o, s = &split] {
@@ -173,9 +176,10 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
       });
   }
   for (SplitScan& split : scene.scans) {
-    references.emplace_back([&o, s = &split] {
-      s->virtual_reference = NormalReference(s->virtual_points, o);
-    });
+    if (constrained)
+      references.emplace_back([&o, s = &split] {
+        s->virtual_reference = NormalReference(s->virtual_points, o);
+      });
   }
   // Every task writes only its own outputs, so the result does not depend on the thread count
   // or on which thread takes which task; the references are handed out as threads come free

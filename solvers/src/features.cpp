@@ -66,6 +66,27 @@ Features ComputeFpfh(const Points3& points, const Points3& normals, const FpfhOp
   }
   MIRRORCAL_CHECK(out.size() == kept.size(), "PCL returned " << out.size() << " histograms for "
                                                              << kept.size() << " points");
+  if (options.own_spfh) {
+    // The point's own SPFH over the same radius neighbourhood, PCL's computation of it.
+    pcl::FPFHEstimation<pcl::PointXYZ, pcl::Normal, pcl::FPFHSignature33> spfh;
+    tree->setInputCloud(cloud);
+    Eigen::MatrixXf f1 = Eigen::MatrixXf::Zero(1, 11), f2 = f1, f3 = f1;
+    pcl::Indices nn;
+    std::vector<float> d2;
+    for (std::size_t k = 0; k < kept.size(); ++k) {
+      if (tree->radiusSearch(static_cast<pcl::index_t>(k), options.radius_m, nn, d2) < 2) continue;
+      f1.setZero();
+      f2.setZero();
+      f3.setZero();
+      spfh.computePointSPFHSignature(*cloud, *cloud_normals, static_cast<pcl::index_t>(k), 0, nn,
+                                     f1, f2, f3);
+      for (int b = 0; b < 11; ++b) {
+        out[k].histogram[b] += f1(0, b);
+        out[k].histogram[11 + b] += f2(0, b);
+        out[k].histogram[22 + b] += f3(0, b);
+      }
+    }
+  }
   for (std::size_t k = 0; k < kept.size(); ++k) {
     const Eigen::Map<const Eigen::Matrix<float, 33, 1>> h(out[k].histogram);
     // A point without neighbours yields 0/0 in PCL's sub-histogram normalisation.

@@ -408,7 +408,7 @@ TEST(CalibrationOptions, NestedValidateNamesThePath) {
   r.rigid.ransac_iterations = 0;
   EXPECT_EQ(r.Validate().rfind("rigid.ransac_iterations: ", 0), 0u) << r.Validate();
   // The rigid method's RANSAC budget is its own default, not a floor applied behind the user.
-  EXPECT_EQ(CalibrationOptions{}.rigid.ransac_iterations, 10000);
+  EXPECT_EQ(CalibrationOptions{}.rigid.ransac_iterations, 100000);
   EXPECT_EQ(CalibrationOptions{}.ransac.iterations, 3000);
 }
 

@@ -99,6 +99,42 @@ TEST_F(FpfhTest, IndependentOfThreadCount) {
   EXPECT_TRUE((a.array() == b.array()).all());
 }
 
+// Open3D's definition (Rusu et al. 2009, Eq. 4): the point's own SPFH added to PCL's weighted
+// neighbour sum. Each 11-bin sub-histogram then sums to 200, the added part is a histogram
+// summing to 100 per sub-histogram, and the result stays invariant to rigid motion and
+// independent of the thread count.
+TEST_F(FpfhTest, OwnSpfhAddsThePointsSimpleHistogram) {
+  FpfhOptions pcl_def, own;
+  own.own_spfh = true;
+  std::vector<bool> valid;
+  const Features a = ComputeFpfh(scene_.points, scene_.normals, pcl_def, &valid);
+  const Features b = ComputeFpfh(scene_.points, scene_.normals, own);
+  int checked = 0, differ = 0;
+  for (Eigen::Index i = 0; i < a.cols(); ++i) {
+    if (!valid[i]) continue;
+    ++checked;
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_NEAR(a.col(i).segment<11>(11 * k).sum(), 100.0f, 1e-2f);
+      EXPECT_NEAR(b.col(i).segment<11>(11 * k).sum(), 200.0f, 2e-2f);
+      const Eigen::Matrix<float, 11, 1> own_part = (b.col(i) - a.col(i)).segment<11>(11 * k);
+      EXPECT_GE(own_part.minCoeff(), -1e-4f);
+    }
+    differ += (b.col(i) - 2.0f * a.col(i)).norm() > 1e-2f * a.col(i).norm();
+  }
+  EXPECT_GT(checked, 100);
+  EXPECT_GT(differ, checked / 2);  // not merely the PCL histogram doubled
+  const Mat3 R = Eigen::AngleAxisd(0.7, Vec3(1, 2, 3).normalized()).toRotationMatrix();
+  const Features moved = ComputeFpfh(Apply(MakeTransform(R, Vec3(0.3, -1.0, 0.5)), scene_.points),
+                                     R * scene_.normals, own);
+  int close = 0;
+  for (Eigen::Index i = 0; i < b.cols(); ++i)
+    close += (b.col(i) - moved.col(i)).norm() < 1e-3f * b.col(i).norm();
+  EXPECT_GT(close, 0.98 * b.cols());
+  FpfhOptions own2 = own;
+  own2.threads = 2;
+  EXPECT_TRUE((ComputeFpfh(scene_.points, scene_.normals, own2).array() == b.array()).all());
+}
+
 TEST(Fpfh, InvalidPointsAreZeroedAndFlagged) {
   test::Scene s = test::MakeCellScene(0.05, 3);
   const Eigen::Index n = s.points.cols();

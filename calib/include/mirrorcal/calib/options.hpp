@@ -152,26 +152,37 @@ struct NlsOptions {
   std::string Validate() const;
 };
 
-/// Method::kRigid, the paper's method: its own feature, RANSAC and ICP settings.
+/// Method::kRigid, the paper's method (rigid.cpp): Open3D's global registration of the robot
+/// clouds as in Open3D's tutorial, every length a multiple of the voxel: normals 2, FPFH 5,
+/// RANSAC 1.5 voxels on the voxel clouds, point-to-plane ICP 0.4 voxel on the full clouds.
+/// bench/peers/open3d_paper_baseline.py runs the same values in Open3D.
 struct RigidOptions {
-  /// Robot-only clouds are small and smooth: finer features than the constrained method's.
-  double fpfh_voxel_m = 0.015;          ///< (m)
-  double fpfh_radius_m = 0.06;          ///< (m)
-  int min_mutual_matches = 30;          ///< fewer mutual matches: all nearest features
-  /// 3-point hypotheses on few, ambiguous matches need many more draws than 1-point ones.
-  int ransac_iterations = 10000;
-  double ransac_inlier_m = 0.03;        ///< (m)
-  /// The pre-reflected robot is off by ~2 x (mirror angle) x (distance to the mirror), ~10 cm
-  /// per degree and a half at 1.5 m: the rigid ICP starts with a wide gate (m).
-  double icp_initial_gate_m = 0.15;
-  double icp_min_gate_m = 0.008;        ///< (m)
-  double icp_kernel_m = 0.004;          ///< Huber kernel of the ICP (m)
-  /// A candidate's support: virtual points within this of the direct surface (m) ...
-  double support_radius_m = 0.01;
-  double max_normal_angle_rad = 0.7;    ///< ... with normals closer than this (rad)
-  /// Gate of the final residual pairs: this factor x the ICP's final RMS (at least
-  /// icp_min_gate_m).
-  double final_gate_rms_factor = 4.0;
+  double voxel_m = 0.005;               ///< voxel grid of the feature clouds (m)
+  double normal_radius_m = 0.01;        ///< PCA normals: neighbours within this (m) ...
+  int normal_max_neighbours = 30;       ///< ... at most this many
+  double fpfh_radius_m = 0.025;         ///< FPFH support radius (m)
+  /// Fewer mutual feature matches than this: every source point's nearest feature instead
+  /// (Open3D's mutual filter falls back below 3 x the sample size).
+  int min_mutual_matches = 9;
+  int ransac_iterations = 100000;       ///< 3-point hypotheses drawn at most (Open3D's default)
+  double ransac_confidence = 0.999;     ///< early termination, in (0, 1]
+  double ransac_inlier_m = 0.0075;      ///< correspondence distance of RANSAC (m)
+  double ransac_edge_similarity = 0.9;  ///< Open3D's edge-length checker, in [0, 1]
+  double icp_max_correspondence_m = 0.002;  ///< ICP's fixed correspondence distance (m)
+  int icp_max_iterations = 30;          ///< Open3D's default
+  /// Acceptance of the reported reflection (rigid.cpp, gates.hpp). Its fitness: of the virtual
+  /// points above the height threshold under the REPORTED plane, the share within
+  /// evaluation_distance_m (m) of a direct robot point ...
+  double evaluation_distance_m = 0.0075;
+  /// ... must reach this (right answers on the default cell: 0.8-0.9; wrong ones below 0.05).
+  double min_fitness = 0.5;
+  /// A pure displacement of the mirror makes the registered T H_nominal a reflection; the
+  /// projection discards a rotation about the mirror normal and a glide along the plane. Right
+  /// answers leave up to ~0.3 deg and ~8 mm (the robot slides along its links); reject beyond
+  /// this rotation (rad) ...
+  double max_projection_rotation_rad = 2.0 * 3.14159265358979323846 / 180.0;
+  /// ... or this translation (m).
+  double max_projection_translation_m = 0.05;
 
   std::string Validate() const;
 };

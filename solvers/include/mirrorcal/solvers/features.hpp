@@ -25,6 +25,12 @@ struct FpfhOptions {
   /// Worker threads (>= 1). Each point's histogram is computed independently, so the result does
   /// not depend on this value.
   int threads = 1;
+  /// Add the point's own SPFH to the weighted sum of its neighbours' SPFH, as in Rusu et al.'s
+  /// Eq. (4) and Open3D's compute_fpfh_feature (each sub-histogram then sums to 200). PCL leaves
+  /// it out (false, each sums to 100). The own term makes features of smooth, curved surfaces
+  /// more distinctive: on the robot clouds of the paper's method Open3D's definition finds ~3x
+  /// the mutual matches of PCL's on the same points and normals.
+  bool own_spfh = false;
 
   /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
   std::string Validate() const;

@@ -12,7 +12,9 @@
 //                           0.16 (run when a python3 that imports open3d is found).
 // One table compares them against the simulator's truth (geometry::ComputeMirrorError):
 // converged runs (failures counted), median and worst errors over the converged runs, and the
-// successes that are wrong (> 1 deg or > 20 mm): the outcome a calibration must never have.
+// successes that are wrong (> 1 deg or > 20 mm): the outcome a calibration must never have;
+// and, for the paper's method, the wrong planes its acceptance gates turned into failures (what
+// it would have reported as successes without them).
 //
 // Usage: bench_paper_baseline [--quick] [--seeds N] [--pose default|alg1] [--keep DIR]
 //                             [--python EXE] [--peer SCRIPT] [--no-peer]
@@ -62,6 +64,13 @@ namespace fs = std::filesystem;
 // A success this far from the truth is a wrong answer reported as a result.
 constexpr double kWrongRotDeg = 1.0;
 constexpr double kWrongTransMm = 20.0;
+
+// The failure reasons of the paper's method's own gates (rigid.cpp and the peer say the same),
+// given after a plane was estimated.
+bool RigidGateFailure(const std::string& reason) {
+  return reason.rfind("the rigid correction is not a mirror displacement", 0) == 0 ||
+         reason.rfind("under the reported plane only", 0) == 0;
+}
 
 struct Args {
   bool quick = false;
@@ -419,11 +428,11 @@ int main(int argc, char** argv) {
   // The side-by-side table.
   std::printf("\nside by side (all %zu captures; errors of H_m against the truth, "
               "geometry::ComputeMirrorError)\n", caps.size());
-  std::printf("  %-22s | %9s | %12s %12s | %12s %12s | %14s | %9s\n", "method", "converged",
-              "rot med[deg]", "rot max[deg]", "trans med[mm]", "trans max[mm]", "wrong success",
-              "time [s]");
+  std::printf("  %-22s | %9s | %12s %12s | %12s %12s | %13s | %12s | %8s\n", "method",
+              "converged", "rot med[deg]", "rot max[deg]", "trans med[mm]", "trans max[mm]",
+              "wrong success", "wrong, gated", "time [s]");
   struct Row {
-    int ran = 0, ok = 0, wrong = 0;
+    int ran = 0, ok = 0, wrong = 0, gated = 0;
     double rot_med = NAN, trans_med = NAN, rot_all_med = NAN;
   } rows[3];
   for (int m = 0; m < 3; ++m) {
@@ -433,11 +442,15 @@ int main(int argc, char** argv) {
       if (!c.out[m].ran) continue;
       ++row.ran;
       rot_all.push_back(c.out[m].success ? c.out[m].rot_deg : INFINITY);
-      if (!c.out[m].success) continue;
+      const bool wrong = c.out[m].rot_deg > kWrongRotDeg || c.out[m].trans_mm > kWrongTransMm;
+      if (!c.out[m].success) {
+        row.gated += wrong && RigidGateFailure(c.out[m].reason);
+        continue;
+      }
       ++row.ok;
       rot.push_back(c.out[m].rot_deg);
       trans.push_back(c.out[m].trans_mm);
-      row.wrong += c.out[m].rot_deg > kWrongRotDeg || c.out[m].trans_mm > kWrongTransMm;
+      row.wrong += wrong;
     }
     row.rot_med = Median(rot);
     row.trans_med = Median(trans);
@@ -448,10 +461,10 @@ int main(int argc, char** argv) {
     }
     char conv[32];
     std::snprintf(conv, sizeof(conv), "%d/%d", row.ok, row.ran);
-    std::printf("  %-22s | %9s | %12.4f %12.4f | %12.3f %12.3f | %14d | %9.2f\n", names[m], conv,
-                row.rot_med, rot.empty() ? NAN : *std::max_element(rot.begin(), rot.end()),
+    std::printf("  %-22s | %9s | %12.4f %12.4f | %12.3f %12.3f | %13d | %12d | %8.2f\n", names[m],
+                conv, row.rot_med, rot.empty() ? NAN : *std::max_element(rot.begin(), rot.end()),
                 row.trans_med, trans.empty() ? NAN : *std::max_element(trans.begin(), trans.end()),
-                row.wrong, row.ran ? seconds[m] / row.ran : NAN);
+                row.wrong, row.gated, row.ran ? seconds[m] / row.ran : NAN);
   }
 
   // Ratios measured in this run: over all runs (a failure counts as an infinite error, so a

@@ -170,6 +170,16 @@ struct InitResult {
 InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& problem,
                             const CalibrationOptions& options);
 
+/// The paper's robot points (rigid.cpp, step 1), frame B: the direct points and the virtual
+/// points pre-reflected with the nominal mirror, H_nominal H_S(theta, r0) v, whose heights
+/// above the floor exceed problem.height_threshold_m (finite, within max_range_m).
+struct RobotPoints {
+  Points3 direct;
+  Points3 virtual_pre;
+};
+RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& problem,
+                              const CalibrationOptions& options);
+
 /// The paper's method (rigid.cpp) on the split scans: fills the point counts, plane, residual
 /// figures and termination of `out`, and applies its own acceptance gates.
 void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,

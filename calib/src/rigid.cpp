@@ -126,6 +126,41 @@ Fit Evaluate(const Scene& scene, const geometry::Plane& plane, double r, double 
 
 }  // namespace
 
+RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& problem,
+                              const CalibrationOptions& o) {
+  const double r0 = problem.nominal_tilt.radius();
+  const Mat4 H_nominal = geometry::ReflectionMatrix(problem.nominal_mirror.plane().Canonical());
+  const double floor_z = problem.floor_z_base_m;
+  const double threshold = problem.height_threshold_m;
+  auto robot = [&](const Points3& P, const Mat4& T, Points3* kept) {
+    kept->resize(3, P.cols());
+    Eigen::Index m = 0;
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      const Vec3 p = P.col(i);
+      if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
+      const Vec3 X = Apply(T, p);
+      if (floor_z - X.z() > threshold) kept->col(m++) = X;
+    }
+    kept->conservativeResize(3, m);
+  };
+  RobotPoints rp;
+  robot(*scene.direct, Mat4::Identity(), &rp.direct);
+  Eigen::Index n_virtual = 0;
+  std::vector<Points3> per_scan(scene.scans.size());
+  for (std::size_t k = 0; k < scene.scans.size(); ++k) {
+    const SplitScan& s = scene.scans[k];
+    robot(s.virtual_points, H_nominal * geometry::TiltTransform(s.tilt_rad, r0), &per_scan[k]);
+    n_virtual += per_scan[k].cols();
+  }
+  rp.virtual_pre.resize(3, n_virtual);
+  Eigen::Index at = 0;
+  for (const Points3& P : per_scan) {
+    rp.virtual_pre.middleCols(at, P.cols()) = P;
+    at += P.cols();
+  }
+  return rp;
+}
+
 void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
                     const CalibrationOptions& o, CalibrationSummary* out) {
   const double r0 = problem.nominal_tilt.radius();
@@ -142,33 +177,12 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
   out->radius_estimated = false;
 
   // Step 1: the robot points of both views, in B.
-  auto robot = [&](const Points3& P, const Mat4& T, Points3* kept) {
-    kept->resize(3, P.cols());
-    Eigen::Index m = 0;
-    for (Eigen::Index i = 0; i < P.cols(); ++i) {
-      const Vec3 p = P.col(i);
-      if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
-      const Vec3 X = Apply(T, p);
-      if (floor_z - X.z() > threshold) kept->col(m++) = X;
-    }
-    kept->conservativeResize(3, m);
-  };
-  Points3 direct, virtual_pre;
-  robot(*scene.direct, Mat4::Identity(), &direct);
-  Eigen::Index n_virtual = 0;
-  std::vector<Points3> per_scan(scene.scans.size());
-  for (std::size_t k = 0; k < scene.scans.size(); ++k) {
-    const SplitScan& s = scene.scans[k];
-    robot(s.virtual_points, H_nominal * geometry::TiltTransform(s.tilt_rad, r0), &per_scan[k]);
-    n_virtual += per_scan[k].cols();
+  RobotPoints rp = SelectRobotPoints(scene, problem, o);
+  const Points3& direct = rp.direct;
+  const Points3& virtual_pre = rp.virtual_pre;
+  for (const SplitScan& s : scene.scans) {
     out->points.virtual_raw += static_cast<int>(s.virtual_points.cols());
     out->points.tilted_direct_raw += static_cast<int>(s.direct_points.cols());
-  }
-  virtual_pre.resize(3, n_virtual);
-  Eigen::Index at = 0;
-  for (const Points3& P : per_scan) {
-    virtual_pre.middleCols(at, P.cols()) = P;
-    at += P.cols();
   }
   out->points.ambiguous = scene.ambiguous;
   out->points.virtual_selected = static_cast<int>(virtual_pre.cols());

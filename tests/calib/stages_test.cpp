@@ -30,10 +30,11 @@ struct Scenario {
   geometry::Plane truth;
 };
 
-Scenario MakeScenario(double horiz_deg, double vert_deg, double shift_m, double true_r = 0.06) {
+Scenario MakeScenario(double horiz_deg, double vert_deg, double shift_m, double true_r = 0.06,
+                      double step_m = 0.01) {
   const double sigma_m = 0.001;
   Scenario s;
-  s.cell = test::MakeSyntheticCell();
+  s.cell = test::MakeSyntheticCell(step_m);
   s.cell.true_r = true_r;
   s.problem = test::MakeProblem(s.cell, {45 * kDegToRad, 56 * kDegToRad}, sigma_m, 5);
   s.problem.nominal_mirror = test::Displace(s.cell.true_mirror, horiz_deg, vert_deg, shift_m);
@@ -249,9 +250,9 @@ TEST(Selection, RobotOnlyWithTheCellThresholdKeepsNoBoxOrFloorPoint) {
       }
     }
   };
-  for (const Method method : {Method::kConstrained, Method::kRigid}) {
+  {
+    // The constrained model on robot-only points: its samples of both views.
     CalibrationOptions o;
-    o.method = method;
     o.selection = PointSelection::kRobotOnly;
     internal::Scene scene = internal::SplitScans(pb, o);
     const internal::Prepared prep = internal::Prepare(scene, pb, o);
@@ -259,10 +260,41 @@ TEST(Selection, RobotOnlyWithTheCellThresholdKeepsNoBoxOrFloorPoint) {
     tally(0.0, prep.target(), &target);
     for (const internal::Source& src : prep.sources)
       tally(src.tilt_rad, src.points, src.via_mirror ? &virt : &direct);
-    SCOPED_TRACE(ToString(method));
     EXPECT_GT(target.robot, 300);
     EXPECT_GT(virt.robot, 300);
     for (const Tally* t : {&target, &virt, &direct}) {
+      EXPECT_EQ(t->box, 0);
+      EXPECT_EQ(t->floor, 0);
+      EXPECT_EQ(t->unknown, 0);
+    }
+  }
+  {
+    // The paper's method: every robot point of both views (virtual ones pre-reflected with the
+    // nominal mirror, looked up by the same transform of the scan's points).
+    CalibrationOptions o;
+    o.method = Method::kRigid;
+    const internal::Scene scene = internal::SplitScans(pb, o);
+    const internal::RobotPoints rp = internal::SelectRobotPoints(scene, pb, o);
+    const Mat4 H = geometry::ReflectionMatrix(pb.nominal_mirror.plane().Canonical());
+    std::map<Key, std::int32_t> pre_label;
+    for (std::size_t k = 1; k < sim.capture.scans.size(); ++k) {
+      const datasets::Scan& scan = sim.capture.scans[k];
+      const Mat4 T = H * geometry::TiltTransform(scan.tilt_rad, pb.nominal_tilt.radius());
+      for (Eigen::Index i = 0; i < scan.points.cols(); ++i) {
+        if (!scan.points.col(i).allFinite()) continue;
+        const Vec3 X = Apply(T, Vec3(scan.points.col(i)));
+        pre_label[{0.0, X.x(), X.y(), X.z()}] = sim.capture.truth[k].label[i];
+      }
+    }
+    std::swap(label_of, pre_label);
+    Tally virt;
+    tally(0.0, rp.virtual_pre, &virt);
+    std::swap(label_of, pre_label);
+    Tally direct;
+    tally(0.0, rp.direct, &direct);
+    EXPECT_GT(direct.robot, 500);
+    EXPECT_GT(virt.robot, 150);
+    for (const Tally* t : {&direct, &virt}) {
       EXPECT_EQ(t->box, 0);
       EXPECT_EQ(t->floor, 0);
       EXPECT_EQ(t->unknown, 0);
@@ -340,6 +372,78 @@ TEST(Gates, StructureSupport) {
   ASSERT_TRUE(f);
   EXPECT_EQ(f->termination, Termination::kNoConvergence);
   EXPECT_NE(f->reason.find("10 of the 1000"), std::string::npos) << f->reason;
+}
+
+// The paper's method: T H_nominal must be a reflection. A mirror displacement composed with a
+// turn about the mirror normal (the registration rotated the robot's image in the mirror
+// plane) or a glide along the plane is what a wrong registration leaves.
+TEST(Gates, RigidProjectionRejectsWhatNoMirrorExplains) {
+  const RigidOptions rig;  // 2 deg, 50 mm
+  const geometry::Plane plane{Vec3(0.998, 0.05, -0.03).normalized(), 1.21};
+  const Mat4 H = geometry::ReflectionMatrix(plane);
+  const Vec3 foot = -plane.d * plane.n;  // a point of the plane
+  auto turned = [&](double deg, const Vec3& glide) {
+    const Mat3 R = Eigen::AngleAxisd(deg * kDegToRad, plane.n).toRotationMatrix();
+    // A rotation about the normal through `foot`, then a glide within the plane.
+    return Mat4(MakeTransform(R, foot - R * foot + glide) * H);
+  };
+  const Vec3 in_plane = plane.n.unitOrthogonal();
+  {
+    const auto p = geometry::NearestReflection(turned(0.0, Vec3::Zero()));
+    ASSERT_TRUE(p);
+    EXPECT_FALSE(internal::CheckRigidProjection(*p, rig));
+    EXPECT_LT(std::abs(p->plane.Canonical().d - plane.d), 1e-12);
+  }
+  {
+    const auto p = geometry::NearestReflection(turned(1.5, 0.04 * in_plane));  // within both
+    ASSERT_TRUE(p);
+    EXPECT_NEAR(p->rotation_residual_rad * kRadToDeg, 1.5, 1e-6);
+    EXPECT_FALSE(internal::CheckRigidProjection(*p, rig));
+    // The projection keeps the plane: a turn about the normal and a glide are not a mirror's.
+    EXPECT_LT(std::acos(std::min(1.0, std::abs(p->plane.n.dot(plane.n)))), 1e-9);
+  }
+  for (const auto& [deg, glide_m] : {std::pair{3.0, 0.0}, std::pair{0.0, 0.06}}) {
+    const auto p = geometry::NearestReflection(turned(deg, glide_m * in_plane));
+    ASSERT_TRUE(p);
+    const auto f = internal::CheckRigidProjection(*p, rig);
+    ASSERT_TRUE(f) << deg << " " << glide_m;
+    EXPECT_EQ(f->termination, Termination::kNoConvergence);
+    EXPECT_NE(f->reason.find("not a mirror displacement"), std::string::npos) << f->reason;
+  }
+}
+
+// The paper's method on the synthetic cell, whose robot column and arm stand far above the
+// 0.30 m threshold: a success is right (1 deg, 20 mm), a failure names its reason, and the
+// registrations that lock onto a wrong alignment (here from the true plane, 4.8 deg off, and
+// from a 4 deg tip, 23.6 deg off) are turned into failures by the method's gates.
+TEST(Rigid, RightOrReportedFailureOnTheSyntheticCell) {
+  int successes = 0, gated_wrong = 0;
+  for (const auto& [h, v, t] : {std::tuple{0.0, 0.0, 0.0}, std::tuple{1.0, 0.0, 0.0},
+                                std::tuple{-4.0, 0.0, 0.0}, std::tuple{0.0, 0.0, -0.02}}) {
+    // Sampled every 4 mm: the method's 5 mm voxels and 1 cm normals need the density.
+    const Scenario s = MakeScenario(h, v, t, 0.06, 0.004);
+    CalibrationOptions o;
+    o.method = Method::kRigid;
+    const CalibrationSummary r = Calibrate(s.problem, o);
+    SCOPED_TRACE(::testing::Message() << h << " " << v << " " << t << ": " << r.failure_reason);
+    EXPECT_EQ(r.selection, PointSelection::kRobotOnly);
+    EXPECT_FALSE(r.radius_estimated);
+    const geometry::MirrorError e = geometry::ComputeMirrorError(r.plane, s.truth);
+    if (!r.success) {
+      EXPECT_FALSE(r.failure_reason.empty());
+      // The plane a gate rejected stays in the summary: was it wrong?
+      const bool gate = r.failure_reason.find("not a mirror displacement") != std::string::npos ||
+                        r.failure_reason.find("under the reported plane") != std::string::npos;
+      gated_wrong += gate && e.rotation_rad > 1.0 * kDegToRad;
+      continue;
+    }
+    ++successes;
+    EXPECT_LT(e.rotation_rad, 1.0 * kDegToRad);
+    EXPECT_LT(e.translation_m, 0.02);
+    EXPECT_GE(r.inlier_ratio, o.rigid.min_fitness);
+  }
+  EXPECT_GE(successes, 2);
+  EXPECT_GE(gated_wrong, 1);
 }
 
 // --- Defects of Calibrate -----------------------------------------------------------------

@@ -26,8 +26,11 @@
 /// Each stage has its options struct in CalibrationOptions (options.hpp) and its own internal
 /// header that explains its math: select.cpp (1-2), ransac_init.cpp (3), start_search.hpp (4),
 /// joint_refinement.hpp and nls.cpp (5-6), gates.hpp (the gates of both methods).
-/// `Method::kRigid` instead reproduces the paper's method: robot-only points, a rigid 6-DOF
-/// RANSAC + ICP correction of the pre-reflected cloud, projected back to a pure reflection.
+/// `Method::kRigid` instead reproduces the paper's method as published (rigid.cpp): robot points
+/// above the cell's height threshold in both views (virtual ones pre-reflected with the nominal
+/// mirror), Open3D's FPFH + RANSAC + point-to-plane ICP of a rigid 6-DOF correction of the
+/// pre-reflected cloud, projected back to a pure reflection, and its own acceptance gates
+/// (RigidOptions). bench/bench_paper_baseline checks it against an Open3D implementation.
 
 #include <limits>
 #include <string>

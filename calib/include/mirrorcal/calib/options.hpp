@@ -174,8 +174,10 @@ struct RigidOptions {
   /// points above the height threshold under the REPORTED plane, the share within
   /// evaluation_distance_m (m) of a direct robot point ...
   double evaluation_distance_m = 0.0075;
-  /// ... must reach this (right answers on the default cell: 0.8-0.9; wrong ones below 0.05).
-  double min_fitness = 0.5;
+  /// ... must reach this. Right answers: 0.8-0.9 on the simulated default cell, 0.39-0.43 on
+  /// the synthetic test cell (whose direct view misses every face turned to the mirror); wrong
+  /// ones: below 0.05 on both.
+  double min_fitness = 0.2;
   /// A pure displacement of the mirror makes the registered T H_nominal a reflection; the
   /// projection discards a rotation about the mirror normal and a glide along the plane. Right
   /// answers leave up to ~0.3 deg and ~8 mm (the robot slides along its links); reject beyond

@@ -216,11 +216,9 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
   ro.confidence = rig.ransac_confidence;
   ro.inlier_threshold_m = rig.ransac_inlier_m;
   ro.edge_length_similarity = rig.ransac_edge_similarity;
-  // Open3D's two checkers: edge-length similarity, and the sample's own pairs within the
-  // distance after the fit; no minimum sample size (on 5 mm voxels a right sample can span
-  // less than the solver's default 1 cm).
+  // Open3D checks the edge-length similarity and the distances only; no minimum sample size
+  // (on 5 mm voxels a right sample can span less than the solver's default 1 cm).
   ro.min_sample_edge_m = 0.0;
-  ro.max_sample_residual_m = rig.ransac_inlier_m;
   const solvers::RigidRansacResult rr = solvers::RigidRansac(src.points, tgt.points, matches, ro);
   if (!rr.success) {
     std::ostringstream os;

@@ -167,8 +167,6 @@ std::string RigidRansacOptions::Validate() const {
     return "edge_length_similarity: must be in [0, 1]";
   if (!(std::isfinite(min_sample_edge_m) && min_sample_edge_m >= 0.0))
     return "min_sample_edge_m: must be finite and >= 0 (metres)";
-  if (!(std::isfinite(max_sample_residual_m) && max_sample_residual_m >= 0.0))
-    return "max_sample_residual_m: must be finite and >= 0 (metres)";
   return "";
 }
 
@@ -357,8 +355,7 @@ RigidRansacResult RigidRansac(const Points3& source_points, const Points3& targe
   std::uniform_int_distribution<int> pick(0, nc - 1);
   Points3 S(3, 3), T(3, 3);
   int it = 0;
-  long long validated = 0;  // hypotheses that passed the checkers
-  for (; it < options.max_iterations && validated < needed; ++it) {
+  for (; it < options.max_iterations && it < needed; ++it) {
     int k[3];
     k[0] = pick(rng);
     do k[1] = pick(rng); while (nc > 1 && k[1] == k[0]);
@@ -385,14 +382,10 @@ RigidRansacResult RigidRansac(const Points3& source_points, const Points3& targe
       continue;
     }
     const std::optional<Mat4> M = FitRigid(S, T);
-    bool aligned = M.has_value();
-    for (int a = 0; a < 3 && aligned && options.max_sample_residual_m > 0.0; ++a)
-      aligned = (Apply(*M, Vec3(S.col(a))) - T.col(a)).norm() <= options.max_sample_residual_m;
-    if (!aligned) {
+    if (!M) {
       ++result.rejected_by_checker;
       continue;
     }
-    ++validated;
     const int min_score = MinScoreToEnterTop(top, options.rescore_top_k);
     const int score = CountInliers(*M, source_points, subset, tree, thr2, std::max(min_score, 1));
     if (score < std::max(min_score, 1)) continue;
@@ -408,7 +401,7 @@ RigidRansacResult RigidRansac(const Points3& source_points, const Points3& targe
   result.iterations = it;
   if (top.empty()) {
     result.failure_reason = result.rejected_by_checker == it
-                                ? "every sample was rejected by the checkers (edge length, sample distance)"
+                                ? "every sample was rejected by the edge-length checker"
                                 : "no hypothesis had an inlier";
     return result;
   }

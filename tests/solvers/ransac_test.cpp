@@ -315,32 +315,6 @@ TEST(RigidRansac, FailurePathsReportAReason) {
   EXPECT_EQ(deg.rejected_by_checker, deg.iterations);
 }
 
-// Open3D's distance checker: a 3-point sample whose edges agree within the similarity (0.9)
-// but whose pairs no rigid motion aligns (edges 1.00 / 1.00 / 1.00 m against 0.95 / 1.00 /
-// 1.05 m: the best fit leaves ~2 cm) is rejected when max_sample_residual_m is set.
-TEST(RigidRansac, DistanceCheckerRejectsSamplesItsOwnPairsDoNotFit) {
-  Points3 src(3, 3), tgt(3, 3);
-  src << 0.0, 1.0, 0.5, 0.0, 0.0, std::sqrt(3.0) / 2.0, 0.0, 0.0, 0.0;
-  // A triangle with sides 0.95, 1.00, 1.05 (law of cosines for the apex), moved away.
-  const double a = 0.95, b = 1.05, c = 1.0;
-  const double x = (b * b - a * a + c * c) / (2.0 * c);
-  tgt << 0.0, c, x, 0.0, 0.0, std::sqrt(b * b - x * x), 0.0, 0.0, 0.0;
-  tgt = (tgt.colwise() + Vec3(2.0, -1.0, 0.5)).eval();
-  const Correspondences corr = {{0, 0}, {1, 1}, {2, 2}};
-  RigidRansacOptions o;
-  o.max_iterations = 20;
-  o.inlier_threshold_m = 0.2;
-  const RigidRansacResult loose = RigidRansac(src, tgt, corr, o);
-  EXPECT_TRUE(loose.success) << loose.failure_reason;
-  o.max_sample_residual_m = 0.005;
-  const RigidRansacResult strict = RigidRansac(src, tgt, corr, o);
-  EXPECT_FALSE(strict.success);
-  EXPECT_EQ(strict.rejected_by_checker, strict.iterations);
-  EXPECT_NE(strict.failure_reason.find("checkers"), std::string::npos) << strict.failure_reason;
-  o.max_sample_residual_m = 0.05;  // the ~2 cm misfit passes a 5 cm checker
-  EXPECT_TRUE(RigidRansac(src, tgt, corr, o).success);
-}
-
 // Invalid options are a caller's error, rejected like RigidIcp's and the RANSACs' (InputError
 // naming the field), not a numerical failure in the summary.
 TEST(ReflectionIcp, InvalidOptionsThrowInputError) {

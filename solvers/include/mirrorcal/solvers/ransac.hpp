@@ -95,9 +95,6 @@ struct RigidRansacOptions {
   /// |e_src| > s |e_tgt| and |e_tgt| > s |e_src|; in (0, 1], 0 disables.
   double edge_length_similarity = 0.9;
   double min_sample_edge_m = 0.01;   ///< metres, >= 0: reject near-degenerate samples
-  /// Open3D's CorrespondenceCheckerBasedOnDistance: reject a hypothesis that leaves one of its
-  /// own sample pairs farther apart than this (metres, >= 0; 0 disables).
-  double max_sample_residual_m = 0.0;
   int scoring_subset_size = 1000;    ///< source points scored per hypothesis (>= 1)
   int rescore_top_k = 5;             ///< best hypotheses rescored on all source points (>= 1)
 
@@ -115,14 +112,11 @@ struct RigidRansacResult {
   double correspondence_inlier_ratio = 0.0;
   double correspondence_rms_m = 0.0;
   int iterations = 0;
-  int rejected_by_checker = 0;  ///< samples rejected by the edge-length / distance / degeneracy checks
+  int rejected_by_checker = 0;  ///< samples rejected by the edge-length / degeneracy checks
 };
 
 /// 3-point RANSAC (Umeyama without scale on each sample, then a least-squares refit on the
-/// inlier correspondences) for T_target_source. The early termination counts the hypotheses
-/// that passed the checkers, as Open3D's does: a rejected sample is no evidence that an
-/// all-inlier one would have been drawn (with few, ambiguous matches the checkers reject ~95 %
-/// of the draws).
+/// inlier correspondences) for T_target_source.
 RigidRansacResult RigidRansac(const Points3& source_points, const Points3& target_points,
                               const Correspondences& correspondences,
                               const RigidRansacOptions& options);

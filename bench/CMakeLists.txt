@@ -43,3 +43,11 @@ mirrorcal_warnings(bench_bias)
 add_executable(bench_scene_grid bench_scene_grid.cpp information_bound.cpp)
 target_link_libraries(bench_scene_grid PRIVATE mirrorcal::calib)
 mirrorcal_warnings(bench_scene_grid)
+# The paper's method reproduced (ours-rigid) against ours-constrained and an independent Open3D
+# implementation (bench/peers/open3d_paper_baseline.py, run when python3-open3d is present), on
+# the same captures written to disk: docs/accuracy.md, "The paper's method, reproduced".
+add_executable(bench_paper_baseline bench_paper_baseline.cpp)
+target_link_libraries(bench_paper_baseline PRIVATE mirrorcal::calib)
+target_compile_definitions(bench_paper_baseline PRIVATE
+  MIRRORCAL_PEER_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers/open3d_paper_baseline.py")
+mirrorcal_warnings(bench_paper_baseline)

@@ -34,10 +34,15 @@ PointSelection ParseSelection(const std::string& s, const std::string& field) {
                    "unknown point selection '" + s + "' (expected static-surfaces or robot-only)");
 }
 
-std::string CalibrationProblem::Validate() const {
+std::string CalibrationProblem::Validate(bool robot_only) const {
   if (!std::isfinite(floor_z_base_m))
     return "floor_z_base_m: must be finite (metres; the floor is the plane z_B = floor_z_base_m, "
            "the cell's sensor height)";
+  if (robot_only && std::isnan(height_threshold_m))
+    return "height_threshold_m: required by the robot-only selection (metres above the floor; "
+           "the cell's height threshold, datasets::CellConfig::HeightThreshold())";
+  if (!std::isnan(height_threshold_m) && !(std::isfinite(height_threshold_m) && height_threshold_m > 0.0))
+    return "height_threshold_m: must be finite and > 0 (metres above the floor)";
   return "";
 }
 
@@ -100,7 +105,9 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
 
 CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const CalibrationOptions& o) {
   ThrowIfInvalid(o.Validate(), "<options>");
-  ThrowIfInvalid(problem_in.Validate(), "<input>");
+  ThrowIfInvalid(problem_in.Validate(o.method == Method::kRigid ||
+                                      o.selection == PointSelection::kRobotOnly),
+                 "<input>");
   const auto t0 = std::chrono::steady_clock::now();
   CalibrationSummary out;
   out.method = o.method;
@@ -148,8 +155,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   // Stages 1-2. The paper's method selects the robot by a height threshold in both views.
   CalibrationOptions eff = o;
   eff.selection = out.selection;
-  // Coarse pass for the initialisation and the start search (the rigid method uses it
-  // throughout, at full budget: it has no second pass).
+  // Coarse pass for the initialisation and the start search (the constrained method).
   CalibrationOptions coarse = eff;
   if (o.method == Method::kConstrained) {
     // The robot-only choice applies to the joint solve, whose selection uses the start search's
@@ -161,13 +167,19 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     coarse.select.max_structure_points /= o.select.coarse_budget_divisor;
   }
   internal::Scene scene;
+  {
+    StageTimer t("split");
+    scene = internal::SplitScans(problem, eff);
+  }
+  if (o.method == Method::kRigid) {
+    // The paper's method selects and samples its robot clouds itself (rigid.cpp).
+    StageTimer timer("rigid");
+    internal::CalibrateRigid(scene, problem, eff, &out);
+    return finish(internal::ApplyResultGates(std::move(out), o.gates));
+  }
   Prepared prep;
   {
     StageTimer timer("select");
-    {
-      StageTimer t("split");
-      scene = internal::SplitScans(problem, eff);
-    }
     prep = internal::Prepare(scene, problem, coarse);
   }
   out.points = prep.counts;
@@ -193,9 +205,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     return finish(internal::Fail(out, Termination::kNoOverlap, os.str()));
   }
 
-  if (o.method == Method::kRigid) {
-    internal::CalibrateRigid(prep, problem, eff, &out);
-  } else {
+  {
     // Stage 3: RANSAC (or the nominal plane).
     if (o.ransac.enabled) {
       StageTimer timer("RANSAC initialisation");

@@ -2,12 +2,16 @@
 // search, the joint refinement and the gates; and the defects found while splitting them.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <map>
 
 #include "gates.hpp"
 #include "internal.hpp"
 #include "joint_refinement.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "start_search.hpp"
@@ -26,10 +30,11 @@ struct Scenario {
   geometry::Plane truth;
 };
 
-Scenario MakeScenario(double horiz_deg, double vert_deg, double shift_m, double true_r = 0.06) {
+Scenario MakeScenario(double horiz_deg, double vert_deg, double shift_m, double true_r = 0.06,
+                      double step_m = 0.01) {
   const double sigma_m = 0.001;
   Scenario s;
-  s.cell = test::MakeSyntheticCell();
+  s.cell = test::MakeSyntheticCell(step_m);
   s.cell.true_r = true_r;
   s.problem = test::MakeProblem(s.cell, {45 * kDegToRad, 56 * kDegToRad}, sigma_m, 5);
   s.problem.nominal_mirror = test::Displace(s.cell.true_mirror, horiz_deg, vert_deg, shift_m);
@@ -201,6 +206,133 @@ CalibrationSummary Passing() {
   return s;
 }
 
+// --- Selection ----------------------------------------------------------------------------
+
+// The robot-only selection with the cell's height threshold (0.30 m on the default cell) keeps
+// no box and no floor point, in the direct target, the virtual sources and the tilted-direct
+// sources; judged by the simulator's truth labels (datasets::CellTruthLabels).
+TEST(Selection, RobotOnlyWithTheCellThresholdKeepsNoBoxOrFloorPoint) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  ASSERT_GT(cell.boxes.count, 0);
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const datasets::SimulatedCalibration sim =
+      datasets::SimulateCalibration(cell, datasets::MirrorDisplacement{}, {}, 3, ro);
+  const CalibrationProblem pb = MakeCalibrationProblem(sim.cell, {sim.capture});
+  EXPECT_DOUBLE_EQ(pb.height_threshold_m, 0.30);
+
+  // Every scan point by its exact coordinates (the selection copies points, never moves them;
+  // the direct scan's T_base_tilted(0) is the identity), frame S(theta) per tilt.
+  using Key = std::array<double, 4>;
+  std::map<Key, std::int32_t> label_of;
+  for (std::size_t k = 0; k < sim.capture.scans.size(); ++k) {
+    const datasets::Scan& scan = sim.capture.scans[k];
+    for (Eigen::Index i = 0; i < scan.points.cols(); ++i)
+      if (scan.points.col(i).allFinite())
+        label_of[{scan.tilt_rad, scan.points(0, i), scan.points(1, i), scan.points(2, i)}] =
+            sim.capture.truth[k].label[i];
+  }
+  const int robots = static_cast<int>(cell.robots.size());
+  struct Tally {
+    int robot = 0, box = 0, floor = 0, unknown = 0;
+  };
+  auto tally = [&](double tilt, const Points3& P, Tally* t) {
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      const auto it = label_of.find({tilt, P(0, i), P(1, i), P(2, i)});
+      if (it == label_of.end()) {
+        ++t->unknown;
+      } else if (it->second == 0) {
+        ++t->floor;
+      } else if (it->second >= datasets::BoxLabel(robots, 0)) {
+        ++t->box;
+      } else {
+        ++t->robot;
+      }
+    }
+  };
+  {
+    // The constrained model on robot-only points: its samples of both views.
+    CalibrationOptions o;
+    o.selection = PointSelection::kRobotOnly;
+    internal::Scene scene = internal::SplitScans(pb, o);
+    const internal::Prepared prep = internal::Prepare(scene, pb, o);
+    Tally target, virt, direct;
+    tally(0.0, prep.target(), &target);
+    for (const internal::Source& src : prep.sources)
+      tally(src.tilt_rad, src.points, src.via_mirror ? &virt : &direct);
+    EXPECT_GT(target.robot, 300);
+    EXPECT_GT(virt.robot, 300);
+    for (const Tally* t : {&target, &virt, &direct}) {
+      EXPECT_EQ(t->box, 0);
+      EXPECT_EQ(t->floor, 0);
+      EXPECT_EQ(t->unknown, 0);
+    }
+  }
+  {
+    // The paper's method: every robot point of both views (virtual ones pre-reflected with the
+    // nominal mirror, looked up by the same transform of the scan's points).
+    CalibrationOptions o;
+    o.method = Method::kRigid;
+    const internal::Scene scene = internal::SplitScans(pb, o);
+    const internal::RobotPoints rp = internal::SelectRobotPoints(scene, pb, o);
+    const Mat4 H = geometry::ReflectionMatrix(pb.nominal_mirror.plane().Canonical());
+    std::map<Key, std::int32_t> pre_label;
+    for (std::size_t k = 1; k < sim.capture.scans.size(); ++k) {
+      const datasets::Scan& scan = sim.capture.scans[k];
+      const Mat4 T = H * geometry::TiltTransform(scan.tilt_rad, pb.nominal_tilt.radius());
+      for (Eigen::Index i = 0; i < scan.points.cols(); ++i) {
+        if (!scan.points.col(i).allFinite()) continue;
+        const Vec3 X = Apply(T, Vec3(scan.points.col(i)));
+        pre_label[{0.0, X.x(), X.y(), X.z()}] = sim.capture.truth[k].label[i];
+      }
+    }
+    std::swap(label_of, pre_label);
+    Tally virt;
+    tally(0.0, rp.virtual_pre, &virt);
+    std::swap(label_of, pre_label);
+    Tally direct;
+    tally(0.0, rp.direct, &direct);
+    EXPECT_GT(direct.robot, 500);
+    EXPECT_GT(virt.robot, 150);
+    for (const Tally* t : {&direct, &virt}) {
+      EXPECT_EQ(t->box, 0);
+      EXPECT_EQ(t->floor, 0);
+      EXPECT_EQ(t->unknown, 0);
+    }
+  }
+  // And the test can fail: a 5 cm threshold keeps boxes in the target.
+  CalibrationProblem low = pb;
+  low.height_threshold_m = 0.05;
+  CalibrationOptions o;
+  o.selection = PointSelection::kRobotOnly;
+  internal::Scene scene = internal::SplitScans(low, o);
+  Tally target;
+  tally(0.0, internal::Prepare(scene, low, o).target(), &target);
+  EXPECT_GT(target.box, 100);
+}
+
+// A robot-only calibration needs the cell's threshold: no silent default.
+TEST(Selection, RobotOnlyNeedsTheHeightThreshold) {
+  Scenario s = MakeScenario(0.0, 0.0, 0.0);
+  s.problem.height_threshold_m = CalibrationProblem{}.height_threshold_m;
+  for (const bool rigid : {false, true}) {
+    CalibrationOptions o;
+    o.method = rigid ? Method::kRigid : Method::kConstrained;
+    o.selection = PointSelection::kRobotOnly;
+    try {
+      Calibrate(s.problem, o);
+      FAIL() << "expected InputError";
+    } catch (const InputError& e) {
+      EXPECT_EQ(e.field(), "height_threshold_m");
+      EXPECT_EQ(e.source(), "<input>");
+    }
+  }
+  // The default selection does not use it.
+  EXPECT_NO_THROW(Calibrate(s.problem));
+  s.problem.height_threshold_m = -0.1;
+  EXPECT_THROW(Calibrate(s.problem), InputError);
+}
+
 TEST(Gates, PassingResultIsUnchanged) {
   const CalibrationSummary s = internal::ApplyResultGates(Passing(), GateOptions{});
   EXPECT_TRUE(s.success);
@@ -240,6 +372,78 @@ TEST(Gates, StructureSupport) {
   ASSERT_TRUE(f);
   EXPECT_EQ(f->termination, Termination::kNoConvergence);
   EXPECT_NE(f->reason.find("10 of the 1000"), std::string::npos) << f->reason;
+}
+
+// The paper's method: T H_nominal must be a reflection. A mirror displacement composed with a
+// turn about the mirror normal (the registration rotated the robot's image in the mirror
+// plane) or a glide along the plane is what a wrong registration leaves.
+TEST(Gates, RigidProjectionRejectsWhatNoMirrorExplains) {
+  const RigidOptions rig;  // 2 deg, 50 mm
+  const geometry::Plane plane{Vec3(0.998, 0.05, -0.03).normalized(), 1.21};
+  const Mat4 H = geometry::ReflectionMatrix(plane);
+  const Vec3 foot = -plane.d * plane.n;  // a point of the plane
+  auto turned = [&](double deg, const Vec3& glide) {
+    const Mat3 R = Eigen::AngleAxisd(deg * kDegToRad, plane.n).toRotationMatrix();
+    // A rotation about the normal through `foot`, then a glide within the plane.
+    return Mat4(MakeTransform(R, foot - R * foot + glide) * H);
+  };
+  const Vec3 in_plane = plane.n.unitOrthogonal();
+  {
+    const auto p = geometry::NearestReflection(turned(0.0, Vec3::Zero()));
+    ASSERT_TRUE(p);
+    EXPECT_FALSE(internal::CheckRigidProjection(*p, rig));
+    EXPECT_LT(std::abs(p->plane.Canonical().d - plane.d), 1e-12);
+  }
+  {
+    const auto p = geometry::NearestReflection(turned(1.5, 0.04 * in_plane));  // within both
+    ASSERT_TRUE(p);
+    EXPECT_NEAR(p->rotation_residual_rad * kRadToDeg, 1.5, 1e-6);
+    EXPECT_FALSE(internal::CheckRigidProjection(*p, rig));
+    // The projection keeps the plane: a turn about the normal and a glide are not a mirror's.
+    EXPECT_LT(std::acos(std::min(1.0, std::abs(p->plane.n.dot(plane.n)))), 1e-9);
+  }
+  for (const auto& [deg, glide_m] : {std::pair{3.0, 0.0}, std::pair{0.0, 0.06}}) {
+    const auto p = geometry::NearestReflection(turned(deg, glide_m * in_plane));
+    ASSERT_TRUE(p);
+    const auto f = internal::CheckRigidProjection(*p, rig);
+    ASSERT_TRUE(f) << deg << " " << glide_m;
+    EXPECT_EQ(f->termination, Termination::kNoConvergence);
+    EXPECT_NE(f->reason.find("not a mirror displacement"), std::string::npos) << f->reason;
+  }
+}
+
+// The paper's method on the synthetic cell, whose robot column and arm stand far above the
+// 0.30 m threshold: a success is right (1 deg, 20 mm), a failure names its reason, and the
+// registrations that lock onto a wrong alignment (here from the true plane, 4.8 deg off, and
+// from a 4 deg tip, 23.6 deg off) are turned into failures by the method's gates.
+TEST(Rigid, RightOrReportedFailureOnTheSyntheticCell) {
+  int successes = 0, gated_wrong = 0;
+  for (const auto& [h, v, t] : {std::tuple{0.0, 0.0, 0.0}, std::tuple{1.0, 0.0, 0.0},
+                                std::tuple{-4.0, 0.0, 0.0}, std::tuple{0.0, 0.0, -0.02}}) {
+    // Sampled every 4 mm: the method's 5 mm voxels and 1 cm normals need the density.
+    const Scenario s = MakeScenario(h, v, t, 0.06, 0.004);
+    CalibrationOptions o;
+    o.method = Method::kRigid;
+    const CalibrationSummary r = Calibrate(s.problem, o);
+    SCOPED_TRACE(::testing::Message() << h << " " << v << " " << t << ": " << r.failure_reason);
+    EXPECT_EQ(r.selection, PointSelection::kRobotOnly);
+    EXPECT_FALSE(r.radius_estimated);
+    const geometry::MirrorError e = geometry::ComputeMirrorError(r.plane, s.truth);
+    if (!r.success) {
+      EXPECT_FALSE(r.failure_reason.empty());
+      // The plane a gate rejected stays in the summary: was it wrong?
+      const bool gate = r.failure_reason.find("not a mirror displacement") != std::string::npos ||
+                        r.failure_reason.find("under the reported plane") != std::string::npos;
+      gated_wrong += gate && e.rotation_rad > 1.0 * kDegToRad;
+      continue;
+    }
+    ++successes;
+    EXPECT_LT(e.rotation_rad, 1.0 * kDegToRad);
+    EXPECT_LT(e.translation_m, 0.02);
+    EXPECT_GE(r.inlier_ratio, o.rigid.min_fitness);
+  }
+  EXPECT_GE(successes, 2);
+  EXPECT_GE(gated_wrong, 1);
 }
 
 // --- Defects of Calibrate -----------------------------------------------------------------
@@ -308,7 +512,7 @@ TEST(CalibrationOptions, NestedValidateNamesThePath) {
   r.rigid.ransac_iterations = 0;
   EXPECT_EQ(r.Validate().rfind("rigid.ransac_iterations: ", 0), 0u) << r.Validate();
   // The rigid method's RANSAC budget is its own default, not a floor applied behind the user.
-  EXPECT_EQ(CalibrationOptions{}.rigid.ransac_iterations, 10000);
+  EXPECT_EQ(CalibrationOptions{}.rigid.ransac_iterations, 100000);
   EXPECT_EQ(CalibrationOptions{}.ransac.iterations, 3000);
 }
 

@@ -26,8 +26,11 @@
 /// Each stage has its options struct in CalibrationOptions (options.hpp) and its own internal
 /// header that explains its math: select.cpp (1-2), ransac_init.cpp (3), start_search.hpp (4),
 /// joint_refinement.hpp and nls.cpp (5-6), gates.hpp (the gates of both methods).
-/// `Method::kRigid` instead reproduces the paper's method: robot-only points, a rigid 6-DOF
-/// RANSAC + ICP correction of the pre-reflected cloud, projected back to a pure reflection.
+/// `Method::kRigid` instead reproduces the paper's method as published (rigid.cpp): robot points
+/// above the cell's height threshold in both views (virtual ones pre-reflected with the nominal
+/// mirror), Open3D's FPFH + RANSAC + point-to-plane ICP of a rigid 6-DOF correction of the
+/// pre-reflected cloud, projected back to a pure reflection, and its own acceptance gates
+/// (RigidOptions). bench/bench_paper_baseline checks it against an Open3D implementation.
 
 #include <limits>
 #include <string>
@@ -60,9 +63,17 @@ struct CalibrationProblem {
   /// property of the cell (its sensor height), and a wrong value silently mis-splits floor and
   /// structure, so there is no default; Calibrate rejects a non-finite value.
   double floor_z_base_m = std::numeric_limits<double>::quiet_NaN();
+  /// The paper's robot height threshold (m above the floor): the robot-only selection and the
+  /// paper's method keep only the points higher than this, in both views. A property of the
+  /// cell (datasets::CellConfig::HeightThreshold(), which MakeCalibrationProblem copies), so
+  /// no default: Calibrate rejects a robot-only calibration (Method::kRigid or
+  /// PointSelection::kRobotOnly) whose threshold is unset; the default selection ignores it.
+  double height_threshold_m = std::numeric_limits<double>::quiet_NaN();
 
   /// Empty when valid, else "<field>: <reason>" (Calibrate throws InputError("<input>", ...)).
-  std::string Validate() const;
+  /// `robot_only`: the selection needs height_threshold_m (finite, > 0); otherwise only a set
+  /// (non-NaN) threshold is checked.
+  std::string Validate(bool robot_only = false) const;
 };
 
 /// Counts of points through the stages (for reports and failure diagnosis).

@@ -122,12 +122,29 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
          << " deg)";
       Log(LogLevel::kDebug, os.str());
     }
-    state = dense.state;
-    st = dense.stats;
-    inliers = dense.virtual_pairs + dense.tilted_direct_pairs;
     out->points.dense_virtual = dense.virtual_pairs;
     out->points.dense_tilted_direct = dense.tilted_direct_pairs;
     out->dense_iterations += dense.iterations;
+    // Stage 7 is meant to use more of the data than the rounds. Where its own (optimistic)
+    // figure for the normal is no better than the rounds', it found less to pair: a mirror
+    // tipped up sees mostly the sides of the robot and the boxes, which the direct view sees at
+    // grazing angles near range steps (+15 deg tip: ~800 dense pairs, its std 0.0094 deg
+    // against the rounds' 0.0072, and 2.1-2.5 mm error instead of 1.2-1.8 mm). Then its
+    // estimate is not used.
+    const double dense_normal_std =
+        std::sqrt(dense.covariance.tangent(0, 0) + dense.covariance.tangent(1, 1));
+    const double rounds_normal_std = std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1));
+    if (!dense.covariance.ok || !(dense_normal_std < rounds_normal_std)) {
+      std::ostringstream os;
+      os << "dense refinement: its normal std " << dense_normal_std * kRadToDeg
+         << " deg is not below the rounds' " << rounds_normal_std * kRadToDeg
+         << " deg: keeping the rounds' estimate";
+      Log(LogLevel::kDebug, os.str());
+      return true;
+    }
+    state = dense.state;
+    st = dense.stats;
+    inliers = dense.virtual_pairs + dense.tilted_direct_pairs;
     return true;
   };
   if (!finish_estimate(estimate_r)) return;

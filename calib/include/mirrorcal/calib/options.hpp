@@ -170,7 +170,9 @@ struct NlsOptions {
 /// direct scan seen in its direction (solvers::ProjectiveIndex::NearestInDirection), whose
 /// tangent plane comes from its neighbours in the direct scan, and the model is solved again by
 /// Gauss-Newton with fixed pairs (analytic Jacobians, Huber weights), re-associating `rounds`
-/// times.
+/// times. Its estimate replaces the rounds' only when its own figure for the normal's std is
+/// below the rounds' (a mirror tipped far up shows mostly surfaces that the direct view sees
+/// near range steps, which stage 7 does not pair: it then has less to go on than the rounds).
 struct DenseOptions {
   bool enabled = true;                  ///< false: the estimate of stage 5 is final
   int rounds = 2;                       ///< associations (each followed by a solve)

@@ -162,9 +162,14 @@ int main(int argc, char** argv) {
                 sum.inliers);
 
     // The same selection made with the truth.
-    calib::internal::Scene scene = calib::internal::SplitScans(problem, o);
+    // Prepared with a tangential gate, so that the targets carry their spacing for the gated
+    // solves below (selection and samples do not depend on it).
+    calib::CalibrationOptions with_spacing = o;
+    if (with_spacing.nls.tangential_gate_factor <= 0.0) with_spacing.nls.tangential_gate_factor = 1.0;
+    calib::internal::Scene scene = calib::internal::SplitScans(problem, with_spacing);
     const calib::internal::State truth{sim.true_plane, sim.true_radius_m};
-    const calib::internal::Prepared prep = calib::internal::Prepare(scene, problem, o, &truth);
+    const calib::internal::Prepared prep =
+        calib::internal::Prepare(scene, problem, with_spacing, &truth);
     int matched = 0, total = 0;
     const std::vector<calib::internal::Pair> pairs = calib::internal::AssociateAll(
         prep, truth, 0.01, o.nls.max_normal_angle_rad, &matched, &total);

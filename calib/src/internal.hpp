@@ -53,6 +53,7 @@ struct TargetSamples {
   std::vector<LocalSurface> surfaces;  ///< tangent plane of the direct surface at each point
   /// Per sample: its distance to the nearest other sample (m) on the structure above the floor;
   /// +inf on the floor, whose plane extrapolates exactly past the edge of what was sampled.
+  /// Empty when the options' nls.tangential_gate_factor is 0 (nothing reads it then).
   std::vector<double> spacing;
   std::shared_ptr<const solvers::KdTree> tree;
 };

@@ -29,6 +29,10 @@ solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pa
   return solvers::ComputeStats(std::move(abs_res));
 }
 
+// The normal's std (rad): sqrt of the trace of the covariance's 2x2 tangent block, the
+// definition of CalibrationSummary::normal_std_rad.
+double NormalStd(const Covariance& c) { return std::sqrt(c.tangent(0, 0) + c.tangent(1, 1)); }
+
 }  // namespace
 
 void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry::Plane& start,
@@ -113,15 +117,6 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
       *out = Fail(*out, Termination::kNoConvergence, "dense refinement: " + dense.message);
       return false;
     }
-    {
-      std::ostringstream os;
-      os << "dense refinement: " << dense.virtual_pairs << " virtual + "
-         << dense.tilted_direct_pairs << " tilted-direct pairs, its own normal std "
-         << std::sqrt(dense.covariance.tangent(0, 0) + dense.covariance.tangent(1, 1)) * kRadToDeg
-         << " deg (reported: stage 6's " << std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1)) * kRadToDeg
-         << " deg)";
-      Log(LogLevel::kDebug, os.str());
-    }
     out->points.dense_virtual = dense.virtual_pairs;
     out->points.dense_tilted_direct = dense.tilted_direct_pairs;
     out->dense_iterations += dense.iterations;
@@ -131,17 +126,18 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     // grazing angles near range steps (+15 deg tip: ~800 dense pairs, its std 0.0094 deg
     // against the rounds' 0.0072, and 2.1-2.5 mm error instead of 1.2-1.8 mm). Then its
     // estimate is not used.
-    const double dense_normal_std =
-        std::sqrt(dense.covariance.tangent(0, 0) + dense.covariance.tangent(1, 1));
-    const double rounds_normal_std = std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1));
-    if (!dense.covariance.ok || !(dense_normal_std < rounds_normal_std)) {
+    const double dense_normal_std = NormalStd(dense.covariance);
+    const double rounds_normal_std = NormalStd(cov);
+    const bool use_dense = dense.covariance.ok && dense_normal_std < rounds_normal_std;
+    {
       std::ostringstream os;
-      os << "dense refinement: its normal std " << dense_normal_std * kRadToDeg
-         << " deg is not below the rounds' " << rounds_normal_std * kRadToDeg
-         << " deg: keeping the rounds' estimate";
+      os << "dense refinement: " << dense.virtual_pairs << " virtual + "
+         << dense.tilted_direct_pairs << " tilted-direct pairs, its own normal std "
+         << dense_normal_std * kRadToDeg << " deg, the rounds' " << rounds_normal_std * kRadToDeg
+         << " deg: " << (use_dense ? "using its estimate" : "keeping the rounds' estimate");
       Log(LogLevel::kDebug, os.str());
-      return true;
     }
+    if (!use_dense) return true;
     state = dense.state;
     st = dense.stats;
     inliers = dense.virtual_pairs + dense.tilted_direct_pairs;
@@ -186,7 +182,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     }
     out->covariance_tangent = cov.tangent;
     out->covariance = cov.ambient;
-    out->normal_std_rad = std::sqrt(cov.tangent(0, 0) + cov.tangent(1, 1));
+    out->normal_std_rad = NormalStd(cov);
     out->offset_std_m = std::sqrt(cov.tangent(2, 2));
     out->radius_std_m = estimate_r ? std::sqrt(cov.tangent(3, 3)) : 0.0;
   }

@@ -214,14 +214,16 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     t->tree = std::make_shared<const solvers::KdTree>(t->points);
     const Eigen::Index n = t->points.cols();
     t->surfaces.resize(n);
-    t->spacing.assign(n, std::numeric_limits<double>::infinity());
+    // The spacing only serves the rounds' tangential gate: not computed when it is off.
+    const bool spacing = o.nls.tangential_gate_factor > 0.0;
+    if (spacing) t->spacing.assign(n, std::numeric_limits<double>::infinity());
     ParallelFor(n, o.threads, [&](Eigen::Index begin, Eigen::Index end) {
       std::vector<int> idx;
       std::vector<double> d2;
       for (Eigen::Index i = begin; i < end; ++i) {
         const Vec3 q = t->points.col(i);
         t->surfaces[i] = LocalSurface{q, t->normals.col(i)};
-        if (std::abs(problem.floor_z_base_m - q.z()) < o.select.floor_band_m) continue;
+        if (!spacing || std::abs(problem.floor_z_base_m - q.z()) < o.select.floor_band_m) continue;
         t->tree->KNearest(q, 2, &idx, &d2);  // itself, then its nearest neighbour
         if (idx.size() == 2) t->spacing[i] = std::sqrt(d2[1]);
       }
@@ -332,6 +334,8 @@ std::vector<Pair> AssociateAll(const Prepared& prep, const State& state, double 
       if (match[i] < 0) continue;
       if (s.via_mirror) ++mv;  // the overlap counts what lies within the gate
       if (tangential_factor > 0.0) {
+        MIRRORCAL_CHECK(!prep.target_samples->spacing.empty(),
+                        "the target was prepared without spacing (nls.tangential_gate_factor 0)");
         const LocalSurface& surf = prep.surface(match[i]);
         const Vec3 w = x - surf.q;
         const double along = w.dot(surf.n);

@@ -74,8 +74,28 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
      << s.residual_median_m * 1e3 << " mm, p95 " << s.residual_p95_m * 1e3 << " mm\n"
      << "  inliers " << s.inliers << " (" << std::setprecision(1) << s.inlier_ratio * 100
      << "% of the virtual points), overlap " << s.overlap * 100 << "%, structure support "
-     << s.structure_support * 100 << "%\n"
-     << "  iterations: ICP " << s.icp_iterations << ", joint solves " << s.outer_iterations
+     << s.structure_support * 100 << "%\n";
+  if (s.misfit.computed) {
+    const calib::ModelMisfit& m = s.misfit;
+    os << std::setprecision(1) << "  model check: largest unexplained term " << m.worst << " at "
+       << m.max_abs_z << " std";
+    if (m.flagged) {
+      os << ": THE MODEL DOES NOT FIT (";
+      for (const calib::MisfitTerm& t : m.terms)
+        if (t.name == m.worst)
+          os << std::setprecision(3) << t.name << " " << t.value << " +- " << t.std << " "
+             << t.unit;
+      os << "); freeing the flagged terms moves the mirror " << std::setprecision(4)
+         << m.normal_shift_rad * kRadToDeg << " deg / " << std::setprecision(2)
+         << m.offset_shift_m * 1e3
+         << " mm, so the stds above understate the error (docs/accuracy.md, \"Model misfit\")\n";
+    } else if (m.significant) {
+      os << " (seen, but freeing it moves the mirror less than its std)\n";
+    } else {
+      os << " (fits)\n";
+    }
+  }
+  os << std::setprecision(1) << "  iterations: ICP " << s.icp_iterations << ", joint solves " << s.outer_iterations
      << " (Ceres " << s.ceres_iterations << "), " << std::setprecision(2) << s.seconds << " s\n"
      << "  written: " << out << "\n";
   std::cout << os.str();

@@ -8,17 +8,20 @@
 // is displaced at the corners of that range:
 //   - about its horizontal axis {-15, -12.5, +10, +12.5, +15} deg, each with shift {-50, 0, +50} mm;
 //   - about its vertical axis {-15, +15} deg, each with shift {-50, 0, +50} mm;
-//   - shift alone {-50, +50} mm; and both rotations at once (-10, +-10 deg) with +-50 mm.
+//   - shift alone {-50, +50} mm; and both rotations at once (-10, +-10 deg) with +-50 mm;
+//   - the corners {-15, +15} deg tip x {-5, +5} deg yaw, each with shift {-50, 0, +50} mm.
 // Each with N noise seeds; default options (constrained model, static surfaces).
 // Every run is one of: "right" (success, rotational error <= 0.1 deg and translational error
 // <= 2 mm), "failed" (success = false, with its reason: an explicit failure), or "WRONG"
 // (success with a larger error: the silent failure that must not happen).
 //
-// Usage: bench_init_range [--seeds N]    (default 3)
+// Usage: bench_init_range [--seeds N] [--corners]   (default 3 seeds; --corners: only the
+//        tip x yaw corners)
 // Results go to stdout; the exit code is 0 whatever the outcome (it is a benchmark).
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -55,6 +58,11 @@ std::vector<Case> MakeCases() {
   for (double s : {-50.0, 50.0}) c.push_back({0.0, 0.0, s});
   c.push_back({-10.0, 10.0, 50.0});
   c.push_back({-10.0, -10.0, -50.0});
+  // The basin's corners where an independent simulator found the one failure (-15 deg tip with
+  // 5 deg of yaw): +-15 deg tip with +-5 deg yaw, each shift.
+  for (double h : {-15.0, 15.0})
+    for (double v : {-5.0, 5.0})
+      for (double s : {-50.0, 0.0, 50.0}) c.push_back({h, v, s});
   return c;
 }
 
@@ -73,9 +81,12 @@ std::string ReadLoad() {
 
 int main(int argc, char** argv) {
   int seeds = 3;
+  bool corners_only = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--seeds" && i + 1 < argc) {
+    if (a == "--corners") {
+      corners_only = true;
+    } else if (a == "--seeds" && i + 1 < argc) {
       char* end = nullptr;
       const long v = std::strtol(argv[++i], &end, 10);
       if (*end != '\0' || v < 1 || v > 100) {
@@ -84,7 +95,7 @@ int main(int argc, char** argv) {
       }
       seeds = static_cast<int>(v);
     } else {
-      std::printf("usage: %s [--seeds N]\n", argv[0]);
+      std::printf("usage: %s [--seeds N] [--corners]\n", argv[0]);
       return 0;
     }
   }
@@ -93,7 +104,11 @@ int main(int argc, char** argv) {
   });
   const datasets::CellConfig cell = datasets::DefaultCell();
   const Vec3 nominal_normal = datasets::NominalMirror(cell, 0).plane().Canonical().n;
-  const std::vector<Case> cases = MakeCases();
+  std::vector<Case> cases = MakeCases();
+  if (corners_only)  // --corners: only the tip x yaw corners
+    cases.erase(std::remove_if(cases.begin(), cases.end(),
+                               [](const Case& c) { return std::abs(c.h_deg) != 15.0 || std::abs(c.v_deg) != 5.0; }),
+                cases.end());
   const datasets::RenderOptions render;  // full resolution, noise and dropouts on
   const calib::CalibrationOptions options;
 

@@ -19,6 +19,10 @@
 // Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
 //                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
 //                         [--realism PRESET] [--rounds-only] [--no-tangential-gate]
+//                         [--anchor point|mean|quadric] [--misfit-terms]
+//   --anchor A    stage 7's tangent-plane anchor (calib::SurfaceAnchor; default quadric)
+//   --misfit-terms  run the model check (calib::ModelMisfit, experimental, off by default) and
+//                 print every term per scene
 //   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential
 //                 gate of the rounds (both: the estimator before the bias was found)
 //   --quick       20 scenes (unless --scenes is given)
@@ -66,6 +70,8 @@ struct Flags {
   std::string realism = "none";
   std::string csv;
   bool rounds_only = false;  // --rounds-only: no stage 7 (dense.enabled = false)
+  std::string anchor;  // --anchor point|mean|quadric: dense.anchor
+  bool misfit_terms = false;  // --misfit-terms: run the model check, print every term
   bool no_tangential = false;  // --no-tangential-gate: nls.tangential_gate_factor = 0
   double tangential_factor = NAN;  // --tangential-gate F: nls.tangential_gate_factor = F
 };
@@ -135,6 +141,14 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
       if (!number(i, 0, 30, &f.tip_max_deg)) return false;
     } else if (a == "--yaw-max-deg") {
       if (!number(i, 0, 30, &f.yaw_max_deg)) return false;
+    } else if (a == "--misfit-terms") {
+      f.misfit_terms = true;
+    } else if (a == "--anchor" && i + 1 < argc) {
+      f.anchor = argv[++i];
+      if (f.anchor != "point" && f.anchor != "mean" && f.anchor != "quadric") {
+        std::fprintf(stderr, "--anchor: expected point, mean or quadric, got '%s'\n", f.anchor.c_str());
+        return false;
+      }
     } else if (a == "--noise-free") {
       f.noise_free = true;
     } else if (a == "--quick") {
@@ -191,7 +205,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "usage: %s [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick] "
                  "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE] "
-                 "[--realism PRESET] [--rounds-only] [--no-tangential-gate]\n",
+                 "[--realism PRESET] [--rounds-only] [--no-tangential-gate] [--anchor point|mean|quadric] [--misfit-terms]\n",
                  argv[0]);
     return 0;
   }
@@ -212,6 +226,10 @@ int main(int argc, char** argv) {
   clean.noise = false;
   calib::CalibrationOptions options;
   if (flags.rounds_only) options.dense.enabled = false;
+  if (flags.misfit_terms) options.misfit.enabled = true;
+  if (flags.anchor == "point") options.dense.anchor = calib::SurfaceAnchor::kPoint;
+  if (flags.anchor == "mean") options.dense.anchor = calib::SurfaceAnchor::kMean;
+  if (flags.anchor == "quadric") options.dense.anchor = calib::SurfaceAnchor::kQuadric;
   if (flags.no_tangential) options.nls.tangential_gate_factor = 0.0;
   if (std::isfinite(flags.tangential_factor))
     options.nls.tangential_gate_factor = flags.tangential_factor;
@@ -248,12 +266,13 @@ int main(int argc, char** argv) {
     csv << "scene,tip_deg,yaw_deg,shift_mm,boxes,success,termination,rot_err_deg,trans_err_mm,"
            "normal_err_deg,offset_err_mm,r_err_mm,normal_std_deg,offset_std_mm,r_std_mm,"
            "radius_estimated,inliers,seconds,bound_rot_deg,bound_offset_mm,bound_r_mm,"
-           "bound_points\n";
+           "bound_points,misfit_max_z,misfit_worst,misfit_flagged,misfit_normal_shift_deg,"
+           "misfit_offset_shift_mm\n";
   }
 
-  std::printf("%6s %7s %7s %7s %5s | %4s %9s %8s | %6s %6s %6s | %8s %6s\n", "scene", "tip",
-              "yaw", "shift", "boxes", "ok", "rot[deg]", "trans[mm]", "z_n", "z_d", "z_r",
-              "err/bnd", "t[s]");
+  std::printf("%6s %7s %7s %7s %5s | %4s %9s %8s | %6s %6s %6s | %8s %6s | %s\n", "scene",
+              "tip", "yaw", "shift", "boxes", "ok", "rot[deg]", "trans[mm]", "z_n", "z_d", "z_r",
+              "err/bnd", "t[s]", "misfit max|z| (term)");
   std::vector<Result> results;
   const auto t_start = std::chrono::steady_clock::now();
   const std::vector<datasets::SceneSample> scenes =
@@ -283,16 +302,25 @@ int main(int argc, char** argv) {
                            ? std::abs(res.radius_error_m) / s.radius_std_m
                            : NAN;
     const double err_bound = res.bound.ok ? res.error.rotation_rad / res.bound.rotation_std_rad : NAN;
-    std::printf("%6d %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f\n",
-                scene.index, tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
-                res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r,
-                err_bound, res.seconds);
+    std::printf(
+        "%6d %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f | %6.1f %s%s\n",
+        scene.index, tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
+        res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r, err_bound,
+        res.seconds, s.misfit.max_abs_z, s.misfit.worst.c_str(), s.misfit.flagged ? " FLAGGED" : (s.misfit.significant ? " (significant)" : ""));
     if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
+    if (flags.misfit_terms && s.misfit.computed) {
+      std::printf("       misfit:");
+      for (const calib::MisfitTerm& term : s.misfit.terms)
+        std::printf(" %s %.4g+-%.2g %s (z %.1f);", term.name.c_str(), term.value, term.std,
+                    term.unit.c_str(), term.z());
+      std::printf(" shift %.5f deg / %.4f mm\n", s.misfit.normal_shift_rad * kRadToDeg,
+                  s.misfit.offset_shift_m * 1e3);
+    }
     if (csv) {
       char buf[1024];
       std::snprintf(buf, sizeof(buf),
                     "%d,%.4f,%.4f,%.3f,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%d,"
-                    "%.4f,%.9g,%.9g,%.9g,%d\n",
+                    "%.4f,%.9g,%.9g,%.9g,%d,%.4g,%s,%d,%.9g,%.9g\n",
                     scene.index, tip, yaw, shift, scene.box_count, s.success ? 1 : 0,
                     geometry::ToString(s.termination), res.error.rotation_rad * kRadToDeg,
                     res.error.translation_m * 1e3, res.error.normal_angle_rad * kRadToDeg,
@@ -300,7 +328,9 @@ int main(int argc, char** argv) {
                     s.normal_std_rad * kRadToDeg, s.offset_std_m * 1e3, s.radius_std_m * 1e3,
                     s.radius_estimated ? 1 : 0, s.inliers, res.seconds,
                     res.bound.rotation_std_rad * kRadToDeg, res.bound.offset_std_m * 1e3,
-                    res.bound.radius_std_m * 1e3, res.bound.virtual_points);
+                    res.bound.radius_std_m * 1e3, res.bound.virtual_points, s.misfit.max_abs_z,
+                    s.misfit.worst.c_str(), s.misfit.flagged ? 1 : 0,
+                    s.misfit.normal_shift_rad * kRadToDeg, s.misfit.offset_shift_m * 1e3);
       csv << buf;
       csv.flush();
     }
@@ -314,12 +344,14 @@ int main(int argc, char** argv) {
   }
   if (progress) std::fprintf(stderr, "\n");
 
-  std::vector<double> rot, trans, rerr, t, zn, zd, zr, eb, std_over_bound, bound_points;
-  int converged = 0;
+  std::vector<double> rot, trans, rerr, t, zn, zd, zr, eb, std_over_bound, bound_points, misfit_z;
+  int converged = 0, flagged = 0;
   for (const Result& r : results) {
     t.push_back(r.seconds);
     if (!r.summary.success) continue;
     ++converged;
+    if (r.summary.misfit.computed) misfit_z.push_back(r.summary.misfit.max_abs_z);
+    if (r.summary.misfit.flagged) ++flagged;
     rot.push_back(r.error.rotation_rad * kRadToDeg);
     trans.push_back(r.error.translation_m * 1e3);
     rerr.push_back(std::abs(r.radius_error_m) * 1e3);
@@ -341,6 +373,8 @@ int main(int argc, char** argv) {
   std::printf("  translational error [mm]  median %.4f  worst %.4f\n", Median(trans), Max(trans));
   std::printf("  |r error| [mm]            median %.4f  max %.4f\n", Median(rerr), Max(rerr));
   std::printf("  time [s]                  median %.3f  max %.3f\n", Median(t), Max(t));
+  std::printf("  model misfit max |z|      median %.1f  max %.1f; flagged %d/%d (limit %.1f)\n",
+              Median(misfit_z), Max(misfit_z), flagged, converged, options.misfit.z_limit);
   std::printf("\ntargets\n");
   std::printf("  %s  convergence 100%%             %d/%d\n", PassFail(converged == n), converged, n);
   if (flags.noise_free) {

@@ -13,6 +13,7 @@ mirrorcal_add_library(calib
     src/start_search.cpp
     src/joint_refinement.cpp
     src/dense_refinement.cpp
+    src/model_misfit.cpp
     src/nls.cpp
     src/gates.cpp
     src/rigid.cpp

@@ -131,6 +131,26 @@ std::string CalibrationToYaml(const calib::CalibrationSummary& s,
   out << YAML::Key << "ambiguous" << YAML::Value << s.points.ambiguous;
   out << YAML::EndMap << YAML::EndMap;
 
+  // The model check (calibrate.hpp, ModelMisfit): written whenever it ran.
+  if (s.misfit.computed) {
+    const calib::ModelMisfit& m = s.misfit;
+    out << YAML::Key << "model_misfit" << YAML::Value << YAML::BeginMap;
+    out << YAML::Key << "flagged" << YAML::Value << m.flagged;
+    out << YAML::Key << "significant" << YAML::Value << m.significant;
+    out << YAML::Key << "max_abs_z" << YAML::Value << m.max_abs_z;
+    out << YAML::Key << "worst" << YAML::Value << m.worst;
+    out << YAML::Key << "normal_shift_deg" << YAML::Value << m.normal_shift_rad * kRadToDeg;
+    out << YAML::Key << "offset_shift_mm" << YAML::Value << m.offset_shift_m * 1e3;
+    out << YAML::Key << "terms" << YAML::Value << YAML::BeginMap;
+    for (const calib::MisfitTerm& t : m.terms) {
+      out << YAML::Key << t.name << YAML::Value << YAML::Flow << YAML::BeginMap;
+      out << YAML::Key << "value" << YAML::Value << t.value << YAML::Key << "std" << YAML::Value
+          << t.std << YAML::Key << "unit" << YAML::Value << t.unit;
+      out << YAML::EndMap;
+    }
+    out << YAML::EndMap << YAML::EndMap;
+  }
+
   out << YAML::Key << "solver" << YAML::Value << YAML::BeginMap;
   out << YAML::Key << "termination" << YAML::Value << geometry::ToString(s.termination);
   out << YAML::Key << "ransac_inliers" << YAML::Value << s.ransac_inliers;
@@ -195,7 +215,21 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
      << ", \"virtual_selected\": " << s.points.virtual_selected
      << ", \"tilted_direct_raw\": " << s.points.tilted_direct_raw
      << ", \"tilted_direct_selected\": " << s.points.tilted_direct_selected
-     << ", \"target\": " << s.points.target << ", \"ambiguous\": " << s.points.ambiguous << "}}"
+     << ", \"target\": " << s.points.target << ", \"ambiguous\": " << s.points.ambiguous << "}}";
+  if (s.misfit.computed) {
+    const calib::ModelMisfit& m = s.misfit;
+    os << ", \"model_misfit\": {\"flagged\": " << (m.flagged ? "true" : "false")
+       << ", \"significant\": " << (m.significant ? "true" : "false")
+       << ", \"max_abs_z\": " << Num(m.max_abs_z) << ", \"worst\": " << JsonString(m.worst)
+       << ", \"normal_shift_deg\": " << Num(m.normal_shift_rad * kRadToDeg)
+       << ", \"offset_shift_mm\": " << Num(m.offset_shift_m * 1e3) << ", \"terms\": {";
+    for (std::size_t i = 0; i < m.terms.size(); ++i)
+      os << (i ? ", " : "") << JsonString(m.terms[i].name) << ": {\"value\": "
+         << Num(m.terms[i].value) << ", \"std\": " << Num(m.terms[i].std)
+         << ", \"unit\": " << JsonString(m.terms[i].unit) << "}";
+    os << "}}";
+  }
+  os
      << ", \"solver\": {\"termination\": " << JsonString(geometry::ToString(s.termination))
      << ", \"ransac_inliers\": " << s.ransac_inliers
      << ", \"icp_iterations\": " << s.icp_iterations

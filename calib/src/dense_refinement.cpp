@@ -1,6 +1,8 @@
 // Stage 7: the dense refinement (dense_refinement.hpp).
 #include "dense_refinement.hpp"
 
+#include "model_misfit.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -22,73 +24,6 @@ struct Candidate {
   int target;  // column of the full direct scan
 };
 
-// A pair, packed for the solver's passes (no scattered reads): the point in its tilted frame,
-// the tangent plane's normal m and m . q (q the direct point).
-struct DensePair {
-  Eigen::Vector3f v;
-  Eigen::Vector3f m;
-  double mq;
-  int target;  // column of the full direct scan (the covariance's clusters)
-  short scan;  // index into scene.scans
-  bool via;    // virtual point (else seen directly in the tilted view)
-};
-
-// What the model needs of one scan under a state, computed once per evaluation pass.
-struct ScanModel {
-  Mat4 H_S;       // T_base_tilted(theta, r)
-  Mat4 HH;        // H_m H_S
-  Vec3 dY_dr;     // d(H_S v)/dr
-};
-
-struct Model {
-  geometry::Plane plane;
-  Eigen::Matrix<double, 3, 2> B;  // tangent basis of the normal (SpherePlus)
-  std::vector<ScanModel> scans;
-};
-
-Model MakeModel(const Scene& scene, const State& state) {
-  Model m;
-  m.plane = state.plane;
-  m.B = geometry::SpherePlusJacobian(state.plane.n);
-  const Mat4 H_m = geometry::ReflectionMatrix(state.plane);
-  for (const SplitScan& s : scene.scans) {
-    ScanModel sm;
-    sm.H_S = geometry::TiltTransform(s.tilt_rad, state.r);
-    sm.HH = H_m * sm.H_S;
-    sm.dY_dr = Vec3(-std::sin(s.tilt_rad), 0.0, std::cos(s.tilt_rad) - 1.0);
-    m.scans.push_back(sm);
-  }
-  return m;
-}
-
-// Residual and its Jacobian over (dn1, dn2, dd, dr): X = Y - 2 (n.Y + d) n with Y = H_S v,
-// dX/dn = -2 ((n.Y + d) I + n Y^T), dX/dd = -2 n, dX/dr = (I - 2 n n^T) dY/dr
-// (calib::PointToPlaneJacobian); a tilted-direct point depends on r only.
-double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1, 4>* J) {
-  const ScanModel& sm = model.scans[p.scan];
-  const Vec3 Y = Apply(sm.H_S, Vec3(p.v.cast<double>()));
-  const Vec3 m = p.m.cast<double>();
-  if (!p.via) {
-    if (J) {
-      J->setZero();
-      (*J)(3) = m.dot(sm.dY_dr);
-    }
-    return m.dot(Y) - p.mq;
-  }
-  const Vec3& n = model.plane.n;
-  const double sd = n.dot(Y) + model.plane.d;
-  const Vec3 X = Y - 2.0 * sd * n;
-  if (J) {
-    // m^T dX/dn = -2 (sd m^T + (m.n) Y^T)
-    const Eigen::RowVector3d mdn = -2.0 * (sd * m.transpose() + m.dot(n) * Y.transpose());
-    J->head<2>() = mdn * model.B;
-    (*J)(2) = -2.0 * m.dot(n);
-    (*J)(3) = m.dot(sm.dY_dr - 2.0 * n * n.dot(sm.dY_dr));
-  }
-  return m.dot(X) - p.mq;
-}
-
-double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
 
 // The tangent plane of direct point j from its neighbourhood, or not usable (a range step
 // within +-step_half_bins bins, fewer than min_normal_points within +-normal_half_bins). One pass
@@ -134,10 +69,78 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
   if (n.dot(q) > 0.0) n = -n;  // toward the sensor at the origin
   t.normal[slot] = n.cast<float>();
   t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
+  double offset = n.dot(q);
+  if (o.anchor == SurfaceAnchor::kMean) {
+    offset = n.dot(q + mean);
+  } else if (o.anchor == SurfaceAnchor::kQuadric) {
+    // Height over the PCA plane through q, h = a + b x + c y + d x^2 + e x y + f y^2 in the
+    // tangent frame (millimetres, for conditioning): a is the fitted surface at q's foot.
+    const Vec3 t1 = eig.eigenvectors().col(2).normalized(), t2 = n.cross(t1);
+    Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    t.index.ForEachInWindow(j, inner, [&](int k, int, int) {
+      const Vec3 d = (P.col(k) - q) * 1e3;
+      const double x = d.dot(t1), y = d.dot(t2), h = d.dot(n);
+      const Eigen::Matrix<double, 6, 1> row(1.0, x, y, x * x, x * y, y * y);
+      A.noalias() += row * row.transpose();
+      b.noalias() += h * row;
+    });
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(A);
+    if (count >= 9 && ldlt.info() == Eigen::Success && ldlt.isPositive()) {
+      const double a = ldlt.solve(b)(0) * 1e-3;
+      if (std::isfinite(a)) offset += a;
+    }
+  }
+  t.plane_offset[slot] = offset;
   t.usable[slot] = 1;
 }
 
 }  // namespace
+
+Model MakeModel(const Scene& scene, const State& state) {
+  Model m;
+  m.plane = state.plane;
+  m.r = state.r;
+  m.B = geometry::SpherePlusJacobian(state.plane.n);
+  const Mat4 H_m = geometry::ReflectionMatrix(state.plane);
+  for (const SplitScan& s : scene.scans) {
+    ScanModel sm;
+    sm.H_S = geometry::TiltTransform(s.tilt_rad, state.r);
+    sm.HH = H_m * sm.H_S;
+    sm.dY_dr = Vec3(-std::sin(s.tilt_rad), 0.0, std::cos(s.tilt_rad) - 1.0);
+    m.scans.push_back(sm);
+  }
+  return m;
+}
+
+// Residual and its Jacobian over (dn1, dn2, dd, dr): X = Y - 2 (n.Y + d) n with Y = H_S v,
+// dX/dn = -2 ((n.Y + d) I + n Y^T), dX/dd = -2 n, dX/dr = (I - 2 n n^T) dY/dr
+// (calib::PointToPlaneJacobian); a tilted-direct point depends on r only.
+double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1, 4>* J) {
+  const ScanModel& sm = model.scans[p.scan];
+  const Vec3 Y = Apply(sm.H_S, Vec3(p.v.cast<double>()));
+  const Vec3 m = p.m.cast<double>();
+  if (!p.via) {
+    if (J) {
+      J->setZero();
+      (*J)(3) = m.dot(sm.dY_dr);
+    }
+    return m.dot(Y) - p.mq;
+  }
+  const Vec3& n = model.plane.n;
+  const double sd = n.dot(Y) + model.plane.d;
+  const Vec3 X = Y - 2.0 * sd * n;
+  if (J) {
+    // m^T dX/dn = -2 (sd m^T + (m.n) Y^T)
+    const Eigen::RowVector3d mdn = -2.0 * (sd * m.transpose() + m.dot(n) * Y.transpose());
+    J->head<2>() = mdn * model.B;
+    (*J)(2) = -2.0 * m.dot(n);
+    (*J)(3) = m.dot(sm.dY_dr - 2.0 * n * n.dot(sm.dY_dr));
+  }
+  return m.dot(X) - p.mq;
+}
+
+double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
 
 DenseTarget::DenseTarget(const Points3& direct_points_base)
     : index(direct_points_base), slot(direct_points_base.cols(), kNotComputed) {}
@@ -208,6 +211,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
       }
     target.normal.resize(first_slot + todo.size());
     target.spacing.resize(first_slot + todo.size());
+    target.plane_offset.resize(first_slot + todo.size());
     target.usable.resize(first_slot + todo.size());
     ParallelFor(static_cast<Eigen::Index>(todo.size()), o.threads,
                 [&](Eigen::Index begin, Eigen::Index end) {
@@ -237,7 +241,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
           const double max_t = dense.tangential_gate_factor * target.spacing[slot];
           if (w.squaredNorm() - along * along > max_t * max_t) continue;
         }
-        kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), m.dot(q), cand.target,
+        kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), target.plane_offset[slot], cand.target,
                                  static_cast<short>(task.scan), task.via});
       }
     });
@@ -333,6 +337,10 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
   cov.ok = cov.tangent.allFinite() && cov.ambient.allFinite();
 
   out.stats = solvers::ComputeStats(std::move(res));
+  if (o.misfit.enabled) {
+    StageTimer misfit_timer("dense: model misfit");
+    out.misfit = CheckModelMisfit(scene, problem, model, pairs, target, k, huber, o);
+  }
   out.state = state;
   out.ok = true;
   return out;

@@ -36,8 +36,46 @@ struct DenseTarget {
   static constexpr int kNotComputed = -1;
   std::vector<Eigen::Vector3f> normal;  ///< per slot
   std::vector<float> spacing;           ///< per slot (m)
+  /// Per slot: the tangent plane's offset, m . (mean of the neighbourhood) (DenseOptions::
+  /// anchor_at_mean) or m . q (q the direct point itself).
+  std::vector<double> plane_offset;
   std::vector<signed char> usable;      ///< per slot: 1 usable, 0 not (a step nearby, ...)
 };
+
+// A pair, packed for the solver's passes (no scattered reads): the point in its tilted frame,
+// the tangent plane's normal m and m . q (q the direct point).
+struct DensePair {
+  Eigen::Vector3f v;
+  Eigen::Vector3f m;
+  double mq;
+  int target;  // column of the full direct scan (the covariance's clusters)
+  short scan;  // index into scene.scans
+  bool via;    // virtual point (else seen directly in the tilted view)
+};
+
+// What the model needs of one scan under a state, computed once per evaluation pass.
+struct ScanModel {
+  Mat4 H_S;       // T_base_tilted(theta, r)
+  Mat4 HH;        // H_m H_S
+  Vec3 dY_dr;     // d(H_S v)/dr
+};
+
+struct Model {
+  geometry::Plane plane;
+  double r = 0.0;                 // the tilt radius of the H_S below (m)
+  Eigen::Matrix<double, 3, 2> B;  // tangent basis of the normal (SpherePlus)
+  std::vector<ScanModel> scans;
+};
+
+/// The model's per-scan transforms under `state`.
+Model MakeModel(const Scene& scene, const State& state);
+
+/// Residual e = m . (X - q) of a pair and its Jacobian over (dn1, dn2, dd, dr): X = Y - 2 (n.Y + d) n
+/// with Y = H_S v (a virtual point) or X = Y (a point seen directly in the tilted view).
+double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1, 4>* J);
+
+/// Huber's weight of residual e with threshold k (1 inside, k / |e| outside).
+double HuberWeight(double e, double k);
 
 struct DenseResult {
   bool ok = false;
@@ -48,6 +86,7 @@ struct DenseResult {
   int virtual_pairs = 0;
   int tilted_direct_pairs = 0;
   int iterations = 0;          ///< Gauss-Newton iterations over all rounds
+  ModelMisfit misfit;          ///< the model check on the final pairs (model_misfit.hpp)
 };
 
 /// Stage 7 from `start` with the pair gate `gate_m` (m). r is held at start.r unless

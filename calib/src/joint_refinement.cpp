@@ -120,6 +120,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     out->points.dense_virtual = dense.virtual_pairs;
     out->points.dense_tilted_direct = dense.tilted_direct_pairs;
     out->dense_iterations += dense.iterations;
+    out->misfit = dense.misfit;
     // Stage 7 is meant to use more of the data than the rounds. Where its own (optimistic)
     // figure for the normal is no better than the rounds', it found less to pair: a mirror
     // tipped up sees mostly the sides of the robot and the boxes, which the direct view sees at
@@ -185,6 +186,17 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     out->normal_std_rad = NormalStd(cov);
     out->offset_std_m = std::sqrt(cov.tangent(2, 2));
     out->radius_std_m = estimate_r ? std::sqrt(cov.tangent(3, 3)) : 0.0;
+  }
+  ModelMisfit& misfit = out->misfit;
+  misfit.flagged = misfit.significant && (misfit.normal_shift_rad > out->normal_std_rad ||
+                                          std::abs(misfit.offset_shift_m) > out->offset_std_m);
+  if (misfit.flagged) {
+    std::ostringstream os;
+    os << "model misfit: " << misfit.worst << " at " << misfit.max_abs_z
+       << " standard deviations; freeing it moves the mirror " << misfit.normal_shift_rad * kRadToDeg
+       << " deg / " << misfit.offset_shift_m * 1e3
+       << " mm, more than the reported std: the data hold structure the model does not explain";
+    Log(LogLevel::kWarning, os.str());
   }
   out->residual_rms_m = st.rms;
   out->residual_median_m = st.median;

@@ -182,6 +182,14 @@ std::string GateOptions::Validate() const {
   return c.error();
 }
 
+std::string MisfitOptions::Validate() const {
+  Checker c;
+  c.Positive(z_limit, "z_limit");
+  c.AtLeast(glass_refractive_index, 1.0, "glass_refractive_index");
+  c.AtLeast(glass_group_index, 1.0, "glass_group_index");
+  return c.error();
+}
+
 std::string CalibrationOptions::Validate() const {
   Checker c;
   c.Nested("select", select.Validate());
@@ -190,6 +198,7 @@ std::string CalibrationOptions::Validate() const {
   c.Nested("start", start.Validate());
   c.Nested("nls", nls.Validate());
   c.Nested("dense", dense.Validate());
+  c.Nested("misfit", misfit.Validate());
   c.Nested("rigid", rigid.Validate());
   c.Nested("gates", gates.Validate());
   c.AtLeast(threads, 1, "threads");

@@ -173,6 +173,19 @@ struct NlsOptions {
 /// times. Its estimate replaces the rounds' only when its own figure for the normal's std is
 /// below the rounds' (a mirror tipped far up shows mostly surfaces that the direct view sees
 /// near range steps, which stage 7 does not pair: it then has less to go on than the rounds).
+/// Stage 7's anchor of a direct point's tangent plane, m . x = offset.
+enum class SurfaceAnchor {
+  /// Through q itself: q's range noise enters every residual paired with it, at full size.
+  kPoint,
+  /// Through the mean of q's window: the noise averages over the window, but on a curved
+  /// surface (the robot's links) the mean lies inside it, a bias of a tenth of a millimetre in
+  /// the mirror's offset (noise-free scenes: worst 0.16 mm against the point's 0.024 mm).
+  kMean,
+  /// Through the quadric fitted to q's window, evaluated at q: unbiased on surfaces of
+  /// constant curvature, and the noise of a 6-parameter fit to ~25 points.
+  kQuadric,
+};
+
 struct DenseOptions {
   bool enabled = true;                  ///< false: the estimate of stage 5 is final
   int rounds = 2;                       ///< associations (each followed by a solve)
@@ -190,6 +203,9 @@ struct DenseOptions {
   /// direct view cannot see) would pair with it and pull one way.
   int step_half_bins = 2;
   double step_jump_m = 0.02;
+  /// Where the tangent plane of a direct point q is anchored (its normal is the PCA normal of
+  /// the +-normal_half_bins window either way): see SurfaceAnchor.
+  SurfaceAnchor anchor = SurfaceAnchor::kQuadric;
   /// As NlsOptions::tangential_gate_factor, against the full scan's spacing.
   double tangential_gate_factor = 0.75;
   /// Every k-th point seen directly in the tilted views (they constrain r only, and a quarter of
@@ -197,6 +213,23 @@ struct DenseOptions {
   int tilted_direct_stride = 4;
   /// The covariance's clusters: tiles of this many bins (pixels) square of the direct image.
   int cluster_tile_bins = 16;
+
+  std::string Validate() const;
+};
+
+/// The model check after stage 7 (ModelMisfit in calibrate.hpp). EXPERIMENTAL, off by default:
+/// on captures that fit the model it still reports terms 10-40 standard deviations from zero
+/// (the terms are nearly collinear with the mirror and with each other: an encoder offset turns
+/// every view as a mirror turn does, a range scale moves the virtual view as the offset does;
+/// and stage 7's sandwich is optimistic), and a range error of 1 mm + 0.1 % reads no
+/// differently from none (docs/accuracy.md, "Model misfit").
+struct MisfitOptions {
+  bool enabled = false;
+  /// A term is significant when |value / std| exceeds this.
+  double z_limit = 10.0;
+  /// The glass term's shape: a sheet of this phase and group index (soda-lime glass 1.5).
+  double glass_refractive_index = 1.5;
+  double glass_group_index = 1.5;
 
   std::string Validate() const;
 };
@@ -271,6 +304,7 @@ struct CalibrationOptions {
   StartSearchOptions start;             ///< stage 4 (constrained)
   NlsOptions nls;                       ///< stages 5-6 (constrained)
   DenseOptions dense;                   ///< stage 7 (constrained)
+  MisfitOptions misfit;                 ///< the model check after stage 7
   RigidOptions rigid;                   ///< Method::kRigid
   GateOptions gates;                    ///< acceptance, both methods
 

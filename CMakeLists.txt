@@ -22,6 +22,8 @@ include(GNUInstallDirs)
 # Installed binaries find the installed shared libraries relative to themselves.
 set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 include(cmake/MirrorcalHelpers.cmake)
+# Find modules for dependencies whose Debian packages lack a CMake config (FindOpenCV.cmake).
+list(APPEND CMAKE_MODULE_PATH "${PROJECT_SOURCE_DIR}/cmake")
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)

@@ -9,6 +9,7 @@ PACKAGES=(
   libeigen3-dev libceres-dev libpcl-dev libflann-dev
   libnlopt-dev libnlopt-cxx-dev
   libyaml-cpp-dev libcli11-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-matplotlib python3-numpy
 )

@@ -84,6 +84,11 @@ mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
+# BEV height images, the box detector and target coverage on synthetic images.
+mirrorcal_add_gtest(bev_test
+  SOURCES pipeline/bev_test.cpp
+  DEPS mirrorcal::pipeline)
+
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test
   SOURCES studies/study_io_test.cpp

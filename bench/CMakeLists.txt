@@ -51,3 +51,9 @@ target_link_libraries(bench_paper_baseline PRIVATE mirrorcal::calib)
 target_compile_definitions(bench_paper_baseline PRIVATE
   MIRRORCAL_PEER_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers/open3d_paper_baseline.py")
 mirrorcal_warnings(bench_paper_baseline)
+
+# BEV box detection per sensing strategy on a generated evaluation set (an app): recall, IoU,
+# false positives and target coverage; the figures of docs/occlusion.md, "BEV box detection".
+add_executable(bev_detection bev_detection.cpp)
+target_link_libraries(bev_detection PRIVATE mirrorcal::pipeline)
+mirrorcal_warnings(bev_detection)

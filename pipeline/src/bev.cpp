@@ -157,7 +157,10 @@ BevHeightImage MakeBevHeightImage(const FusedCloud& cloud, const datasets::BevGr
 
 std::string BoxDetectorOptions::Validate() const {
   if (!FiniteNonNegative(min_object_height_m)) return "min_object_height_m: must be finite and >= 0";
+  if (!(max_object_height_m > min_object_height_m))
+    return "max_object_height_m: must be above min_object_height_m";
   if (!FiniteNonNegative(close_radius_m)) return "close_radius_m: must be finite and >= 0";
+  if (!FiniteNonNegative(open_radius_m)) return "open_radius_m: must be finite and >= 0";
   if (!(height_step_m > 0.0) || !std::isfinite(height_step_m))
     return "height_step_m: must be finite and > 0";
   if (!FiniteNonNegative(min_area_m2)) return "min_area_m2: must be finite and >= 0";
@@ -168,6 +171,15 @@ std::string BoxDetectorOptions::Validate() const {
   if (mask != BoxMaskMode::kRectangle && mask != BoxMaskMode::kRegion)
     return "mask: unknown mode";
   return "";
+}
+
+BoxDetectorOptions BoxDetectorOptionsForCell(const datasets::CellConfig& cell,
+                                             BoxDetectorOptions base) {
+  if (cell.boxes.count > 0) {
+    base.max_object_height_m = cell.boxes.size_max_m.z() + base.top_tolerance_m;
+    base.min_side_m = std::max(base.min_side_m, 0.5 * cell.boxes.size_min_m.head<2>().minCoeff());
+  }
+  return base;
 }
 
 std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
@@ -188,7 +200,10 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
       height.at<float>(r, c) = ok ? h : 0.0f;
       observed.at<std::uint8_t>(r, c) = ok ? 255 : 0;
     }
-  cv::Mat candidate = height > static_cast<float>(options.min_object_height_m);  // 255 / 0
+  // 255 / 0; a NaN compares false, and an infinite limit passes everything.
+  cv::Mat candidate = height > static_cast<float>(options.min_object_height_m);
+  if (std::isfinite(options.max_object_height_m))
+    candidate &= height <= static_cast<float>(options.max_object_height_m);
 
   // Closing of the candidate mask, restricted to unobserved pixels: sampling gaps and dropouts
   // inside a top are filled, the floor seen between boxes is never claimed. Filled pixels take
@@ -208,6 +223,13 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
       dilated.copyTo(height, fill);
       candidate |= fill;
     }
+  }
+
+  const int open_px = static_cast<int>(std::lround(options.open_radius_m / res));
+  if (open_px > 0) {
+    const cv::Mat kernel = cv::getStructuringElement(
+        cv::MORPH_ELLIPSE, cv::Size(2 * open_px + 1, 2 * open_px + 1));
+    cv::morphologyEx(candidate, candidate, cv::MORPH_OPEN, kernel);
   }
 
   // Region growing over candidates: 4-neighbours join when their heights differ by at most
@@ -247,7 +269,10 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
       // they are oblique, so the rectangle of centres is short by delta in [0, 1] px per side
       // length. A fully seen footprint holds one pixel centre per pixel area, so delta is the
       // growth that makes the area equal the region's pixel count N:
-      // (w + delta)(h + delta) = N, clamped to [0, 1] (a partly seen top gives 0).
+      // (w + delta)(h + delta) = N, clamped to [0, 1] (a partly seen top gives 0). On dense
+      // clouds (several points per pixel) the region holds every pixel a top point fell in,
+      // also those the edge only grazes, and delta is 0: there the rectangle comes out about
+      // one pixel too large (docs/occlusion.md, "BEV box detection").
       const cv::RotatedRect rr = cv::minAreaRect(region);
       const double wc = rr.size.width, hc = rr.size.height;
       const double N = static_cast<double>(region.size());
@@ -368,8 +393,11 @@ void WriteBevPng(const std::string& path, const BevHeightImage& image,
     std::ostringstream label;
     label.precision(2);
     label << std::fixed << d.score;
-    cv::putText(rgb, label.str(), cv::Point(static_cast<int>(rr.center.x) - 14, static_cast<int>(rr.center.y) + 5),
-                cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(60, 200, 60), 1, cv::LINE_AA);
+    const cv::Point at(static_cast<int>(rr.center.x) - 16, static_cast<int>(rr.center.y) + 6);
+    cv::putText(rgb, label.str(), at, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3,
+                cv::LINE_AA);  // dark outline: readable on any grey
+    cv::putText(rgb, label.str(), at, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(90, 255, 90), 1,
+                cv::LINE_AA);
   }
   std::vector<unsigned char> bytes;
   if (!cv::imencode(".png", rgb, bytes))

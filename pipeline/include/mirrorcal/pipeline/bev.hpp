@@ -17,6 +17,7 @@
 /// so the image looks like the cell seen from above, x right, y up).
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -109,11 +110,20 @@ struct BoxDetectorOptions {
   /// A pixel is an object candidate when its height exceeds this (metres above the floor);
   /// should be >= BevOptions::floor_band_m. The smallest box of the default cell is 0.10 m.
   double min_object_height_m = 0.03;
+  /// Pixels higher than this are not candidates (metres above the floor; infinity = no
+  /// limit): what is taller than any box the cell allows but below the robot threshold is the
+  /// arm's lower part (the threshold keeps a margin above the tallest object).
+  /// BoxDetectorOptionsForCell sets it to the cell's tallest box plus top_tolerance_m.
+  double max_object_height_m = std::numeric_limits<double>::infinity();
   /// Unobserved (NaN) pixels within this distance of observed object pixels are filled before
   /// segmenting (a morphological closing of the candidate mask; the filled pixels take their
   /// neighbours' largest height): sampling gaps and dropouts. Larger gaps, like the cavity the
   /// arm leaves in a box top, stay open (metres; 0 = no filling).
   double close_radius_m = 0.01;
+  /// After the closing, the candidate mask is opened with this radius (metres; 0 = not): specks
+  /// of top-height points scattered just outside a box by range noise on long (mirror) rays
+  /// would otherwise stretch its minimum-area rectangle.
+  double open_radius_m = 0.005;
   /// Region growing joins 4-neighbours whose heights differ by at most this (metres): touching
   /// boxes with tops further apart are split, and a seam seen as a dip deeper than this too.
   double height_step_m = 0.02;
@@ -134,8 +144,13 @@ struct BoxDetectorOptions {
   std::string Validate() const;
 };
 
-/// Segments the boxes of a BEV height image: candidate pixels above min_object_height_m (small
-/// gaps closed), grown into regions of continuous height (cv::floodFill, floating range
+/// `base` with max_object_height_m = the cell's tallest box (boxes.size_max_m.z()) plus
+/// base.top_tolerance_m, when the cell has boxes (fixed cell geometry, no joint state).
+BoxDetectorOptions BoxDetectorOptionsForCell(const datasets::CellConfig& cell,
+                                             BoxDetectorOptions base = {});
+
+/// Segments the boxes of a BEV height image: candidate pixels between min_object_height_m and
+/// max_object_height_m (small gaps closed, specks opened away), grown into regions of continuous height (cv::floodFill, floating range
 /// height_step_m), each fitted with its minimum-area rectangle (cv::minAreaRect). Score =
 /// fill ratio (region / rectangle) * flatness (share of the region on the top plane).
 /// Detections are sorted by decreasing score (ties: larger region first, then position).

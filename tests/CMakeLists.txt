@@ -88,6 +88,10 @@ mirrorcal_add_gtest(pipeline_test
 mirrorcal_add_gtest(bev_test
   SOURCES pipeline/bev_test.cpp
   DEPS mirrorcal::pipeline)
+# ... and on simulated evaluation-set frames (heavy: renders the cell).
+mirrorcal_add_gtest(bev_eval_test HEAVY
+  SOURCES pipeline/bev_eval_test.cpp
+  DEPS mirrorcal::pipeline)
 
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test

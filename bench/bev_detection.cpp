@@ -19,6 +19,7 @@
 //   --png N writes the BEV pictures of the first N frames of each scene, every strategy, into
 //   DIR/bev_png; --verbose prints every matched box: IoU, size against the truth, centre error).
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -71,7 +72,7 @@ struct Tally {
   double occ_cov_sum = 0;
   std::size_t occ_n = 0;
   std::size_t occ_gt = 0, occ_tp50 = 0;
-  double occ_hidden_sum = 0;                // hidden fraction of the occluded boxes
+  double occ_hidden_sum = 0, occ_hidden_max = 0;  // hidden fraction of the occluded boxes
   std::size_t heavy_gt = 0, heavy_tp50 = 0;  // boxes at least half hidden
   double heavy_cov_sum = 0;
 };
@@ -213,6 +214,7 @@ int main(int argc, char** argv) {
               ++t.occ_gt;
               t.occ_tp50 += found[b];
               t.occ_hidden_sum += fr.hidden_fraction[b];
+              t.occ_hidden_max = std::max(t.occ_hidden_max, fr.hidden_fraction[b]);
             }
             if (fr.hidden_fraction[b] >= 0.5) {
               ++t.heavy_gt;
@@ -244,10 +246,11 @@ int main(int argc, char** argv) {
                   t.occ_gt ? double(t.occ_tp50) / t.occ_gt : 0.0);
     }
     std::printf("\n%zu boxes over %zu frames; %zu occluded in the direct view (hidden fraction >= %.2f, "
-                "mean %.2f), %zu at least half hidden:\n",
+                "mean %.2f, max %.2f), %zu at least half hidden%s\n",
                 two.gt, two.frames, two.occ_gt, eo.min_hidden_fraction,
-                two.occ_gt ? two.occ_hidden_sum / two.occ_gt : 0.0, two.heavy_gt);
-    for (std::size_t s = 0; s < tally.size(); ++s)
+                two.occ_gt ? two.occ_hidden_sum / two.occ_gt : 0.0, two.occ_hidden_max, two.heavy_gt,
+                two.heavy_gt ? ":" : "");
+    for (std::size_t s = 0; s < tally.size() && two.heavy_gt > 0; ++s)
       std::printf("  %-20s recall@50 %.3f, coverage %.3f of the half-hidden boxes\n", Strategies()[s].name,
                   tally[s].heavy_gt ? double(tally[s].heavy_tp50) / tally[s].heavy_gt : 0.0,
                   tally[s].heavy_gt ? tally[s].heavy_cov_sum / tally[s].heavy_gt : 0.0);

@@ -51,13 +51,19 @@ void CheckMasks(const BevHeightImage& image, const std::vector<std::vector<std::
                            std::to_string(n));
 }
 
-// Point in an oriented footprint (W x/y), as datasets::RasterizeBoxBev tests pixel centres.
-bool InFootprint(const datasets::BoxPlacement& b, double x, double y) {
-  const double c = std::cos(b.yaw_rad), s = std::sin(b.yaw_rad);
-  const double dx = x - b.center_xy_m.x(), dy = y - b.center_xy_m.y();
-  const double lx = c * dx + s * dy, ly = -s * dx + c * dy;  // Rz(-yaw) d
-  return std::abs(lx) <= 0.5 * b.size_m.x() && std::abs(ly) <= 0.5 * b.size_m.y();
-}
+// An oriented footprint (W x/y), tested as datasets::RasterizeBoxBev tests pixel centres.
+struct Footprint {
+  explicit Footprint(const datasets::BoxPlacement& b)
+      : c(std::cos(b.yaw_rad)), s(std::sin(b.yaw_rad)), centre(b.center_xy_m),
+        half(0.5 * b.size_m.head<2>()) {}
+  bool Contains(double x, double y) const {
+    const double dx = x - centre.x(), dy = y - centre.y();
+    const double lx = c * dx + s * dy, ly = -s * dx + c * dy;  // Rz(-yaw) d
+    return std::abs(lx) <= half.x() && std::abs(ly) <= half.y();
+  }
+  double c, s;
+  Vec2 centre, half;
+};
 
 // Wraps an angle to [-pi/2, pi/2): a rectangle is symmetric under a half turn.
 double WrapHalfTurn(double a) {
@@ -124,6 +130,8 @@ BevHeightImage MakeBevHeightImage(const FusedCloud& cloud, const datasets::BevGr
   img.height_m.assign(GridSize(grid), kNaN);
   img.count.assign(GridSize(grid), 0);
   const double z_min = -options.floor_band_m - 0.05;
+  std::vector<Footprint> excluded_areas;
+  for (const auto& f : options.exclude_footprints) excluded_areas.emplace_back(f);
   for (std::size_t i = 0; i < n_points; ++i) {
     if (!keep[static_cast<int>(cloud.source[i])]) continue;
     const double x = cloud.points(0, static_cast<Eigen::Index>(i));
@@ -139,7 +147,7 @@ BevHeightImage MakeBevHeightImage(const FusedCloud& cloud, const datasets::BevGr
     const double fr = std::floor((y - grid.origin_m.y()) / grid.resolution_m);
     if (fc < 0 || fr < 0 || fc >= grid.width_px || fr >= grid.height_px) continue;
     bool excluded = false;
-    for (const auto& f : options.exclude_footprints) excluded = excluded || InFootprint(f, x, y);
+    for (const Footprint& f : excluded_areas) excluded = excluded || f.Contains(x, y);
     if (excluded) {
       ++img.points_excluded;
       continue;

@@ -288,6 +288,28 @@ TEST(BevDetectorTest, SlantedLowSurfacesScoreLowOrVanish) {
   EXPECT_TRUE(DetectBoxes(empty).empty());
 }
 
+TEST(BevDetectorTest, CellOptionsDropWhatIsTallerThanAnyBox) {
+  // The arm's lower part lying over a box, 27-29 cm up: below the 0.30 m robot threshold, above
+  // the cell's tallest box (0.25 m); 10 cm wide, 24 cm long, flat enough to pass as a box.
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  const BoxDetectorOptions o = BoxDetectorOptionsForCell(cell);
+  EXPECT_NEAR(o.max_object_height_m, cell.boxes.size_max_m.z() + o.top_tolerance_m, 1e-12);
+  EXPECT_NEAR(o.min_side_m, 0.5 * cell.boxes.size_min_m.head<2>().minCoeff(), 1e-12);
+  const std::vector<datasets::BoxPlacement> truth = {Box(0.0, 0.0, 0.3, 0.3, 0.2, 0.0)};
+  BevHeightImage img = Synthetic(truth);
+  const auto arm = datasets::RasterizeBoxBev(img.grid, Box(0.0, 0.05, 0.24, 0.10, 0.0, 30.0));
+  for (std::size_t i = 0; i < arm.size(); ++i)
+    if (arm[i]) img.height_m[i] = 0.28f;
+  EXPECT_EQ(DetectBoxes(img).size(), 2u);  // without the cell: the remnant is a "box"
+  const auto dets = DetectBoxes(img, o);
+  ASSERT_EQ(dets.size(), 1u);
+  EXPECT_GT(BestIou(img, truth, dets)[0], 0.9);  // the box keeps its whole footprint
+  EXPECT_LT(dets[0].score, 0.95);                // with a lower fill ratio
+  BoxDetectorOptions bad = o;
+  bad.max_object_height_m = 0.01;
+  EXPECT_NE(bad.Validate().find("max_object_height_m"), std::string::npos);
+}
+
 TEST(BevDetectorTest, DetectionsAreSortedByScore) {
   BevHeightImage img = Synthetic({Box(-0.3, 0.0, 0.2, 0.2, 0.2, 0.0), Box(0.3, 0.0, 0.2, 0.2, 0.2, 0.0)});
   // Roughen the right one's top: +-2 cm alternating rows lower its flatness.

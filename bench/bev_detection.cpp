@@ -14,10 +14,13 @@
 // direct_in_tilted} (the tilted scan alone); direct + reflection {direct, via_mirror,
 // direct_in_tilted}; two sensors {direct, second_sensor}.
 //
-// Usage: bev_detection --out DIR [--scenes N] [--frames N] [--decimation N] [--png N] [--verbose]
+// Usage: bev_detection --out DIR [--scenes N] [--frames N] [--decimation N] [--png N]
+//                      [--min-hidden F] [--rectangle-masks] [--verbose]
 //   (defaults 2 scenes x 10 frames, full resolution; DIR is replaced when it holds an eval set;
 //   --png N writes the BEV pictures of the first N frames of each scene, every strategy, into
-//   DIR/bev_png; --verbose prints every matched box: IoU, size against the truth, centre error).
+//   DIR/bev_png; --min-hidden sets EvalSetOptions::min_hidden_fraction (default 0.1), the share
+//   of a box the arm must hide in every frame; --rectangle-masks scores the fitted rectangles
+//   (BoxMaskMode::kRectangle) instead of the segmented regions (the default); --verbose prints every matched box: IoU, size against the truth, centre error).
 
 #include <algorithm>
 #include <chrono>
@@ -112,6 +115,7 @@ int main(int argc, char** argv) {
   eo.overwrite = true;
   int png_frames = 0;
   bool verbose = false;
+  bool rectangle_masks = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> std::string {
@@ -127,8 +131,10 @@ int main(int argc, char** argv) {
     else if (a == "--decimation") eo.decimation = std::atoi(next().c_str());
     else if (a == "--png") png_frames = std::atoi(next().c_str());
     else if (a == "--verbose") verbose = true;
+    else if (a == "--rectangle-masks") rectangle_masks = true;
+    else if (a == "--min-hidden") eo.min_hidden_fraction = std::atof(next().c_str());
     else {
-      std::fprintf(stderr, "usage: bev_detection --out DIR [--scenes N] [--frames N] [--decimation N] [--png N] [--verbose]\n");
+      std::fprintf(stderr, "usage: bev_detection --out DIR [--scenes N] [--frames N] [--decimation N] [--png N] [--min-hidden F] [--rectangle-masks] [--verbose]\n");
       return 2;
     }
   }
@@ -144,12 +150,13 @@ int main(int argc, char** argv) {
                 "(generated in %.0f s)\n",
                 eo.scenes, eo.frames, eo.decimation, static_cast<unsigned long long>(eo.seed),
                 set.grid.width_px, set.grid.height_px, 1e3 * set.grid.resolution_m, gen_s);
-    const pipeline::BoxDetectorOptions detector =
-        pipeline::BoxDetectorOptionsForCell(set.scenes.front().cell);
+    pipeline::BoxDetectorOptions detector = pipeline::BoxDetectorOptionsForCell(set.scenes.front().cell);
+    if (rectangle_masks) detector.mask = pipeline::BoxMaskMode::kRectangle;
     std::printf("detector: height %.3f to %.3f m, closing %.3f m, step %.3f m, min area %.4f m^2, min side "
-                "%.3f m, top tolerance %.3f m, min score %.2f, rectangle masks\n",
+                "%.3f m, top tolerance %.3f m, min score %.2f, %s masks\n",
                 detector.min_object_height_m, detector.max_object_height_m, detector.close_radius_m, detector.height_step_m,
-                detector.min_area_m2, detector.min_side_m, detector.top_tolerance_m, detector.min_score);
+                detector.min_area_m2, detector.min_side_m, detector.top_tolerance_m, detector.min_score,
+                rectangle_masks ? "rectangle" : "region");
     const std::filesystem::path png_dir = std::filesystem::path(out) / "bev_png";
     if (png_frames > 0) std::filesystem::create_directories(png_dir);
 

@@ -1,11 +1,13 @@
 // The BEV detector and target coverage on simulated evaluation-set frames (GenerateEvalSet at
 // decimation 2, 2 scenes x 4 frames; heavy: it renders the cell): with two sensors the boxes are
-// found with their footprints, and the reflection raises the coverage of the boxes the arm
-// occludes in the direct view.
+// found with their footprints, and the reflection raises the coverage and the mask IoU of the
+// boxes the arm occludes in the direct view.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <iostream>
 
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/eval_set.hpp"
@@ -30,6 +32,7 @@ struct Scores {
   std::size_t gt = 0, matched = 0, false_positives = 0, frames = 0;
   double iou_sum = 0;
   double occluded_coverage_sum = 0;
+  double occluded_iou_sum = 0;  // best IoU of a detection with each occluded box (0: none)
   std::size_t occluded = 0;
 };
 
@@ -99,6 +102,9 @@ class BevEvalTest : public ::testing::Test {
         const std::vector<double> cov = BoxCoverage(img, gt, tops);
         for (int b : fr.occluded_boxes) {
           s.occluded_coverage_sum += cov[static_cast<std::size_t>(b)];
+          double best = 0.0;
+          for (const BoxDetection& d : dets) best = std::max(best, Iou(d.mask, gt[static_cast<std::size_t>(b)]));
+          s.occluded_iou_sum += best;
           ++s.occluded;
         }
       }
@@ -114,8 +120,8 @@ TEST_F(BevEvalTest, TwoSensorsFindTheBoxesWithTheirFootprints) {
   const Scores s = Score(kTwoSensors);
   ASSERT_EQ(s.frames, 8u);
   ASSERT_GT(s.gt, 8u);
-  // Measured 28 / 28 boxes, mean IoU 0.957, 0.12 false positives per frame (the arm's lower
-  // part lying over a box). The rectangle comes out about one pixel (5 mm) too large per side
+  // Measured 28 / 28 boxes, mean IoU 0.948, 0.12 false positives per frame (the arm's lower
+  // part lying over a box). A region comes out about one pixel (5 mm) too large per side
   // length (docs/occlusion.md), IoU ~0.95 for a 0.2 m box; 0.90 leaves a second pixel.
   EXPECT_GE(static_cast<double>(s.matched) / s.gt, 0.95);
   EXPECT_GE(s.iou_sum / s.matched, 0.90);
@@ -134,6 +140,13 @@ TEST_F(BevEvalTest, ReflectionRaisesTheCoverageOfOccludedBoxes) {
   EXPECT_LT(c_direct + 0.03, c_fused);
   EXPECT_LT(c_direct + 0.03, c_two);
   EXPECT_GT(c_fused, 0.8);
+  // The region masks follow what was seen: the occluded boxes' IoU rises with the reflection.
+  const double iou_direct = direct.occluded_iou_sum / direct.occluded;
+  const double iou_fused = fused.occluded_iou_sum / fused.occluded;
+  std::cout << "occluded boxes: coverage " << c_direct << " / " << c_fused << " / " << c_two
+            << ", IoU " << iou_direct << " / " << iou_fused << " (direct / direct + reflection)\n";
+  // Measured 0.76 and 0.89.
+  EXPECT_LT(iou_direct + 0.05, iou_fused);
   // All three still find every box: the eval set's arm hides a fifth of a box on average.
   EXPECT_GE(static_cast<double>(direct.matched) / direct.gt, 0.95);
   EXPECT_GE(static_cast<double>(fused.matched) / fused.gt, 0.95);

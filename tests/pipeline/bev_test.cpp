@@ -255,9 +255,10 @@ TEST(BevDetectorTest, RegionMasksAreTheSegmentedPixels) {
   for (std::size_t i = 0; i < hole.size(); ++i)
     if (hole[i]) Unobserve(&img, i);
   BoxDetectorOptions o;
-  o.mask = BoxMaskMode::kRegion;
+  EXPECT_EQ(o.mask, BoxMaskMode::kRegion);  // the default
   const auto region = DetectBoxes(img, o);
-  const auto rect = DetectBoxes(img);
+  o.mask = BoxMaskMode::kRectangle;
+  const auto rect = DetectBoxes(img, o);
   ASSERT_EQ(region.size(), 1u);
   ASSERT_EQ(rect.size(), 1u);
   std::size_t hole_px = 0, in_region = 0, in_rect = 0;
@@ -303,8 +304,13 @@ TEST(BevDetectorTest, CellOptionsDropWhatIsTallerThanAnyBox) {
   EXPECT_EQ(DetectBoxes(img).size(), 2u);  // without the cell: the remnant is a "box"
   const auto dets = DetectBoxes(img, o);
   ASSERT_EQ(dets.size(), 1u);
-  EXPECT_GT(BestIou(img, truth, dets)[0], 0.9);  // the box keeps its whole footprint
-  EXPECT_LT(dets[0].score, 0.95);                // with a lower fill ratio
+  // The region is the box top the arm left visible (1 - 0.024 / 0.09 of it) ...
+  EXPECT_NEAR(BestIou(img, truth, dets)[0], 1.0 - 0.024 / 0.09, 0.03);
+  EXPECT_LT(dets[0].score, 0.95);  // with a lower fill ratio
+  // ... and its rectangle the whole footprint.
+  BoxDetectorOptions rect = o;
+  rect.mask = BoxMaskMode::kRectangle;
+  EXPECT_GT(BestIou(img, truth, DetectBoxes(img, rect))[0], 0.9);
   BoxDetectorOptions bad = o;
   bad.max_object_height_m = 0.01;
   EXPECT_NE(bad.Validate().find("max_object_height_m"), std::string::npos);

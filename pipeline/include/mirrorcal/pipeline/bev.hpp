@@ -136,9 +136,11 @@ struct BoxDetectorOptions {
   /// A region pixel counts as on the top plane when within this of the median height (metres).
   double top_tolerance_m = 0.01;
   double min_score = 0.3;  ///< detections with a lower score are dropped, in [0, 1]
-  /// kRectangle by default: the target is a box footprint, a rectangle; the region misses the
-  /// top's dropouts and the shadowed rim, so it scores a lower IoU against a correct footprint.
-  BoxMaskMode mask = BoxMaskMode::kRectangle;
+  /// kRegion by default: the mask is what was seen, as the paper's Mask R-CNN segments the
+  /// visible box pixels, so a box the arm partly hides scores a lower IoU and what the
+  /// reflection adds shows in the metric. kRectangle completes such a box to its whole
+  /// rectangle (a better footprint estimate for a consumer, but it hides the occlusion).
+  BoxMaskMode mask = BoxMaskMode::kRegion;
 
   /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
   std::string Validate() const;

@@ -156,7 +156,8 @@ BevHeightImage MakeBevHeightImage(const FusedCloud& cloud, const datasets::BevGr
     const int row = grid.height_px - 1 - static_cast<int>(fr);
     const std::size_t k = img.Index(col, row);
     float& h = img.height_m[k];
-    if (std::isnan(h) || z > h) h = static_cast<float>(z);
+    const float zf = std::abs(z) <= options.floor_band_m ? 0.0f : static_cast<float>(z);
+    if (std::isnan(h) || zf > h) h = zf;
     ++img.count[k];
     ++img.points_used;
   }

@@ -343,7 +343,7 @@ TEST(BevHeightImageTest, RasterisesMaxHeightCountsThresholdSourcesAndExclusions)
   c.points.col(0) = Vec3(0.001, 0.002, 0.10);
   c.points.col(1) = Vec3(0.004, 0.001, 0.12);
   c.points.col(2) = Vec3(0.002, 0.003, 0.50);
-  c.points.col(3) = Vec3(-0.599, -0.599, 0.0);
+  c.points.col(3) = Vec3(-0.599, -0.599, 0.004);  // floor noise: within the 1 cm band
   c.points.col(4) = Vec3(0.7, 0.0, 0.1);
   c.points.col(5) = Vec3(0.3, 0.3, 0.1);
   c.points.col(6) = Vec3(0.0035, 0.0035, 0.2);
@@ -359,6 +359,7 @@ TEST(BevHeightImageTest, RasterisesMaxHeightCountsThresholdSourcesAndExclusions)
   EXPECT_FLOAT_EQ(all.height_m[centre], 0.2f);
   EXPECT_EQ(all.count[centre], 3u);
   EXPECT_EQ(all.count[all.Index(0, g.height_px - 1)], 1u);
+  EXPECT_EQ(all.height_m[all.Index(0, g.height_px - 1)], 0.0f);  // the floor band reads 0
   EXPECT_EQ(all.points_above, 1u);
   EXPECT_EQ(all.points_excluded, 1u);
   EXPECT_EQ(all.points_used, 4u);

@@ -52,9 +52,10 @@ struct BevOptions {
   /// it are the robot and are dropped. < 0: the cell's CellConfig::HeightThreshold(), which only
   /// BevOptionsForCell can resolve (MakeBevHeightImage has no cell and refuses a negative value).
   double height_threshold_m = -1;
-  /// Points within this band above the floor (metres) are floor: they count as observed but
-  /// are no object (DetectBoxes' floor_band_m should match). Also the lowest z kept is
-  /// -floor_band_m - 0.05 (points far below the floor are outliers, e.g. a misplaced mirror).
+  /// Points within this band of the floor (|z_W| <= floor_band_m, metres) are the floor: they
+  /// count as observed with height 0, so range noise on the floor never reads as an object
+  /// (keep BoxDetectorOptions::min_object_height_m above it). Points lower than
+  /// -floor_band_m - 0.05 m are dropped as outliers (e.g. unreflected with a wrong mirror).
   double floor_band_m = 0.01;
   /// Footprints in W whose points are dropped before rasterising: fixed cell furniture below
   /// the threshold that is not a box, e.g. the robots' base boxes (BevOptionsForCell adds

@@ -388,6 +388,15 @@ void WriteBevPng(const std::string& path, const BevHeightImage& image,
     cv::drawContours(rgb, contours, -1, cv::Scalar(40, 40, 230), 1);  // BGR red
   }
   for (const BoxDetection& d : detections) {
+    // The mask's outline (yellow): with region masks it follows a cavity the arm left.
+    if (d.mask.size() == GridSize(g)) {
+      cv::Mat mm(H, W, CV_8U, const_cast<std::uint8_t*>(d.mask.data()));
+      cv::Mat up;
+      cv::resize(mm, up, rgb.size(), 0, 0, cv::INTER_NEAREST);
+      std::vector<std::vector<cv::Point>> contours;
+      cv::findContours(up, contours, cv::RETR_LIST, cv::CHAIN_APPROX_SIMPLE);
+      cv::drawContours(rgb, contours, -1, cv::Scalar(40, 220, 240), 1);
+    }
     // W -> pixel (col, row) coordinates of the upscaled image (continuous, corners at 0).
     const double cx = (d.centre_m.x() - g.origin_m.x()) / g.resolution_m;
     const double cy = H - (d.centre_m.y() - g.origin_m.y()) / g.resolution_m;

@@ -175,8 +175,9 @@ std::vector<double> BoxCoverage(const BevHeightImage& image,
 
 /// Writes the height image as an 8-bit PNG (height as intensity, as in the paper: unobserved
 /// black, the floor dark grey, the threshold white), upscaled by `scale` (nearest neighbour),
-/// with the detections drawn as rotated rectangles (green) labelled with their scores and the
-/// optional ground-truth outlines (red). RGB, written atomically.
+/// with the detections drawn as rotated rectangles (green) labelled with their scores, their
+/// masks' outlines (yellow) and the optional ground-truth outlines (red). RGB, written
+/// atomically.
 /// @throws InputError naming `path` if it cannot be written, or if a mask is not grid-sized
 void WriteBevPng(const std::string& path, const BevHeightImage& image,
                  const std::vector<BoxDetection>& detections,

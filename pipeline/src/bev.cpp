@@ -39,6 +39,10 @@ void CheckImage(const BevHeightImage& image) {
   if (image.count.size() != n)
     throw InputError("<bev>", "image.count", "has " + std::to_string(image.count.size()) +
                                                  " pixels, the grid " + std::to_string(n));
+  if (!image.top_count.empty() && image.top_count.size() != n)
+    throw InputError("<bev>", "image.top_count", "has " + std::to_string(image.top_count.size()) +
+                                                     " pixels, the grid " + std::to_string(n) +
+                                                     " (or leave it empty)");
 }
 
 void CheckMasks(const BevHeightImage& image, const std::vector<std::vector<std::uint8_t>>& masks,
@@ -80,6 +84,7 @@ std::string BevOptions::Validate() const {
   if (!FiniteNonNegative(floor_band_m)) return "floor_band_m: must be finite and >= 0";
   if (height_threshold_m >= 0.0 && height_threshold_m <= floor_band_m)
     return "height_threshold_m: must be above floor_band_m";
+  if (!FiniteNonNegative(top_band_m)) return "top_band_m: must be finite and >= 0";
   if (!FiniteNonNegative(exclude_margin_m)) return "exclude_margin_m: must be finite and >= 0";
   for (std::size_t k = 0; k < exclude_footprints.size(); ++k) {
     const auto& f = exclude_footprints[k];
@@ -129,38 +134,54 @@ BevHeightImage MakeBevHeightImage(const FusedCloud& cloud, const datasets::BevGr
   img.height_threshold_m = options.height_threshold_m;
   img.height_m.assign(GridSize(grid), kNaN);
   img.count.assign(GridSize(grid), 0);
+  img.top_count.assign(GridSize(grid), 0);
   const double z_min = -options.floor_band_m - 0.05;
   std::vector<Footprint> excluded_areas;
   for (const auto& f : options.exclude_footprints) excluded_areas.emplace_back(f);
-  for (std::size_t i = 0; i < n_points; ++i) {
-    if (!keep[static_cast<int>(cloud.source[i])]) continue;
+  // The pixel of point i and its stored height (the floor band reads 0); false when the point
+  // is not rasterised, with *why = 1 above the threshold, 2 excluded, 0 otherwise.
+  const auto pixel_of = [&](std::size_t i, std::size_t* k, float* zf, int* why) {
+    *why = 0;
+    if (!keep[static_cast<int>(cloud.source[i])]) return false;
     const double x = cloud.points(0, static_cast<Eigen::Index>(i));
     const double y = cloud.points(1, static_cast<Eigen::Index>(i));
     const double z = cloud.points(2, static_cast<Eigen::Index>(i));
-    if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) continue;
+    if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) return false;
     if (z >= options.height_threshold_m) {
-      ++img.points_above;
-      continue;
+      *why = 1;
+      return false;
     }
-    if (z < z_min) continue;
+    if (z < z_min) return false;
     const double fc = std::floor((x - grid.origin_m.x()) / grid.resolution_m);
     const double fr = std::floor((y - grid.origin_m.y()) / grid.resolution_m);
-    if (fc < 0 || fr < 0 || fc >= grid.width_px || fr >= grid.height_px) continue;
-    bool excluded = false;
-    for (const Footprint& f : excluded_areas) excluded = excluded || f.Contains(x, y);
-    if (excluded) {
-      ++img.points_excluded;
+    if (fc < 0 || fr < 0 || fc >= grid.width_px || fr >= grid.height_px) return false;
+    for (const Footprint& f : excluded_areas)
+      if (f.Contains(x, y)) {
+        *why = 2;
+        return false;
+      }
+    *k = img.Index(static_cast<int>(fc), grid.height_px - 1 - static_cast<int>(fr));
+    *zf = std::abs(z) <= options.floor_band_m ? 0.0f : static_cast<float>(z);
+    return true;
+  };
+  std::size_t k = 0;
+  float zf = 0.0f;
+  int why = 0;
+  for (std::size_t i = 0; i < n_points; ++i) {
+    if (!pixel_of(i, &k, &zf, &why)) {
+      img.points_above += why == 1;
+      img.points_excluded += why == 2;
       continue;
     }
-    const int col = static_cast<int>(fc);
-    const int row = grid.height_px - 1 - static_cast<int>(fr);
-    const std::size_t k = img.Index(col, row);
     float& h = img.height_m[k];
-    const float zf = std::abs(z) <= options.floor_band_m ? 0.0f : static_cast<float>(z);
     if (std::isnan(h) || zf > h) h = zf;
     ++img.count[k];
     ++img.points_used;
   }
+  // Second pass, once every pixel has its height: the points near it.
+  const float band = static_cast<float>(options.top_band_m);
+  for (std::size_t i = 0; i < n_points; ++i)
+    if (pixel_of(i, &k, &zf, &why)) img.top_count[k] += zf >= img.height_m[k] - band;
   return img;
 }
 
@@ -172,6 +193,8 @@ std::string BoxDetectorOptions::Validate() const {
   if (!FiniteNonNegative(open_radius_m)) return "open_radius_m: must be finite and >= 0";
   if (!(height_step_m > 0.0) || !std::isfinite(height_step_m))
     return "height_step_m: must be finite and > 0";
+  if (!(edge_trim_fraction >= 0.0 && edge_trim_fraction <= 1.0))
+    return "edge_trim_fraction: must be in [0, 1]";
   if (!FiniteNonNegative(min_area_m2)) return "min_area_m2: must be finite and >= 0";
   if (!FiniteNonNegative(min_side_m)) return "min_side_m: must be finite and >= 0";
   if (!(top_tolerance_m > 0.0) || !std::isfinite(top_tolerance_m))
@@ -255,6 +278,10 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
   std::vector<BoxDetection> out;
   std::vector<cv::Point> region;
   std::vector<float> heights;
+  const bool trim = options.edge_trim_fraction > 0.0 && !image.top_count.empty();
+  cv::Mat label(H, W, CV_32S, cv::Scalar(-1));  // region index of each pixel
+  int region_id = 0;
+  std::vector<std::uint32_t> interior_counts;
   for (int r = 0; r < H; ++r) {
     for (int c = 0; c < W; ++c) {
       if (mask.at<std::uint8_t>(r + 1, c + 1) != 0) continue;
@@ -269,8 +296,40 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
           if (m != 2) continue;
           m = 1;
           region.emplace_back(cc, rr);
-          heights.push_back(height.at<float>(rr, cc));
+          label.at<int>(rr, cc) = region_id;
         }
+      if (trim) {
+        // Boundary pixels (a 4-neighbour outside the region) that were observed and hold
+        // fewer top points than edge_trim_fraction of the interior's median are grazed by
+        // the edge: less than half covered. Filled (unobserved) pixels stay.
+        const auto inside = [&](int cc, int rr) {
+          return cc >= 0 && rr >= 0 && cc < W && rr < H && label.at<int>(rr, cc) == region_id;
+        };
+        std::vector<bool> boundary(region.size());
+        interior_counts.clear();
+        for (std::size_t i = 0; i < region.size(); ++i) {
+          const cv::Point& p = region[i];
+          boundary[i] = !inside(p.x - 1, p.y) || !inside(p.x + 1, p.y) || !inside(p.x, p.y - 1) ||
+                        !inside(p.x, p.y + 1);
+          const std::uint32_t n = image.top_count[image.Index(p.x, p.y)];
+          if (!boundary[i] && n > 0) interior_counts.push_back(n);
+        }
+        if (interior_counts.size() >= 9) {
+          auto mid = interior_counts.begin() + static_cast<std::ptrdiff_t>(interior_counts.size() / 2);
+          std::nth_element(interior_counts.begin(), mid, interior_counts.end());
+          const double min_top = options.edge_trim_fraction * static_cast<double>(*mid);
+          std::size_t kept = 0;
+          for (std::size_t i = 0; i < region.size(); ++i) {
+            const cv::Point& p = region[i];
+            const std::size_t k = image.Index(p.x, p.y);
+            if (boundary[i] && image.count[k] > 0 && image.top_count[k] < min_top) continue;
+            region[kept++] = p;
+          }
+          region.resize(kept);
+        }
+      }
+      ++region_id;
+      for (const cv::Point& p : region) heights.push_back(height.at<float>(p.y, p.x));
       if (static_cast<double>(region.size()) < std::max(min_area_px, 3.0)) continue;
 
       // Minimum-area rectangle of the pixel centres. The centres lie inside the footprint, up
@@ -278,10 +337,10 @@ std::vector<BoxDetection> DetectBoxes(const BevHeightImage& image,
       // they are oblique, so the rectangle of centres is short by delta in [0, 1] px per side
       // length. A fully seen footprint holds one pixel centre per pixel area, so delta is the
       // growth that makes the area equal the region's pixel count N:
-      // (w + delta)(h + delta) = N, clamped to [0, 1] (a partly seen top gives 0). On dense
-      // clouds (several points per pixel) the region holds every pixel a top point fell in,
-      // also those the edge only grazes, and delta is 0: there the rectangle comes out about
-      // one pixel too large (docs/occlusion.md, "BEV box detection").
+      // (w + delta)(h + delta) = N, clamped to [0, 1] (a partly seen top gives 0). Without
+      // the edge trimming, on a dense cloud the region holds every pixel a top point fell in,
+      // also those the edge only grazes, and the rectangle comes out about one pixel too large
+      // (docs/occlusion.md, "BEV box detection").
       const cv::RotatedRect rr = cv::minAreaRect(region);
       const double wc = rr.size.width, hc = rr.size.height;
       const double N = static_cast<double>(region.size());

@@ -194,6 +194,56 @@ FusedCloud CloudOf(const BevHeightImage& img) {
   return c;
 }
 
+// A dense cloud (1 mm lattice, 25 points per pixel, jittered by 0.3 mm) of floor and box tops:
+// what a full-resolution scan gives, where the pixels an edge only grazes get top points too.
+FusedCloud DenseCloud(const std::vector<datasets::BoxPlacement>& boxes, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> jitter(-0.0003, 0.0003);
+  std::vector<Vec3> pts;
+  for (double x = -0.5995; x < 0.6; x += 0.001)
+    for (double y = -0.5995; y < 0.6; y += 0.001) {
+      const double px = x + jitter(rng), py = y + jitter(rng);
+      double z = 0.0;
+      for (const auto& b : boxes) {
+        const double c = std::cos(b.yaw_rad), s = std::sin(b.yaw_rad);
+        const double dx = px - b.center_xy_m.x(), dy = py - b.center_xy_m.y();
+        if (std::abs(c * dx + s * dy) <= 0.5 * b.size_m.x() && std::abs(-s * dx + c * dy) <= 0.5 * b.size_m.y())
+          z = std::max(z, b.size_m.z());
+      }
+      pts.emplace_back(px, py, z);
+    }
+  FusedCloud cl;
+  cl.points.resize(3, static_cast<Eigen::Index>(pts.size()));
+  for (std::size_t i = 0; i < pts.size(); ++i) cl.points.col(static_cast<Eigen::Index>(i)) = pts[i];
+  cl.source.assign(pts.size(), PointSource::kDirect);
+  cl.scan_index.assign(pts.size(), 0);
+  cl.point_index.assign(pts.size(), 0);
+  return cl;
+}
+
+TEST(BevDetectorTest, GrazedEdgePixelsAreTrimmedOnDenseClouds) {
+  const std::vector<datasets::BoxPlacement> truth = {Box(-0.25, 0.2, 0.3, 0.2, 0.2, 17.0),
+                                                     Box(0.25, -0.15, 0.22, 0.18, 0.15, -52.0)};
+  BevOptions bo;
+  bo.height_threshold_m = 0.3;
+  const BevHeightImage img = MakeBevHeightImage(DenseCloud(truth, 3), Grid(), bo);
+  BoxDetectorOptions untrimmed;
+  untrimmed.edge_trim_fraction = 0.0;
+  const auto loose = BestIou(img, truth, DetectBoxes(img, untrimmed));
+  const auto tight = BestIou(img, truth, DetectBoxes(img));
+  // Measured IoU 0.962 and 0.945 untrimmed, 0.999 trimmed.
+  for (std::size_t b = 0; b < truth.size(); ++b) {
+    // Every pixel a top point fell in is about one pixel too many across the box ...
+    EXPECT_LT(loose[b], 0.97) << b;
+    EXPECT_GT(tight[b], loose[b] + 0.02) << b;
+    // ... the pixels at least half covered are the truth's pixels, but for the lattice's luck.
+    EXPECT_GT(tight[b], 0.98) << b;
+  }
+  BoxDetectorOptions rect;
+  rect.mask = BoxMaskMode::kRectangle;
+  for (double iou : BestIou(img, truth, DetectBoxes(img, rect))) EXPECT_GT(iou, 0.97);
+}
+
 TEST(BevDetectorTest, ABoxTheArmHidesIsMissed) {
   // The paper's first failure mode: where the arm hides a box top, the direct view sees the arm
   // (above the threshold, removed) and nothing of the box.

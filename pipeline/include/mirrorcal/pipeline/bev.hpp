@@ -34,6 +34,10 @@ struct BevHeightImage {
   /// points below the height threshold that fell in it; NaN where no point fell.
   std::vector<float> height_m;
   std::vector<std::uint32_t> count;  ///< points per pixel (row-major, same size)
+  /// Per pixel, the points within BevOptions::top_band_m of its height (row-major, same size;
+  /// may be left empty): how much of the pixel the top covers, where count also holds a box
+  /// side's points. DetectBoxes uses it to trim the pixels a box edge only grazes.
+  std::vector<std::uint32_t> top_count;
   double height_threshold_m = 0;     ///< the threshold used (metres)
   std::size_t points_used = 0;       ///< points rasterised (selected source, below threshold, in grid)
   std::size_t points_above = 0;      ///< selected points at or above the threshold (robot removed)
@@ -57,6 +61,8 @@ struct BevOptions {
   /// (keep BoxDetectorOptions::min_object_height_m above it). Points lower than
   /// -floor_band_m - 0.05 m are dropped as outliers (e.g. unreflected with a wrong mirror).
   double floor_band_m = 0.01;
+  /// A point counts in BevHeightImage::top_count when within this of its pixel's height (m).
+  double top_band_m = 0.01;
   /// Footprints in W whose points are dropped before rasterising: fixed cell furniture below
   /// the threshold that is not a box, e.g. the robots' base boxes (BevOptionsForCell adds
   /// them, grown by exclude_margin_m). Only size_m.x/y, center_xy_m and yaw_rad are used.
@@ -128,6 +134,13 @@ struct BoxDetectorOptions {
   /// Region growing joins 4-neighbours whose heights differ by at most this (metres): touching
   /// boxes with tops further apart are split, and a seam seen as a dip deeper than this too.
   double height_step_m = 0.02;
+  /// With BevHeightImage::top_count, a region's observed boundary pixels holding fewer top
+  /// points than this share of the region's median interior top_count are trimmed (0 = no
+  /// trimming). A straight edge covers at least half of a pixel exactly when it covers the
+  /// pixel's centre, so at 0.5 the trimmed region follows the ground truth's convention
+  /// (datasets::RasterizeBoxBev marks pixels by their centres), instead of every pixel a top
+  /// point fell in, one pixel too many across a box.
+  double edge_trim_fraction = 0.5;
   /// Regions smaller than this are dropped (square metres). The smallest box top of the default
   /// cell is 0.15 x 0.15 m = 0.0225 m^2.
   double min_area_m2 = 0.004;

@@ -120,9 +120,10 @@ TEST_F(BevEvalTest, TwoSensorsFindTheBoxesWithTheirFootprints) {
   const Scores s = Score(kTwoSensors);
   ASSERT_EQ(s.frames, 8u);
   ASSERT_GT(s.gt, 8u);
-  // Measured 28 / 28 boxes, mean IoU 0.948, 0.12 false positives per frame (the arm's lower
-  // part lying over a box). A region comes out about one pixel (5 mm) too large per side
-  // length (docs/occlusion.md), IoU ~0.95 for a 0.2 m box; 0.90 leaves a second pixel.
+  // Measured 28 / 28 boxes, mean IoU 0.952, 0.12 false positives per frame (the arm's lower
+  // part lying over a box). At decimation 2 (under 2 points per pixel) the edge trimming
+  // cannot judge coverage, and a region is about one pixel (5 mm) too large across
+  // (docs/occlusion.md), IoU ~0.95 for a 0.2 m box; 0.90 leaves a second pixel.
   EXPECT_GE(static_cast<double>(s.matched) / s.gt, 0.95);
   EXPECT_GE(s.iou_sum / s.matched, 0.90);
   EXPECT_LE(static_cast<double>(s.false_positives) / s.frames, 0.5);

@@ -10,6 +10,7 @@ PACKAGES=(
   libnlopt-dev libnlopt-cxx-dev
   libyaml-cpp-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   python3-matplotlib python3-numpy
 )
 

@@ -1,0 +1,37 @@
+#pragma once
+/// @file occlusion_figure.hpp
+/// The bird's-eye-view picture of the occlusion job (PNG): the height image of a fused cloud
+/// below the height threshold as grey levels (the robots removed, as the paper's BEV input),
+/// with the detected occlusion shadows and the targets drawn over it. Box detections (issue 11,
+/// step 4) are not drawn yet.
+
+#include <string>
+
+#include "mirrorcal/geometry/types.hpp"
+#include "mirrorcal/pipeline/occlusion.hpp"
+#include "mirrorcal/pipeline/tilt_planning.hpp"
+
+namespace mirrorcal::pipeline {
+
+/// Options of WriteOcclusionBevPng.
+struct BevFigureOptions {
+  int scale = 3;  ///< output pixels per grid cell (OcclusionDetection::grid), in [1, 16]
+  /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp).
+  std::string Validate() const;
+};
+
+/// The BEV height image of `cloud_W` on `grid`: row-major width*height bytes, 0 where no point
+/// below `max_height_m` fell into the cell, else 1 + 254 * (highest such point's z_W) /
+/// max_height_m (points below the floor count as 0 m).
+std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets::BevGrid& grid,
+                                         double max_height_m);
+
+/// Writes the picture: grey height image (BevHeightImage with the detection's threshold; black =
+/// no data), each region's shadow tinted in its colour with its outline, each target as a cross
+/// labelled T<k> and, when `plan` is given, "mirror m, tilt t deg" beside it; a legend line.
+/// @throws InputError(path, "<file>") if the PNG cannot be written, or on invalid options
+void WriteOcclusionBevPng(const std::string& path, const Points3& cloud_W,
+                          const OcclusionDetection& detection, const TiltPlan* plan,
+                          const BevFigureOptions& options = {});
+
+}  // namespace mirrorcal::pipeline

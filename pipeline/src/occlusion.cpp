@@ -1,0 +1,227 @@
+#include "mirrorcal/pipeline/occlusion.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <sstream>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mirrorcal/geometry/error.hpp"
+
+namespace mirrorcal::pipeline {
+
+std::string OcclusionOptions::Validate() const {
+  if (max_regions < 0 || max_regions > 1000) return "max_regions: must be in [0, 1000]";
+  if (height_threshold_override_m &&
+      !(std::isfinite(*height_threshold_override_m) && *height_threshold_override_m > 0.0))
+    return "height_threshold_override_m: must be finite and > 0";
+  if (!(cell_size_m >= 0.001 && cell_size_m <= 0.2)) return "cell_size_m: must be in [0.001, 0.2]";
+  if (!(join_gap_m >= 0.0 && join_gap_m <= 1.0)) return "join_gap_m: must be in [0, 1]";
+  if (min_region_cells < 1) return "min_region_cells: must be >= 1";
+  if (shadow_closing_m && !(*shadow_closing_m >= 0.0 && *shadow_closing_m <= 0.5))
+    return "shadow_closing_m: must be in [0, 0.5]";
+  return "";
+}
+
+std::vector<std::uint8_t> OcclusionDetection::ShadowUnion() const {
+  std::vector<std::uint8_t> out(static_cast<std::size_t>(grid.width_px) * grid.height_px, 0);
+  for (const OcclusionRegion& r : regions)
+    for (std::size_t i = 0; i < out.size() && i < r.shadow_mask.size(); ++i)
+      out[i] = std::max(out[i], r.shadow_mask[i]);
+  return out;
+}
+
+datasets::BevGrid OcclusionGrid(const datasets::CellConfig& cell, double cell_size_m) {
+  MIRRORCAL_CHECK(cell_size_m > 0.0, "cell size must be positive");
+  const double h = cell.sensor.height_m;
+  const double half_x = h * std::tan(0.5 * cell.sensor.hfov_rad) + cell_size_m;
+  const double half_y = h * std::tan(0.5 * cell.sensor.vfov_rad) + cell_size_m;
+  datasets::BevGrid g;
+  g.resolution_m = cell_size_m;
+  const int nx = static_cast<int>(std::ceil(half_x / cell_size_m));
+  const int ny = static_cast<int>(std::ceil(half_y / cell_size_m));
+  g.width_px = 2 * nx;
+  g.height_px = 2 * ny;
+  g.origin_m = Vec2(-nx * cell_size_m, -ny * cell_size_m);
+  return g;
+}
+
+namespace {
+
+// Cell (col, row) of a W floor position, or false when outside the grid.
+inline bool CellOf(const datasets::BevGrid& g, double x, double y, int& col, int& row) {
+  const double fc = (x - g.origin_m.x()) / g.resolution_m;
+  const double fr = (y - g.origin_m.y()) / g.resolution_m;
+  if (!(fc >= 0.0 && fr >= 0.0 && fc < g.width_px && fr < g.height_px)) return false;
+  col = static_cast<int>(fc);
+  row = g.height_px - 1 - static_cast<int>(fr);
+  return true;
+}
+
+cv::Mat Disc(int radius_cells) {
+  return cv::getStructuringElement(cv::MORPH_ELLIPSE,
+                                   cv::Size(2 * radius_cells + 1, 2 * radius_cells + 1));
+}
+
+}  // namespace
+
+OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
+                                    const datasets::Scan& scan, const OcclusionOptions& options) {
+  ThrowIfInvalid(options.Validate());
+  if (scan.sensor_id != cell.sensor.id)
+    throw InputError("<scan>", "sensor_id",
+                     "'" + scan.sensor_id + "' is not the main sensor '" + cell.sensor.id + "'");
+  if (!(std::abs(scan.tilt_rad) <= 1e-12))
+    throw InputError("<scan>", "tilt_rad", "the direct scan must be at commanded tilt 0");
+  if (scan.points.cols() == 0) throw InputError("<scan>", "points", "empty scan");
+
+  OcclusionDetection out;
+  const double h = cell.sensor.height_m;
+  out.height_threshold_m = options.height_threshold_override_m.value_or(cell.HeightThreshold());
+  if (!(out.height_threshold_m < h))
+    throw InputError("<options>", "height_threshold_override_m",
+                     "must be below the sensor height");
+  out.max_regions = options.max_regions > 0
+                        ? options.max_regions
+                        : std::max<int>(1, static_cast<int>(cell.robots.size()));
+  out.grid = OcclusionGrid(cell, options.cell_size_m);
+  const datasets::BevGrid& g = out.grid;
+  const int W = g.width_px, H = g.height_px;
+
+  // Pass 1 (the only pass over the whole cloud): z_W = row 2 of T_world_base applied to p.
+  // Only occluders get their full W coordinates.
+  const Mat4 T_world_base = cell.T_world_base();
+  const double r20 = T_world_base(2, 0), r21 = T_world_base(2, 1), r22 = T_world_base(2, 2),
+               t2 = T_world_base(2, 3);
+  const double thr = out.height_threshold_m;
+  std::vector<int> occluders;
+  occluders.reserve(static_cast<std::size_t>(scan.points.cols() / 8));
+  std::size_t valid = 0;
+  const double* data = scan.points.data();
+  const Eigen::Index n = scan.points.cols();
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const double x = data[3 * i], y = data[3 * i + 1], z = data[3 * i + 2];
+    // A non-finite coordinate makes z_W NaN or infinite (0 * inf and 0 * NaN are NaN), which
+    // fails the comparison: one test instead of three isfinite calls.
+    const double zw = r20 * x + r21 * y + r22 * z + t2;
+    if (!(std::abs(zw) < 1e6)) continue;
+    ++valid;
+    if (zw > thr) occluders.push_back(static_cast<int>(i));
+  }
+  out.valid_points = valid;
+  if (valid == 0) throw InputError("<scan>", "points", "no finite point in the direct scan");
+  out.occluder_points = occluders.size();
+  if (occluders.empty()) return out;
+
+  // Occluders in W and their footprint cells.
+  const Mat3 R = T_world_base.topLeftCorner<3, 3>();
+  const Vec3 t = T_world_base.topRightCorner<3, 1>();
+  Points3 occ_W(3, static_cast<Eigen::Index>(occluders.size()));
+  std::vector<int> occ_cell(occluders.size(), -1);
+  cv::Mat footprint = cv::Mat::zeros(H, W, CV_8U);
+  for (std::size_t k = 0; k < occluders.size(); ++k) {
+    const Vec3 X = R * scan.points.col(occluders[k]) + t;
+    occ_W.col(static_cast<Eigen::Index>(k)) = X;
+    int c = 0, r = 0;
+    if (CellOf(g, X.x(), X.y(), c, r)) {
+      occ_cell[k] = r * W + c;
+      footprint.at<std::uint8_t>(r, c) = 255;
+    }
+  }
+
+  // Components of the dilated footprint; each occupied cell takes its component's label.
+  cv::Mat joined = footprint;
+  const int join_radius = static_cast<int>(std::lround(0.5 * options.join_gap_m / g.resolution_m));
+  if (join_radius > 0) cv::dilate(footprint, joined, Disc(join_radius));
+  cv::Mat labels, stats, centroids;
+  const int num_labels = cv::connectedComponentsWithStats(joined, labels, stats, centroids, 8, CV_32S);
+  out.components = num_labels - 1;
+  std::vector<std::size_t> cells_of(static_cast<std::size_t>(num_labels), 0);
+  for (int r = 0; r < H; ++r) {
+    const std::uint8_t* f = footprint.ptr<std::uint8_t>(r);
+    const int* l = labels.ptr<int>(r);
+    for (int c = 0; c < W; ++c)
+      if (f[c]) ++cells_of[static_cast<std::size_t>(l[c])];
+  }
+  std::vector<int> order;
+  for (int l = 1; l < num_labels; ++l)
+    if (cells_of[static_cast<std::size_t>(l)] >= static_cast<std::size_t>(options.min_region_cells))
+      order.push_back(l);
+  // Largest footprint first; ties by label (deterministic).
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return cells_of[a] != cells_of[b] ? cells_of[a] > cells_of[b] : a < b;
+  });
+  if (static_cast<int>(order.size()) > out.max_regions) order.resize(out.max_regions);
+  std::vector<int> region_of_label(static_cast<std::size_t>(num_labels), -1);
+  for (std::size_t k = 0; k < order.size(); ++k) region_of_label[order[k]] = static_cast<int>(k);
+
+  // Points of each kept region.
+  out.regions.resize(order.size());
+  std::vector<std::vector<int>> members(order.size());
+  for (std::size_t k = 0; k < occluders.size(); ++k) {
+    if (occ_cell[k] < 0) continue;
+    const int region = region_of_label[labels.at<int>(occ_cell[k] / W, occ_cell[k] % W)];
+    if (region >= 0) members[region].push_back(static_cast<int>(k));
+  }
+
+  // Closing radius of the shadow: the floor spacing of neighbouring pixels. A ray through a
+  // pixel meets the floor h / f_x apart from its neighbour's, whatever the occluder's height,
+  // since the shadow is where those rays would have met the floor.
+  double closing_m = 0.0;
+  if (options.shadow_closing_m) {
+    closing_m = *options.shadow_closing_m;
+  } else {
+    const int width = scan.organised() ? scan.width : cell.sensor.width_px;
+    closing_m = h * 2.0 * std::tan(0.5 * cell.sensor.hfov_rad) / std::max(1, width) +
+                g.resolution_m;
+  }
+  const int closing_radius = static_cast<int>(std::ceil(closing_m / g.resolution_m));
+
+  const Vec3 C(0.0, 0.0, h);  // optical centre of S(0) in W
+  const Mat4 T_base_world = InverseOrthogonal(T_world_base);
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    OcclusionRegion& reg = out.regions[k];
+    const std::vector<int>& m = members[k];
+    reg.point_indices.reserve(m.size());
+    reg.occluder_points_W.resize(3, static_cast<Eigen::Index>(m.size()));
+    reg.footprint_cells = cells_of[order[k]];
+    cv::Mat shadow = cv::Mat::zeros(H, W, CV_8U);
+    for (std::size_t j = 0; j < m.size(); ++j) {
+      const Vec3 X = occ_W.col(m[j]);
+      reg.point_indices.push_back(occluders[m[j]]);
+      reg.occluder_points_W.col(static_cast<Eigen::Index>(j)) = X;
+      reg.max_height_m = std::max(reg.max_height_m, X.z());
+      if (!(X.z() < h)) continue;  // above the optical centre: casts no shadow downward
+      const Vec3 F = C + (X - C) * (h / (h - X.z()));
+      int c = 0, r = 0;
+      if (CellOf(g, F.x(), F.y(), c, r)) shadow.at<std::uint8_t>(r, c) = 255;
+    }
+    if (closing_radius > 0) cv::morphologyEx(shadow, shadow, cv::MORPH_CLOSE, Disc(closing_radius));
+    reg.shadow_mask.assign(static_cast<std::size_t>(W) * H, 0);
+    double sx = 0.0, sy = 0.0;
+    for (int r = 0; r < H; ++r) {
+      const std::uint8_t* s = shadow.ptr<std::uint8_t>(r);
+      for (int c = 0; c < W; ++c) {
+        if (!s[c]) continue;
+        reg.shadow_mask[static_cast<std::size_t>(r) * W + c] = 255;
+        ++reg.shadow_cells;
+        const Vec2 p = g.PixelCentre(c, r);
+        sx += p.x();
+        sy += p.y();
+      }
+    }
+    reg.shadow_area_m2 = static_cast<double>(reg.shadow_cells) * g.resolution_m * g.resolution_m;
+    if (reg.shadow_cells > 0) {
+      reg.target_W = Vec3(sx / reg.shadow_cells, sy / reg.shadow_cells, 0.0);
+    } else {
+      // Every point above the sensor or off the grid: fall back to the footprint's centre.
+      reg.target_W = Vec3(reg.occluder_points_W.row(0).mean(), reg.occluder_points_W.row(1).mean(), 0.0);
+    }
+    reg.target_B = Apply(T_base_world, reg.target_W);
+  }
+  return out;
+}
+
+}  // namespace mirrorcal::pipeline

@@ -84,6 +84,11 @@ mirrorcal_add_gtest(pipeline_test
   SOURCES pipeline/fusion_test.cpp
   DEPS mirrorcal::pipeline)
 
+# Occlusion detection (truth labels, closed forms, edge cases) and tilt planning (geometry).
+mirrorcal_add_gtest(occlusion_test
+  SOURCES pipeline/occlusion_test.cpp pipeline/tilt_planning_test.cpp
+  DEPS mirrorcal::pipeline)
+
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test
   SOURCES studies/study_io_test.cpp

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <sstream>
 
@@ -214,10 +215,29 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
     }
     reg.shadow_area_m2 = static_cast<double>(reg.shadow_cells) * g.resolution_m * g.resolution_m;
     if (reg.shadow_cells > 0) {
-      reg.target_W = Vec3(sx / reg.shadow_cells, sy / reg.shadow_cells, 0.0);
+      reg.shadow_centroid_W = Vec3(sx / reg.shadow_cells, sy / reg.shadow_cells, 0.0);
+      reg.target_W = reg.shadow_centroid_W;
+      int c = 0, r = 0;
+      const bool inside = CellOf(g, reg.target_W.x(), reg.target_W.y(), c, r) &&
+                          reg.shadow_mask[static_cast<std::size_t>(r) * W + c];
+      if (!inside) {
+        double best = std::numeric_limits<double>::infinity();
+        for (int rr = 0; rr < H; ++rr)
+          for (int cc = 0; cc < W; ++cc) {
+            if (!reg.shadow_mask[static_cast<std::size_t>(rr) * W + cc]) continue;
+            const Vec2 p = g.PixelCentre(cc, rr);
+            const double d2 = (p - reg.shadow_centroid_W.head<2>()).squaredNorm();
+            if (d2 < best) {
+              best = d2;
+              reg.target_W = Vec3(p.x(), p.y(), 0.0);
+            }
+          }
+      }
     } else {
       // Every point above the sensor or off the grid: fall back to the footprint's centre.
-      reg.target_W = Vec3(reg.occluder_points_W.row(0).mean(), reg.occluder_points_W.row(1).mean(), 0.0);
+      reg.shadow_centroid_W = Vec3(reg.occluder_points_W.row(0).mean(),
+                                   reg.occluder_points_W.row(1).mean(), 0.0);
+      reg.target_W = reg.shadow_centroid_W;
     }
     reg.target_B = Apply(T_base_world, reg.target_W);
   }

@@ -20,7 +20,8 @@
 ///     F = C + (X - C) h / (h - z_X), which is where that pixel's ray would have met the floor.
 ///     The cells hit form the shadow raster, closed morphologically over the floor spacing of
 ///     neighbouring pixels (so a decimated scan leaves no holes). Its area is cells x cell^2 and
-///     its centroid (mean of the cell centres, on the floor) is the target X_t.
+///     its centroid (mean of the cell centres, on the floor) is the target X_t (the nearest
+///     shadow cell instead when the centroid of a non-convex shadow falls outside it).
 
 #include <cstdint>
 #include <optional>
@@ -67,8 +68,11 @@ struct OcclusionRegion {
   std::vector<std::uint8_t> shadow_mask;
   std::size_t shadow_cells = 0;           ///< cells set in shadow_mask
   double shadow_area_m2 = 0.0;            ///< shadow_cells * cell_size^2 (square metres)
-  Vec3 target_W = Vec3::Zero();           ///< shadow centroid on the floor, W (z = 0)
-  Vec3 target_B = Vec3::Zero();           ///< the same point in B
+  Vec3 shadow_centroid_W = Vec3::Zero();  ///< mean of the shadow cells' centres, W (z = 0)
+  /// The target X_t, W (z = 0): the shadow centroid, or, when the centroid falls outside a
+  /// non-convex shadow, the centre of the shadow cell nearest to it.
+  Vec3 target_W = Vec3::Zero();
+  Vec3 target_B = Vec3::Zero();           ///< the target in B
 };
 
 /// What DetectOcclusions found.

@@ -51,3 +51,7 @@ target_link_libraries(bench_paper_baseline PRIVATE mirrorcal::calib)
 target_compile_definitions(bench_paper_baseline PRIVATE
   MIRRORCAL_PEER_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers/open3d_paper_baseline.py")
 mirrorcal_warnings(bench_paper_baseline)
+
+# Occlusion detection at 1280 x 1024 against one plain pass over the same cloud (issue 11: <= 3x),
+# ratio printed.
+mirrorcal_add_bench(bench_occlusion SOURCES bench_occlusion.cpp DEPS mirrorcal::pipeline)

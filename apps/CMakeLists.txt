@@ -7,6 +7,7 @@ add_library(mirrorcal_cli STATIC
   cmd_dataset.cpp
   cmd_demo.cpp
   cmd_geometry.cpp
+  cmd_occlusion.cpp
   cmd_pose_search.cpp
   cmd_simulate.cpp
   cmd_study.cpp)

@@ -53,6 +53,12 @@ SimulateRequest ParseSimulateArgs(const std::vector<std::string>& args);
 /// Renders and writes the capture, prints the summary to stdout; returns the exit code.
 int RunSimulate(const SimulateRequest& request);
 
+/// Registers `mirrorcal occlusion` (the occlusion-removal job; cmd_occlusion.cpp).
+void RegisterOcclusion(CLI::App& app, int& exit_code);
+/// Runs `mirrorcal occlusion` with these arguments (without the program and subcommand names);
+/// returns the exit code. Bad input throws mirrorcal::InputError naming the file or flag.
+int RunOcclusionArgs(const std::vector<std::string>& args);
+
 /// Registers `mirrorcal study` (poses, mirror-angle, merge; cmd_study.cpp).
 void RegisterStudy(CLI::App& app, int& exit_code);
 

@@ -26,6 +26,7 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterDataset(app, exit_code);
   mirrorcal::apps::RegisterPoseSearch(app, exit_code);
   mirrorcal::apps::RegisterStudy(app, exit_code);
+  mirrorcal::apps::RegisterOcclusion(app, exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

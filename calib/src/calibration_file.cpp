@@ -269,6 +269,18 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
     throw InputError(path, "tilt_unit.radius_m", "must be in [0, 1) m");
   out.encoder_zero_offset_rad =
       FiniteNumber(tilt["encoder_zero_offset_rad"], path, "tilt_unit.encoder_zero_offset_rad");
+  if (const YAML::Node inputs = root["inputs"]; inputs && inputs.IsMap()) {
+    if (const YAML::Node mi = inputs["mirror_index"]) {
+      const double v = FiniteNumber(mi, path, "inputs.mirror_index");
+      if (!(v >= 0.0 && v <= 1000.0 && v == std::floor(v)))
+        throw InputError(path, "inputs.mirror_index", "must be an integer in [0, 1000]");
+      out.mirror_index = static_cast<int>(v);
+    }
+    if (const YAML::Node sid = inputs["sensor_id"]) {
+      if (!sid.IsScalar()) throw InputError(path, "inputs.sensor_id", "must be a string");
+      out.sensor_id = sid.as<std::string>();
+    }
+  }
   return out;
 }
 

@@ -97,6 +97,14 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
   const double r20 = T_world_base(2, 0), r21 = T_world_base(2, 1), r22 = T_world_base(2, 2),
                t2 = T_world_base(2, 3);
   const double thr = out.height_threshold_m;
+  const double r00 = T_world_base(0, 0), r01 = T_world_base(0, 1), r02 = T_world_base(0, 2),
+               t0 = T_world_base(0, 3), r10 = T_world_base(1, 0), r11 = T_world_base(1, 1),
+               r12 = T_world_base(1, 2), t1 = T_world_base(1, 3);
+  const double inv_res = 1.0 / g.resolution_m;
+  const double ox = g.origin_m.x(), oy = g.origin_m.y();
+  out.below_threshold_top_m.assign(static_cast<std::size_t>(W) * H,
+                                   std::numeric_limits<float>::quiet_NaN());
+  float* top = out.below_threshold_top_m.data();
   std::vector<int> occluders;
   occluders.reserve(static_cast<std::size_t>(scan.points.cols() / 8));
   std::size_t valid = 0;
@@ -109,7 +117,18 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
     const double zw = r20 * x + r21 * y + r22 * z + t2;
     if (!(std::abs(zw) < 1e6)) continue;
     ++valid;
-    if (zw > thr) occluders.push_back(static_cast<int>(i));
+    if (zw > thr) {
+      occluders.push_back(static_cast<int>(i));
+      continue;
+    }
+    const double fc = (r00 * x + r01 * y + r02 * z + t0 - ox) * inv_res;
+    const double fr = (r10 * x + r11 * y + r12 * z + t1 - oy) * inv_res;
+    if (!(fc >= 0.0 && fr >= 0.0 && fc < W && fr < H)) continue;
+    float& t_cell = top[static_cast<std::size_t>(H - 1 - static_cast<int>(fr)) * W +
+                        static_cast<std::size_t>(fc)];
+    const float zf = static_cast<float>(zw);
+    // NaN (empty) compares false: the first point sets the cell.
+    if (!(t_cell >= zf)) t_cell = zf;
   }
   out.valid_points = valid;
   if (valid == 0) throw InputError("<scan>", "points", "no finite point in the direct scan");

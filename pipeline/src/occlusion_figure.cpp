@@ -36,7 +36,7 @@ std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets:
   std::vector<std::uint8_t> out(top.size(), 0);
   for (std::size_t i = 0; i < top.size(); ++i)
     if (top[i] >= 0.0f)
-      out[i] = static_cast<std::uint8_t>(1.0 + std::lround(254.0 * std::min(1.0, top[i] / max_height_m)));
+      out[i] = static_cast<std::uint8_t>(40 + std::lround(215.0 * std::min(1.0, top[i] / max_height_m)));
   return out;
 }
 

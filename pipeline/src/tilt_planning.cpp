@@ -13,6 +13,8 @@ std::string TiltPlanningOptions::Validate() const {
   if (!(mirror_margin_m >= 0.0 && mirror_margin_m <= 0.5))
     return "mirror_margin_m: must be in [0, 0.5]";
   if (!(image_margin_px >= 0.0 && image_margin_px < 1e5)) return "image_margin_px: must be >= 0";
+  if (!(min_obstacle_height_m >= 0.0 && min_obstacle_height_m <= 1.0))
+    return "min_obstacle_height_m: must be in [0, 1]";
   if (coverage_samples < 1 || coverage_samples > 1000000)
     return "coverage_samples: must be in [1, 1000000]";
   if (!(merge_min_coverage_ratio > 0.0 && merge_min_coverage_ratio <= 1.0))
@@ -113,42 +115,56 @@ struct ViewChecker {
   double fx_ = 0, fy_ = 0, w_ = 0, h_ = 0, min_range_ = 0, max_range_ = 0;
 };
 
-// The occluders as a solid: per floor cell, the highest occluder point (W z, metres; 0 = free).
+// The 2.5-D scene model of the direct scan (see the header): per floor cell, the top of the
+// occluders (W z, metres; 0 = none), solid from the threshold up, and the top of what stands
+// below the threshold (NaN = nothing seen), solid from the floor up.
 struct BlockerModel {
   const datasets::BevGrid* grid = nullptr;
-  std::vector<float> top;
+  std::vector<float> occluder_top;
+  std::vector<float> ground_top;
   double threshold = 0.0;
-  double max_top = 0.0;
+  double max_top = 0.0;  // highest obstacle of either kind
 
-  explicit BlockerModel(const OcclusionDetection& d) : grid(&d.grid), threshold(d.height_threshold_m) {
+  BlockerModel(const OcclusionDetection& d, double min_obstacle_height_m)
+      : grid(&d.grid), threshold(d.height_threshold_m) {
     const datasets::BevGrid& g = d.grid;
-    top.assign(static_cast<std::size_t>(g.width_px) * g.height_px, 0.0f);
+    const std::size_t cells = static_cast<std::size_t>(g.width_px) * g.height_px;
+    occluder_top.assign(cells, 0.0f);
     for (const OcclusionRegion& r : d.regions) {
       for (Eigen::Index i = 0; i < r.occluder_points_W.cols(); ++i) {
         const Vec3 X = r.occluder_points_W.col(i);
         const int c = static_cast<int>(std::floor((X.x() - g.origin_m.x()) / g.resolution_m));
         const int rr = g.height_px - 1 - static_cast<int>(std::floor((X.y() - g.origin_m.y()) / g.resolution_m));
         if (c < 0 || rr < 0 || c >= g.width_px || rr >= g.height_px) continue;
-        float& t = top[static_cast<std::size_t>(rr) * g.width_px + c];
+        float& t = occluder_top[static_cast<std::size_t>(rr) * g.width_px + c];
         t = std::max(t, static_cast<float>(X.z()));
         max_top = std::max(max_top, X.z());
       }
     }
+    ground_top.assign(cells, std::numeric_limits<float>::quiet_NaN());
+    if (d.below_threshold_top_m.size() == cells) {
+      for (std::size_t i = 0; i < cells; ++i) {
+        const float t = d.below_threshold_top_m[i];
+        if (t >= min_obstacle_height_m) {
+          ground_top[i] = t;
+          max_top = std::max(max_top, static_cast<double>(t));
+        }
+      }
+    }
   }
 
-  // True when the segment A -> B (W) passes through the solid. Only the part with
-  // threshold < z <= max_top can, so the segment is clipped to that slab and sampled at half a
-  // cell.
+  // True when the segment A -> B (W) passes through an obstacle. Only the part below max_top
+  // can, so the segment is clipped to z in [0, max_top] and sampled at half a cell.
   bool Blocks(const Vec3& A, const Vec3& B) const {
-    if (max_top <= threshold) return false;
+    if (max_top <= 0.0) return false;
     const Vec3 d = B - A;
     double s0 = 0.0, s1 = 1.0;
     if (std::abs(d.z()) > 1e-12) {
-      double sa = (threshold - A.z()) / d.z(), sb = (max_top - A.z()) / d.z();
+      double sa = (0.0 - A.z()) / d.z(), sb = (max_top - A.z()) / d.z();
       if (sa > sb) std::swap(sa, sb);
       s0 = std::max(s0, sa);
       s1 = std::min(s1, sb);
-    } else if (A.z() <= threshold || A.z() > max_top) {
+    } else if (A.z() < 0.0 || A.z() > max_top) {
       return false;
     }
     if (!(s1 > s0)) return false;
@@ -160,8 +176,11 @@ struct BlockerModel {
       const int c = static_cast<int>(std::floor((P.x() - g.origin_m.x()) / g.resolution_m));
       const int r = g.height_px - 1 - static_cast<int>(std::floor((P.y() - g.origin_m.y()) / g.resolution_m));
       if (c < 0 || r < 0 || c >= g.width_px || r >= g.height_px) continue;
-      const float t = top[static_cast<std::size_t>(r) * g.width_px + c];
-      if (t > 0.0f && P.z() > threshold && P.z() <= t) return true;
+      const std::size_t i = static_cast<std::size_t>(r) * g.width_px + c;
+      const float ot = occluder_top[i];
+      if (ot > 0.0f && P.z() > threshold && P.z() <= ot) return true;
+      const float gt = ground_top[i];
+      if (gt > 0.0f && P.z() < gt) return true;  // NaN compares false
     }
     return false;
   }
@@ -256,7 +275,7 @@ double PredictCoverage(const datasets::CellConfig& cell, const geometry::TiltUni
     throw InputError("<options>", "region", "no region " + std::to_string(region));
   if (!options.model_blocking)
     return Coverage(cell, tilt, mirror, tilt_cmd_rad, detection, region, options, nullptr);
-  const BlockerModel blockers(detection);
+  const BlockerModel blockers(detection, options.min_obstacle_height_m);
   return Coverage(cell, tilt, mirror, tilt_cmd_rad, detection, region, options, &blockers);
 }
 
@@ -266,7 +285,7 @@ TiltPlan PlanTilts(const datasets::CellConfig& cell, const geometry::TiltUnitMod
   ThrowIfInvalid(options.Validate());
   ThrowIfInvalid(tilt.Validate());
   if (mirrors.empty()) throw InputError("<options>", "mirrors", "no mirror to plan through");
-  const BlockerModel blocker_model(detection);
+  const BlockerModel blocker_model(detection, options.min_obstacle_height_m);
   const BlockerModel* blockers = options.model_blocking ? &blocker_model : nullptr;
   auto coverage = [&](const PlanningMirror& m, double theta, int region) {
     return Coverage(cell, tilt, m, theta, detection, region, options, blockers);

@@ -48,6 +48,10 @@ struct LoadedCalibration {
   double tilt_radius_m = 0.0;
   double encoder_zero_offset_rad = 0.0;
   std::string created_utc;
+  /// inputs.mirror_index: the cell mirror it calibrates (0 when the file has no inputs block).
+  int mirror_index = 0;
+  /// inputs.sensor_id: the sensor it was computed for ("" when absent).
+  std::string sensor_id;
 };
 
 /// Reads and validates a calibration file: schema and version, finite values, a unit normal,

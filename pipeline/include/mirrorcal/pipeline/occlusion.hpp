@@ -9,7 +9,8 @@
 ///     H_S(0, r) = I) is mapped to W by T_world_base (as pipeline::FuseToWorld does). A point
 ///     higher above the floor than the cell's height threshold (CellConfig::HeightThreshold(),
 ///     the same property the calibration's robot-only selection uses) is an occluder: nothing
-///     else in the cell is allowed to be that tall.
+///     else in the cell is allowed to be that tall. The others are binned into the floor grid
+///     (highest point per cell: what stands on the floor, for the planner's blocker model).
 ///  2. Occluders are binned by their vertical projection (x_W, y_W) into a floor grid; the
 ///     occupancy, dilated by `join_gap_m` to join the links of one arm that the threshold cut
 ///     apart, is labelled by connected components (OpenCV's connectedComponentsWithStats,
@@ -84,6 +85,10 @@ struct OcclusionDetection {
   int components = 0;                ///< components found (before min_region_cells and N)
   int max_regions = 0;               ///< N used
   std::vector<OcclusionRegion> regions;  ///< kept regions, largest footprint first
+  /// The scene below the threshold as seen from above: per grid cell (row-major width*height)
+  /// the highest z_W (metres) of the points below the threshold that fall into it, NaN where
+  /// none does (no return, or hidden by an occluder). The tilt planner's blocker model uses it.
+  std::vector<float> below_threshold_top_m;
 
   /// Union of the regions' shadow masks (255 / 0), on `grid`.
   std::vector<std::uint8_t> ShadowUnion() const;

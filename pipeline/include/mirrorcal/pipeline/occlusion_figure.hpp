@@ -21,8 +21,8 @@ struct BevFigureOptions {
 };
 
 /// The BEV height image of `cloud_W` on `grid`: row-major width*height bytes, 0 where no point
-/// below `max_height_m` fell into the cell, else 1 + 254 * (highest such point's z_W) /
-/// max_height_m (points below the floor count as 0 m).
+/// below `max_height_m` fell into the cell, else 40 + 215 * (highest such point's z_W) /
+/// max_height_m (the floor dark grey, points below the floor counting as 0 m).
 std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets::BevGrid& grid,
                                          double max_height_m);
 

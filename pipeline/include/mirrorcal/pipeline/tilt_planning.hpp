@@ -17,10 +17,16 @@
 /// `coverage_samples` cells of the shadow raster are sampled; a cell's floor point F counts when
 /// it passes the same three checks at the planned tilt (through the rectangle, in the image, in
 /// range) and neither leg of its optical path (sensor -> mirror hit, mirror hit -> F) passes
-/// through an occluder. Occluders are modelled as their observed footprint extruded from the
-/// height threshold up to the highest point seen in each floor cell (the arm seen from above, as
-/// a solid); what lies below the threshold (boxes, robot bases) is not modelled as blocking, and
-/// neither are the mirror's own frame nor the second mirror.
+/// through an obstacle of the 2.5-D scene model built from the direct scan alone:
+///  - occluders (above the height threshold) are their observed footprint extruded from the
+///    threshold up to the highest point seen in each floor cell: the arm seen from above, as a
+///    solid, with free space below it (the floor there is what is to be seen);
+///  - everything seen below the threshold (boxes, robot bases and the lower links) is a solid
+///    column from the floor up to the highest point seen in its cell, when that is at least
+///    `min_obstacle_height_m` (lower tops are the floor and its noise);
+///  - cells nothing was seen in (the shadows themselves, no-returns) are free.
+/// Not modelled: the undersides the sensor cannot see (an arm link overhanging a box), the
+/// mirror's frame, other mirrors in the path, and dropouts (grazing angle, reflectance).
 
 #include <string>
 #include <vector>
@@ -61,8 +67,11 @@ struct TiltPlanningOptions {
   double image_margin_px = 20.0;
   /// Shadow cells sampled per region and mirror for the coverage prediction, in [1, 1000000].
   int coverage_samples = 400;
-  /// Count optical paths through the occluders' extruded footprint as blocked.
+  /// Count optical paths through the scene model's obstacles as blocked (see the file comment).
   bool model_blocking = true;
+  /// Below-threshold cells whose top is lower than this are floor, not obstacles (metres), in
+  /// [0, 1].
+  double min_obstacle_height_m = 0.02;
   /// One reflection scan for several targets when one tilt serves each of them.
   bool merge_targets = true;
   /// A merged tilt must keep at least this share of each target's own predicted coverage,

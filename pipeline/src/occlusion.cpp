@@ -102,34 +102,62 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
                r12 = T_world_base(1, 2), t1 = T_world_base(1, 3);
   const double inv_res = 1.0 / g.resolution_m;
   const double ox = g.origin_m.x(), oy = g.origin_m.y();
+  // -inf while binning, so that the per-point update is a branchless max (the heights of
+  // neighbouring floor points differ by noise: a compare-and-branch mispredicts half the time);
+  // NaN for "nothing seen" afterwards.
   out.below_threshold_top_m.assign(static_cast<std::size_t>(W) * H,
-                                   std::numeric_limits<float>::quiet_NaN());
+                                   -std::numeric_limits<float>::infinity());
   float* top = out.below_threshold_top_m.data();
+  // The below-threshold scene needs a cell's highest point, not every point: bin every k-th
+  // pixel of every k-th row, k such that neighbouring binned pixels still meet the floor at most
+  // half a cell apart (full resolution: 1.9 mm floor spacing, 1 cm cells, k = 2). Every pixel
+  // is still tested against the threshold.
+  const int image_width = scan.organised() ? scan.width : cell.sensor.width_px;
+  const double floor_spacing = h * 2.0 * std::tan(0.5 * cell.sensor.hfov_rad) / std::max(1, image_width);
+  const int k_bin = std::max(1, static_cast<int>(std::floor(0.5 * g.resolution_m / floor_spacing)));
+  const Eigen::Index cols = scan.organised() ? scan.width : scan.points.cols();
+  const Eigen::Index rows = scan.organised() ? scan.height : 1;
+  const Eigen::Index col_step = scan.organised() ? k_bin : static_cast<Eigen::Index>(k_bin) * k_bin;
+  MIRRORCAL_CHECK(rows * cols == scan.points.cols(), "scan width x height != number of points");
   std::vector<int> occluders;
   occluders.reserve(static_cast<std::size_t>(scan.points.cols() / 8));
   std::size_t valid = 0;
   const double* data = scan.points.data();
-  const Eigen::Index n = scan.points.cols();
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const double x = data[3 * i], y = data[3 * i + 1], z = data[3 * i + 2];
-    // A non-finite coordinate makes z_W NaN or infinite (0 * inf and 0 * NaN are NaN), which
-    // fails the comparison: one test instead of three isfinite calls.
-    const double zw = r20 * x + r21 * y + r22 * z + t2;
-    if (!(std::abs(zw) < 1e6)) continue;
+  // A non-finite coordinate makes z_W NaN or infinite (0 * inf and 0 * NaN are NaN), which fails
+  // the comparison: one test instead of three isfinite calls.
+  auto test = [&](Eigen::Index i, double& x, double& y, double& z, double& zw) {
+    x = data[3 * i];
+    y = data[3 * i + 1];
+    z = data[3 * i + 2];
+    zw = r20 * x + r21 * y + r22 * z + t2;
+    if (!(std::abs(zw) < 1e6)) return false;
     ++valid;
     if (zw > thr) {
       occluders.push_back(static_cast<int>(i));
-      continue;
+      return false;
     }
-    const double fc = (r00 * x + r01 * y + r02 * z + t0 - ox) * inv_res;
-    const double fr = (r10 * x + r11 * y + r12 * z + t1 - oy) * inv_res;
-    if (!(fc >= 0.0 && fr >= 0.0 && fc < W && fr < H)) continue;
-    float& t_cell = top[static_cast<std::size_t>(H - 1 - static_cast<int>(fr)) * W +
-                        static_cast<std::size_t>(fc)];
-    const float zf = static_cast<float>(zw);
-    // NaN (empty) compares false: the first point sets the cell.
-    if (!(t_cell >= zf)) t_cell = zf;
+    return true;
+  };
+  for (Eigen::Index row = 0; row < rows; ++row) {
+    const bool bin_row = row % k_bin == 0;
+    const Eigen::Index base = row * cols;
+    for (Eigen::Index c0 = 0; c0 < cols; c0 += col_step) {
+      double x, y, z, zw;
+      if (test(base + c0, x, y, z, zw) && bin_row) {
+        const double fc = (r00 * x + r01 * y + r02 * z + t0 - ox) * inv_res;
+        const double fr = (r10 * x + r11 * y + r12 * z + t1 - oy) * inv_res;
+        if (fc >= 0.0 && fr >= 0.0 && fc < W && fr < H) {
+          float& t_cell = top[static_cast<std::size_t>(H - 1 - static_cast<int>(fr)) * W +
+                              static_cast<std::size_t>(fc)];
+          t_cell = std::max(t_cell, static_cast<float>(zw));
+        }
+      }
+      const Eigen::Index end = std::min(cols, c0 + col_step);
+      for (Eigen::Index c = c0 + 1; c < end; ++c) test(base + c, x, y, z, zw);
+    }
   }
+  for (float& t_cell : out.below_threshold_top_m)
+    if (t_cell == -std::numeric_limits<float>::infinity()) t_cell = std::numeric_limits<float>::quiet_NaN();
   out.valid_points = valid;
   if (valid == 0) throw InputError("<scan>", "points", "no finite point in the direct scan");
   out.occluder_points = occluders.size();

@@ -470,10 +470,14 @@ int Run(const Request& r) {
     if (t.reachable) {
       const pipeline::MirrorAim& a = t.per_mirror[t.chosen];
       const pipeline::PlannedScan& p = plan.scans[t.scan];
-      os << "  mirror " << a.mirror_index << ": tilt " << p.tilt_cmd_rad * kRadToDeg
-         << " deg (exact " << a.tilt_exact_rad * kRadToDeg << ", own " << a.tilt_cmd_rad * kRadToDeg
-         << (a.clamped ? ", clamped" : "") << "), predicted coverage " << std::setprecision(0)
-         << a.predicted_coverage * 100.0 << " %, observed " << observed[k] * 100.0 << " %\n";
+      double at_scan = a.predicted_coverage;
+      for (std::size_t i = 0; i < p.targets.size(); ++i)
+        if (p.targets[i] == static_cast<int>(k)) at_scan = p.predicted_coverage[i];
+      os << "  mirror " << a.mirror_index << ", scan " << t.scan << ": tilt "
+         << p.tilt_cmd_rad * kRadToDeg << " deg (own: exact " << a.tilt_exact_rad * kRadToDeg
+         << ", commanded " << a.tilt_cmd_rad * kRadToDeg << (a.clamped ? ", clamped" : "")
+         << "); shadow seen: predicted " << std::setprecision(0) << at_scan * 100.0
+         << " %, observed " << observed[k] * 100.0 << " %\n";
     } else {
       os << "  unreachable: " << t.reason << "\n";
     }

@@ -96,7 +96,11 @@ void WriteOcclusionBevPng(const std::string& path, const Points3& cloud_W,
       else
         std::snprintf(label, sizeof(label), "T%zu: unreachable", k);
     }
-    const cv::Point at(p.x + 5 * s, p.y - 3 * s);
+    int baseline = 0;
+    const cv::Size text = cv::getTextSize(label, cv::FONT_HERSHEY_SIMPLEX, 0.5, 3, &baseline);
+    cv::Point at(p.x + 5 * s, p.y - 3 * s);
+    if (at.x + text.width > img.cols - 4) at.x = std::max(4, p.x - 5 * s - text.width);
+    at.y = std::max(at.y, text.height + 4);
     cv::putText(img, label, at, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3, cv::LINE_AA);
     cv::putText(img, label, at, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1,
                 cv::LINE_AA);

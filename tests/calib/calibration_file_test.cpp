@@ -54,6 +54,16 @@ TEST(CalibrationFile, RoundTripsExactly) {
   EXPECT_EQ(c.plane.d, Example().plane.d);
   EXPECT_EQ(c.tilt_radius_m, 0.0612);
   EXPECT_LT((c.H_real_virtual - Example().H_real_virtual).norm(), 1e-15);
+  EXPECT_EQ(c.mirror_index, 0);
+  EXPECT_EQ(c.sensor_id, "main");
+  // The mirror it calibrates is read back (the occlusion job matches it against the cell).
+  CalibrationProvenance p = Prov();
+  p.mirror_index = 2;
+  p.sensor_id = "left";
+  datasets::WriteFileAtomically(path.string(), CalibrationToYaml(Example(), p));
+  const LoadedCalibration c2 = LoadCalibrationFile(path.string());
+  EXPECT_EQ(c2.mirror_index, 2);
+  EXPECT_EQ(c2.sensor_id, "left");
 }
 
 TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
@@ -65,7 +75,9 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
                        Bad{"schema_version: 1", "schema_version: 7", "schema_version"},
                        Bad{"offset_m: ", "offset_m: .nan #", "mirror.offset_m"},
                        Bad{"radius_m: ", "radius_m: -3 #", "tilt_unit.radius_m"},
-                       Bad{"normal: [", "normal: [2, ", "mirror.normal"}}) {
+                       Bad{"normal: [", "normal: [2, ", "mirror.normal"},
+                       Bad{"mirror_index: 0", "mirror_index: -1", "inputs.mirror_index"},
+                       Bad{"mirror_index: 0", "mirror_index: 0.5", "inputs.mirror_index"}}) {
     std::string text = good;
     const auto at = text.find(b.from);
     ASSERT_NE(at, std::string::npos) << b.from;

@@ -11,6 +11,7 @@
 
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/pipeline/tilt_planning.hpp"
 #include "occlusion_scene.hpp"
 
 namespace mirrorcal::pipeline {
@@ -116,6 +117,55 @@ TEST(OcclusionTruth, ShadowCellsAreFloorTheRobotHides) {
   std::printf("shadow cells %zu, of which the direct view shows the robot at %zu (%.3f)\n", total,
               hidden, static_cast<double>(hidden) / total);
   EXPECT_GE(static_cast<double>(hidden) / total, 0.85);
+}
+
+TEST(OcclusionTruth, TwoRobotsGiveTwoRegionsTwoTargetsTwoTilts) {
+  // datasets/cells/two_robots.yaml: each region is one robot's, each target in that robot's
+  // shadow, and the per-target tilts through the mirror differ.
+  const datasets::CellConfig cell =
+      datasets::LoadCell(std::string(MIRRORCAL_SOURCE_DIR) + "/datasets/cells/two_robots.yaml");
+  ASSERT_EQ(cell.robots.size(), 2u);
+  const datasets::Simulator sim(cell);
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const datasets::RenderedScan noisy = sim.Render(0.0, ro);
+  ro.noise = false;
+  const datasets::RenderedScan clean = sim.Render(0.0, ro);
+  const OcclusionDetection det = DetectOcclusions(cell, noisy.scan);
+  ASSERT_EQ(det.max_regions, 2);
+  ASSERT_EQ(det.regions.size(), 2u);
+  const PixelScores s = Score(cell, noisy, clean, det);
+  std::printf("two robots: %zu truth occluder pixels, recall %.4f precision %.4f\n", s.truth,
+              s.recall, s.precision);
+  EXPECT_GE(s.recall, 0.99);
+  EXPECT_GE(s.precision, 0.999);
+  std::set<int> robots_seen;
+  for (const OcclusionRegion& r : det.regions) {
+    // Every point of a region belongs to one robot (labels 1 + 7 r .. 7 + 7 r).
+    std::set<int> robots;
+    for (int i : r.point_indices) {
+      const std::int32_t label = noisy.truth.label[static_cast<std::size_t>(i)];
+      ASSERT_GE(label, 1);
+      robots.insert((label - 1) / 7);
+    }
+    ASSERT_EQ(robots.size(), 1u);
+    robots_seen.insert(*robots.begin());
+    EXPECT_TRUE(InRobotShadow(cell, clean, r.target_B, 2));
+  }
+  EXPECT_EQ(robots_seen.size(), 2u);
+
+  // Two targets, two tilts through the mirror (one scan each without merging).
+  const std::vector<PlanningMirror> mirrors = {
+      MakePlanningMirror(cell, 0, datasets::NominalMirror(cell, 0).plane())};
+  TiltPlanningOptions po;
+  po.merge_targets = false;
+  const TiltPlan plan = PlanTilts(cell, cell.tilt.Nominal(), mirrors, det, po);
+  ASSERT_EQ(plan.unreachable, 0) << plan.targets[0].reason << " | " << plan.targets[1].reason;
+  ASSERT_EQ(plan.scans.size(), 2u);
+  std::printf("two robots: tilts %.3f and %.3f deg, predicted coverage %.2f and %.2f\n",
+              plan.scans[0].tilt_cmd_rad * kRadToDeg, plan.scans[1].tilt_cmd_rad * kRadToDeg,
+              plan.scans[0].predicted_coverage[0], plan.scans[1].predicted_coverage[0]);
+  EXPECT_GT(std::abs(plan.scans[0].tilt_cmd_rad - plan.scans[1].tilt_cmd_rad), 2.0 * kDegToRad);
 }
 
 TEST(OcclusionSynthetic, PlateShadowMatchesTheClosedForm) {

@@ -180,9 +180,14 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
   }
 
   // Components of the dilated footprint; each occupied cell takes its component's label.
-  cv::Mat joined = footprint;
+  // (A fresh Mat: `joined = footprint` would share its pixels and dilate the footprint too.)
+  cv::Mat joined;
   const int join_radius = static_cast<int>(std::lround(0.5 * options.join_gap_m / g.resolution_m));
-  if (join_radius > 0) cv::dilate(footprint, joined, Disc(join_radius));
+  if (join_radius > 0) {
+    cv::dilate(footprint, joined, Disc(join_radius));
+  } else {
+    joined = footprint.clone();
+  }
   cv::Mat labels, stats, centroids;
   const int num_labels = cv::connectedComponentsWithStats(joined, labels, stats, centroids, 8, CV_32S);
   out.components = num_labels - 1;

@@ -191,6 +191,10 @@ TEST(OcclusionSynthetic, PlateShadowMatchesTheClosedForm) {
   EXPECT_NEAR(r.shadow_centroid_W.y(), centre.y(), 0.005);
   EXPECT_EQ(r.target_W, r.shadow_centroid_W);  // convex: the centroid is inside
   EXPECT_NEAR(r.max_height_m, plate.height_m, 1e-9);
+  // The footprint is the plate seen from above (s^2), not the dilated image that joins regions.
+  const double cell2 = det.grid.resolution_m * det.grid.resolution_m;
+  EXPECT_NEAR(static_cast<double>(r.footprint_cells) * cell2, plate.side_m * plate.side_m,
+              0.05 * plate.side_m * plate.side_m);
   EXPECT_EQ(r.point_indices.size(), static_cast<std::size_t>(r.occluder_points_W.cols()));
   // target_B is target_W in B.
   EXPECT_LT((Apply(cell.T_world_base(), r.target_B) - r.target_W).norm(), 1e-12);

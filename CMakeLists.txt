@@ -22,9 +22,8 @@ include(GNUInstallDirs)
 # Installed binaries find the installed shared libraries relative to themselves.
 set(CMAKE_INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 include(cmake/MirrorcalHelpers.cmake)
-# Find modules of our own (FindOpenCV.cmake: Debian packages OpenCV's CMake config only with the
-# full libopencv-dev).
-list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+# Find modules for dependencies whose Debian packages lack a CMake config (FindOpenCV.cmake).
+list(APPEND CMAKE_MODULE_PATH "${PROJECT_SOURCE_DIR}/cmake")
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)

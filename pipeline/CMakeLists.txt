@@ -1,7 +1,7 @@
-# mirrorcal::pipeline: what consumes a calibrated model: fused clouds, the occlusion-removal
-# pipeline (occlusion detection, tilt planning, the BEV picture; BEV detection and metrics next).
-# OpenCV (core, imgproc, imgcodecs; Debian packages) stays private: cv:: types never reach a
-# public header.
+# mirrorcal::pipeline: what consumes a calibrated model: fused clouds, occlusion detection from
+# the direct scan, tilt planning through the calibrated mirror, the occlusion job's BEV picture
+# (BEV detection and metrics next). OpenCV (core, imgproc, imgcodecs) does the image work; it is
+# private: no cv:: type in a public header.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 mirrorcal_add_library(pipeline
   SOURCES
@@ -10,4 +10,4 @@ mirrorcal_add_library(pipeline
     src/tilt_planning.cpp
     src/occlusion_figure.cpp
   PUBLIC_DEPS mirrorcal::calib mirrorcal::datasets
-  PRIVATE_DEPS opencv_core opencv_imgproc opencv_imgcodecs)
+  PRIVATE_DEPS ${OpenCV_LIBS})

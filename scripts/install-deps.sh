@@ -9,8 +9,8 @@ PACKAGES=(
   libeigen3-dev libceres-dev libpcl-dev libflann-dev
   libnlopt-dev libnlopt-cxx-dev
   libyaml-cpp-dev libcli11-dev
-  libgtest-dev libgmock-dev libbenchmark-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
   python3-matplotlib python3-numpy
 )
 

@@ -19,7 +19,11 @@ std::string BevFigureOptions::Validate() const {
   return "";
 }
 
-std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets::BevGrid& g,
+namespace {
+
+// The height image: 0 where no point below max_height_m fell into the cell, else
+// 40 + 215 * (highest such point's z_W) / max_height_m (the floor dark grey).
+std::vector<std::uint8_t> HeightImage(const Points3& cloud_W, const datasets::BevGrid& g,
                                          double max_height_m) {
   MIRRORCAL_CHECK(max_height_m > 0.0, "max height must be positive");
   std::vector<float> top(static_cast<std::size_t>(g.width_px) * g.height_px, -1.0f);
@@ -40,7 +44,6 @@ std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets:
   return out;
 }
 
-namespace {
 // Distinct colours (BGR) for the regions.
 const cv::Scalar kRegionColours[] = {{40, 40, 230},  {230, 140, 30}, {40, 200, 40},
                                      {200, 40, 200}, {30, 200, 230}, {230, 230, 40}};
@@ -52,7 +55,7 @@ void WriteOcclusionBevPng(const std::string& path, const Points3& cloud_W,
   ThrowIfInvalid(options.Validate());
   const datasets::BevGrid& g = det.grid;
   const int s = options.scale;
-  std::vector<std::uint8_t> height = BevHeightImage(cloud_W, g, det.height_threshold_m);
+  std::vector<std::uint8_t> height = HeightImage(cloud_W, g, det.height_threshold_m);
   cv::Mat grey(g.height_px, g.width_px, CV_8U, height.data());
   cv::Mat big;
   cv::resize(grey, big, cv::Size(g.width_px * s, g.height_px * s), 0, 0, cv::INTER_NEAREST);

@@ -20,15 +20,10 @@ struct BevFigureOptions {
   std::string Validate() const;
 };
 
-/// The BEV height image of `cloud_W` on `grid`: row-major width*height bytes, 0 where no point
-/// below `max_height_m` fell into the cell, else 40 + 215 * (highest such point's z_W) /
-/// max_height_m (the floor dark grey, points below the floor counting as 0 m).
-std::vector<std::uint8_t> BevHeightImage(const Points3& cloud_W, const datasets::BevGrid& grid,
-                                         double max_height_m);
-
-/// Writes the picture: grey height image (BevHeightImage with the detection's threshold; black =
-/// no data), each region's shadow tinted in its colour with its outline, each target as a cross
-/// labelled T<k> and, when `plan` is given, "mirror m, tilt t deg" beside it; a legend line.
+/// Writes the picture: the grey height image of `cloud_W` (W) on the detection's grid, below its
+/// threshold (per cell 40 + 215 * highest z_W / threshold; black = no data), each region's shadow
+/// tinted in its colour with its outline, each target as a cross labelled T<k> and, when `plan`
+/// is given, "mirror m, tilt t deg" beside it; a legend line. RGB PNG, written atomically.
 /// @throws InputError(path, "<file>") if the PNG cannot be written, or on invalid options
 void WriteOcclusionBevPng(const std::string& path, const Points3& cloud_W,
                           const OcclusionDetection& detection, const TiltPlan* plan,

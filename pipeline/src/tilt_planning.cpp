@@ -5,6 +5,9 @@
 #include <limits>
 #include <sstream>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::pipeline {
@@ -15,6 +18,10 @@ std::string TiltPlanningOptions::Validate() const {
   if (!(image_margin_px >= 0.0 && image_margin_px < 1e5)) return "image_margin_px: must be >= 0";
   if (!(min_obstacle_height_m >= 0.0 && min_obstacle_height_m <= 1.0))
     return "min_obstacle_height_m: must be in [0, 1]";
+  if (!(robot_link_reach_m >= 0.0 && robot_link_reach_m <= 1.0))
+    return "robot_link_reach_m: must be in [0, 1]";
+  if (!(robot_link_thickness_m > 0.0 && robot_link_thickness_m <= 1.0))
+    return "robot_link_thickness_m: must be in (0, 1]";
   if (coverage_samples < 1 || coverage_samples > 1000000)
     return "coverage_samples: must be in [1, 1000000]";
   if (!(merge_min_coverage_ratio > 0.0 && merge_min_coverage_ratio <= 1.0))
@@ -125,8 +132,11 @@ struct BlockerModel {
   double threshold = 0.0;
   double max_top = 0.0;  // highest obstacle of either kind
 
-  BlockerModel(const OcclusionDetection& d, double min_obstacle_height_m)
+  std::vector<float> ground_bottom;  // per cell: the solid spans [ground_bottom, ground_top]
+
+  BlockerModel(const OcclusionDetection& d, const TiltPlanningOptions& o)
       : grid(&d.grid), threshold(d.height_threshold_m) {
+    const double min_obstacle_height_m = o.min_obstacle_height_m;
     const datasets::BevGrid& g = d.grid;
     const std::size_t cells = static_cast<std::size_t>(g.width_px) * g.height_px;
     occluder_top.assign(cells, 0.0f);
@@ -142,11 +152,24 @@ struct BlockerModel {
       }
     }
     ground_top.assign(cells, std::numeric_limits<float>::quiet_NaN());
+    ground_bottom.assign(cells, 0.0f);
+    // Below-threshold cells near an occluder's footprint are taken for the robot's lower links
+    // (the arm continues below the threshold): a layer of robot_link_thickness_m under their
+    // top, not a column from the floor.
+    cv::Mat near_robot = cv::Mat::zeros(g.height_px, g.width_px, CV_8U);
+    for (std::size_t i = 0; i < cells; ++i)
+      if (occluder_top[i] > 0.0f) near_robot.data[i] = 255;
+    const int radius = static_cast<int>(std::ceil(o.robot_link_reach_m / g.resolution_m));
+    if (radius > 0)
+      cv::dilate(near_robot, near_robot,
+                 cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * radius + 1, 2 * radius + 1)));
     if (d.below_threshold_top_m.size() == cells) {
       for (std::size_t i = 0; i < cells; ++i) {
         const float t = d.below_threshold_top_m[i];
         if (t >= min_obstacle_height_m) {
           ground_top[i] = t;
+          if (near_robot.data[i])
+            ground_bottom[i] = std::max(0.0f, t - static_cast<float>(o.robot_link_thickness_m));
           max_top = std::max(max_top, static_cast<double>(t));
         }
       }
@@ -180,7 +203,7 @@ struct BlockerModel {
       const float ot = occluder_top[i];
       if (ot > 0.0f && P.z() > threshold && P.z() <= ot) return true;
       const float gt = ground_top[i];
-      if (gt > 0.0f && P.z() < gt) return true;  // NaN compares false
+      if (gt > 0.0f && P.z() < gt && P.z() >= ground_bottom[i]) return true;  // NaN: false
     }
     return false;
   }
@@ -275,7 +298,7 @@ double PredictCoverage(const datasets::CellConfig& cell, const geometry::TiltUni
     throw InputError("<options>", "region", "no region " + std::to_string(region));
   if (!options.model_blocking)
     return Coverage(cell, tilt, mirror, tilt_cmd_rad, detection, region, options, nullptr);
-  const BlockerModel blockers(detection, options.min_obstacle_height_m);
+  const BlockerModel blockers(detection, options);
   return Coverage(cell, tilt, mirror, tilt_cmd_rad, detection, region, options, &blockers);
 }
 
@@ -285,7 +308,7 @@ TiltPlan PlanTilts(const datasets::CellConfig& cell, const geometry::TiltUnitMod
   ThrowIfInvalid(options.Validate());
   ThrowIfInvalid(tilt.Validate());
   if (mirrors.empty()) throw InputError("<options>", "mirrors", "no mirror to plan through");
-  const BlockerModel blocker_model(detection, options.min_obstacle_height_m);
+  const BlockerModel blocker_model(detection, options);
   const BlockerModel* blockers = options.model_blocking ? &blocker_model : nullptr;
   auto coverage = [&](const PlanningMirror& m, double theta, int region) {
     return Coverage(cell, tilt, m, theta, detection, region, options, blockers);

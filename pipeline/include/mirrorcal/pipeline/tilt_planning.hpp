@@ -21,9 +21,11 @@
 ///  - occluders (above the height threshold) are their observed footprint extruded from the
 ///    threshold up to the highest point seen in each floor cell: the arm seen from above, as a
 ///    solid, with free space below it (the floor there is what is to be seen);
-///  - everything seen below the threshold (boxes, robot bases and the lower links) is a solid
-///    column from the floor up to the highest point seen in its cell, when that is at least
-///    `min_obstacle_height_m` (lower tops are the floor and its noise);
+///  - everything else seen below the threshold (boxes, robot bases) is a solid column from the
+///    floor up to the highest point seen in its cell, when that is at least
+///    `min_obstacle_height_m` (lower tops are the floor and its noise), except within
+///    `robot_link_reach_m` of an occluder's footprint, where it is taken for the robot's lower
+///    links: a layer `robot_link_thickness_m` thick under its top;
 ///  - cells nothing was seen in (the shadows themselves, no-returns) are free.
 /// Not modelled: the undersides the sensor cannot see (an arm link overhanging a box), the
 /// mirror's frame, other mirrors in the path, and dropouts (grazing angle, reflectance).
@@ -72,6 +74,12 @@ struct TiltPlanningOptions {
   /// Below-threshold cells whose top is lower than this are floor, not obstacles (metres), in
   /// [0, 1].
   double min_obstacle_height_m = 0.02;
+  /// Below-threshold cells within this distance of an occluder's footprint are the robot's
+  /// lower links (metres), in [0, 1]: modelled as a layer, not a column from the floor.
+  double robot_link_reach_m = 0.10;
+  /// Thickness of that layer under the highest point seen (metres), in (0, 1]: about a link's
+  /// diameter (the COBOTTA's capsules: 5-9 cm).
+  double robot_link_thickness_m = 0.08;
   /// One reflection scan for several targets when one tilt serves each of them.
   bool merge_targets = true;
   /// A merged tilt must keep at least this share of each target's own predicted coverage,

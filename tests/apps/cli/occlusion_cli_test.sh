@@ -16,8 +16,7 @@ work=$2/occlusion_cli_$$
 src=$3
 rm -rf "$work" && mkdir -p "$work"
 trap 'rm -rf "$work"' EXIT
-py=/usr/bin/python3
-[ -x "$py" ] || py=python3
+py="/usr/bin/env python3"  # the standard library only
 
 "$bin" simulate --out "$work/cap" --seed 3 --tilts auto --decimation 2 > /dev/null
 "$bin" calibrate --cell "$work/cap/cell.yaml" --capture "$work/cap" --out "$work/calib.yaml" > /dev/null
@@ -27,7 +26,7 @@ py=/usr/bin/python3
   --capture "$work/cap" --out "$work/out1" > "$work/out1.txt"
 for f in fused.ply occlusions.json bev.png; do [ -s "$work/out1/$f" ] || { echo "missing $f"; exit 1; }; done
 grep -q "box detections: not yet wired in" "$work/out1.txt"
-"$py" - "$work/out1/occlusions.json" "$work/cap/scan_000.truth.pcd" <<'PY'
+$py - "$work/out1/occlusions.json" "$work/cap/scan_000.truth.pcd" <<'PY'
 import json, math, struct, sys
 doc = json.load(open(sys.argv[1]))
 assert doc["schema"] == "mirrorcal-occlusions", doc["schema"]
@@ -59,7 +58,7 @@ PY
 "$bin" occlusion --cell "$src/datasets/cells/two_robots.yaml" --calibration "$work/calib.yaml" \
   --simulated --decimation 2 --out "$work/out2" --json > "$work/out2.json"
 cmp "$work/out2.json" "$work/out2/occlusions.json"  # stdout has the same document
-"$py" - "$work/out2.json" <<'PY'
+$py - "$work/out2.json" <<'PY'
 import json, sys
 doc = json.load(open(sys.argv[1]))
 regions = doc["regions"]
@@ -90,7 +89,7 @@ sed 's/^  mirror_index: 0$/  mirror_index: 1/' "$work/calib.yaml" > "$work/calib
 expect_refused mirror1 "inputs.mirror_index" --cell "$work/cap/cell.yaml" \
   --calibration "$work/calib_m1.yaml" --capture "$work/cap" --out "$work/bad1"
 [ ! -e "$work/bad1" ]
-"$py" - "$work/calib.yaml" "$work/calib_far.yaml" <<'PY'
+$py - "$work/calib.yaml" "$work/calib_far.yaml" <<'PY'
 import re, sys
 text = open(sys.argv[1]).read()
 # A plane of another cell: n = (0, 1, 0), d = 1.2, with its H_real_virtual.

@@ -57,3 +57,6 @@ mirrorcal_warnings(bench_paper_baseline)
 add_executable(bev_detection bev_detection.cpp)
 target_link_libraries(bev_detection PRIVATE mirrorcal::pipeline)
 mirrorcal_warnings(bev_detection)
+# Occlusion detection at 1280 x 1024 against one plain pass over the same cloud (issue 11: <= 3x),
+# ratio printed.
+mirrorcal_add_bench(bench_occlusion SOURCES bench_occlusion.cpp DEPS mirrorcal::pipeline)

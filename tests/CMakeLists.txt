@@ -93,6 +93,11 @@ mirrorcal_add_gtest(bev_eval_test HEAVY
   SOURCES pipeline/bev_eval_test.cpp
   DEPS mirrorcal::pipeline)
 
+# Occlusion detection (truth labels, closed forms, edge cases) and tilt planning (geometry).
+mirrorcal_add_gtest(occlusion_test
+  SOURCES pipeline/occlusion_test.cpp pipeline/tilt_planning_test.cpp
+  DEPS mirrorcal::pipeline)
+
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test
   SOURCES studies/study_io_test.cpp
@@ -106,11 +111,16 @@ if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
 endif()
 mirrorcal_add_gtest(apps_test HEAVY
   SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp apps/pose_search_json_test.cpp
+          apps/occlusion_job_test.cpp
   DEPS mirrorcal_cli yaml-cpp)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 set_tests_properties(cli.calibrate PROPERTIES LABELS heavy)
+add_test(NAME cli.occlusion
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/occlusion_cli_test.sh $<TARGET_FILE:mirrorcal>
+          ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli.occlusion PROPERTIES LABELS heavy)
 
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)

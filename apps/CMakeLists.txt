@@ -8,6 +8,7 @@ add_library(mirrorcal_cli STATIC
   cmd_demo.cpp
   cmd_geometry.cpp
   cmd_pose_search.cpp
+  cmd_recalibrate.cpp
   cmd_simulate.cpp
   cmd_study.cpp)
 target_include_directories(mirrorcal_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

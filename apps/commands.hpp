@@ -29,6 +29,10 @@ std::string PoseSearchJson(const std::string& method, const std::string& cell_na
 
 /// Registers `mirrorcal simulate`.
 void RegisterSimulate(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal recalibrate` (the nightly job, cmd_recalibrate.cpp).
+void RegisterRecalibrate(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal calibration history|show|diff|rollback` (cmd_recalibrate.cpp).
+void RegisterCalibration(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal dataset` (subcommand `eval`).
 void RegisterDataset(CLI::App& app, int& exit_code);
 

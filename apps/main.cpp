@@ -26,6 +26,8 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterDataset(app, exit_code);
   mirrorcal::apps::RegisterPoseSearch(app, exit_code);
   mirrorcal::apps::RegisterStudy(app, exit_code);
+  mirrorcal::apps::RegisterRecalibrate(app, exit_code);
+  mirrorcal::apps::RegisterCalibration(app, exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

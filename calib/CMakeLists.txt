@@ -20,5 +20,9 @@ mirrorcal_add_library(calib
     src/calibration_file.cpp
     src/sensing_backend.cpp
     src/pose_search.cpp
+    src/score.cpp
+    src/recalibrate.cpp
   PUBLIC_DEPS mirrorcal::solvers mirrorcal::datasets
   PRIVATE_DEPS Ceres::ceres yaml-cpp NLopt::nlopt Threads::Threads)
+# The nightly job names the version in the calibrations it installs.
+target_compile_definitions(mirrorcal_calib PRIVATE MIRRORCAL_VERSION="${PROJECT_VERSION}")

@@ -1,0 +1,1054 @@
+#include "mirrorcal/calib/recalibrate.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <random>
+#include <sstream>
+
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/datasets/simulator.hpp"
+#include "mirrorcal/geometry/error.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+namespace fs = std::filesystem;
+using datasets::JsonString;
+
+constexpr const char* kCurrentName = "current.yaml";
+
+std::string Num(double v, int precision = 6) {
+  if (!std::isfinite(v)) return "null";
+  std::ostringstream os;
+  os << std::setprecision(precision) << v;
+  return os.str();
+}
+
+std::string ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "<file>", "cannot be read");
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+// "2026-12-17T14:33:00Z" -> "20261217T143300Z" (file-name safe).
+std::string CompactUtc(const std::string& utc) {
+  std::string out;
+  for (char c : utc)
+    if (c != '-' && c != ':') out += c;
+  return out;
+}
+
+std::string Seq(int n) {
+  std::ostringstream os;
+  os << std::setw(6) << std::setfill('0') << n;
+  return os.str();
+}
+
+// Parses "NNNNNN-<utc>-<tail>.yaml"; false for anything else (temporaries, stray files).
+bool ParseEntryName(const std::string& name, int* seq, std::string* utc, std::string* tail) {
+  if (name.size() < 12 || name[0] == '.' || name.substr(name.size() - 5) != ".yaml") return false;
+  const std::string stem = name.substr(0, name.size() - 5);
+  const auto a = stem.find('-');
+  if (a != 6) return false;
+  for (int i = 0; i < 6; ++i)
+    if (!std::isdigit(static_cast<unsigned char>(stem[i]))) return false;
+  const auto b = stem.find('-', a + 1);
+  if (b == std::string::npos) return false;
+  *seq = std::stoi(stem.substr(0, 6));
+  *utc = stem.substr(a + 1, b - a - 1);
+  *tail = stem.substr(b + 1);
+  return true;
+}
+
+// A small ordered document that prints as YAML and as JSON (the journal record and --json).
+struct Doc {
+  struct Item {
+    std::string key;
+    std::string scalar;      // JSON form of a scalar (already quoted when a string)
+    std::string yaml_scalar; // YAML form
+    std::shared_ptr<Doc> child;
+  };
+  std::vector<Item> items;
+
+  Doc& Str(const std::string& k, const std::string& v) {
+    // YAML: double-quoted with JSON escapes is valid YAML too.
+    items.push_back({k, JsonString(v), JsonString(v), nullptr});
+    return *this;
+  }
+  Doc& Number(const std::string& k, double v, int precision = 6) {
+    const std::string s = Num(v, precision);
+    items.push_back({k, s, s == "null" ? ".nan" : s, nullptr});
+    return *this;
+  }
+  Doc& Int(const std::string& k, long long v) {
+    items.push_back({k, std::to_string(v), std::to_string(v), nullptr});
+    return *this;
+  }
+  Doc& Bool(const std::string& k, bool v) {
+    items.push_back({k, v ? "true" : "false", v ? "true" : "false", nullptr});
+    return *this;
+  }
+  Doc& Child(const std::string& k) {
+    items.push_back({k, "", "", std::make_shared<Doc>()});
+    return *items.back().child;
+  }
+  std::string Json() const {
+    std::ostringstream os;
+    os << "{";
+    for (std::size_t i = 0; i < items.size(); ++i) {
+      os << (i ? ", " : "") << JsonString(items[i].key) << ": "
+         << (items[i].child ? items[i].child->Json() : items[i].scalar);
+    }
+    os << "}";
+    return os.str();
+  }
+  void Yaml(std::ostringstream& os, int indent) const {
+    for (const Item& it : items) {
+      os << std::string(indent, ' ') << it.key << ":";
+      if (it.child) {
+        if (it.child->items.empty()) {
+          os << " {}\n";
+        } else {
+          os << "\n";
+          it.child->Yaml(os, indent + 2);
+        }
+      } else {
+        os << " " << it.yaml_scalar << "\n";
+      }
+    }
+  }
+  std::string Yaml() const {
+    std::ostringstream os;
+    Yaml(os, 0);
+    return os.str();
+  }
+};
+
+void AddScore(Doc& d, const CalibrationScore& s) {
+  d.Bool("ok", s.ok).Str("message", s.message);
+  d.Number("residual_rms_mm", s.residual_rms_m * 1e3).Number("residual_median_mm", s.residual_median_m * 1e3);
+  d.Number("residual_p95_mm", s.residual_p95_m * 1e3).Int("pairs", s.pairs);
+  d.Int("virtual_selected", s.virtual_selected).Number("inlier_ratio", s.inlier_ratio);
+  d.Int("structure_points", s.structure_points).Number("structure_support", s.structure_support);
+  d.Bool("step_ok", s.step_ok).Number("step_normal_deg", s.step_normal_rad * kRadToDeg);
+  d.Number("step_offset_mm", s.step_offset_m * 1e3);
+}
+
+void AddChange(Doc& d, const CalibrationChange& c) {
+  d.Number("normal_angle_deg", c.normal_angle_rad * kRadToDeg);
+  d.Number("offset_mm", c.offset_m * 1e3).Number("radius_mm", c.radius_m * 1e3);
+  d.Number("working_area_max_mm", c.working_area_max_m * 1e3);
+  d.Number("working_area_rms_mm", c.working_area_rms_m * 1e3);
+}
+
+Doc ResultDoc(const RecalibrateResult& r) {
+  Doc d;
+  d.Str("schema", "mirrorcal-recalibrate").Int("schema_version", 1);
+  d.Str("utc", r.utc).Str("outcome", ToString(r.outcome)).Int("gate", r.gate);
+  d.Int("exit_code", ExitCode(r.outcome, r.gate)).Str("reason", r.reason);
+  d.Str("current_hash_before", r.current_hash_before).Str("current_hash_after", r.current_hash_after);
+  d.Str("installed", r.installed_path);
+  if (r.drift_checked) AddScore(d.Child("drift_check"), r.drift);
+  if (r.calibrated) {
+    Doc& c = d.Child("calibration");
+    const CalibrationSummary& s = r.calibration;
+    c.Bool("success", s.success).Str("termination", geometry::ToString(s.termination));
+    c.Str("failure_reason", s.failure_reason);
+    Doc& pl = c.Child("plane");
+    pl.Number("n_x", s.plane.n.x(), 12).Number("n_y", s.plane.n.y(), 12);
+    pl.Number("n_z", s.plane.n.z(), 12).Number("d_m", s.plane.d, 12);
+    c.Number("tilt_radius_mm", s.tilt_radius_m * 1e3).Bool("radius_estimated", s.radius_estimated);
+    c.Number("residual_rms_mm", s.residual_rms_m * 1e3).Number("inlier_ratio", s.inlier_ratio);
+    c.Number("structure_support", s.structure_support);
+    c.Number("normal_std_deg", s.normal_std_rad * kRadToDeg).Number("offset_std_mm", s.offset_std_m * 1e3);
+    c.Number("radius_std_mm", s.radius_std_m * 1e3).Number("seconds", s.seconds);
+    AddChange(d.Child("change"), r.change);
+  }
+  if (r.verified) {
+    Doc& v = d.Child("verification");
+    AddScore(v.Child("on_calibration_capture"), r.verify_calibration);
+    AddScore(v.Child("on_verification_capture"), r.verify_independent);
+    AddChange(v.Child("verification_pull"), r.verify_step);
+  }
+  if (r.truth_known) AddChange(d.Child("current_vs_truth"), r.current_vs_truth);
+  Doc& t = d.Child("timings_s");
+  for (const StageTime& st : r.timings) t.Number(st.stage, st.seconds, 4);
+  return d;
+}
+
+// Max disagreement (rad) of the joint readbacks of `scans` with the first scan's, and a
+// description of the worst one.
+double JointDisagreement(const std::vector<const datasets::Scan*>& scans, std::string* worst) {
+  double max_rad = 0.0;
+  if (scans.empty()) return 0.0;
+  const datasets::Scan& ref = *scans.front();
+  for (std::size_t k = 1; k < scans.size(); ++k) {
+    for (const datasets::RobotJoints& rj : scans[k]->robots) {
+      const auto it = std::find_if(ref.robots.begin(), ref.robots.end(),
+                                   [&](const datasets::RobotJoints& x) { return x.robot_id == rj.robot_id; });
+      if (it == ref.robots.end() || it->joints_rad.size() != rj.joints_rad.size()) {
+        *worst = "robot " + rj.robot_id + " reported differently across scans";
+        return INFINITY;
+      }
+      for (std::size_t j = 0; j < rj.joints_rad.size(); ++j) {
+        const double e = std::abs(rj.joints_rad[j] - it->joints_rad[j]);
+        if (e > max_rad) {
+          max_rad = e;
+          std::ostringstream os;
+          os << "robot " << rj.robot_id << " joint " << j + 1 << " differs by "
+             << std::setprecision(3) << e * kRadToDeg << " deg between scans";
+          *worst = os.str();
+        }
+      }
+    }
+  }
+  return max_rad;
+}
+
+// "" when the capture is usable, else why not (kCaptureFailed).
+std::string CheckCapture(const datasets::Capture& c, const datasets::CellConfig& cell,
+                         const RecalibrateOptions& o) {
+  if (c.scans.size() < 2) return "fewer than two scans (a direct and a reflection scan)";
+  bool direct = false;
+  for (std::size_t k = 0; k < c.scans.size(); ++k) {
+    const datasets::Scan& s = c.scans[k];
+    const std::size_t valid = s.CountValid();
+    if (valid < static_cast<std::size_t>(o.min_valid_points)) {
+      std::ostringstream os;
+      os << "scan " << k << " (tilt " << std::setprecision(4) << s.tilt_rad * kRadToDeg
+         << " deg) has " << valid << " finite points (need " << o.min_valid_points << ")";
+      return os.str();
+    }
+    if (s.tilt_rad == 0.0 && !direct) {
+      direct = true;
+      std::vector<double> range;
+      range.reserve(valid);
+      for (Eigen::Index i = 0; i < s.points.cols(); ++i)
+        if (s.points.col(i).allFinite()) range.push_back(s.points.col(i).norm());
+      std::nth_element(range.begin(), range.begin() + range.size() / 2, range.end());
+      const double median = range[range.size() / 2];
+      if (median < cell.sensor.min_range_m || median > cell.sensor.max_range_m) {
+        std::ostringstream os;
+        os << "the direct scan's median range " << std::setprecision(4) << median
+           << " m is outside the sensor's range [" << cell.sensor.min_range_m << ", "
+           << cell.sensor.max_range_m << "] m (units not metres?)";
+        return os.str();
+      }
+    }
+  }
+  if (!direct) return "no direct scan (tilt 0)";
+  return "";
+}
+
+struct Clock {
+  std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
+  double Lap() {
+    const auto t = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(t - t0).count();
+    t0 = t;
+    return s;
+  }
+};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+Points3 WorkingAreaPoints(const datasets::CellConfig& cell) {
+  const Mat4 T_base_world = cell.T_world_base().inverse();
+  const Vec2 lo = cell.boxes.region_min_m, hi = cell.boxes.region_max_m;
+  Points3 P(3, 5 * 5 * 3);
+  int k = 0;
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j < 5; ++j)
+      for (int h = 0; h < 3; ++h) {
+        const Vec3 w(lo.x() + (hi.x() - lo.x()) * i / 4.0, lo.y() + (hi.y() - lo.y()) * j / 4.0,
+                     0.25 * h);
+        P.col(k++) = Apply(T_base_world, w);
+      }
+  return P;
+}
+
+CalibrationChange CompareCalibrations(const geometry::Plane& a_in, double radius_a_m,
+                                      const geometry::Plane& b_in, double radius_b_m,
+                                      const Points3& working_area) {
+  const geometry::Plane a = a_in.Canonical(), b = b_in.Canonical();
+  CalibrationChange c;
+  c.normal_angle_rad = std::acos(std::clamp(a.n.dot(b.n), -1.0, 1.0));
+  c.offset_m = std::abs(a.d - b.d);
+  c.radius_m = radius_b_m - radius_a_m;
+  const Mat4 E = geometry::ReflectionMatrix(b) * geometry::ReflectionMatrix(a);
+  double sum2 = 0.0;
+  for (Eigen::Index i = 0; i < working_area.cols(); ++i) {
+    const Vec3 X = working_area.col(i);
+    const double e = (Apply(E, X) - X).norm();
+    c.working_area_max_m = std::max(c.working_area_max_m, e);
+    sum2 += e * e;
+  }
+  if (working_area.cols() > 0) c.working_area_rms_m = std::sqrt(sum2 / working_area.cols());
+  return c;
+}
+
+const char* ToString(CapturePurpose p) {
+  switch (p) {
+    case CapturePurpose::kDriftCheck: return "drift-check";
+    case CapturePurpose::kCalibration: return "calibration";
+    case CapturePurpose::kVerification: return "verification";
+  }
+  return "?";
+}
+
+const char* ToString(SimulatedFault f) {
+  switch (f) {
+    case SimulatedFault::kNone: return "none";
+    case SimulatedFault::kMirrorCovered: return "mirror-covered";
+    case SimulatedFault::kRobotMoved: return "robot-moved";
+    case SimulatedFault::kRobotMovedSilent: return "robot-moved-silent";
+    case SimulatedFault::kEmptyScan: return "empty-scan";
+    case SimulatedFault::kNanScan: return "nan-scan";
+    case SimulatedFault::kDropout50: return "dropout-50";
+    case SimulatedFault::kMillimetres: return "millimetres";
+  }
+  return "?";
+}
+
+SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& field) {
+  for (SimulatedFault f :
+       {SimulatedFault::kNone, SimulatedFault::kMirrorCovered, SimulatedFault::kRobotMoved,
+        SimulatedFault::kRobotMovedSilent, SimulatedFault::kEmptyScan, SimulatedFault::kNanScan,
+        SimulatedFault::kDropout50, SimulatedFault::kMillimetres})
+    if (s == ToString(f)) return f;
+  throw InputError("<cli>", field,
+                   "unknown fault '" + s +
+                       "' (none, mirror-covered, robot-moved, robot-moved-silent, empty-scan, "
+                       "nan-scan, dropout-50, millimetres)");
+}
+
+std::string SimulatedBackendOptions::Validate() const {
+  if (!std::isfinite(drift_deg) || std::abs(drift_deg) > 90.0) return "drift_deg: must be finite, |x| <= 90";
+  if (!std::isfinite(drift_mm) || std::abs(drift_mm) > 1000.0) return "drift_mm: must be finite, |x| <= 1000";
+  if (decimation < 1 || decimation > 64) return "decimation: must be in [1, 64]";
+  if (!std::isfinite(robot_moved_deg) || std::abs(robot_moved_deg) > 90.0)
+    return "robot_moved_deg: must be finite, |x| <= 90";
+  return "";
+}
+
+SimulatedCaptureBackend::SimulatedCaptureBackend(datasets::CellConfig cell,
+                                                 SimulatedBackendOptions options)
+    : true_cell_(std::move(cell)), options_(options) {
+  ThrowIfInvalid(options_.Validate(), "<options>");
+  datasets::ValidateCell(true_cell_, "<cell>");
+  if (true_cell_.mirrors.empty()) throw InputError("<cell>", "mirrors", "the cell has no mirror");
+  // The drift: a seeded direction, the given magnitudes, on top of the cell's displacement.
+  std::mt19937_64 rng(options_.seed * 0x9E3779B97F4A7C15ULL + 17);
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  const double phi = 2.0 * M_PI * uni(rng);
+  const double z = 2.0 * uni(rng) - 1.0, az = 2.0 * M_PI * uni(rng);
+  const Vec3 dir(std::sqrt(1 - z * z) * std::cos(az), std::sqrt(1 - z * z) * std::sin(az), z);
+  datasets::MirrorDisplacement& d = true_cell_.mirrors[0].displacement;
+  d.rot_horizontal_rad += options_.drift_deg * kDegToRad * std::cos(phi);
+  d.rot_vertical_rad += options_.drift_deg * kDegToRad * std::sin(phi);
+  d.translation_m += options_.drift_mm * 1e-3 * dir;
+}
+
+std::string SimulatedCaptureBackend::name() const {
+  std::ostringstream os;
+  os << "simulated (decimation " << options_.decimation << ", drift " << options_.drift_deg
+     << " deg / " << options_.drift_mm << " mm, seed " << options_.seed << ", fault "
+     << ToString(options_.fault) << ")";
+  return os.str();
+}
+
+std::optional<geometry::Plane> SimulatedCaptureBackend::TruePlane() const {
+  return datasets::TrueMirror(true_cell_, 0).plane().Canonical();
+}
+
+datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
+                                                   const std::vector<double>& tilts_rad) {
+  const int index = captures_++;
+  datasets::CellConfig cell = true_cell_;
+  cell.sensor.seed = options_.seed * 1000003ULL + static_cast<std::uint64_t>(index) * 7919ULL + 1;
+  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
+  datasets::RenderOptions render;
+  render.decimation = options_.decimation;
+  const bool faulty = options_.fault != SimulatedFault::kNone &&
+                      (!options_.fault_purpose || *options_.fault_purpose == purpose);
+  const SimulatedFault fault = faulty ? options_.fault : SimulatedFault::kNone;
+  const bool moved = (fault == SimulatedFault::kRobotMoved || fault == SimulatedFault::kRobotMovedSilent) &&
+                     !cell.robots.empty() && purpose != CapturePurpose::kDriftCheck;
+  datasets::SceneState moved_state = state;
+  if (moved) moved_state.robots[0].joints_rad[0] += options_.robot_moved_deg * kDegToRad;
+  const datasets::Simulator sim(cell, state);
+  std::unique_ptr<datasets::Simulator> sim_moved;
+  if (moved) sim_moved = std::make_unique<datasets::Simulator>(cell, moved_state);
+
+  datasets::Capture out;
+  out.cell_name = cell.name;
+  std::vector<double> all = {0.0};
+  all.insert(all.end(), tilts_rad.begin(), tilts_rad.end());
+  for (std::size_t k = 0; k < all.size(); ++k) {
+    render.scan_index = k;
+    // Robot moved: after the calibration capture's direct scan, and for the whole verification
+    // capture (it stays where it went).
+    const bool use_moved = moved && (purpose == CapturePurpose::kVerification || k > 0);
+    datasets::RenderedScan rs = (use_moved ? *sim_moved : sim).Render(all[k], render);
+    if (use_moved && fault == SimulatedFault::kRobotMovedSilent) rs.scan.robots = state.robots;
+    Points3& P = rs.scan.points;
+    switch (fault) {
+      case SimulatedFault::kMirrorCovered:
+        for (Eigen::Index i = 0; i < P.cols(); ++i)
+          if (rs.truth.via_mirror[i]) P.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+        break;
+      case SimulatedFault::kEmptyScan:
+        if (k > 0) {
+          P.resize(3, 0);
+          rs.scan.width = 0;
+          rs.scan.height = 0;
+        }
+        break;
+      case SimulatedFault::kNanScan:
+        for (Eigen::Index i = 0; i < P.cols(); ++i)
+          P.col(i).setConstant(i % 3 == 0 ? std::numeric_limits<double>::infinity()
+                                          : std::numeric_limits<double>::quiet_NaN());
+        break;
+      case SimulatedFault::kDropout50: {
+        std::mt19937_64 rng(options_.seed * 31 + index * 131 + k);
+        for (Eigen::Index i = 0; i < P.cols(); ++i)
+          if (rng() & 1ULL) P.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+        break;
+      }
+      case SimulatedFault::kMillimetres:
+        P *= 1000.0;
+        break;
+      default:
+        break;
+    }
+    out.scans.push_back(std::move(rs.scan));
+  }
+  return out;  // no truth: the job must not see it
+}
+
+RecordedCaptureBackend::RecordedCaptureBackend(std::string dir) : dir_(std::move(dir)) {}
+std::string RecordedCaptureBackend::name() const { return "recorded " + dir_; }
+datasets::Capture RecordedCaptureBackend::Capture(CapturePurpose purpose,
+                                                  const std::vector<double>&) {
+  return datasets::LoadCapture((fs::path(dir_) / ToString(purpose)).string());
+}
+
+// ---------------------------------------------------------------------------------------------
+
+StateDirectory::StateDirectory(std::string dir, FileWriter writer)
+    : dir_(std::move(dir)), writer_(std::move(writer)) {
+  if (!writer_) writer_ = datasets::WriteFileAtomically;
+}
+std::string StateDirectory::current_path() const { return (fs::path(dir_) / kCurrentName).string(); }
+std::string StateDirectory::lock_path() const { return (fs::path(dir_) / "lock").string(); }
+std::string StateDirectory::history_dir() const { return (fs::path(dir_) / "history").string(); }
+std::string StateDirectory::journal_dir() const { return (fs::path(dir_) / "journal").string(); }
+
+bool StateDirectory::HasCurrent() const {
+  std::error_code ec;
+  return fs::exists(current_path(), ec);
+}
+
+LoadedCalibration StateDirectory::LoadCurrent() const {
+  std::error_code ec;
+  if (!fs::is_regular_file(current_path(), ec))
+    throw InputError(current_path(), "<file>", "missing or not a regular file");
+  return LoadCalibrationFile(current_path());
+}
+
+std::string StateDirectory::CurrentBytes() const {
+  return HasCurrent() ? ReadBytes(current_path()) : std::string();
+}
+
+std::vector<HistoryEntry> StateDirectory::History() const {
+  std::vector<HistoryEntry> out;
+  std::error_code ec;
+  if (!fs::is_directory(history_dir(), ec)) return out;
+  for (const auto& e : fs::directory_iterator(history_dir(), ec)) {
+    HistoryEntry h;
+    if (!e.is_regular_file() || !ParseEntryName(e.path().filename().string(), &h.seq, &h.utc, &h.reason))
+      continue;
+    h.path = e.path().string();
+    out.push_back(h);
+  }
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.seq < b.seq; });
+  const std::string cur = CurrentBytes();
+  for (auto it = out.rbegin(); it != out.rend() && !cur.empty(); ++it) {
+    if (ReadBytes(it->path) == cur) {
+      it->current = true;
+      break;
+    }
+  }
+  return out;
+}
+
+std::vector<JournalEntry> StateDirectory::Journal() const {
+  std::vector<JournalEntry> out;
+  std::error_code ec;
+  if (!fs::is_directory(journal_dir(), ec)) return out;
+  for (const auto& e : fs::directory_iterator(journal_dir(), ec)) {
+    JournalEntry j;
+    if (!e.is_regular_file() || !ParseEntryName(e.path().filename().string(), &j.seq, &j.utc, &j.outcome))
+      continue;
+    j.path = e.path().string();
+    j.text = ReadBytes(j.path);
+    out.push_back(j);
+  }
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.seq < b.seq; });
+  return out;
+}
+
+HistoryEntry StateDirectory::Find(const std::string& id, const std::string& field) const {
+  const std::vector<HistoryEntry> h = History();
+  auto cur = std::find_if(h.begin(), h.end(), [](const HistoryEntry& e) { return e.current; });
+  if (id == "current") {
+    if (cur == h.end()) throw InputError("<cli>", field, "no history entry matches current.yaml");
+    return *cur;
+  }
+  if (id == "previous") {
+    if (cur == h.end() || cur == h.begin())
+      throw InputError("<cli>", field, "no calibration was installed before the current one");
+    return *(cur - 1);
+  }
+  int seq = -1;
+  try {
+    std::size_t pos = 0;
+    seq = std::stoi(id, &pos);
+    if (pos != id.size()) seq = -1;
+  } catch (const std::exception&) {
+    seq = -1;
+  }
+  for (const HistoryEntry& e : h)
+    if (e.seq == seq && seq >= 0) return e;
+  throw InputError("<cli>", field,
+                   "'" + id + "' is not a history entry of " + dir_ +
+                       " (use a sequence number from `mirrorcal calibration history`, current or "
+                       "previous)");
+}
+
+void StateDirectory::ProbeWritable() const {
+  std::error_code ec;
+  if (!fs::is_directory(dir_, ec)) throw InputError(dir_, "<state-dir>", "is not a directory");
+  for (const std::string& sub : {history_dir(), journal_dir()}) {
+    fs::create_directory(sub, ec);
+    if (ec) throw InputError(sub, "<state-dir>", "cannot be created: " + ec.message());
+  }
+  const std::string probe = (fs::path(dir_) / ".write-probe").string();
+  writer_(probe, "probe\n");
+  fs::remove(probe, ec);
+}
+
+std::string StateDirectory::Install(const std::string& yaml, const std::string& reason,
+                                    const std::string& utc) const {
+  const std::vector<HistoryEntry> h = History();
+  const int seq = h.empty() ? 1 : h.back().seq + 1;
+  const std::string hist =
+      (fs::path(history_dir()) / (Seq(seq) + "-" + CompactUtc(utc) + "-" + reason + ".yaml")).string();
+  // History first: when the second write fails, current.yaml is the previous calibration,
+  // intact, and the new history entry is removed again; when the job dies between the two, the
+  // new one is only an extra history entry that is not marked current.
+  writer_(hist, yaml);
+  try {
+    writer_(current_path(), yaml);
+  } catch (...) {
+    // Keep history/ as it was: the entry was never installed.
+    std::error_code ec;
+    fs::remove(hist, ec);
+    throw;
+  }
+  return hist;
+}
+
+std::string StateDirectory::Record(const std::string& outcome, const std::string& utc,
+                                   const std::string& yaml) const {
+  const std::vector<JournalEntry> j = Journal();
+  const int seq = j.empty() ? 1 : j.back().seq + 1;
+  const std::string path =
+      (fs::path(journal_dir()) / (Seq(seq) + "-" + CompactUtc(utc) + "-" + outcome + ".yaml")).string();
+  writer_(path, yaml);
+  return path;
+}
+
+int StateDirectory::RemoveStrayTemporaries() const {
+  int n = 0;
+  std::error_code ec;
+  for (const std::string& d : {dir_, history_dir(), journal_dir()}) {
+    if (!fs::is_directory(d, ec)) continue;
+    for (const auto& e : fs::directory_iterator(d, ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.size() > 1 && name[0] == '.' && name.find(".tmp-") != std::string::npos) {
+        fs::remove(e.path(), ec);
+        n += !ec;
+      }
+    }
+  }
+  return n;
+}
+
+StateLock::StateLock(const std::string& dir) {
+  const std::string path = (fs::path(dir) / "lock").string();
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);  // flock works read-only too
+  if (fd_ < 0) throw InputError(path, "<lock>", std::string("cannot be opened: ") + std::strerror(errno));
+  locked_ = ::flock(fd_, LOCK_EX | LOCK_NB) == 0;
+}
+
+StateLock::~StateLock() {
+  if (fd_ >= 0) ::close(fd_);  // releases the lock
+}
+
+// ---------------------------------------------------------------------------------------------
+
+std::string RecalibrateOptions::Validate() const {
+  auto pos = [](double v) { return std::isfinite(v) && v > 0.0; };
+  auto ratio = [](double v) { return std::isfinite(v) && v >= 0.0 && v <= 1.0; };
+  if (!pos(drift_max_normal_deg)) return "drift_max_normal_deg: must be finite and > 0";
+  if (!pos(drift_max_offset_mm)) return "drift_max_offset_mm: must be finite and > 0";
+  if (!pos(drift_max_residual_mm)) return "drift_max_residual_mm: must be finite and > 0";
+  if (!ratio(drift_min_inlier_ratio)) return "drift_min_inlier_ratio: must be in [0, 1]";
+  if (!ratio(drift_min_structure_support)) return "drift_min_structure_support: must be in [0, 1]";
+  if (!pos(max_joint_disagreement_deg)) return "max_joint_disagreement_deg: must be finite and > 0";
+  if (min_valid_points < 1) return "min_valid_points: must be >= 1";
+  if (!pos(max_residual_mm)) return "max_residual_mm: must be finite and > 0";
+  if (!ratio(min_inlier_ratio)) return "min_inlier_ratio: must be in [0, 1]";
+  if (!pos(max_normal_std_deg)) return "max_normal_std_deg: must be finite and > 0";
+  if (!pos(max_offset_std_mm)) return "max_offset_std_mm: must be finite and > 0";
+  if (!pos(max_radius_std_mm)) return "max_radius_std_mm: must be finite and > 0";
+  if (!ratio(min_structure_support)) return "min_structure_support: must be in [0, 1]";
+  if (!pos(max_change_deg)) return "max_change_deg: must be finite and > 0";
+  if (!pos(max_change_mm)) return "max_change_mm: must be finite and > 0";
+  if (!(std::isfinite(verify_max_residual_ratio) && verify_max_residual_ratio >= 1.0))
+    return "verify_max_residual_ratio: must be finite and >= 1";
+  if (!ratio(verify_min_support_ratio)) return "verify_min_support_ratio: must be in [0, 1]";
+  if (!pos(verify_max_step_deg)) return "verify_max_step_deg: must be finite and > 0";
+  if (!pos(verify_max_step_mm)) return "verify_max_step_mm: must be finite and > 0";
+  if (const std::string e = calibration.Validate(); !e.empty()) return NestedError("calibration", e);
+  if (const std::string e = score.Validate(); !e.empty()) return NestedError("score", e);
+  return "";
+}
+
+const char* ToString(Outcome o) {
+  switch (o) {
+    case Outcome::kUnchanged: return "unchanged";
+    case Outcome::kInstalled: return "installed";
+    case Outcome::kCalibrationFailed: return "calibration-failed";
+    case Outcome::kBadInput: return "bad-input";
+    case Outcome::kCaptureFailed: return "capture-failed";
+    case Outcome::kLocked: return "locked";
+    case Outcome::kWriteFailed: return "write-failed";
+    case Outcome::kRejected: return "rejected";
+  }
+  return "?";
+}
+
+int ExitCode(Outcome o, int gate) {
+  switch (o) {
+    case Outcome::kUnchanged: return 0;
+    case Outcome::kInstalled: return 10;
+    case Outcome::kCalibrationFailed: return 1;
+    case Outcome::kBadInput: return 2;
+    case Outcome::kCaptureFailed: return 4;
+    case Outcome::kLocked: return 5;
+    case Outcome::kWriteFailed: return 6;
+    case Outcome::kRejected: return 20 + gate;
+  }
+  return 3;
+}
+
+std::string HashBytes(const std::string& bytes) {
+  std::uint64_t h = 1469598103934665603ULL;
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  std::ostringstream os;
+  os << "fnv1a64:" << std::hex << std::setw(16) << std::setfill('0') << h;
+  return os.str();
+}
+
+std::string RecalibrateResultToYaml(const RecalibrateResult& r) { return ResultDoc(r).Yaml(); }
+std::string RecalibrateResultToJson(const RecalibrateResult& r) { return ResultDoc(r).Json(); }
+
+namespace {
+
+// The night, without the lock and the journal (RunRecalibration adds both).
+void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
+              const StateDirectory& state, CaptureBackend& backend, const RecalibrateOptions& o,
+              RecalibrateResult& r) {
+  Clock clock;
+  auto lap = [&](const std::string& stage) {
+    r.timings.push_back({stage, clock.Lap()});
+    std::ostringstream os;
+    os << "recalibrate: " << stage << " " << std::fixed << std::setprecision(3)
+       << r.timings.back().seconds << " s";
+    Log(LogLevel::kInfo, os.str());
+  };
+  auto reject = [&](int gate, const std::string& why) {
+    r.outcome = Outcome::kRejected;
+    r.gate = gate;
+    r.reason = "gate " + std::to_string(gate) + ": " + why;
+  };
+
+  // State: current.yaml (or --init), writable.
+  std::optional<LoadedCalibration> current;
+  try {
+    if (o.init) {
+      if (state.HasCurrent())
+        throw InputError(state.current_path(), "<file>",
+                         "exists: --init only starts an empty state directory (use rollback to "
+                         "restore an earlier calibration)");
+    } else {
+      if (!state.HasCurrent())
+        throw InputError(state.current_path(), "<file>",
+                         "missing: run once with --init to calibrate from the cell's nominal model");
+      current = state.LoadCurrent();
+    }
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kBadInput;
+    r.reason = e.what();
+    return;
+  }
+  try {
+    state.ProbeWritable();
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kWriteFailed;
+    r.reason = std::string("state directory not writable: ") + e.what();
+    return;
+  }
+  lap("load");
+
+  const datasets::SceneState pose = datasets::SceneState::FromCell(cell);
+  std::vector<double> tilts;
+  try {
+    tilts = datasets::AutoReflectionTilts(cell, pose, 3);
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kBadInput;
+    r.reason = e.what();
+    return;
+  }
+  if (tilts.size() < 3 || tilts[2] == tilts[1] || tilts[2] == tilts[0])
+    tilts.resize(2), tilts.push_back(0.5 * (tilts[0] + tilts[1]));
+  const Points3 area = WorkingAreaPoints(cell);
+  const double max_joint_rad = o.max_joint_disagreement_deg * kDegToRad;
+  std::vector<const datasets::Scan*> night_scans;
+
+  auto capture = [&](CapturePurpose purpose, const std::vector<double>& t,
+                     datasets::Capture* out) -> bool {
+    try {
+      *out = backend.Capture(purpose, t);
+    } catch (const InputError& e) {
+      r.outcome = Outcome::kCaptureFailed;
+      r.reason = std::string(ToString(purpose)) + " capture: " + e.what();
+      return false;
+    }
+    if (const std::string why = CheckCapture(*out, cell, o); !why.empty()) {
+      r.outcome = Outcome::kCaptureFailed;
+      r.reason = std::string(ToString(purpose)) + " capture: " + why;
+      return false;
+    }
+    return true;
+  };
+  auto problem_of = [&](const datasets::Capture& c, const char* name) {
+    return MakeCalibrationProblem(cell, {c}, 0, "main", name);
+  };
+
+  // Drift check.
+  datasets::Capture drift_capture;
+  if (current) {
+    if (!capture(CapturePurpose::kDriftCheck, {tilts[0]}, &drift_capture)) return;
+    lap("drift-check capture");
+    std::vector<const datasets::Scan*> scans;
+    for (const auto& s : drift_capture.scans) scans.push_back(&s);
+    std::string worst;
+    if (JointDisagreement(scans, &worst) > max_joint_rad) {
+      reject(1, "drift-check capture: " + worst + " (the robot moved during the capture)");
+      return;
+    }
+    r.drift_checked = true;
+    r.drift = ScoreCalibration(problem_of(drift_capture, "drift-check"), current->plane,
+                               current->tilt_radius_m, o.calibration, o.score);
+    lap("drift check");
+    if (!r.drift.ok) {
+      r.outcome = Outcome::kCaptureFailed;
+      r.reason = "drift check: " + r.drift.message;
+      return;
+    }
+    const CalibrationScore& d = r.drift;
+    const bool within = d.step_ok && d.step_normal_rad <= o.drift_max_normal_deg * kDegToRad &&
+                        d.step_offset_m <= o.drift_max_offset_mm * 1e-3 &&
+                        d.residual_rms_m <= o.drift_max_residual_mm * 1e-3 &&
+                        d.inlier_ratio >= o.drift_min_inlier_ratio &&
+                        d.structure_support >= o.drift_min_structure_support;
+    std::ostringstream os;
+    os << std::setprecision(3) << "drift check: pull " << d.step_normal_rad * kRadToDeg
+       << " deg / " << d.step_offset_m * 1e3 << " mm, rms " << d.residual_rms_m * 1e3
+       << " mm, inliers " << d.inlier_ratio << ", structure support " << d.structure_support;
+    if (within) {
+      r.outcome = Outcome::kUnchanged;
+      r.reason = os.str() + ": within tolerance";
+      return;
+    }
+    Log(LogLevel::kInfo, "recalibrate: " + os.str() + ": beyond tolerance, recalibrating");
+  }
+
+  // Calibration.
+  datasets::Capture cal_capture;
+  if (!capture(CapturePurpose::kCalibration, {tilts[0], tilts[1]}, &cal_capture)) return;
+  lap("calibration capture");
+  for (const auto& s : cal_capture.scans) night_scans.push_back(&s);
+  {
+    std::string worst;
+    if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
+      reject(1, "calibration capture: " + worst + " (the robot moved during the capture)");
+      return;
+    }
+  }
+  CalibrationProblem problem = problem_of(cal_capture, "calibration");
+  const geometry::Plane nominal_plane = problem.nominal_mirror.plane().Canonical();
+  const double nominal_r = problem.nominal_tilt.radius();
+  if (current) {
+    problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
+    problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
+  }
+  r.calibrated = true;
+  r.calibration = Calibrate(problem, o.calibration);
+  lap("calibration");
+  const CalibrationSummary& s = r.calibration;
+  r.change = current ? CompareCalibrations(current->plane, current->tilt_radius_m, s.plane,
+                                           s.tilt_radius_m, area)
+                     : CompareCalibrations(nominal_plane, nominal_r, s.plane, s.tilt_radius_m, area);
+  if (!s.success) {
+    if (s.termination == geometry::Termination::kResidualTooHigh) {
+      reject(2, "calibration: " + s.failure_reason);
+    } else {
+      r.outcome = Outcome::kCalibrationFailed;
+      r.reason = std::string("calibration failed (") + geometry::ToString(s.termination) +
+                 "): " + s.failure_reason;
+    }
+    return;
+  }
+  std::ostringstream os;
+  os << std::setprecision(3);
+  if (s.residual_rms_m > o.max_residual_mm * 1e-3 || s.inlier_ratio < o.min_inlier_ratio) {
+    os << "residual rms " << s.residual_rms_m * 1e3 << " mm (max " << o.max_residual_mm
+       << "), inlier ratio " << s.inlier_ratio << " (min " << o.min_inlier_ratio << ")";
+    return reject(2, os.str());
+  }
+  if (s.normal_std_rad > o.max_normal_std_deg * kDegToRad || s.offset_std_m > o.max_offset_std_mm * 1e-3 ||
+      (s.radius_estimated && s.radius_std_m > o.max_radius_std_mm * 1e-3)) {
+    os << "std of the normal " << s.normal_std_rad * kRadToDeg << " deg (max " << o.max_normal_std_deg
+       << "), offset " << s.offset_std_m * 1e3 << " mm (max " << o.max_offset_std_mm << "), r "
+       << s.radius_std_m * 1e3 << " mm (max " << o.max_radius_std_mm << ")";
+    return reject(3, os.str());
+  }
+  if (s.structure_support < o.min_structure_support) {
+    os << "structure support " << s.structure_support << " (min " << o.min_structure_support << ")";
+    return reject(4, os.str());
+  }
+  if (current && !o.accept_large_change &&
+      (r.change.normal_angle_rad > o.max_change_deg * kDegToRad ||
+       r.change.working_area_max_m > o.max_change_mm * 1e-3)) {
+    os << "the mirror moved " << r.change.normal_angle_rad * kRadToDeg << " deg / "
+       << r.change.working_area_max_m * 1e3 << " mm at the working area since the current "
+       << "calibration (limits " << o.max_change_deg << " deg / " << o.max_change_mm
+       << " mm): a finding to inspect; --accept-large-change installs it";
+    return reject(5, os.str());
+  }
+
+  // Verification on an independent capture.
+  datasets::Capture ver_capture;
+  if (!capture(CapturePurpose::kVerification, {tilts[2]}, &ver_capture)) {
+    const std::string why = r.reason;
+    return reject(6, "verification capture unusable: " + why);
+  }
+  lap("verification capture");
+  for (const auto& sc : ver_capture.scans) night_scans.push_back(&sc);
+  {
+    std::string worst;
+    if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
+      reject(1, "verification capture: " + worst + " (the robot moved between the captures)");
+      return;
+    }
+  }
+  r.verified = true;
+  r.verify_calibration = ScoreCalibration(problem_of(cal_capture, "calibration"), s.plane,
+                                          s.tilt_radius_m, o.calibration, o.score);
+  r.verify_independent = ScoreCalibration(problem_of(ver_capture, "verification"), s.plane,
+                                          s.tilt_radius_m, o.calibration, o.score);
+  lap("verification");
+  const CalibrationScore& a = r.verify_calibration;
+  const CalibrationScore& b = r.verify_independent;
+  if (b.step_ok)
+    r.verify_step = CompareCalibrations(s.plane, s.tilt_radius_m, b.step_plane, s.tilt_radius_m, area);
+  const double rms_limit = std::max(o.verify_max_residual_ratio * a.residual_rms_m, a.residual_rms_m + 0.5e-3);
+  if (!a.ok || !b.ok || !b.step_ok || b.residual_rms_m > rms_limit ||
+      b.structure_support < o.verify_min_support_ratio * a.structure_support ||
+      r.verify_step.normal_angle_rad > o.verify_max_step_deg * kDegToRad ||
+      r.verify_step.working_area_max_m > o.verify_max_step_mm * 1e-3) {
+    os << "the verification capture is not explained as well as the calibration capture: rms "
+       << b.residual_rms_m * 1e3 << " vs " << a.residual_rms_m * 1e3 << " mm, structure support "
+       << b.structure_support << " vs " << a.structure_support << ", its data pull the plane "
+       << r.verify_step.normal_angle_rad * kRadToDeg << " deg / " << r.verify_step.working_area_max_m * 1e3
+       << " mm (limits " << o.verify_max_step_deg << " deg / " << o.verify_max_step_mm << " mm)";
+    if (!b.ok) os << "; " << b.message;
+    return reject(6, os.str());
+  }
+
+  // Install.
+  CalibrationProvenance prov;
+  prov.mirrorcal_version = MIRRORCAL_VERSION;
+  prov.created_utc = r.utc;
+  prov.cell = cell_source;
+  prov.captures = {backend.name() + ": calibration capture"};
+  prov.capture_hashes = {""};
+  const std::string yaml = CalibrationToYaml(s, prov);
+  try {
+    r.installed_path = state.Install(yaml, current ? "recalibrated" : "initial", r.utc);
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kWriteFailed;
+    r.reason = std::string("install failed, the previous calibration stays current: ") + e.what();
+    return;
+  }
+  lap("install");
+  r.outcome = Outcome::kInstalled;
+  std::ostringstream done;
+  done << std::setprecision(3) << "installed " << fs::path(r.installed_path).filename().string()
+       << ": the mirror moved " << r.change.normal_angle_rad * kRadToDeg << " deg / "
+       << r.change.working_area_max_m * 1e3 << " mm at the working area";
+  r.reason = done.str();
+}
+
+}  // namespace
+
+RecalibrateResult RunRecalibration(const datasets::CellConfig& cell, const std::string& cell_source,
+                                   const std::string& state_dir, CaptureBackend& backend,
+                                   const RecalibrateOptions& o, const FileWriter& writer) {
+  RecalibrateResult r;
+  r.utc = UtcNow();
+  if (const std::string e = o.Validate(); !e.empty()) {
+    r.outcome = Outcome::kBadInput;
+    r.reason = std::string("<options>: ") + e;
+    return r;
+  }
+  const StateDirectory state(state_dir, writer);
+  std::error_code ec;
+  if (!fs::is_directory(state_dir, ec)) {
+    r.outcome = Outcome::kBadInput;
+    r.reason = state_dir + ": field '<state-dir>': is not a directory (create it first)";
+    return r;
+  }
+  std::unique_ptr<StateLock> lock;
+  try {
+    lock = std::make_unique<StateLock>(state_dir);
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kWriteFailed;
+    r.reason = e.what();
+    return r;
+  }
+  if (!lock->locked()) {
+    r.outcome = Outcome::kLocked;
+    r.reason = "another job holds " + state.lock_path();
+    return r;
+  }
+  const int strays = state.RemoveStrayTemporaries();
+  if (strays > 0)
+    Log(LogLevel::kWarning, "recalibrate: removed " + std::to_string(strays) +
+                                " temporary file(s) an interrupted run left in " + state_dir);
+  try {
+    r.current_hash_before = state.HasCurrent() ? HashBytes(state.CurrentBytes()) : "";
+  } catch (const InputError& e) {
+    r.outcome = Outcome::kBadInput;
+    r.reason = e.what();
+    return r;
+  }
+  RunNight(cell, cell_source, state, backend, o, r);
+  try {
+    r.current_hash_after = state.HasCurrent() ? HashBytes(state.CurrentBytes()) : "";
+    if (const auto truth = backend.TruePlane(); truth && state.HasCurrent()) {
+      const LoadedCalibration now = state.LoadCurrent();
+      r.truth_known = true;
+      r.current_vs_truth = CompareCalibrations(*truth, now.tilt_radius_m, now.plane,
+                                               now.tilt_radius_m, WorkingAreaPoints(cell));
+    }
+  } catch (const InputError&) {
+    // current.yaml unreadable: already the night's reason (kBadInput).
+  }
+  // The journal: every run the lock admitted and that can write (one record, written once).
+  if (r.outcome != Outcome::kWriteFailed && fs::is_directory(state.journal_dir(), ec)) {
+    try {
+      r.journal_path = state.Record(ToString(r.outcome), r.utc, RecalibrateResultToYaml(r));
+    } catch (const InputError& e) {
+      if (r.outcome == Outcome::kUnchanged) {
+        r.outcome = Outcome::kWriteFailed;
+        r.reason = std::string("the check passed but cannot be recorded: ") + e.what();
+      } else {
+        Log(LogLevel::kWarning, std::string("recalibrate: journal not written: ") + e.what());
+      }
+    }
+  }
+  return r;
+}
+
+Outcome RollbackCalibration(const std::string& state_dir, const std::string& id,
+                            std::string* message, const FileWriter& writer) {
+  const StateDirectory state(state_dir, writer);
+  std::error_code ec;
+  if (!fs::is_directory(state_dir, ec)) {
+    *message = state_dir + ": field '<state-dir>': is not a directory";
+    return Outcome::kBadInput;
+  }
+  std::unique_ptr<StateLock> lock;
+  try {
+    lock = std::make_unique<StateLock>(state_dir);
+  } catch (const InputError& e) {
+    *message = e.what();
+    return Outcome::kWriteFailed;
+  }
+  if (!lock->locked()) {
+    *message = "another job holds " + state.lock_path();
+    return Outcome::kLocked;
+  }
+  HistoryEntry target;
+  std::string bytes;
+  try {
+    target = state.Find(id, "--to");
+    LoadCalibrationFile(target.path);  // it must still be a valid calibration
+    bytes = ReadBytes(target.path);
+  } catch (const InputError& e) {
+    *message = e.what();
+    return Outcome::kBadInput;
+  }
+  RecalibrateResult r;
+  r.utc = UtcNow();
+  try {
+    r.current_hash_before = state.HasCurrent() ? HashBytes(state.CurrentBytes()) : "";
+    r.installed_path = state.Install(bytes, "rollback-to-" + Seq(target.seq), r.utc);
+    r.current_hash_after = HashBytes(bytes);
+    r.outcome = Outcome::kInstalled;
+    r.reason = "rolled back to history entry " + Seq(target.seq);
+    state.Record("rollback", r.utc, RecalibrateResultToYaml(r));
+  } catch (const InputError& e) {
+    *message = std::string("rollback failed, current.yaml unchanged unless it says otherwise: ") + e.what();
+    return Outcome::kWriteFailed;
+  }
+  *message = r.reason + " (" + fs::path(r.installed_path).filename().string() + ")";
+  return Outcome::kInstalled;
+}
+
+}  // namespace mirrorcal::calib

@@ -76,6 +76,15 @@ mirrorcal_add_gtest(calib_sim_test HEAVY
   SOURCES calib/calibration_sim_test.cpp
   DEPS mirrorcal::calib)
 
+# The nightly job: state directory, comparisons and options (unit) and whole simulated nights
+# with the fault suite (heavy: ~3-5 s per night at decimation 4).
+mirrorcal_add_gtest(recalibrate_state_test
+  SOURCES calib/recalibrate_state_test.cpp
+  DEPS mirrorcal::calib)
+mirrorcal_add_gtest(recalibrate_test HEAVY
+  SOURCES calib/recalibrate_test.cpp
+  DEPS mirrorcal::calib)
+
 mirrorcal_add_gtest(pose_search_test
   SOURCES calib/pose_search_test.cpp
   DEPS mirrorcal::calib)

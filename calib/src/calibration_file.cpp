@@ -269,6 +269,12 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
     throw InputError(path, "tilt_unit.radius_m", "must be in [0, 1) m");
   out.encoder_zero_offset_rad =
       FiniteNumber(tilt["encoder_zero_offset_rad"], path, "tilt_unit.encoder_zero_offset_rad");
+  // YAML has no end marker: a file cut at a line boundary is still a valid document. The last
+  // key CalibrationToYaml writes must be there, so that a truncated file is refused.
+  const YAML::Node solver = root["solver"];
+  if (!solver || !solver.IsMap() || !solver["seconds"])
+    throw InputError(path, "solver.seconds", "missing: the file is incomplete (truncated?)");
+  FiniteNumber(solver["seconds"], path, "solver.seconds");
   return out;
 }
 

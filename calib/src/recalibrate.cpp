@@ -718,6 +718,13 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
         throw InputError(state.current_path(), "<file>",
                          "missing: run once with --init to calibrate from the cell's nominal model");
       current = state.LoadCurrent();
+      // The job writes every calibration to history/ before current.yaml: a current.yaml that
+      // matches no entry was edited or damaged outside the job (whatever the loader accepts).
+      const auto history = state.History();
+      if (std::none_of(history.begin(), history.end(), [](const HistoryEntry& h) { return h.current; }))
+        throw InputError(state.current_path(), "<file>",
+                         "matches no entry of history/ (edited or damaged outside the job): "
+                         "restore one with `mirrorcal calibration rollback`");
     }
   } catch (const InputError& e) {
     r.outcome = Outcome::kBadInput;

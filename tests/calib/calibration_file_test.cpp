@@ -83,6 +83,21 @@ TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
   EXPECT_THROW(LoadCalibrationFile(Tmp("missing.yaml").string()), InputError);
 }
 
+// A file cut at any line boundary (what a crash of a non-atomic writer or a full disk leaves)
+// is refused, naming the file.
+TEST(CalibrationFile, RejectsEveryLineBoundaryTruncation) {
+  const std::string good = CalibrationToYaml(Example(), Prov());
+  const fs::path path = Tmp("truncated.yaml");
+  int cuts = 0;
+  for (std::size_t at = good.find('\n'); at != std::string::npos && at + 1 < good.size();
+       at = good.find('\n', at + 1)) {
+    datasets::WriteFileAtomically(path.string(), good.substr(0, at + 1));
+    EXPECT_THROW(LoadCalibrationFile(path.string()), InputError) << "accepted the first " << at + 1 << " bytes";
+    ++cuts;
+  }
+  EXPECT_GT(cuts, 40);
+}
+
 // Every key path of a YAML (or JSON: YAML's flow style is a superset) document: "a.b" for
 // nested maps, "a[].b" for maps inside lists; lists of scalars (matrices) are leaves.
 void KeyPaths(const YAML::Node& node, const std::string& prefix, std::set<std::string>* out) {

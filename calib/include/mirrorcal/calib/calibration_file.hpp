@@ -51,7 +51,8 @@ struct LoadedCalibration {
 };
 
 /// Reads and validates a calibration file: schema and version, finite values, a unit normal,
-/// H_real_virtual consistent with (n, d) within 1e-6. Throws InputError naming the file and the
+/// H_real_virtual consistent with (n, d) within 1e-6, and the last key written (solver.seconds)
+/// present, so that a file truncated at a line boundary is refused. Throws InputError naming the file and the
 /// field.
 LoadedCalibration LoadCalibrationFile(const std::string& path);
 

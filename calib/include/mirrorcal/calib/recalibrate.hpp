@@ -248,10 +248,11 @@ struct RecalibrateOptions {
   bool accept_large_change = false;
 
   // Drift check (the current calibration on the drift-check capture): unchanged when all hold.
-  // On the default cell at decimation 4 a good calibration shows pulls of ~0.01 deg / ~0.7 mm
-  // (noise of one reflection scan): the limits sit above that.
-  double drift_max_normal_deg = 0.05;     ///< one-step pull on the normal (deg)
-  double drift_max_offset_mm = 1.5;       ///< one-step pull on the offset (mm)
+  // On the default cell at decimation 4 right calibrations are 0.016-0.054 deg from the truth
+  // and the drift check's pull reads ~0.01-0.05 deg / ~0.7 mm (the noise of one reflection
+  // scan): the limits sit above that, or every night would recalibrate.
+  double drift_max_normal_deg = 0.08;     ///< pull on the normal (deg)
+  double drift_max_offset_mm = 1.5;       ///< pull on the offset (mm)
   double drift_max_residual_mm = 3.0;     ///< residual rms (mm)
   double drift_min_inlier_ratio = 0.5;
   double drift_min_structure_support = 0.2;
@@ -280,8 +281,12 @@ struct RecalibrateOptions {
   // Gate 6: the new calibration on the verification capture against the calibration capture.
   double verify_max_residual_ratio = 1.5; ///< rms_verif <= max(ratio x rms_calib, rms_calib + 0.5 mm)
   double verify_min_support_ratio = 0.6;  ///< support_verif >= ratio x support_calib
-  double verify_max_step_deg = 0.1;       ///< one-step pull of the verification data (deg)
-  double verify_max_step_mm = 3.0;        ///< ... over the working area (mm)
+  /// The pull of the verification data on the new calibration (score.hpp), in deg and in mm
+  /// over the working area. Default cell, decimation 4: right calibrations 0.03-0.04 deg /
+  /// up to 4.5 mm (the noise of one reflection scan), the robot-moved blind spot 0.21 deg /
+  /// 14 mm.
+  double verify_max_step_deg = 0.1;
+  double verify_max_step_mm = 8.0;
 
   CalibrationOptions calibration;         ///< Calibrate's own options
   ScoreOptions score;

@@ -1,0 +1,315 @@
+// The nightly job end to end on the simulated default cell (decimation 4): each night asserts
+// its outcome against the simulator's truth and, where nothing may change, that current.yaml
+// and history/ are byte-identical afterwards (hashed). Every test starts from a copy of one
+// state directory initialised once per suite (SetUpTestSuite). HEAVY: ~3-5 s per night.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "mirrorcal/calib/recalibrate.hpp"
+#include "mirrorcal/datasets/cell.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
+#include "mirrorcal/geometry/error.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Read(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+// Hash of what must not change on a night that installs nothing: current.yaml and every file
+// of history/ (names and bytes).
+std::string StateHash(const fs::path& dir) {
+  std::string all = "current:" + Read(dir / "current.yaml");
+  std::vector<fs::path> files;
+  if (fs::is_directory(dir / "history"))
+    for (const auto& e : fs::directory_iterator(dir / "history")) files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  for (const auto& f : files) all += "|" + f.filename().string() + ":" + Read(f);
+  return HashBytes(all);
+}
+
+int JournalCount(const fs::path& dir) {
+  int n = 0;
+  if (fs::is_directory(dir / "journal"))
+    for (const auto& e : fs::directory_iterator(dir / "journal")) n += e.is_regular_file();
+  return n;
+}
+
+class Nightly : public ::testing::Test {
+ protected:
+  static fs::path Root() { return fs::path(MIRRORCAL_TEST_TMP_DIR) / "recalibrate_test"; }
+  static fs::path Base() { return Root() / "base"; }
+
+  static void SetUpTestSuite() {
+    fs::remove_all(Root());
+    fs::create_directories(Base());
+    SimulatedCaptureBackend backend(datasets::DefaultCell(), Simulated());
+    RecalibrateOptions o;
+    o.init = true;
+    const RecalibrateResult r = RunRecalibration(datasets::DefaultCell(), "<default>", Base().string(), backend, o);
+    ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+    init_error_ = r.current_vs_truth;
+  }
+
+  static SimulatedBackendOptions Simulated(double deg = 0.0, double mm = 0.0,
+                                           SimulatedFault fault = SimulatedFault::kNone) {
+    SimulatedBackendOptions s;
+    s.drift_deg = deg;
+    s.drift_mm = mm;
+    s.fault = fault;
+    s.decimation = 4;
+    s.seed = 1;
+    return s;
+  }
+
+  void SetUp() override {
+    dir_ = Root() / ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    fs::remove_all(dir_);
+    fs::copy(Base(), dir_, fs::copy_options::recursive);
+    before_ = StateHash(dir_);
+    journal_before_ = JournalCount(dir_);
+  }
+
+  RecalibrateResult Night(const SimulatedBackendOptions& sim, RecalibrateOptions o = {},
+                          const FileWriter& writer = {}) {
+    SimulatedCaptureBackend backend(datasets::DefaultCell(), sim);
+    return RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend, o, writer);
+  }
+
+  void ExpectStateUnchanged() {
+    EXPECT_EQ(StateHash(dir_), before_) << "current.yaml or history/ changed";
+  }
+
+  fs::path dir_;
+  std::string before_;
+  int journal_before_ = 0;
+  static inline CalibrationChange init_error_;
+};
+
+// From the nominal model at decimation 4 (measured: 0.054 deg, 3.9 mm at the working area;
+// recalibrations from the prior start land closer, below).
+TEST_F(Nightly, InitialCalibrationIsCloseToTruth) {
+  std::cout << "initial calibration vs truth: " << init_error_.normal_angle_rad * kRadToDeg
+            << " deg, " << init_error_.working_area_max_m * 1e3 << " mm at the working area\n";
+  EXPECT_LT(init_error_.normal_angle_rad * kRadToDeg, 0.08);
+  EXPECT_LT(init_error_.working_area_max_m, 0.006);
+  StateDirectory state(Base().string());
+  ASSERT_EQ(state.History().size(), 1u);
+  EXPECT_TRUE(state.History()[0].current);
+  EXPECT_EQ(state.History()[0].reason, "initial");
+}
+
+TEST_F(Nightly, UnchangedNightRecordsTheCheckOnly) {
+  const RecalibrateResult r = Night(Simulated());
+  EXPECT_EQ(r.outcome, Outcome::kUnchanged) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 0);
+  EXPECT_TRUE(r.drift_checked);
+  EXPECT_FALSE(r.calibrated);
+  ExpectStateUnchanged();
+  EXPECT_EQ(JournalCount(dir_), journal_before_ + 1);
+}
+
+TEST_F(Nightly, SmallDriftIsInstalledAndCloseToTruth) {
+  const std::string old_current = Read(dir_ / "current.yaml");
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0));
+  ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 10);
+  ASSERT_TRUE(r.truth_known);
+  std::cout << "0.3 deg / 2 mm drift installed: " << r.current_vs_truth.normal_angle_rad * kRadToDeg
+            << " deg, " << r.current_vs_truth.working_area_max_m * 1e3 << " mm from truth\n";
+  // Before the night the current calibration was ~0.3 deg / ~25 mm off the drifted truth.
+  EXPECT_LT(r.current_vs_truth.normal_angle_rad * kRadToDeg, 0.05);
+  EXPECT_LT(r.current_vs_truth.working_area_max_m, 0.005);
+  StateDirectory state(dir_.string());
+  const auto h = state.History();
+  ASSERT_EQ(h.size(), 2u);
+  EXPECT_EQ(Read(h[0].path), old_current);  // the previous calibration is kept
+  EXPECT_TRUE(h[1].current);
+  EXPECT_EQ(h[1].reason, "recalibrated");
+  EXPECT_NO_THROW(LoadCalibrationFile(state.current_path()));
+  EXPECT_NE(r.current_hash_before, r.current_hash_after);
+}
+
+TEST_F(Nightly, LargeChangeIsRejectedWithoutTheFlag) {
+  const RecalibrateResult r = Night(Simulated(5.0, 0.0));
+  EXPECT_EQ(r.outcome, Outcome::kRejected) << r.reason;
+  EXPECT_EQ(r.gate, 5);
+  EXPECT_EQ(ExitCode(r.outcome, r.gate), 25);
+  // It was found, and right: the estimate it refused is the truth.
+  EXPECT_GT(r.change.normal_angle_rad * kRadToDeg, 4.5);
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, LargeChangeIsInstalledWithTheFlag) {
+  RecalibrateOptions o;
+  o.accept_large_change = true;
+  const RecalibrateResult r = Night(Simulated(5.0, 0.0), o);
+  ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+  std::cout << "5 deg drift accepted: " << r.current_vs_truth.normal_angle_rad * kRadToDeg
+            << " deg, " << r.current_vs_truth.working_area_max_m * 1e3 << " mm from truth\n";
+  EXPECT_LT(r.current_vs_truth.normal_angle_rad * kRadToDeg, 0.05);
+  EXPECT_LT(r.current_vs_truth.working_area_max_m, 0.005);
+}
+
+TEST_F(Nightly, RobotMovedWithReadbacksIsRefusedByGate1) {
+  const RecalibrateResult r = Night(Simulated(0.3, 0.0, SimulatedFault::kRobotMoved));
+  EXPECT_EQ(r.outcome, Outcome::kRejected) << r.reason;
+  EXPECT_EQ(r.gate, 1);
+  ExpectStateUnchanged();
+}
+
+// The known blind spot: with the robot moved after the direct scan and readbacks that do not
+// say so, the calibration itself is confident (its residual, inlier and structure figures are
+// those of a right answer) and wrong; only the verification capture shows it.
+TEST_F(Nightly, RobotMovedSilentlyIsRefusedByVerification) {
+  const RecalibrateResult r = Night(Simulated(0.3, 0.0, SimulatedFault::kRobotMovedSilent));
+  EXPECT_EQ(r.outcome, Outcome::kRejected) << r.reason;
+  EXPECT_EQ(r.gate, 6);
+  ASSERT_TRUE(r.calibrated);
+  EXPECT_TRUE(r.calibration.success);  // Calibrate's own gates passed it
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, MirrorCoveredIsACaptureFailure) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kMirrorCovered));
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 4);
+  EXPECT_NE(r.reason.find("mirror"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, EmptyScanIsACaptureFailure) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kEmptyScan));
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, NanScanIsACaptureFailure) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kNanScan));
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, MillimetresAreACaptureFailure) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kMillimetres));
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_NE(r.reason.find("range"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, HalfTheReturnsDroppedStillChecks) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kDropout50));
+  EXPECT_EQ(r.outcome, Outcome::kUnchanged) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, TruncatedCurrentYamlIsBadInputAndLeftAlone) {
+  const std::string full = Read(dir_ / "current.yaml");
+  {
+    std::ofstream out(dir_ / "current.yaml", std::ios::binary | std::ios::trunc);
+    out << full.substr(0, full.size() / 3);
+  }
+  before_ = StateHash(dir_);
+  const RecalibrateResult r = Night(Simulated());
+  EXPECT_EQ(r.outcome, Outcome::kBadInput) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 2);
+  EXPECT_NE(r.reason.find("current.yaml"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, SecondJobIsLockedOut) {
+  StateLock first(dir_.string());
+  ASSERT_TRUE(first.locked());
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0));
+  EXPECT_EQ(r.outcome, Outcome::kLocked) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 5);
+  ExpectStateUnchanged();
+  EXPECT_EQ(JournalCount(dir_), journal_before_);  // the first job's directory is not touched
+}
+
+TEST_F(Nightly, ReadOnlyStateDirFailsBeforeSensing) {
+  const FileWriter read_only = [](const std::string& path, const std::string&) {
+    throw InputError(path, "<file>", "cannot create a temporary file: Read-only file system");
+  };
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0), {}, read_only);
+  EXPECT_EQ(r.outcome, Outcome::kWriteFailed) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 6);
+  EXPECT_FALSE(r.drift_checked);
+  ExpectStateUnchanged();
+}
+
+// A disk that fills up during the install: the history entry is written, current.yaml is not.
+TEST_F(Nightly, InstallFailingMidWayKeepsTheCurrentCalibration) {
+  int writes = 0;
+  const FileWriter full_at_current = [&writes](const std::string& path, const std::string& bytes) {
+    ++writes;
+    if (fs::path(path).filename() == "current.yaml")
+      throw InputError(path, "<file>", "cannot write the temporary file: No space left on device");
+    datasets::WriteFileAtomically(path, bytes);
+  };
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0), {}, full_at_current);
+  EXPECT_EQ(r.outcome, Outcome::kWriteFailed) << r.reason;
+  EXPECT_GE(writes, 3);  // probe, history entry, current.yaml
+  ExpectStateUnchanged();
+  // The next night (disk freed) installs.
+  const RecalibrateResult next = Night(Simulated(0.3, 2.0));
+  EXPECT_EQ(next.outcome, Outcome::kInstalled) << next.reason;
+}
+
+TEST_F(Nightly, StrayTemporariesOfAKilledRunAreRemoved) {
+  { std::ofstream(dir_ / ".current.yaml.tmp-999-0") << "half"; }
+  { std::ofstream(dir_ / "history" / ".000002-x-recalibrated.yaml.tmp-999-1") << "half"; }
+  const RecalibrateResult r = Night(Simulated());
+  EXPECT_EQ(r.outcome, Outcome::kUnchanged) << r.reason;
+  EXPECT_FALSE(fs::exists(dir_ / ".current.yaml.tmp-999-0"));
+  EXPECT_FALSE(fs::exists(dir_ / "history" / ".000002-x-recalibrated.yaml.tmp-999-1"));
+  ExpectStateUnchanged();
+}
+
+TEST_F(Nightly, RollbackRoundTrip) {
+  const std::string initial = Read(dir_ / "current.yaml");
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0));
+  ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+  const std::string recalibrated = Read(dir_ / "current.yaml");
+  ASSERT_NE(initial, recalibrated);
+  std::string msg;
+  ASSERT_EQ(RollbackCalibration(dir_.string(), "previous", &msg), Outcome::kInstalled) << msg;
+  EXPECT_EQ(Read(dir_ / "current.yaml"), initial);
+  ASSERT_EQ(RollbackCalibration(dir_.string(), "2", &msg), Outcome::kInstalled) << msg;
+  EXPECT_EQ(Read(dir_ / "current.yaml"), recalibrated);
+  StateDirectory state(dir_.string());
+  const auto h = state.History();
+  ASSERT_EQ(h.size(), 4u);
+  EXPECT_EQ(h[2].reason, "rollback-to-000001");
+  EXPECT_EQ(h[3].reason, "rollback-to-000002");
+  EXPECT_TRUE(h[3].current);
+  // An unknown id changes nothing.
+  const std::string hash = StateHash(dir_);
+  EXPECT_EQ(RollbackCalibration(dir_.string(), "77", &msg), Outcome::kBadInput);
+  EXPECT_EQ(StateHash(dir_), hash);
+  // Rollbacks are in the journal.
+  int rollbacks = 0;
+  for (const auto& j : state.Journal()) rollbacks += j.outcome == "rollback";
+  EXPECT_EQ(rollbacks, 2);
+}
+
+TEST_F(Nightly, InitRefusesAnExistingCalibration) {
+  RecalibrateOptions o;
+  o.init = true;
+  const RecalibrateResult r = Night(Simulated(), o);
+  EXPECT_EQ(r.outcome, Outcome::kBadInput) << r.reason;
+  ExpectStateUnchanged();
+}
+
+}  // namespace
+}  // namespace mirrorcal::calib

@@ -75,7 +75,7 @@ std::string Summary(const calib::RecalibrateResult& r, const std::string& backen
     } else {
       os << "  new calibration: failed (" << s.termination << "): " << s.failure_reason << "\n";
     }
-    PrintChange(os, "change vs current", r.change);
+    PrintChange(os, r.drift_checked ? "change vs current" : "change vs nominal (--init)", r.change);
   }
   if (r.verified) {
     PrintScore(os, "verification, calibration capture", r.verify_calibration);

@@ -111,6 +111,10 @@ add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)
 set_tests_properties(cli.calibrate PROPERTIES LABELS heavy)
+add_test(NAME cli.recalibrate
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/recalibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
+          ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli.recalibrate PROPERTIES LABELS heavy)
 
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)

@@ -1,0 +1,90 @@
+#!/usr/bin/env bash
+# End-to-end checks of `mirrorcal recalibrate` and `mirrorcal calibration ...` through the real
+# binary on the simulated default cell (decimation 4), each asserting its exit code and, where
+# nothing may change, that current.yaml and history/ are byte-identical (sha256):
+#  1. an empty state directory without --init is bad input (2); --init installs (10);
+#  2. an unchanged night exits 0 and leaves current.yaml and history/ as they were, --json parses;
+#  3. a second job while the lock is held exits 5 at once;
+#  4. a 5 deg drift is rejected by gate 5 (25); a small drift is installed (10);
+#  5. history lists both installs and the runs; show and diff print figures; rollback to the
+#     previous calibration restores its bytes, rollback to the recalibrated one restores those;
+#  6. a read-only state directory exits 6 (skipped as root: root writes anyway).
+# Usage: recalibrate_cli_test.sh MIRRORCAL_BINARY WORK_DIR SOURCE_DIR
+set -euo pipefail
+bin=$1
+work=$2/recalibrate_cli_$$
+cell=$3/datasets/cells/default.yaml
+rm -rf "$work" && mkdir -p "$work/state"
+trap 'rm -rf "$work"' EXIT
+state=$work/state
+
+state_hash() { (cat "$state/current.yaml"; for f in "$state"/history/*; do echo "$f"; cat "$f"; done) | sha256sum; }
+expect() {  # expect CODE command...
+  local want=$1; shift
+  set +e; "$@" > "$work/out" 2> "$work/err"; local rc=$?; set -e
+  if [ "$rc" -ne "$want" ]; then
+    echo "expected exit $want, got $rc: $*"; cat "$work/out" "$work/err"; exit 1
+  fi
+}
+
+# 1.
+expect 2 "$bin" recalibrate --cell "$cell" --state-dir "$state"
+grep -q -- "--init" "$work/err"
+[ ! -e "$state/current.yaml" ]
+expect 10 "$bin" recalibrate --cell "$cell" --state-dir "$state" --init
+grep -q "installed" "$work/out"
+grep -q "stage timings" "$work/err"
+grep -q '^schema: mirrorcal-calibration' "$state/current.yaml"
+
+# 2.
+before=$(state_hash)
+expect 0 "$bin" recalibrate --cell "$cell" --state-dir "$state" --json
+/usr/bin/env python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); assert d["outcome"]=="unchanged" and d["exit_code"]==0, d' "$work/out"
+[ "$(state_hash)" = "$before" ]
+
+# 3. Another job holds the lock (flock(1) from util-linux, in a subshell that sleeps 3 s).
+if command -v flock > /dev/null; then
+  ( flock -n 9 && sleep 3 ) 9> "$state/lock" &
+  holder=$!
+  sleep 0.5
+  start=$(date +%s)
+  expect 5 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3
+  [ $(( $(date +%s) - start )) -lt 2 ] || { echo "the second job waited for the lock"; exit 1; }
+  wait "$holder"
+  [ "$(state_hash)" = "$before" ]
+fi
+
+# 4.
+expect 25 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 5
+grep -q "gate 5" "$work/out"
+[ "$(state_hash)" = "$before" ]
+cp "$state/current.yaml" "$work/initial.yaml"
+expect 10 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3 --simulate-drift-mm 2
+cp "$state/current.yaml" "$work/recalibrated.yaml"
+! cmp -s "$work/initial.yaml" "$work/recalibrated.yaml"
+
+# 5.
+expect 0 "$bin" calibration history --state-dir "$state"
+grep -q "initial" "$work/out"
+grep -q "\* 000002" "$work/out"
+[ "$(grep -c "exit" "$work/out")" -ge 4 ]
+expect 0 "$bin" calibration show --state-dir "$state" --id previous
+grep -q "mirror plane" "$work/out"
+expect 0 "$bin" calibration diff --state-dir "$state" --cell "$cell" previous current
+grep -q "working area" "$work/out"
+expect 0 "$bin" calibration rollback --state-dir "$state" --to previous
+cmp "$state/current.yaml" "$work/initial.yaml"
+expect 0 "$bin" calibration rollback --state-dir "$state" --to 2
+cmp "$state/current.yaml" "$work/recalibrated.yaml"
+h=$(state_hash)
+expect 2 "$bin" calibration rollback --state-dir "$state" --to 99
+[ "$(state_hash)" = "$h" ]
+
+# 6.
+if [ "$(id -u)" -ne 0 ]; then
+  chmod a-w "$state" "$state/history" "$state/journal"
+  expect 6 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3
+  chmod u+w "$state" "$state/history" "$state/journal"
+  [ "$(state_hash)" = "$h" ]
+fi
+echo "recalibrate CLI checks passed"

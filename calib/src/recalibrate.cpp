@@ -248,6 +248,24 @@ std::string CheckCapture(const datasets::Capture& c, const datasets::CellConfig&
            << cell.sensor.max_range_m << "] m (units not metres?)";
         return os.str();
       }
+      // The calibration pose is one where the robot is seen: nothing else in the cell stands
+      // above the height threshold (CellConfig::HeightThreshold). Without it only the floor and
+      // the box tops remain, horizontal planes that a turn of the mirror about the vertical
+      // and a shift along its normal leave in place: such a calibration can be confidently
+      // wrong (measured: 0.3 deg off with a reported std of 0.02 deg).
+      if (!cell.robots.empty()) {
+        const double floor_z = cell.sensor.height_m, threshold = cell.HeightThreshold();
+        int robot = 0;
+        for (Eigen::Index i = 0; i < s.points.cols(); ++i)
+          robot += s.points.col(i).allFinite() && floor_z - s.points(2, i) > threshold;
+        if (robot < o.min_robot_points) {
+          std::ostringstream os;
+          os << "the direct scan has " << robot << " points above the robot height threshold ("
+             << threshold << " m; need " << o.min_robot_points
+             << "): the robot is not at the calibration pose or not in the cell";
+          return os.str();
+        }
+      }
     }
   }
   if (!direct) return "no direct scan (tilt 0)";
@@ -322,6 +340,7 @@ const char* ToString(SimulatedFault f) {
     case SimulatedFault::kNanScan: return "nan-scan";
     case SimulatedFault::kDropout50: return "dropout-50";
     case SimulatedFault::kMillimetres: return "millimetres";
+    case SimulatedFault::kRobotAbsent: return "robot-absent";
   }
   return "?";
 }
@@ -330,12 +349,12 @@ SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& fiel
   for (SimulatedFault f :
        {SimulatedFault::kNone, SimulatedFault::kMirrorCovered, SimulatedFault::kRobotMoved,
         SimulatedFault::kRobotMovedSilent, SimulatedFault::kEmptyScan, SimulatedFault::kNanScan,
-        SimulatedFault::kDropout50, SimulatedFault::kMillimetres})
+        SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent})
     if (s == ToString(f)) return f;
   throw InputError("<cli>", field,
                    "unknown fault '" + s +
                        "' (none, mirror-covered, robot-moved, robot-moved-silent, empty-scan, "
-                       "nan-scan, dropout-50, millimetres)");
+                       "nan-scan, dropout-50, millimetres, robot-absent)");
 }
 
 std::string SimulatedBackendOptions::Validate() const {
@@ -382,12 +401,13 @@ datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
   const int index = captures_++;
   datasets::CellConfig cell = true_cell_;
   cell.sensor.seed = options_.seed * 1000003ULL + static_cast<std::uint64_t>(index) * 7919ULL + 1;
-  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
   datasets::RenderOptions render;
   render.decimation = options_.decimation;
   const bool faulty = options_.fault != SimulatedFault::kNone &&
                       (!options_.fault_purpose || *options_.fault_purpose == purpose);
   const SimulatedFault fault = faulty ? options_.fault : SimulatedFault::kNone;
+  if (fault == SimulatedFault::kRobotAbsent) cell.robots.clear();
+  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
   const bool moved = (fault == SimulatedFault::kRobotMoved || fault == SimulatedFault::kRobotMovedSilent) &&
                      !cell.robots.empty() && purpose != CapturePurpose::kDriftCheck;
   datasets::SceneState moved_state = state;
@@ -625,6 +645,7 @@ std::string RecalibrateOptions::Validate() const {
   if (!ratio(drift_min_structure_support)) return "drift_min_structure_support: must be in [0, 1]";
   if (!pos(max_joint_disagreement_deg)) return "max_joint_disagreement_deg: must be finite and > 0";
   if (min_valid_points < 1) return "min_valid_points: must be >= 1";
+  if (min_robot_points < 0) return "min_robot_points: must be >= 0";
   if (!pos(max_residual_mm)) return "max_residual_mm: must be finite and > 0";
   if (!ratio(min_inlier_ratio)) return "min_inlier_ratio: must be in [0, 1]";
   if (!pos(max_normal_std_deg)) return "max_normal_std_deg: must be finite and > 0";

@@ -213,6 +213,25 @@ TEST_F(Nightly, HalfTheReturnsDroppedStillChecks) {
   ExpectStateUnchanged();
 }
 
+// Without the robot only the floor and the box tops remain: horizontal planes that leave a turn
+// of the mirror about the vertical in place. Before the robot check such a night installed a
+// calibration 0.3 deg / 20 mm off the truth through every gate; now the capture is refused.
+TEST_F(Nightly, RobotAbsentIsACaptureFailure) {
+  const RecalibrateResult r = Night(Simulated(0.3, 0.0, SimulatedFault::kRobotAbsent));
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_NE(r.reason.find("robot"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+// Beyond the start search's range (+-20 deg): no install without the flag.
+TEST_F(Nightly, MirrorDisplaced30DegIsNotInstalled) {
+  const RecalibrateResult r = Night(Simulated(30.0, 0.0));
+  std::cout << "mirror displaced 30 deg: " << ToString(r.outcome) << " (" << r.reason << ")\n";
+  EXPECT_NE(r.outcome, Outcome::kInstalled);
+  EXPECT_NE(r.outcome, Outcome::kUnchanged);
+  ExpectStateUnchanged();
+}
+
 TEST_F(Nightly, TruncatedCurrentYamlIsBadInputAndLeftAlone) {
   const std::string full = Read(dir_ / "current.yaml");
   {

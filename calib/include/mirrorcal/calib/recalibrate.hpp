@@ -102,10 +102,11 @@ enum class SimulatedFault {
   kNanScan,            ///< every coordinate of every scan NaN or inf
   kDropout50,          ///< half of the points of every scan dropped at random
   kMillimetres,        ///< the sensor returns millimetres
+  kRobotAbsent,        ///< the robot is not in the cell (removed for service); no readbacks
 };
 const char* ToString(SimulatedFault f);
 /// Parses "none", "mirror-covered", "robot-moved", "robot-moved-silent", "empty-scan",
-/// "nan-scan", "dropout-50", "millimetres"; InputError naming `field` otherwise.
+/// "nan-scan", "dropout-50", "millimetres", "robot-absent"; InputError naming `field` otherwise.
 SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& field = "fault");
 
 struct SimulatedBackendOptions {
@@ -262,6 +263,9 @@ struct RecalibrateOptions {
   // Capture sanity (else kCaptureFailed): finite points per scan, and the direct scan's median
   // range within the sensor's range (a sensor returning millimetres).
   int min_valid_points = 500;
+  /// Direct-scan points above the cell's robot height threshold needed (cells with robots): the
+  /// robot must be seen, or only horizontal surfaces constrain the mirror (recalibrate.cpp).
+  int min_robot_points = 100;
   // Gate 2.
   /// The residuals of virtual points (3-4 m of optical path) carry 2-4x the 1 mm noise the
   /// default sensor has at 2 m: rms ~2 mm on a good calibration of the default cell.

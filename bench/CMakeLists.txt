@@ -51,3 +51,7 @@ target_link_libraries(bench_paper_baseline PRIVATE mirrorcal::calib)
 target_compile_definitions(bench_paper_baseline PRIVATE
   MIRRORCAL_PEER_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/peers/open3d_paper_baseline.py")
 mirrorcal_warnings(bench_paper_baseline)
+
+# The nightly job's soak run: N simulated nights with random drift and faults (docs/nightly.md).
+add_executable(soak_nightly soak_nightly.cpp)
+target_link_libraries(soak_nightly PRIVATE mirrorcal::calib)

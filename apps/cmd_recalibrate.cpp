@@ -6,8 +6,13 @@
 // The summary (or --json) goes to stdout, the stage timings and logs to stderr.
 #include <yaml-cpp/yaml.h>
 
+#include <unistd.h>
+
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iomanip>
+#include <memory>
 #include <iostream>
 #include <sstream>
 
@@ -89,6 +94,32 @@ std::string Summary(const calib::RecalibrateResult& r, const std::string& backen
   return os.str();
 }
 
+// Crash injection for the kill -9 tests (tests/apps/cli/recalibrate_cli_test.sh), read from the
+// environment so that no flag exists for it: MIRRORCAL_CRASH_AT_WRITE=K makes the K-th file
+// write of the run (1-based: the write probe, history entry, current.yaml, journal record) die
+// half-way, leaving half its bytes in a temporary file named as WriteFileAtomically names them;
+// MIRRORCAL_CRASH_AFTER_WRITE=K dies right after the K-th write completed. Both end the process
+// with _exit(137), as kill -9 would: no destructor, no cleanup.
+calib::FileWriter CrashInjectingWriter() {
+  const char* at = std::getenv("MIRRORCAL_CRASH_AT_WRITE");
+  const char* after = std::getenv("MIRRORCAL_CRASH_AFTER_WRITE");
+  if (!at && !after) return {};
+  const int crash_at = at ? std::atoi(at) : -1, crash_after = after ? std::atoi(after) : -1;
+  auto count = std::make_shared<int>(0);
+  return [=](const std::string& path, const std::string& bytes) {
+    const int k = ++*count;
+    if (k == crash_at) {
+      const fs::path p(path);
+      const fs::path tmp = p.parent_path() / ("." + p.filename().string() + ".tmp-" +
+                                              std::to_string(::getpid()) + "-crash");
+      std::ofstream(tmp, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+      std::_Exit(137);
+    }
+    datasets::WriteFileAtomically(path, bytes);
+    if (k == crash_after) std::_Exit(137);
+  };
+}
+
 int RunRecalibrate(const RecalibrateArgs& a) {
   // Every argument is checked before anything is loaded or sensed.
   if (a.backend.empty() || a.backend.size() > 2)
@@ -131,7 +162,8 @@ int RunRecalibrate(const RecalibrateArgs& a) {
   o.init = a.init;
   o.accept_large_change = a.accept_large_change;
   o.calibration.threads = a.threads;
-  const calib::RecalibrateResult r = calib::RunRecalibration(cell, a.cell, a.state_dir, *backend, o);
+  const calib::RecalibrateResult r =
+      calib::RunRecalibration(cell, a.cell, a.state_dir, *backend, o, CrashInjectingWriter());
   {
     std::ostringstream os;
     os << "recalibrate: stage timings:";

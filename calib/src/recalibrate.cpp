@@ -659,6 +659,10 @@ std::string RecalibrateOptions::Validate() const {
   if (!ratio(verify_min_support_ratio)) return "verify_min_support_ratio: must be in [0, 1]";
   if (!pos(verify_max_step_deg)) return "verify_max_step_deg: must be finite and > 0";
   if (!pos(verify_max_step_mm)) return "verify_max_step_mm: must be finite and > 0";
+  if (!(std::isfinite(min_install_change_deg) && min_install_change_deg >= 0.0))
+    return "min_install_change_deg: must be finite and >= 0";
+  if (!(std::isfinite(min_install_change_mm) && min_install_change_mm >= 0.0))
+    return "min_install_change_mm: must be finite and >= 0";
   if (const std::string e = calibration.Validate(); !e.empty()) return NestedError("calibration", e);
   if (const std::string e = score.Validate(); !e.empty()) return NestedError("score", e);
   return "";
@@ -936,6 +940,20 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
        << " mm (limits " << o.verify_max_step_deg << " deg / " << o.verify_max_step_mm << " mm)";
     if (!b.ok) os << "; " << b.message;
     return reject(6, os.str());
+  }
+
+  // Hysteresis: an estimate that agrees with the current calibration within the limits says
+  // nothing new; replacing it would only exchange one noise draw for another.
+  if (current && r.change.normal_angle_rad <= o.min_install_change_deg * kDegToRad &&
+      r.change.working_area_max_m <= o.min_install_change_mm * 1e-3) {
+    r.outcome = Outcome::kUnchanged;
+    std::ostringstream keep;
+    keep << std::setprecision(3) << "recalibrated, but the new estimate is within "
+         << r.change.normal_angle_rad * kRadToDeg << " deg / " << r.change.working_area_max_m * 1e3
+         << " mm of the current calibration (limits " << o.min_install_change_deg << " deg / "
+         << o.min_install_change_mm << " mm): kept the current one";
+    r.reason = keep.str();
+    return;
   }
 
   // Install.

@@ -322,6 +322,20 @@ TEST_F(Nightly, RollbackRoundTrip) {
   EXPECT_EQ(rollbacks, 2);
 }
 
+// A drift check that fires on noise (its limits forced far below the noise) recalibrates, and
+// the new estimate, within the install limits of the current one, is not installed.
+TEST_F(Nightly, NoiseDrivenRecalibrationKeepsTheCurrentCalibration) {
+  RecalibrateOptions o;
+  o.drift_max_normal_deg = 1e-4;
+  o.drift_max_offset_mm = 1e-3;
+  const RecalibrateResult r = Night(Simulated(), o);
+  EXPECT_EQ(r.outcome, Outcome::kUnchanged) << r.reason;
+  EXPECT_TRUE(r.calibrated);
+  EXPECT_TRUE(r.verified);
+  EXPECT_NE(r.reason.find("kept the current"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
 TEST_F(Nightly, InitRefusesAnExistingCalibration) {
   RecalibrateOptions o;
   o.init = true;

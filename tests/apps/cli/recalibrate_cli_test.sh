@@ -8,7 +8,8 @@
 #  4. a 5 deg drift is rejected by gate 5 (25); a small drift is installed (10);
 #  5. history lists both installs and the runs; show and diff print figures; rollback to the
 #     previous calibration restores its bytes, rollback to the recalibrated one restores those;
-#  6. a read-only state directory exits 6 (skipped as root: root writes anyway).
+#  6. kill -9 (simulated by the crash hook) at every write of an install, half-way and after;
+#  7. a read-only state directory exits 6 (skipped as root: root writes anyway).
 # Usage: recalibrate_cli_test.sh MIRRORCAL_BINARY WORK_DIR SOURCE_DIR
 set -euo pipefail
 bin=$1
@@ -80,7 +81,41 @@ h=$(state_hash)
 expect 2 "$bin" calibration rollback --state-dir "$state" --to 99
 [ "$(state_hash)" = "$h" ]
 
-# 6.
+# 6. kill -9 at every step of an install (the crash hook of cmd_recalibrate.cpp): writes are
+#    1 probe, 2 history entry, 3 current.yaml, 4 journal. After each crash current.yaml is the old
+#    or the new calibration, complete, and matches a history entry; the next night removes the
+#    temporaries, and a night after a crash that left the old calibration installs again.
+valid_current() {
+  "$bin" calibration show --state-dir "$state" > /dev/null 2>&1 || { echo "current.yaml not valid after a crash"; exit 1; }
+}
+for k in 1 2 3 4; do
+  for mode in AT AFTER; do
+    cp "$state/current.yaml" "$work/pre_crash.yaml"
+    set +e
+    env "MIRRORCAL_CRASH_${mode}_WRITE=$k" "$bin" recalibrate --cell "$cell" --state-dir "$state" \
+      --simulate-drift-deg 0.2 --simulate-seed $((k + 10)) > /dev/null 2>&1
+    rc=$?
+    set -e
+    [ "$rc" -eq 137 ] || { echo "crash $mode write $k: expected exit 137, got $rc"; exit 1; }
+    valid_current
+    if [ "$k" -ge 3 ] && [ "$mode" = AFTER ] || [ "$k" -eq 4 ]; then
+      ! cmp -s "$state/current.yaml" "$work/pre_crash.yaml" || { echo "crash $mode $k: not installed"; exit 1; }
+    else
+      cmp "$state/current.yaml" "$work/pre_crash.yaml"
+    fi
+    # The next night (no crash) starts clean: no temporaries remain afterwards.
+    set +e
+    "$bin" recalibrate --cell "$cell" --state-dir "$state" > /dev/null 2>&1
+    rc=$?
+    set -e
+    [ "$rc" -eq 0 ] || [ "$rc" -eq 10 ] || { echo "night after crash $mode $k: exit $rc"; exit 1; }
+    [ -z "$(find "$state" -name '.*.tmp-*')" ] || { echo "temporaries left after crash $mode $k"; exit 1; }
+    valid_current
+  done
+done
+h=$(state_hash)
+
+# 7.
 if [ "$(id -u)" -ne 0 ]; then
   chmod a-w "$state" "$state/history" "$state/journal"
   expect 6 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3

@@ -18,7 +18,9 @@
 ///       (large changes need accept_large_change), 6 verification on an independent capture
 ///       (its own direct scan and a reflection scan at a third tilt): the new calibration must
 ///       explain it as well as the calibration capture;
-///  6. install: the new file into DIR/history/ and then over DIR/current.yaml, each with
+///  6. unless the new calibration is within min_install_change_deg / _mm of the current one
+///     (then the night ends kUnchanged and keeps the current calibration),
+///     install: the new file into DIR/history/ and then over DIR/current.yaml, each with
 ///     datasets::WriteFileAtomically (temporary beside the target, fsync, rename, fsync of the
 ///     directory). DIR/current.yaml is therefore always a complete file: the old one or the new.
 /// Every run, whatever its outcome, leaves one record in DIR/journal/ (also written atomically);
@@ -291,6 +293,13 @@ struct RecalibrateOptions {
   /// 14 mm.
   double verify_max_step_deg = 0.1;
   double verify_max_step_mm = 8.0;
+
+  // After the gates: a new calibration within both of these of the current one is not
+  // installed (the night ends unchanged, the current calibration kept). Without this hysteresis
+  // a drift check that fires on noise replaces a calibration by an equally good or slightly
+  // worse one (the soak run's one false accept: 2.4 -> 3.6 mm from the truth).
+  double min_install_change_deg = 0.08;
+  double min_install_change_mm = 6.0;     ///< max displacement over the working area (mm)
 
   CalibrationOptions calibration;         ///< Calibrate's own options
   ScoreOptions score;

@@ -229,7 +229,8 @@ int RunHistory(const CalibrationArgs& a) {
       os << (i ? ", " : "") << "{\"seq\": " << journal[i].seq << ", \"utc\": "
          << datasets::JsonString(journal[i].utc) << ", \"outcome\": "
          << datasets::JsonString(journal[i].outcome) << ", \"exit_code\": "
-         << datasets::JsonString(Field(journal[i].text, "exit_code")) << ", \"reason\": "
+         << (Field(journal[i].text, "exit_code").empty() ? "null" : Field(journal[i].text, "exit_code"))
+         << ", \"reason\": "
          << datasets::JsonString(Field(journal[i].text, "reason")) << "}";
     os << "]}";
     std::cout << os.str() << "\n";

@@ -10,8 +10,10 @@
 #include <sstream>
 
 #include "mirrorcal/calib/recalibrate.hpp"
+#include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
@@ -333,6 +335,55 @@ TEST_F(Nightly, NoiseDrivenRecalibrationKeepsTheCurrentCalibration) {
   EXPECT_TRUE(r.calibrated);
   EXPECT_TRUE(r.verified);
   EXPECT_NE(r.reason.find("kept the current"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+// The recorded backend: the night's three captures written to disk (capture_io) and read back.
+// A drifted mirror is recalibrated from them; a truncated cloud file is a capture failure.
+class RecordedNight : public Nightly {
+ protected:
+  void Record(SimulatedCaptureBackend& sim, const fs::path& rec) {
+    const datasets::CellConfig cell = datasets::DefaultCell();
+    const std::vector<double> t =
+        datasets::AutoReflectionTilts(cell, datasets::SceneState::FromCell(cell), 3);
+    fs::create_directories(rec);
+    datasets::SaveOptions save;
+    save.precision = datasets::PcdPrecision::kFloat64;
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kDriftCheck, {t[0]}), (rec / "drift-check").string(), save);
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kCalibration, {t[0], t[1]}), (rec / "calibration").string(), save);
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kVerification, {t[2]}), (rec / "verification").string(), save);
+  }
+};
+
+TEST_F(RecordedNight, DriftIsRecalibratedFromRecordedCaptures) {
+  SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  RecordedCaptureBackend backend(rec.string());
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
+  ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+  const LoadedCalibration now = StateDirectory(dir_.string()).LoadCurrent();
+  const CalibrationChange e = CompareCalibrations(*sim.TruePlane(), now.tilt_radius_m, now.plane,
+                                                  now.tilt_radius_m, WorkingAreaPoints(datasets::DefaultCell()));
+  EXPECT_LT(e.normal_angle_rad * kRadToDeg, 0.05);
+  EXPECT_LT(e.working_area_max_m, 0.005);
+}
+
+TEST_F(RecordedNight, TruncatedCloudIsACaptureFailure) {
+  SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  for (const auto& e : fs::directory_iterator(rec / "drift-check"))
+    if (e.path().extension() == ".pcd" && e.path().string().find("truth") == std::string::npos)
+      fs::resize_file(e.path(), fs::file_size(e.path()) / 2);
+  RecordedCaptureBackend backend(rec.string());
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_NE(r.reason.find(".pcd"), std::string::npos) << r.reason;
   ExpectStateUnchanged();
 }
 

@@ -3,6 +3,7 @@
 // and history/ are byte-identical afterwards (hashed). Every test starts from a copy of one
 // state directory initialised once per suite (SetUpTestSuite). HEAVY: ~3-5 s per night.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -49,7 +50,11 @@ int JournalCount(const fs::path& dir) {
 
 class Nightly : public ::testing::Test {
  protected:
-  static fs::path Root() { return fs::path(MIRRORCAL_TEST_TMP_DIR) / "recalibrate_test"; }
+  // One directory per process: CTest runs the tests of this binary as parallel processes.
+  static fs::path Root() {
+    return fs::path(MIRRORCAL_TEST_TMP_DIR) / ("recalibrate_test_" + std::to_string(::getpid()));
+  }
+  static void TearDownTestSuite() { fs::remove_all(Root()); }
   static fs::path Base() { return Root() / "base"; }
 
   static void SetUpTestSuite() {

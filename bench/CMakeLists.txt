@@ -60,3 +60,6 @@ mirrorcal_warnings(bev_detection)
 # Occlusion detection at 1280 x 1024 against one plain pass over the same cloud (issue 11: <= 3x),
 # ratio printed.
 mirrorcal_add_bench(bench_occlusion SOURCES bench_occlusion.cpp DEPS mirrorcal::pipeline)
+# The nightly job's soak run: N simulated nights with random drift and faults (docs/nightly.md).
+add_executable(soak_nightly soak_nightly.cpp)
+target_link_libraries(soak_nightly PRIVATE mirrorcal::calib)

@@ -76,6 +76,15 @@ mirrorcal_add_gtest(calib_sim_test HEAVY
   SOURCES calib/calibration_sim_test.cpp
   DEPS mirrorcal::calib)
 
+# The nightly job: state directory, comparisons and options (unit) and whole simulated nights
+# with the fault suite (heavy: ~3-5 s per night at decimation 4).
+mirrorcal_add_gtest(recalibrate_state_test
+  SOURCES calib/recalibrate_state_test.cpp
+  DEPS mirrorcal::calib)
+mirrorcal_add_gtest(recalibrate_test HEAVY
+  SOURCES calib/recalibrate_test.cpp
+  DEPS mirrorcal::calib)
+
 mirrorcal_add_gtest(pose_search_test
   SOURCES calib/pose_search_test.cpp
   DEPS mirrorcal::calib)
@@ -121,6 +130,10 @@ add_test(NAME cli.occlusion
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/occlusion_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli.occlusion PROPERTIES LABELS heavy)
+add_test(NAME cli.recalibrate
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/recalibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
+          ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
+set_tests_properties(cli.recalibrate PROPERTIES LABELS heavy)
 
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)

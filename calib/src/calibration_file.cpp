@@ -315,6 +315,12 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
       out.sensor_id = sid.as<std::string>();
     }
   }
+  // YAML has no end marker: a file cut at a line boundary is still a valid document. The last
+  // key CalibrationToYaml writes must be there, so that a truncated file is refused.
+  const YAML::Node solver = root["solver"];
+  if (!solver || !solver.IsMap() || !solver["seconds"])
+    throw InputError(path, "solver.seconds", "missing: the file is incomplete (truncated?)");
+  FiniteNumber(solver["seconds"], path, "solver.seconds");
   return out;
 }
 

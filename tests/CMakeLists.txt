@@ -80,9 +80,11 @@ mirrorcal_add_gtest(pose_search_test
   SOURCES calib/pose_search_test.cpp
   DEPS mirrorcal::calib)
 
+# coco_test parses the written COCO files with nlohmann-json to check their layout.
+find_package(nlohmann_json 3 REQUIRED)
 mirrorcal_add_gtest(pipeline_test
-  SOURCES pipeline/fusion_test.cpp
-  DEPS mirrorcal::pipeline)
+  SOURCES pipeline/fusion_test.cpp pipeline/coco_test.cpp
+  DEPS mirrorcal::pipeline nlohmann_json::nlohmann_json)
 
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test

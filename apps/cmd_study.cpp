@@ -1,6 +1,7 @@
 // `mirrorcal study`: the paper's calibration studies on the simulator (docs/studies.md).
 //   poses         Pose 1-5 (random) and the searched poses: N_points and calibration error
 //   mirror-angle  error and convergence rate against the true mirror angle
+//   table1        the paper's Table I: BEV box detection mAP and target coverage per strategy
 //   merge         join the directories of --shard K/N runs into one result
 #include <unistd.h>
 
@@ -10,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <map>
 #include <sstream>
@@ -56,6 +58,64 @@ struct StudyFlags {
   bool verbose = false;
   std::vector<std::string> shard_dirs;
 };
+
+struct Table1Flags {
+  int scenes = 8;
+  int frames = 50;
+  int decimation = 4;
+  bool no_noise = false;
+  double displacement_deg = 2.0;
+  std::vector<double> sweep_deg;
+  int calibration_decimation = 2;
+  int threads = 2;
+  std::string eval_sets;
+  bool keep_eval_sets = false;
+};
+
+void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
+  c->add_option("--cell", f.cell, "Cell file (default: the built-in default cell)");
+  c->add_option("--out", f.out, "Output directory (table1.csv, COCO files, figures)")->required();
+  c->add_option("--seed", f.seed, "Eval-set seed [1]");
+  c->add_option("--scenes", t.scenes, "Scenes per eval set (first half easy, rest hard) [8]");
+  c->add_option("--frames", t.frames, "Frames per scene [50]");
+  c->add_option("--decimation", t.decimation,
+                "Eval-set render decimation [4] (1 = full 1280 x 1024, ~1 s a frame)");
+  c->add_flag("--no-noise", t.no_noise, "No range noise in the eval sets");
+  c->add_option("--displacement-deg", t.displacement_deg,
+                "The fifth column: true mirror rotated about its horizontal axis, fused with the "
+                "nominal plane (and recalibrated) (deg) [2]; 0 = none");
+  c->add_option("--sweep-deg", t.sweep_deg,
+                "More displacements for the mAP@75-vs-displacement figure (deg), comma-separated")
+      ->delimiter(',');
+  c->add_option("--calibration-decimation", t.calibration_decimation,
+                "Render decimation of the recalibration captures [2]");
+  c->add_option("--shard", f.shard, "Run the K-th of N deterministic slices of the frames: K/N [1/1]");
+  c->add_option("--jobs", f.jobs, "Frames evaluated concurrently (results do not change) [1]");
+  c->add_option("--threads", t.threads, "Simulator threads per render [2]");
+  c->add_option("--eval-sets", t.eval_sets, "Where the eval sets are generated [OUT/eval_sets]");
+  c->add_flag("--keep-eval-sets", t.keep_eval_sets, "Keep the generated eval sets (default: deleted)");
+  c->add_flag("--quick", f.quick, "Smoke size: --scenes 2 --frames 4; explicit flags win");
+  c->add_flag("--plot", f.plot, "Render the figures with tools/plot_study.py");
+  c->add_option("--python", f.python, "Python interpreter for --plot (must import matplotlib)");
+  c->add_flag("--no-progress", f.no_progress, "No progress line on stderr");
+  c->add_flag("--verbose", f.verbose, "Print the warnings (default: count them)");
+}
+
+const std::map<std::string, std::string>& FlagOfTable1Field() {
+  static const std::map<std::string, std::string> m = {
+      {"scenes", "--scenes"},
+      {"frames", "--frames"},
+      {"decimation", "--decimation"},
+      {"displacement_deg", "--displacement-deg"},
+      {"sweep_deg", "--sweep-deg"},
+      {"calibration_decimation", "--calibration-decimation"},
+      {"shard_index", "--shard"},
+      {"shard_count", "--shard"},
+      {"jobs", "--jobs"},
+      {"render_threads", "--threads"},
+  };
+  return m;
+}
 
 void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
   c->add_option("--cell", f.cell, "Cell file (default: the built-in default cell)");
@@ -134,6 +194,47 @@ std::string MessageOf(const InputError& e) {
   const std::string key = "': ";
   const auto at = w.find(key);
   return at == std::string::npos ? w : w.substr(at + key.size());
+}
+
+StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags& t) {
+  StudyRequest r;
+  r.action = StudyRequest::Action::kRun;
+  r.table1 = true;
+  r.plot = f.plot;
+  r.python = f.python;
+  r.progress = !f.no_progress;
+  r.verbose = f.verbose;
+  r.out_dir = f.out;
+  auto given = [&sub](const char* flag) { return sub.count(flag) > 0; };
+  studies::Table1Options& o = r.table1_options;
+  o.seed = f.seed;
+  o.scenes = f.quick && !given("--scenes") ? 2 : t.scenes;
+  o.frames = f.quick && !given("--frames") ? 4 : t.frames;
+  o.decimation = t.decimation;
+  o.noise = !t.no_noise;
+  o.displacement_deg = t.displacement_deg;
+  o.sweep_deg = t.sweep_deg;
+  o.calibration_decimation = t.calibration_decimation;
+  o.jobs = f.jobs;
+  o.render_threads = t.threads;
+  o.eval_set_root = t.eval_sets;
+  o.keep_eval_sets = t.keep_eval_sets;
+  int k = 0, n = 0;
+  char extra = 0;
+  if (std::sscanf(f.shard.c_str(), "%d/%d%c", &k, &n, &extra) != 2 || n < 1 || k < 1 || k > n)
+    throw InputError(kCli, "--shard", "'" + f.shard + "' is not K/N with 1 <= K <= N");
+  o.shard_index = k;
+  o.shard_count = n;
+  try {
+    ThrowIfInvalid(o.Validate());
+  } catch (const InputError& e) {
+    const auto& m = FlagOfTable1Field();
+    const auto it = m.find(e.field());
+    throw InputError(kCli, it == m.end() ? e.field() : it->second, MessageOf(e));
+  }
+  r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
+  r.cell = f.cell.empty() ? datasets::DefaultCell() : datasets::LoadCell(f.cell);
+  return r;
 }
 
 StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags& f) {
@@ -247,6 +348,64 @@ void ReportFigures(const StudyRequest& r, const std::string& dir, int& exit_code
   }
 }
 
+bool IsTable1Dir(const std::string& dir) {
+  std::ifstream f(std::filesystem::path(dir) / "config.txt");
+  std::string first;
+  return f && std::getline(f, first) && first == "study=table1";
+}
+
+int RunTable1Request(const StudyRequest& r) {
+  int exit_code = 0;
+  const bool tty = r.progress && isatty(STDERR_FILENO);
+  static std::atomic<int> warnings{0};
+  if (!r.verbose) {
+    SetLogSink([](LogLevel level, const std::string& msg) {
+      if (level == LogLevel::kWarning) ++warnings;
+      if (level == LogLevel::kError) std::cerr << "\n[error] " << msg << "\n";
+    });
+  }
+  const studies::Table1Options& o = r.table1_options;
+  std::cout << "study table1: cell '" << r.cell.name << "' (" << r.cell_source << "), seed " << o.seed << ", "
+            << o.scenes << " scenes x " << o.frames << " frames, decimation " << o.decimation << ", mirror at";
+  for (double d : o.Displacements()) std::cout << " " << d;
+  std::cout << " deg, shard " << o.shard_index << "/" << o.shard_count << ", " << o.jobs << " job(s)\n";
+  const auto t0 = std::chrono::steady_clock::now();
+  auto elapsed = [t0] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  };
+  studies::Table1Progress progress;
+  if (tty) {
+    progress = [&](int done, int total, const std::string& what) {
+      if (done < 0) {
+        std::cerr << "\r\033[K[table1] " << what << " (" << Clock(elapsed()) << ")" << std::flush;
+        return;
+      }
+      std::cerr << "\r\033[K[table1] frames " << done << "/" << total << ", elapsed " << Clock(elapsed()) << "  "
+                << what << std::flush;
+      if (done == total) std::cerr << "\n";
+    };
+  }
+  const studies::Table1Result res = studies::RunTable1(r.cell, o, r.out_dir, progress);
+  studies::WriteTable1(res, r.out_dir);
+  std::cout << "\n";
+  if (static_cast<int>(res.frames.size()) == res.planned_frames) {
+    std::cout << studies::FormatTable1(studies::SummarizeTable1(res));
+  } else {
+    std::cout << "shard " << o.shard_index << "/" << o.shard_count << ": " << res.frames.size() << " of "
+              << res.planned_frames << " frames; `mirrorcal study merge --out DIR SHARD_DIR...` scores them\n";
+  }
+  for (const auto& c : res.calibrations)
+    std::cout << "recalibration at " << c.displacement_deg << " deg: " << (c.success ? "ok" : "FAILED")
+              << ", rotational error " << c.rotation_deg << " deg (nominal plane: " << c.nominal_rotation_deg
+              << " deg)\n";
+  std::cout << res.frames.size() << " frames, " << Clock(res.seconds) << " wall time; written to " << r.out_dir
+            << "\n";
+  if (warnings > 0) std::cout << warnings << " warnings not shown (--verbose shows them)\n";
+  std::cout << std::flush;  // before the plot script writes to the same stdout
+  if (o.shard_count == 1) ReportFigures(r, r.out_dir, exit_code);
+  return exit_code;
+}
+
 }  // namespace
 
 std::string PlotScriptPath() {
@@ -277,9 +436,13 @@ StudyRequest ParseStudyArgs(const std::vector<std::string>& args) {
   StudyFlags f;
   CLI::App* poses = app.add_subcommand("poses", "Pose study: Pose 1-5 and the searched poses");
   CLI::App* angle = app.add_subcommand("mirror-angle", "Error versus true mirror angle");
+  CLI::App* table1 = app.add_subcommand(
+      "table1", "The paper's Table I: BEV box detection mAP and target coverage per strategy");
   CLI::App* merge = app.add_subcommand("merge", "Join --shard K/N result directories");
   AddRunOptions(poses, f, false);
   AddRunOptions(angle, f, true);
+  Table1Flags t1;
+  AddTable1Options(table1, f, t1);
   merge->add_option("--out", f.out, "Merged output directory")->required();
   merge->add_option("shard_dirs", f.shard_dirs, "Shard result directories")->required();
   merge->add_flag("--plot", f.plot, "Render the figures with tools/plot_study.py");
@@ -297,6 +460,7 @@ StudyRequest ParseStudyArgs(const std::vector<std::string>& args) {
   } catch (const CLI::ParseError& e) {
     throw InputError(kCli, "<args>", e.what());
   }
+  if (table1->parsed()) return ResolveTable1(*table1, f, t1);
   CLI::App* sub = poses->parsed() ? poses : angle->parsed() ? angle : merge;
   return Resolve(sub->get_name(), *sub, f);
 }
@@ -307,6 +471,15 @@ int RunStudyRequest(const StudyRequest& r) {
     return 0;
   }
   int exit_code = 0;
+  if (r.action == StudyRequest::Action::kMerge && IsTable1Dir(r.shard_dirs.at(0))) {
+    const studies::Table1Result m = studies::MergeTable1(r.shard_dirs, r.out_dir);
+    std::cout << "merged " << r.shard_dirs.size() << " shards, " << m.frames.size() << " frames into "
+              << r.out_dir << "\n\n"
+              << studies::FormatTable1(studies::SummarizeTable1(m));
+    ReportFigures(r, r.out_dir, exit_code);
+    return exit_code;
+  }
+  if (r.action == StudyRequest::Action::kRun && r.table1) return RunTable1Request(r);
   if (r.action == StudyRequest::Action::kMerge) {
     const studies::StudyResult m = studies::MergeStudies(r.shard_dirs, r.out_dir);
     std::cout << "merged " << r.shard_dirs.size() << " shards, " << m.records.size()
@@ -369,7 +542,7 @@ int RunStudyRequest(const StudyRequest& r) {
 
 void RegisterStudy(CLI::App& app, int& exit_code) {
   auto* cmd = app.add_subcommand(
-      "study", "Calibration studies: `study poses|mirror-angle|merge ...` (see study --help)");
+      "study", "Studies: `study poses|mirror-angle|table1|merge ...` (see study --help)");
   cmd->prefix_command();
   cmd->set_help_flag();  // `study --help` goes to ParseStudyArgs, which lists the subcommands
   cmd->callback([cmd, &exit_code] {

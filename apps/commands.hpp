@@ -12,6 +12,7 @@
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/studies/study.hpp"
+#include "mirrorcal/studies/table1.hpp"
 
 namespace mirrorcal::apps {
 
@@ -61,6 +62,8 @@ struct StudyRequest {
   enum class Action { kRun, kMerge, kHelp };
   Action action = Action::kRun;
   studies::StudyOptions options;   ///< kRun: kind from the subcommand, shard from --shard
+  bool table1 = false;              ///< kRun of `study table1` (options in table1_options)
+  studies::Table1Options table1_options;
   datasets::CellConfig cell;        ///< kRun: --cell or the built-in default
   std::string cell_source;
   std::string out_dir;              ///< --out

@@ -5,5 +5,6 @@ mirrorcal_add_library(studies
     src/plan.cpp
     src/run.cpp
     src/io.cpp
+    src/table1.cpp
   PUBLIC_DEPS mirrorcal::calib mirrorcal::pipeline
   PRIVATE_DEPS Threads::Threads)

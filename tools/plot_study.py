@@ -10,6 +10,10 @@ writes into FIGDIR (default DIR/figures):
                        poses_error.{png,svg}    pose vs translational / rotational error
   mirror-angle study:  mirror_angle_error.{png,svg}        mirror angle vs error per pose/method
                        mirror_angle_convergence.{png,svg}  mirror angle vs convergence rate
+  table1 study:        table1.{png,svg}   mAP@50 / mAP@75 / target coverage per column, ours
+                                          beside the paper's (averaged over easy and hard)
+                       table1_displacement.{png,svg}  mAP@75 against the true mirror
+                                          displacement, nominal plane vs recalibrated
 
 Errors are over the successful runs of each cell (mean bar or median line; whiskers/band from
 min to max); failed runs are counted in the labels. Needs matplotlib (Debian:
@@ -220,6 +224,69 @@ def plot_mirror_angle(d, out_dir, formats, dpi, cfg):
     return written
 
 
+TABLE1_LABELS = {"direct": "Direct\nonly", "reflection": "Reflection\nonly",
+                 "direct+reflection": "Direct +\nreflection", "two-sensors": "Two\nsensors"}
+
+
+def table1_label(name):
+    if name in TABLE1_LABELS:
+        return TABLE1_LABELS[name]
+    kind, _, deg = name.partition("@")
+    return f"{'Nominal' if kind == 'nominal' else 'Recalib.'}\nmirror {float(deg):+g} deg"
+
+
+def plot_table1(d, out_dir, formats, dpi):
+    rows = read_csv(os.path.join(d, "table1.csv"))
+    written = []
+    # Table I: the four strategies and the displaced-mirror columns at the study's displacement.
+    cfg = read_config(os.path.join(d, "config.txt"))
+    disp = fnum(cfg.get("displacement_deg"))
+    shown = [r for r in rows if fnum(r["mirror_deg"]) == 0.0 or abs(fnum(r["mirror_deg"]) - disp) < 5e-4]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), sharey=True)
+    metrics = [("map50_avg", "paper_map50_avg", "mAP@50 (%)"), ("map75_avg", "paper_map75_avg", "mAP@75 (%)"),
+               ("coverage_relative", "paper_coverage", "target coverage rel. to two sensors (%)")]
+    x = list(range(len(shown)))
+    for ax, (key, paper_key, title) in zip(axes, metrics):
+        ours = [fnum(r[key]) for r in shown]
+        paper = [fnum(r[paper_key]) for r in shown]
+        ax.bar([i - 0.2 for i in x], ours, width=0.4, color="#4c72b0", label="mirrorcal (simulated)")
+        ax.bar([i + 0.2 for i in x], [0 if math.isnan(p) else p for p in paper], width=0.4, color="#bbbbbb",
+               label="paper (Table I)")
+        for i, v in enumerate(ours):
+            if not math.isnan(v):
+                ax.text(i - 0.2, v + 1, f"{v:.1f}", ha="center", va="bottom", fontsize=7)
+        for i, v in enumerate(paper):
+            if not math.isnan(v):
+                ax.text(i + 0.2, v + 1, f"{v:.1f}", ha="center", va="bottom", fontsize=7, color="#555555")
+        ax.set_xticks(x)
+        ax.set_xticklabels([table1_label(r["column"]) for r in shown], fontsize=7)
+        ax.set_title(title, fontsize=9)
+        ax.set_ylim(0, 115)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"Table I: {rows[0]['images_easy']} easy + {rows[0]['images_hard']} hard frames "
+                 f"(averaged = mean of easy and hard)", fontsize=10)
+    written += save(fig, out_dir, "table1", formats, dpi)
+
+    sweep = read_csv(os.path.join(d, "sweep.csv"))
+    if len({r["mirror_deg"] for r in sweep}) > 1:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for plane, colour, label in (("nominal", "#c44e52", "nominal mirror (not recalibrated)"),
+                                     ("calibrated", "#4c72b0", "recalibrated mirror")):
+            pts = sorted((fnum(r["mirror_deg"]), fnum(r["map75_avg"])) for r in sweep if r["plane"] == plane)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=colour, label=label)
+        two = [fnum(r["map75_avg"]) for r in rows if r["column"] == "two-sensors"]
+        if two:
+            ax.axhline(two[0], color="#555555", ls="--", lw=1, label="two sensors")
+        ax.set_xlabel("true mirror rotation about its horizontal axis (deg)")
+        ax.set_ylabel("mAP@75, direct + reflection (%)")
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        written += save(fig, out_dir, "table1_displacement", formats, dpi)
+    return written
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dir", help="study result directory (mirrorcal study --out)")
@@ -227,10 +294,14 @@ def main(argv=None):
     ap.add_argument("--formats", default="png,svg", help="comma-separated (png,svg)")
     ap.add_argument("--dpi", type=int, default=110)
     a = ap.parse_args(argv)
-    for f in ("config.txt", "poses.csv", "results.csv", "summary.csv"):
-        if not os.path.isfile(os.path.join(a.dir, f)):
-            sys.exit(f"plot_study.py: {a.dir}: missing {f} (not a mirrorcal study directory)")
+    if not os.path.isfile(os.path.join(a.dir, "config.txt")):
+        sys.exit(f"plot_study.py: {a.dir}: missing config.txt (not a mirrorcal study directory)")
     cfg = read_config(os.path.join(a.dir, "config.txt"))
+    needed = ("table1.csv", "sweep.csv") if cfg.get("study") == "table1" else \
+        ("poses.csv", "results.csv", "summary.csv")
+    for f in needed:
+        if not os.path.isfile(os.path.join(a.dir, f)):
+            sys.exit(f"plot_study.py: {a.dir}: missing {f} (not a complete mirrorcal study directory)")
     out_dir = a.out or os.path.join(a.dir, "figures")
     os.makedirs(out_dir, exist_ok=True)
     formats = [f for f in a.formats.split(",") if f]
@@ -238,6 +309,8 @@ def main(argv=None):
         written = plot_poses(a.dir, out_dir, formats, a.dpi)
     elif cfg.get("study") == "mirror-angle":
         written = plot_mirror_angle(a.dir, out_dir, formats, a.dpi, cfg)
+    elif cfg.get("study") == "table1":
+        written = plot_table1(a.dir, out_dir, formats, a.dpi)
     else:
         sys.exit(f"plot_study.py: {a.dir}/config.txt: unknown study '{cfg.get('study')}'")
     for p in written:

@@ -93,7 +93,13 @@ mirrorcal_add_gtest(bev_test
 
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test
-  SOURCES studies/study_io_test.cpp
+  SOURCES studies/study_io_test.cpp studies/table1_options_test.cpp
+  DEPS mirrorcal::studies)
+
+# Table I end to end on a tiny eval set (2 scenes x 2 frames, decimation 4; ~1 min): ordering,
+# coverage range, files read back, shards merge byte-identically (heavy).
+mirrorcal_add_gtest(table1_test HEAVY
+  SOURCES studies/table1_test.cpp
   DEPS mirrorcal::studies)
 
 # The command-line tool (needs the apps) and the studies: argument parsing through the

@@ -232,7 +232,7 @@ def table1_label(name):
     if name in TABLE1_LABELS:
         return TABLE1_LABELS[name]
     kind, _, deg = name.partition("@")
-    return f"{'Nominal' if kind == 'nominal' else 'Recalib.'}\nmirror {float(deg):+g} deg"
+    return f"{'Nominal' if kind == 'nominal' else 'Recalib.'}\nmirror\n{float(deg):+g} deg"
 
 
 def plot_table1(d, out_dir, formats, dpi):
@@ -263,7 +263,7 @@ def plot_table1(d, out_dir, formats, dpi):
         ax.set_title(title, fontsize=9)
         ax.set_ylim(0, 115)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=7, loc="lower left")
+    axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2)
     fig.suptitle(f"Table I: {rows[0]['images_easy']} easy + {rows[0]['images_hard']} hard frames "
                  f"(averaged = mean of easy and hard)", fontsize=10)
     written += save(fig, out_dir, "table1", formats, dpi)

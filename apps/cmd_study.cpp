@@ -70,6 +70,8 @@ struct Table1Flags {
   int threads = 2;
   std::string eval_sets;
   bool keep_eval_sets = false;
+  std::string mask = "rectangle";
+  double coverage_res_mm = 0.0;
 };
 
 void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
@@ -89,6 +91,11 @@ void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
       ->delimiter(',');
   c->add_option("--calibration-decimation", t.calibration_decimation,
                 "Render decimation of the recalibration captures [2]");
+  c->add_option("--coverage-res-mm", t.coverage_res_mm,
+                "BEV cell size of the coverage measurement (mm) [0 = 5 mm x --decimation]");
+  c->add_option("--mask", t.mask,
+                "Detection masks: rectangle (the fitted footprint) or region (the segmented "
+                "pixels) [rectangle]");
   c->add_option("--shard", f.shard, "Run the K-th of N deterministic slices of the frames: K/N [1/1]");
   c->add_option("--jobs", f.jobs, "Frames evaluated concurrently (results do not change) [1]");
   c->add_option("--threads", t.threads, "Simulator threads per render [2]");
@@ -113,6 +120,7 @@ const std::map<std::string, std::string>& FlagOfTable1Field() {
       {"shard_count", "--shard"},
       {"jobs", "--jobs"},
       {"render_threads", "--threads"},
+      {"coverage_resolution_m", "--coverage-res-mm"},
   };
   return m;
 }
@@ -219,6 +227,13 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
   o.render_threads = t.threads;
   o.eval_set_root = t.eval_sets;
   o.keep_eval_sets = t.keep_eval_sets;
+  o.coverage_resolution_m = t.coverage_res_mm * 1e-3;
+  if (t.mask == "rectangle")
+    o.detector.mask = pipeline::BoxMaskMode::kRectangle;
+  else if (t.mask == "region")
+    o.detector.mask = pipeline::BoxMaskMode::kRegion;
+  else
+    throw InputError(kCli, "--mask", "'" + t.mask + "' is not rectangle or region");
   int k = 0, n = 0;
   char extra = 0;
   if (std::sscanf(f.shard.c_str(), "%d/%d%c", &k, &n, &extra) != 2 || n < 1 || k < 1 || k > n)

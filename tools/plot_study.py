@@ -271,16 +271,19 @@ def plot_table1(d, out_dir, formats, dpi):
     sweep = read_csv(os.path.join(d, "sweep.csv"))
     if len({r["mirror_deg"] for r in sweep}) > 1:
         fig, ax = plt.subplots(figsize=(6, 4))
+        lows = [fnum(r["map75_avg"]) for r in sweep] + [fnum(r["map75_avg"]) for r in rows]
+        lows = [v for v in lows if not math.isnan(v)]
         for plane, colour, label in (("nominal", "#c44e52", "nominal mirror (not recalibrated)"),
                                      ("calibrated", "#4c72b0", "recalibrated mirror")):
             pts = sorted((fnum(r["mirror_deg"]), fnum(r["map75_avg"])) for r in sweep if r["plane"] == plane)
             ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=colour, label=label)
-        two = [fnum(r["map75_avg"]) for r in rows if r["column"] == "two-sensors"]
-        if two:
-            ax.axhline(two[0], color="#555555", ls="--", lw=1, label="two sensors")
+        for name, style, label in (("two-sensors", "--", "two sensors"), ("direct", ":", "direct only")):
+            ref = [fnum(r["map75_avg"]) for r in rows if r["column"] == name]
+            if ref:
+                ax.axhline(ref[0], color="#555555", ls=style, lw=1, label=label)
         ax.set_xlabel("true mirror rotation about its horizontal axis (deg)")
         ax.set_ylabel("mAP@75, direct + reflection (%)")
-        ax.set_ylim(0, 105)
+        ax.set_ylim(max(0.0, min(lows) - 10.0) if lows else 0.0, 101)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         written += save(fig, out_dir, "table1_displacement", formats, dpi)

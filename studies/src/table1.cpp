@@ -130,10 +130,13 @@ FrameOutput EvaluateFrame(const datasets::EvalScene& scene, const datasets::Eval
   FrameOutput out;
   const datasets::Capture capture = datasets::LoadCapture((fs::path(set_dir) / frame.dir).string());
   const pipeline::BevOptions bev = pipeline::BevOptionsForCell(scene.cell, o.bev);
+  const bool own_grid = std::abs(o.CoverageResolution() - grid.resolution_m) > 1e-12;
+  const datasets::BevGrid coverage_grid =
+      own_grid ? datasets::MakeBevGrid(scene.cell.boxes, o.CoverageResolution()) : grid;
   std::vector<std::vector<std::uint8_t>> masks;
   std::vector<double> heights;
   for (const auto& b : scene.boxes) {
-    masks.push_back(datasets::RasterizeBoxBev(grid, b));
+    masks.push_back(datasets::RasterizeBoxBev(coverage_grid, b));
     heights.push_back(b.size_m.z());
   }
   const std::set<int> targets(frame.occluded_boxes.begin(), frame.occluded_boxes.end());
@@ -161,7 +164,10 @@ FrameOutput EvaluateFrame(const datasets::EvalScene& scene, const datasets::Eval
       cd.score = d.score;
       dets.push_back(std::move(cd));
     }
-    const std::vector<double> cov = pipeline::BoxCoverage(image, masks, heights, o.coverage_tolerance_m);
+    const std::vector<double> cov = pipeline::BoxCoverage(
+        own_grid ? pipeline::MakeBevHeightImage(fused.at(key), coverage_grid, bev, SourcesOf(c.strategy))
+            : image,
+        masks, heights, o.coverage_tolerance_m);
     for (std::size_t b = 0; b < cov.size(); ++b)
       out.coverage.push_back({c.name, image_id, static_cast<int>(b), targets.count(static_cast<int>(b)) > 0,
                               Round(cov[b], 6)});
@@ -261,6 +267,8 @@ std::string Table1Options::Validate() const {
   if (const std::string e = detector.Validate(); !e.empty()) return NestedError("detector", e);
   if (!std::isfinite(coverage_tolerance_m) || coverage_tolerance_m < 0.0)
     return "coverage_tolerance_m: must be finite and >= 0";
+  if (!std::isfinite(coverage_resolution_m) || coverage_resolution_m < 0.0 || coverage_resolution_m > 0.2)
+    return "coverage_resolution_m: must be in [0, 0.2] m";
   if (shard_count < 1) return "shard_count: must be >= 1";
   if (shard_index < 1 || shard_index > shard_count) return "shard_index: must be in [1, shard_count]";
   if (jobs < 1) return "jobs: must be >= 1";
@@ -312,7 +320,8 @@ std::string Table1Options::ConfigText() const {
      << "\ndetector.top_tolerance_m=" << Exact(detector.top_tolerance_m)
      << "\ndetector.min_score=" << Exact(detector.min_score)
      << "\ndetector.mask=" << (detector.mask == pipeline::BoxMaskMode::kRectangle ? "rectangle" : "region")
-     << "\ncoverage_tolerance_m=" << Exact(coverage_tolerance_m) << "\n";
+     << "\ncoverage_tolerance_m=" << Exact(coverage_tolerance_m)
+     << "\ncoverage_resolution_m=" << Exact(coverage_resolution_m) << "\n";
   return os.str();
 }
 
@@ -633,6 +642,7 @@ Table1Result ReadTable1(const std::string& dir) {
     det.min_score = ParseNumber(get("detector.min_score"), source, "detector.min_score");
     det.mask = get("detector.mask") == "region" ? pipeline::BoxMaskMode::kRegion : pipeline::BoxMaskMode::kRectangle;
     r.options.coverage_tolerance_m = ParseNumber(get("coverage_tolerance_m"), source, "coverage_tolerance_m");
+    r.options.coverage_resolution_m = ParseNumber(get("coverage_resolution_m"), source, "coverage_resolution_m");
     r.cell_name = get("cell");
     r.cell_hash = get("cell_hash");
     ThrowIfInvalid(r.options.Validate(), source);

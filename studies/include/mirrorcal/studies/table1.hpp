@@ -87,6 +87,16 @@ struct Table1Options {
   pipeline::BevOptions bev;
   pipeline::BoxDetectorOptions detector;
   double coverage_tolerance_m = 0.02;  ///< pipeline::BoxCoverage: a top pixel within this (m)
+  /// Coverage is measured on its own BEV grid of this cell size (metres); 0 = automatic:
+  /// 5 mm (the detection grid) times the render decimation. A decimated render samples the
+  /// floor n times sparser, sparser still through the mirror, so at 5 mm the share would
+  /// measure sampling density as much as visibility; growing the cell with the decimation
+  /// keeps it a measure of what the views see (docs/table1.md compares decimations 1, 2, 4).
+  double coverage_resolution_m = 0.0;
+  /// The coverage grid's cell size this study uses (metres).
+  double CoverageResolution() const {
+    return coverage_resolution_m > 0.0 ? coverage_resolution_m : 0.005 * decimation;
+  }
 
   // Execution (do not change the results)
   int shard_index = 1;  ///< K of --shard K/N, 1-based

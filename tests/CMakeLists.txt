@@ -110,6 +110,7 @@ if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
 endif()
 mirrorcal_add_gtest(apps_test HEAVY
   SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp apps/pose_search_json_test.cpp
+          apps/table1_args_test.cpp
   DEPS mirrorcal_cli yaml-cpp)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>

@@ -490,7 +490,7 @@ int RunStudyRequest(const StudyRequest& r) {
     const studies::Table1Result m = studies::MergeTable1(r.shard_dirs, r.out_dir);
     std::cout << "merged " << r.shard_dirs.size() << " shards, " << m.frames.size() << " frames into "
               << r.out_dir << "\n\n"
-              << studies::FormatTable1(studies::SummarizeTable1(m));
+              << studies::FormatTable1(studies::SummarizeTable1(m)) << std::flush;
     ReportFigures(r, r.out_dir, exit_code);
     return exit_code;
   }

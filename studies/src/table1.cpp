@@ -342,8 +342,11 @@ Table1Result RunTable1(const datasets::CellConfig& cell_in, const Table1Options&
     r.cell_hash = buf;
   }
   r.planned_frames = o.scenes * o.frames;
-  const fs::path root = o.eval_set_root.empty() ? fs::path(out_dir) / "eval_sets" : fs::path(o.eval_set_root);
+  // The output directory is checked before minutes of rendering, not after.
   std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec || !fs::is_directory(out_dir)) throw InputError(out_dir, "<dir>", "cannot create the output directory");
+  const fs::path root = o.eval_set_root.empty() ? fs::path(out_dir) / "eval_sets" : fs::path(o.eval_set_root);
   fs::create_directories(root, ec);
   if (ec) throw InputError(root.string(), "<dir>", "cannot create: " + ec.message());
 

@@ -4,6 +4,7 @@
 #include "mirrorcal/studies/table1.hpp"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -16,8 +17,11 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Per process: CTest runs the tests of this suite as separate processes, possibly in parallel,
+// and each one runs the fixture's study.
 fs::path TmpDir(const std::string& name) {
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "table1" / name;
+  const fs::path d =
+      fs::path(MIRRORCAL_TEST_TMP_DIR) / ("table1_" + std::to_string(::getpid())) / name;
   fs::remove_all(d);
   fs::create_directories(d.parent_path());
   return d;
@@ -57,6 +61,7 @@ class Table1Test : public ::testing::Test {
   static void TearDownTestSuite() {
     delete result_;
     delete dir_;
+    fs::remove_all(fs::path(MIRRORCAL_TEST_TMP_DIR) / ("table1_" + std::to_string(::getpid())));
   }
   static fs::path* dir_;
   static Table1Result* result_;

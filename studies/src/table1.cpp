@@ -790,10 +790,10 @@ std::string FormatTable1(const std::vector<Table1Row>& rows) {
     const std::string paper = std::isfinite(r.paper_map50)
                                   ? Fmt(r.paper_map50, 1) + "   " + Fmt(r.paper_map75, 1) + "  " + Fmt(r.paper_coverage, 1)
                                   : "";
-    std::snprintf(buf, sizeof buf, "%-19s %6s %6s %7s   %6s %6s %7s   %6s %7s   %s\n", r.column.name.c_str(),
+    std::snprintf(buf, sizeof buf, "%-19s %6s %6s %7s   %6s %6s %7s   %6s %7s%s%s\n", r.column.name.c_str(),
                   p(r.map50_easy).c_str(), p(r.map50_hard).c_str(), p(r.map50_avg).c_str(), p(r.map75_easy).c_str(),
                   p(r.map75_hard).c_str(), p(r.map75_avg).c_str(), Fmt(100 * r.coverage_target, 1).c_str(),
-                  Fmt(100 * r.coverage_relative, 1).c_str(), paper.c_str());
+                  Fmt(100 * r.coverage_relative, 1).c_str(), paper.empty() ? "" : "   ", paper.c_str());
     os << buf;
   }
   return os.str();

@@ -89,9 +89,11 @@ mirrorcal_add_gtest(pose_search_test
   SOURCES calib/pose_search_test.cpp
   DEPS mirrorcal::calib)
 
+# coco_test parses the written COCO files with nlohmann-json to check their layout.
+find_package(nlohmann_json 3 REQUIRED)
 mirrorcal_add_gtest(pipeline_test
-  SOURCES pipeline/fusion_test.cpp
-  DEPS mirrorcal::pipeline)
+  SOURCES pipeline/fusion_test.cpp pipeline/coco_test.cpp
+  DEPS mirrorcal::pipeline nlohmann_json::nlohmann_json)
 
 # BEV height images, the box detector and target coverage on synthetic images.
 mirrorcal_add_gtest(bev_test
@@ -109,7 +111,13 @@ mirrorcal_add_gtest(occlusion_test
 
 # Study files and options, without running a study.
 mirrorcal_add_gtest(study_io_test
-  SOURCES studies/study_io_test.cpp
+  SOURCES studies/study_io_test.cpp studies/table1_options_test.cpp
+  DEPS mirrorcal::studies)
+
+# Table I end to end on a tiny eval set (2 scenes x 2 frames, decimation 4; ~1 min): ordering,
+# coverage range, files read back, shards merge byte-identically (heavy).
+mirrorcal_add_gtest(table1_test HEAVY
+  SOURCES studies/table1_test.cpp
   DEPS mirrorcal::studies)
 
 # The command-line tool (needs the apps) and the studies: argument parsing through the
@@ -121,6 +129,7 @@ endif()
 mirrorcal_add_gtest(apps_test HEAVY
   SOURCES apps/simulate_args_test.cpp apps/plot_script_test.cpp apps/pose_search_json_test.cpp
           apps/occlusion_job_test.cpp
+          apps/table1_args_test.cpp
   DEPS mirrorcal_cli yaml-cpp)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>

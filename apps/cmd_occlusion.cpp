@@ -18,6 +18,9 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/datasets/eval_set.hpp"
+#include "mirrorcal/pipeline/bev.hpp"
+#include "mirrorcal/pipeline/coco.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
 #include "mirrorcal/pipeline/occlusion.hpp"
 #include "mirrorcal/pipeline/occlusion_figure.hpp"
@@ -32,6 +35,8 @@ const char* const kCli = "<cli>";
 constexpr const char* kFusedName = "fused.ply";
 constexpr const char* kJsonName = "occlusions.json";
 constexpr const char* kBevName = "bev.png";
+constexpr const char* kDetectionsName = "detections.json";  // COCO results
+constexpr const char* kBoxesPngName = "boxes.png";          // the detector's height image
 
 // The raw flag values, as CLI11 fills them.
 struct OcclusionFlags {
@@ -174,7 +179,7 @@ Request Resolve(const OcclusionFlags& f) {
                                           " overlap; choose another output directory");
   }
   if (!f.overwrite)
-    for (const char* name : {kFusedName, kJsonName, kBevName})
+    for (const char* name : {kFusedName, kJsonName, kBevName, kDetectionsName, kBoxesPngName})
       if (fs::exists(out / name, ec))
         throw InputError(kCli, "--out", (out / name).string() + " exists (pass --overwrite)");
 
@@ -356,16 +361,23 @@ int Run(const Request& r) {
   }
   const std::vector<double> observed = ObservedShadowShare(det, fused);
 
-  // ---- BOX DETECTIONS GO HERE (issue 11, step 4) ----
-  // pipeline::DetectBoxes (the `bev` branch) is not wired in yet: this job detects occlusions,
-  // plans and senses, and fuses; it reports no boxes, and occlusions.json says so
-  // ("detections": null). Wire it here: run it on `fused` (W, robots removed by the height
-  // threshold det.height_threshold_m), write DIR/detections.json (COCO results) and pass the
-  // boxes to WriteOcclusionBevPng for drawing.
-  // ----------------------------------------------------
+  // 6. Box detection on the fused cloud (docs/occlusion.md, "BEV box detection"): the robots
+  // removed by the cell's height threshold, the BEV height image on the evaluation set's grid
+  // (the box placement region, 5 mm), the classical detector; COCO results for any evaluator.
+  const datasets::BevGrid bev_grid = datasets::MakeBevGrid(cell.boxes, 0.005);
+  const pipeline::BevHeightImage bev_image =
+      pipeline::MakeBevHeightImage(fused, bev_grid, pipeline::BevOptionsForCell(cell));
+  const std::vector<pipeline::BoxDetection> boxes =
+      pipeline::DetectBoxes(bev_image, pipeline::BoxDetectorOptionsForCell(cell));
+  const pipeline::CocoImage coco_image{1, bev_grid.width_px, bev_grid.height_px, kBoxesPngName};
+  std::vector<pipeline::CocoDetection> coco_boxes;
+  for (const pipeline::BoxDetection& b : boxes)
+    coco_boxes.push_back(pipeline::CocoDetection{1, 1, b.mask, b.score});
 
-  // 6. Outputs.
+  // 7. Outputs.
   const fs::path out(r.out_dir);
+  pipeline::WriteCocoResults((out / kDetectionsName).string(), {coco_image}, coco_boxes);
+  pipeline::WriteBevPng((out / kBoxesPngName).string(), bev_image, boxes);
   pipeline::WriteFusedPly((out / kFusedName).string(), fused);
   pipeline::WriteOcclusionBevPng((out / kBevName).string(), fused.points, det, &plan);
 
@@ -441,8 +453,18 @@ int Run(const Request& r) {
     js << ", \"" << pipeline::PointSourceName(static_cast<pipeline::PointSource>(s))
        << "\": " << fused.counts[s];
   js << "}, \"bev_png\": " << datasets::JsonString(kBevName)
-     << ", \"detections\": null, \"detections_note\": "
-     << datasets::JsonString("box detection (issue 11, step 4) is not wired into this job yet") << "}";
+     << ", \"detections\": {\"path\": " << datasets::JsonString(kDetectionsName)
+     << ", \"format\": \"COCO results, image_id 1, category 1 (box), compressed RLE\""
+     << ", \"png\": " << datasets::JsonString(kBoxesPngName)
+     << ", \"grid\": {\"frame\": \"W\", \"origin_m\": " << Vec(bev_grid.origin_m)
+     << ", \"resolution_m\": " << Num(bev_grid.resolution_m) << ", \"width_px\": "
+     << bev_grid.width_px << ", \"height_px\": " << bev_grid.height_px << "}, \"boxes\": [";
+  for (std::size_t i = 0; i < boxes.size(); ++i)
+    js << (i ? ", " : "") << "{\"score\": " << Num(boxes[i].score, 4)
+       << ", \"centre_W\": " << Vec(boxes[i].centre_m) << ", \"size_m\": " << Vec(boxes[i].size_m)
+       << ", \"yaw_deg\": " << Num(boxes[i].yaw_rad * kRadToDeg)
+       << ", \"top_height_m\": " << Num(boxes[i].top_height_m) << "}";
+  js << "]}}";
   const std::string json = js.str();
   datasets::WriteFileAtomically((out / kJsonName).string(), json + "\n");
 
@@ -491,9 +513,15 @@ int Run(const Request& r) {
   for (const std::string& n : notes) os << "note: " << n << "\n";
   os << "fused: " << fused.points.cols() << " points (direct " << fused.counts[0]
      << ", via mirror " << fused.counts[1] << ", direct in tilted " << fused.counts[2] << ")\n";
-  os << "box detections: not yet wired in (issue 11 step 4); none reported\n";
+  os << "boxes detected: " << boxes.size();
+  for (const pipeline::BoxDetection& b : boxes)
+    os << std::setprecision(2) << " [(" << b.centre_m.x() << ", " << b.centre_m.y() << ") m, "
+       << b.size_m.x() * 100 << "x" << b.size_m.y() * 100 << " cm, top " << b.top_height_m * 100
+       << " cm, score " << b.score << "]";
+  os << "\n";
   os << "wrote " << (out / kFusedName).string() << ", " << (out / kJsonName).string() << ", "
-     << (out / kBevName).string() << "\n";
+     << (out / kBevName).string() << ", " << (out / kDetectionsName).string() << ", "
+     << (out / kBoxesPngName).string() << "\n";
   std::cout << os.str();
   return 0;
 }

@@ -204,6 +204,25 @@ std::string MessageOf(const InputError& e) {
   return at == std::string::npos ? w : w.substr(at + key.size());
 }
 
+// "--shard K/N" into (K, N), 1 <= K <= N.
+void ParseShard(const std::string& shard, int* k, int* n) {
+  char extra = 0;
+  if (std::sscanf(shard.c_str(), "%d/%d%c", k, n, &extra) != 2 || *n < 1 || *k < 1 || *k > *n)
+    throw InputError(kCli, "--shard", "'" + shard + "' is not K/N with 1 <= K <= N");
+}
+
+// Validates study options, naming the flag that sets the offending field (flag_of_field) rather
+// than the options struct's field.
+template <class Options>
+void ValidateAsFlags(const Options& o, const std::map<std::string, std::string>& flag_of_field) {
+  try {
+    ThrowIfInvalid(o.Validate());
+  } catch (const InputError& e) {
+    const auto it = flag_of_field.find(e.field());
+    throw InputError(kCli, it == flag_of_field.end() ? e.field() : it->second, MessageOf(e));
+  }
+}
+
 StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags& t) {
   StudyRequest r;
   r.action = StudyRequest::Action::kRun;
@@ -234,19 +253,8 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
     o.detector.mask = pipeline::BoxMaskMode::kRegion;
   else
     throw InputError(kCli, "--mask", "'" + t.mask + "' is not rectangle or region");
-  int k = 0, n = 0;
-  char extra = 0;
-  if (std::sscanf(f.shard.c_str(), "%d/%d%c", &k, &n, &extra) != 2 || n < 1 || k < 1 || k > n)
-    throw InputError(kCli, "--shard", "'" + f.shard + "' is not K/N with 1 <= K <= N");
-  o.shard_index = k;
-  o.shard_count = n;
-  try {
-    ThrowIfInvalid(o.Validate());
-  } catch (const InputError& e) {
-    const auto& m = FlagOfTable1Field();
-    const auto it = m.find(e.field());
-    throw InputError(kCli, it == m.end() ? e.field() : it->second, MessageOf(e));
-  }
+  ParseShard(f.shard, &o.shard_index, &o.shard_count);
+  ValidateAsFlags(o, FlagOfTable1Field());
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
   r.cell = f.cell.empty() ? datasets::DefaultCell() : datasets::LoadCell(f.cell);
   return r;
@@ -304,21 +312,8 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
       for (int k = -n; k <= n; ++k) o.angles_deg.push_back(k * step);
     }
   }
-  {
-    int k = 0, n = 0;
-    char extra = 0;
-    if (std::sscanf(f.shard.c_str(), "%d/%d%c", &k, &n, &extra) != 2 || n < 1 || k < 1 || k > n)
-      throw InputError(kCli, "--shard", "'" + f.shard + "' is not K/N with 1 <= K <= N");
-    o.shard_index = k;
-    o.shard_count = n;
-  }
-  try {
-    ThrowIfInvalid(o.Validate());
-  } catch (const InputError& e) {
-    const auto& m = FlagOfField();
-    const auto it = m.find(e.field());
-    throw InputError(kCli, it == m.end() ? e.field() : it->second, MessageOf(e));
-  }
+  ParseShard(f.shard, &o.shard_index, &o.shard_count);
+  ValidateAsFlags(o, FlagOfField());
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
   r.cell = f.cell.empty() ? datasets::DefaultCell() : datasets::LoadCell(f.cell);
   return r;

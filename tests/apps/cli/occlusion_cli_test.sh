@@ -3,7 +3,10 @@
 # simulated scenes:
 #  1. a recorded capture (simulate + calibrate first): the outputs exist, occlusions.json is
 #     valid JSON with one region whose target lies in the arm's shadow (the direct view's pixel
-#     toward the target shows a robot link in the simulator's truth labels);
+#     toward the target shows a robot link in the simulator's truth labels); the boxes the
+#     detector reports are the cell's four (3-5 of them: one may hide under the arm, one false
+#     positive at most), with tops within the cell's box heights, and detections.json is a COCO
+#     results list on the reported grid;
 #  2. --simulated on the two-robot cell: two regions, both targets reachable, reflection scans
 #     rendered at the planned tilts, and the reflection data observe the shadows;
 #  3. bad input exits 2 and writes nothing: a calibration of another mirror index, one of a plane
@@ -24,13 +27,27 @@ py="/usr/bin/env python3"  # the standard library only
 # 1. Recorded capture.
 "$bin" occlusion --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \
   --capture "$work/cap" --out "$work/out1" > "$work/out1.txt"
-for f in fused.ply occlusions.json bev.png; do [ -s "$work/out1/$f" ] || { echo "missing $f"; exit 1; }; done
-grep -q "box detections: not yet wired in" "$work/out1.txt"
-$py - "$work/out1/occlusions.json" "$work/cap/scan_000.truth.pcd" <<'PY'
+for f in fused.ply occlusions.json bev.png detections.json boxes.png; do
+  [ -s "$work/out1/$f" ] || { echo "missing $f"; exit 1; }
+done
+grep -q "boxes detected: " "$work/out1.txt"
+$py - "$work/out1/occlusions.json" "$work/cap/scan_000.truth.pcd" "$work/out1/detections.json" <<'PY'
 import json, math, struct, sys
 doc = json.load(open(sys.argv[1]))
 assert doc["schema"] == "mirrorcal-occlusions", doc["schema"]
-assert doc["detections"] is None
+det = doc["detections"]
+boxes = det["boxes"]
+print(f"{len(boxes)} boxes: " + ", ".join(f"top {b['top_height_m']:.3f} m score {b['score']:.2f}" for b in boxes))
+assert 3 <= len(boxes) <= 5, len(boxes)
+for b in boxes:
+    assert 0.09 <= b["top_height_m"] <= 0.26, b  # the default cell's boxes are 0.10-0.25 m tall
+    assert 0.0 < b["score"] <= 1.0, b
+coco = json.load(open(sys.argv[3]))
+assert isinstance(coco, list) and len(coco) == len(boxes), len(coco)
+for c in coco:
+    assert c["image_id"] == 1 and c["category_id"] == 1, c
+    assert c["segmentation"]["size"] == [det["grid"]["height_px"], det["grid"]["width_px"]], c
+    assert isinstance(c["segmentation"]["counts"], str)
 regions = doc["regions"]
 assert len(regions) == 1, len(regions)
 # Truth labels of the direct scan (PCD binary: int32 label, uint8 via_mirror, int16 mirror).

@@ -306,7 +306,9 @@ int main(int argc, char** argv) {
         "%6d %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f | %6.1f %s%s\n",
         scene.index, tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
         res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r, err_bound,
-        res.seconds, s.misfit.max_abs_z, s.misfit.worst.c_str(), s.misfit.flagged ? " FLAGGED" : (s.misfit.significant ? " (significant)" : ""));
+        res.seconds, s.misfit.computed ? s.misfit.max_abs_z : NAN,
+        s.misfit.computed ? s.misfit.worst.c_str() : "(off)",
+        s.misfit.flagged ? " FLAGGED" : (s.misfit.significant ? " (significant)" : ""));
     if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
     if (flags.misfit_terms && s.misfit.computed) {
       std::printf("       misfit:");
@@ -373,8 +375,9 @@ int main(int argc, char** argv) {
   std::printf("  translational error [mm]  median %.4f  worst %.4f\n", Median(trans), Max(trans));
   std::printf("  |r error| [mm]            median %.4f  max %.4f\n", Median(rerr), Max(rerr));
   std::printf("  time [s]                  median %.3f  max %.3f\n", Median(t), Max(t));
-  std::printf("  model misfit max |z|      median %.1f  max %.1f; flagged %d/%d (limit %.1f)\n",
-              Median(misfit_z), Max(misfit_z), flagged, converged, options.misfit.z_limit);
+  if (options.misfit.enabled)
+    std::printf("  model misfit max |z|      median %.1f  max %.1f; flagged %d/%d (limit %.1f)\n",
+                Median(misfit_z), Max(misfit_z), flagged, converged, options.misfit.z_limit);
   std::printf("\ntargets\n");
   std::printf("  %s  convergence 100%%             %d/%d\n", PassFail(converged == n), converged, n);
   if (flags.noise_free) {

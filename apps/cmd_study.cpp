@@ -74,6 +74,14 @@ struct Table1Flags {
   double coverage_res_mm = 0.0;
 };
 
+// The flags every study shares: figures, interpreter, progress, warnings.
+void AddOutputFlags(CLI::App* c, StudyFlags& f, const char* verbose_help) {
+  c->add_flag("--plot", f.plot, "Render the figures with tools/plot_study.py");
+  c->add_option("--python", f.python, "Python interpreter for --plot (must import matplotlib)");
+  c->add_flag("--no-progress", f.no_progress, "No progress line on stderr");
+  c->add_flag("--verbose", f.verbose, verbose_help);
+}
+
 void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
   c->add_option("--cell", f.cell, "Cell file (default: the built-in default cell)");
   c->add_option("--out", f.out, "Output directory (table1.csv, COCO files, figures)")->required();
@@ -102,10 +110,7 @@ void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
   c->add_option("--eval-sets", t.eval_sets, "Where the eval sets are generated [OUT/eval_sets]");
   c->add_flag("--keep-eval-sets", t.keep_eval_sets, "Keep the generated eval sets (default: deleted)");
   c->add_flag("--quick", f.quick, "Smoke size: --scenes 2 --frames 4; explicit flags win");
-  c->add_flag("--plot", f.plot, "Render the figures with tools/plot_study.py");
-  c->add_option("--python", f.python, "Python interpreter for --plot (must import matplotlib)");
-  c->add_flag("--no-progress", f.no_progress, "No progress line on stderr");
-  c->add_flag("--verbose", f.verbose, "Print the warnings (default: count them)");
+  AddOutputFlags(c, f, "Print the warnings (default: count them)");
 }
 
 const std::map<std::string, std::string>& FlagOfTable1Field() {
@@ -165,10 +170,7 @@ void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
   c->add_flag("--quick", f.quick,
               "Smoke size: --runs 2 --decimation 4 --alg1-n 5 --max-evals 40 (and --step 2); "
               "explicit flags win");
-  c->add_flag("--plot", f.plot, "Render the figures with tools/plot_study.py");
-  c->add_option("--python", f.python, "Python interpreter for --plot (must import matplotlib)");
-  c->add_flag("--no-progress", f.no_progress, "No progress line on stderr");
-  c->add_flag("--verbose", f.verbose, "Print the calibrations' warnings (default: count them)");
+  AddOutputFlags(c, f, "Print the calibrations' warnings (default: count them)");
 }
 
 // Validate() names option fields; the CLI names the flags.

@@ -1,12 +1,12 @@
 // Stage 7: the dense refinement (dense_refinement.hpp).
 #include "dense_refinement.hpp"
 
-#include "model_misfit.hpp"
-
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+
+#include "model_misfit.hpp"
 
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/geometry/parallel.hpp"
@@ -72,9 +72,10 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
   double offset = n.dot(q);
   if (o.anchor == SurfaceAnchor::kMean) {
     offset = n.dot(q + mean);
-  } else if (o.anchor == SurfaceAnchor::kQuadric) {
+  } else if (o.anchor == SurfaceAnchor::kQuadric && count >= 9) {
     // Height over the PCA plane through q, h = a + b x + c y + d x^2 + e x y + f y^2 in the
-    // tangent frame (millimetres, for conditioning): a is the fitted surface at q's foot.
+    // tangent frame (millimetres, for conditioning): a is the fitted surface at q's foot. With
+    // fewer than 9 points in the window the plane through q is kept.
     const Vec3 t1 = eig.eigenvectors().col(2).normalized(), t2 = n.cross(t1);
     Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Zero();
     Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
@@ -86,7 +87,7 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
       b.noalias() += h * row;
     });
     const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(A);
-    if (count >= 9 && ldlt.info() == Eigen::Success && ldlt.isPositive()) {
+    if (ldlt.info() == Eigen::Success && ldlt.isPositive()) {
       const double a = ldlt.solve(b)(0) * 1e-3;
       if (std::isfinite(a)) offset += a;
     }

@@ -30,7 +30,7 @@ void RegisterDataset(CLI::App& app, int& exit_code) {
   eval->add_option("--threads", o.num_threads, "Simulator threads (0 = all cores)")
       ->capture_default_str();
   eval->add_flag("--no-noise", no_noise, "Noiseless ranges");
-  eval->add_flag("--overwrite", o.overwrite, "Replace an existing eval set directory");
+  eval->add_flag("--force,--overwrite", o.overwrite, "Replace an existing eval set directory");
   eval->callback([&exit_code] {
     o.noise = !no_noise;
     const datasets::CellConfig cell =

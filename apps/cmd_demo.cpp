@@ -2,7 +2,7 @@
 // The mirror has been knocked out of place by a few degrees; the cell is captured (one direct and
 // two reflection scans), the mirror plane and tilt radius are calibrated from the nominal model,
 // and the errors before and after are printed against the simulator's truth. Writes the capture,
-// the calibration file and before/after fused clouds (PLY) into --out-dir.
+// the calibration file and before/after fused clouds (PLY) into --out (alias --out-dir).
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -12,6 +12,7 @@
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
@@ -26,7 +27,7 @@ struct DemoArgs {
   std::string out_dir = "demo-out";
   double rot_h_deg = 2.5;
   double rot_v_deg = -1.5;
-  double shift_mm = 12.0;
+  std::string shift_mm;  // "dx,dy,dz" in B (as `simulate`); empty: 12 mm along the normal
   std::uint64_t seed = 1;
 };
 
@@ -60,15 +61,27 @@ int RunDemo(const DemoArgs& a) {
   datasets::MirrorDisplacement disp;
   disp.rot_horizontal_rad = a.rot_h_deg * kDegToRad;
   disp.rot_vertical_rad = a.rot_v_deg * kDegToRad;
-  disp.translation_m = a.shift_mm * 1e-3 * cell.mirrors[0].normal;
+  if (!std::isfinite(a.rot_h_deg) || std::abs(a.rot_h_deg) > 45.0)
+    throw InputError("<cli>", "--mirror-rot-h-deg", "must be within +-45 degrees");
+  if (!std::isfinite(a.rot_v_deg) || std::abs(a.rot_v_deg) > 45.0)
+    throw InputError("<cli>", "--mirror-rot-v-deg", "must be within +-45 degrees");
+  disp.translation_m = 12e-3 * cell.mirrors[0].normal;
+  if (!a.shift_mm.empty()) {
+    const std::vector<double> t = ParseNumberList(a.shift_mm, "--mirror-shift-mm");
+    if (t.size() != 3) throw InputError("<cli>", "--mirror-shift-mm", "need exactly 3 values dx,dy,dz");
+    for (double v : t)
+      if (std::abs(v) > 500.0) throw InputError("<cli>", "--mirror-shift-mm", "must be within +-500 mm");
+    disp.translation_m = Vec3(t[0], t[1], t[2]) * 1e-3;
+  }
 
   std::cout << std::fixed << std::setprecision(3)
             << "mirrorcal demo: unattended mirror recalibration on the simulated cell\n"
             << "  cell: default (sensor 2.1 m above the floor, tilt radius 0.06 m, mirror 0.9 x "
                "1.2 m at x = -1.2 m, COBOTTA arm, 4 boxes)\n"
             << "  the mirror was displaced by " << a.rot_h_deg << " deg about its horizontal axis, "
-            << a.rot_v_deg << " deg about its vertical axis and " << a.shift_mm
-            << " mm along its normal; nobody knows by how much\n";
+            << a.rot_v_deg << " deg about its vertical axis and shifted by ("
+            << disp.translation_m.x() * 1e3 << ", " << disp.translation_m.y() * 1e3 << ", "
+            << disp.translation_m.z() * 1e3 << ") mm; nobody knows by how much\n";
 
   // 1. Capture: one direct and two reflection scans aimed at the area under the arm.
   const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, disp, {}, a.seed);
@@ -142,10 +155,12 @@ int RunDemo(const DemoArgs& a) {
 void RegisterDemo(CLI::App& app, int& exit_code) {
   auto* cmd = app.add_subcommand("demo", "Run the main job on the simulated cell");
   static DemoArgs args;
-  cmd->add_option("--out-dir", args.out_dir, "Directory for the demo's outputs");
+  cmd->add_option("--out,--out-dir", args.out_dir, "Directory for the demo's outputs");
   cmd->add_option("--mirror-rot-h-deg", args.rot_h_deg, "Displacement about the horizontal axis");
   cmd->add_option("--mirror-rot-v-deg", args.rot_v_deg, "Displacement about the vertical axis");
-  cmd->add_option("--mirror-shift-mm", args.shift_mm, "Shift along the mirror normal (mm)");
+  cmd->add_option("--mirror-shift-mm", args.shift_mm,
+                  "True mirror translation in B, \"dx,dy,dz\" (mm, as `simulate`; default 12 mm "
+                  "along the mirror normal)");
   cmd->add_option("--seed", args.seed, "Sensor noise seed");
   cmd->callback([&exit_code] { exit_code = RunDemo(args); });
 }

@@ -74,7 +74,7 @@ void AddOcclusionOptions(CLI::App& cmd, OcclusionFlags& f) {
                  "A target's ray must cross the mirror this far inside its edges (mm)");
   cmd.add_flag("--no-merge", f.no_merge, "One reflection scan per target, never shared");
   cmd.add_flag("--json", f.json, "Print occlusions.json to stdout instead of the summary");
-  cmd.add_flag("--overwrite", f.overwrite, "Replace the outputs in an existing --out directory");
+  cmd.add_flag("--force,--overwrite", f.overwrite, "Replace the outputs in an existing --out directory");
 }
 
 // `inner` is `outer` or lies below it.
@@ -181,7 +181,7 @@ Request Resolve(const OcclusionFlags& f) {
   if (!f.overwrite)
     for (const char* name : {kFusedName, kJsonName, kBevName, kDetectionsName, kBoxesPngName})
       if (fs::exists(out / name, ec))
-        throw InputError(kCli, "--out", (out / name).string() + " exists (pass --overwrite)");
+        throw InputError(kCli, "--out", (out / name).string() + " exists (pass --force)");
 
   r.cell = datasets::LoadCell(f.cell);
   std::set<int> mirrors_seen;

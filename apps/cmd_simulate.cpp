@@ -11,6 +11,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
@@ -53,29 +54,9 @@ void AddSimulateOptions(CLI::App& cmd, SimulateFlags& f) {
   cmd.add_option("--decimation", f.decimation, "Render every n-th pixel (1 = full resolution)");
   cmd.add_flag("--no-noise", f.no_noise, "Noiseless ranges");
   cmd.add_flag("--truth,!--no-truth", f.truth, "Write the simulator ground truth (default on)");
-  cmd.add_flag("--overwrite", f.overwrite, "Replace an existing capture directory");
+  cmd.add_flag("--force,--overwrite", f.overwrite, "Replace an existing capture directory");
 }
 
-std::vector<double> ParseList(const std::string& text, const std::string& flag) {
-  std::vector<double> out;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    std::size_t used = 0;
-    double v = 0.0;
-    try {
-      v = std::stod(item, &used);
-    } catch (const std::exception&) {
-      throw InputError(kCli, flag, "'" + item + "' is not a number (expected a comma-separated list)");
-    }
-    if (item.find_first_not_of(" \t", used) != std::string::npos)
-      throw InputError(kCli, flag, "'" + item + "' is not a number");
-    if (!std::isfinite(v)) throw InputError(kCli, flag, "values must be finite");
-    out.push_back(v);
-  }
-  if (out.empty()) throw InputError(kCli, flag, "empty list");
-  return out;
-}
 
 SimulateRequest Resolve(const SimulateFlags& f) {
   SimulateRequest r;
@@ -105,7 +86,7 @@ SimulateRequest Resolve(const SimulateFlags& f) {
     d.rot_vertical_rad = f.rot_v_deg * kDegToRad;
   }
   if (f.shift && f.shift->count()) {
-    const std::vector<double> t = ParseList(f.shift_mm, "--mirror-shift-mm");
+    const std::vector<double> t = ParseNumberList(f.shift_mm, "--mirror-shift-mm");
     if (t.size() != 3) throw InputError(kCli, "--mirror-shift-mm", "need exactly 3 values dx,dy,dz");
     for (double v : t)
       if (std::abs(v) > 500.0) throw InputError(kCli, "--mirror-shift-mm", "must be within +-500 mm");
@@ -118,7 +99,7 @@ SimulateRequest Resolve(const SimulateFlags& f) {
     throw InputError(kCli, f.random_motion ? "--random-motion" : "--joints-deg",
                      "the cell has no robot");
   if (!f.joints_deg.empty()) {
-    std::vector<double> q = ParseList(f.joints_deg, "--joints-deg");
+    std::vector<double> q = ParseNumberList(f.joints_deg, "--joints-deg");
     if (q.size() != datasets::kRobotJoints)
       throw InputError(kCli, "--joints-deg", "need exactly 6 joint angles");
     for (double& v : q) v *= kDegToRad;
@@ -134,7 +115,7 @@ SimulateRequest Resolve(const SimulateFlags& f) {
     throw InputError(kCli, "--tilts", "only 'auto' is accepted (use --tilts-deg for a list)");
   r.auto_tilts = f.tilts_deg.empty();
   if (!r.auto_tilts) {
-    for (double t : ParseList(f.tilts_deg, "--tilts-deg")) {
+    for (double t : ParseNumberList(f.tilts_deg, "--tilts-deg")) {
       const double rad = t * kDegToRad;
       if (rad < r.cell.tilt.min_angle_rad - 1e-12 || rad > r.cell.tilt.max_angle_rad + 1e-12) {
         std::ostringstream os;
@@ -154,60 +135,69 @@ void PrintMatrix(std::ostream& os, const Mat4& M) {
   os << clean.format(Eigen::IOFormat(9, 0, ", ", "\n", "    [", "]")) << "\n";
 }
 
+// The truth names the plane with the calibration file's keys (mirror.normal, mirror.offset_m,
+// mirror.H_real_virtual), so a reader compares the two files key for key.
 std::string TruthYaml(const SimulateRequest& r, const datasets::SceneState& state,
                       const geometry::Plane& plane) {
-  YAML::Emitter e;
-  e.SetDoublePrecision(17);
-  auto vec = [&](const Eigen::VectorXd& v) {
-    e << YAML::Flow << YAML::BeginSeq;
-    for (Eigen::Index i = 0; i < v.size(); ++i) e << v[i];
-    e << YAML::EndSeq;
-  };
+  using datasets::Document;
   const datasets::MirrorDisplacement& d = r.cell.mirrors[0].displacement;
-  e << YAML::BeginMap;
-  e << YAML::Key << "format" << YAML::Value << "mirrorcal-simulation-truth";
-  e << YAML::Key << "version" << YAML::Value << 1;
-  e << YAML::Key << "frame" << YAML::Value << "base";
-  e << YAML::Key << "cell" << YAML::Value << r.cell_source;
-  e << YAML::Key << "seed" << YAML::Value << r.seed;
-  e << YAML::Key << "mirror_plane" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "n" << YAML::Value;
-  vec(plane.n);
-  e << YAML::Key << "d_m" << YAML::Value << plane.d;
-  e << YAML::EndMap;
-  e << YAML::Key << "H_real_virtual" << YAML::Value << YAML::BeginSeq;
-  const Mat4 H = geometry::ReflectionMatrix(plane);
-  for (int i = 0; i < 4; ++i) vec(H.row(i).transpose());
-  e << YAML::EndSeq;
-  e << YAML::Key << "mirror_displacement" << YAML::Value << YAML::BeginMap;
-  e << YAML::Key << "rot_horizontal_deg" << YAML::Value << d.rot_horizontal_rad * kRadToDeg;
-  e << YAML::Key << "rot_vertical_deg" << YAML::Value << d.rot_vertical_rad * kRadToDeg;
-  e << YAML::Key << "translation_mm" << YAML::Value;
-  vec(d.translation_m * 1e3);
-  e << YAML::EndMap;
-  e << YAML::Key << "tilt_radius_m" << YAML::Value << r.cell.tilt.True().radius();
-  e << YAML::Key << "encoder_zero_offset_deg" << YAML::Value << r.cell.tilt.zero_offset_rad * kRadToDeg;
-  e << YAML::Key << "robots" << YAML::Value << YAML::BeginSeq;
+  Document doc = Document::Object();
+  doc["format"] = "mirrorcal-simulation-truth";
+  doc["version"] = 2;
+  doc["frame"] = "base";
+  doc["cell"] = r.cell_source;
+  doc["seed"] = r.seed;
+  Document& mirror = doc["mirror"];
+  mirror["frame"] = "base";
+  mirror["normal"] = Document::Vector(plane.n);
+  mirror["offset_m"] = plane.d;
+  mirror["H_real_virtual"] = Document::Matrix(geometry::ReflectionMatrix(plane));
+  Document& disp = doc["mirror_displacement"];
+  disp["rot_horizontal_deg"] = d.rot_horizontal_rad * kRadToDeg;
+  disp["rot_vertical_deg"] = d.rot_vertical_rad * kRadToDeg;
+  disp["translation_mm"] = Document::Vector(d.translation_m * 1e3);
+  Document& tilt = doc["tilt_unit"];
+  tilt["radius_m"] = r.cell.tilt.True().radius();
+  tilt["encoder_zero_offset_rad"] = r.cell.tilt.zero_offset_rad;
+  Document& robots = doc["robots"] = Document::Array();
   for (const auto& rj : state.robots) {
-    e << YAML::BeginMap << YAML::Key << "id" << YAML::Value << rj.robot_id;
-    e << YAML::Key << "joints_deg" << YAML::Value << YAML::Flow << YAML::BeginSeq;
-    for (double q : rj.joints_rad) e << q * kRadToDeg;
-    e << YAML::EndSeq << YAML::EndMap;
+    Document& robot = robots.Append(Document::Object());
+    robot["id"] = rj.robot_id;
+    Document& q = robot["joints_deg"] = Document::Array();
+    for (double v : rj.joints_rad) q.Append(v * kRadToDeg);
   }
-  e << YAML::EndSeq;
-  e << YAML::Key << "boxes" << YAML::Value << YAML::BeginSeq;
+  Document& boxes = doc["boxes"] = Document::Array();
   for (const auto& b : state.boxes) {
-    e << YAML::BeginMap << YAML::Key << "size_m" << YAML::Value;
-    vec(b.size_m);
-    e << YAML::Key << "center_m" << YAML::Value;
-    vec(Vec3(b.center_xy_m.x(), b.center_xy_m.y(), 0.5 * b.size_m.z()));
-    e << YAML::Key << "yaw_deg" << YAML::Value << b.yaw_rad * kRadToDeg << YAML::EndMap;
+    Document& box = boxes.Append(Document::Object());
+    box["size_m"] = Document::Vector(b.size_m);
+    box["center_m"] = Document::Vector(Vec3(b.center_xy_m.x(), b.center_xy_m.y(), 0.5 * b.size_m.z()));
+    box["yaw_deg"] = b.yaw_rad * kRadToDeg;
   }
-  e << YAML::EndSeq << YAML::EndMap;
-  return std::string(e.c_str()) + "\n";
+  return doc.Yaml();
 }
 
 }  // namespace
+
+std::vector<double> ParseNumberList(const std::string& text, const std::string& flag) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::size_t used = 0;
+    double v = 0.0;
+    try {
+      v = std::stod(item, &used);
+    } catch (const std::exception&) {
+      throw InputError("<cli>", flag, "'" + item + "' is not a number (expected a comma-separated list)");
+    }
+    if (item.find_first_not_of(" \t", used) != std::string::npos)
+      throw InputError("<cli>", flag, "'" + item + "' is not a number");
+    if (!std::isfinite(v)) throw InputError("<cli>", flag, "values must be finite");
+    out.push_back(v);
+  }
+  if (out.empty()) throw InputError("<cli>", flag, "empty list");
+  return out;
+}
 
 SimulateRequest ParseSimulateArgs(const std::vector<std::string>& args) {
   CLI::App app{"simulate"};
@@ -247,7 +237,7 @@ int RunSimulate(const SimulateRequest& r) {
   const fs::path out(r.out_dir);
   std::error_code ec;
   if (!r.overwrite && fs::exists(out, ec) && !fs::is_empty(out, ec))
-    throw InputError(kCli, "--out", r.out_dir + " exists and is not empty (pass --overwrite)");
+    throw InputError(kCli, "--out", r.out_dir + " exists and is not empty (pass --force)");
   if (out.has_parent_path()) fs::create_directories(out.parent_path());
   datasets::SaveOptions so;
   so.overwrite = r.overwrite;

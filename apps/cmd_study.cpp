@@ -139,7 +139,7 @@ void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
                 "Calibration captures render every n-th pixel [2] (1 = full, ~2 s per run)");
   c->add_option("--search-decimation", f.search_decimation,
                 "Decimation of N_points and the pose searches [4]");
-  c->add_option("--tilts", f.tilts, "Reflection scans per capture [2]");
+  c->add_option("--reflection-tilts", f.tilts, "Reflection scans per capture [2]");
   c->add_option("--methods", f.methods,
                 "rigid, constrained-robot, constrained [rigid,constrained-robot]")
       ->delimiter(',');
@@ -179,7 +179,7 @@ const std::map<std::string, std::string>& FlagOfField() {
       {"runs", "--runs"},
       {"decimation", "--decimation"},
       {"search_decimation", "--search-decimation"},
-      {"reflection_tilts", "--tilts"},
+      {"reflection_tilts", "--reflection-tilts"},
       {"methods", "--methods"},
       {"random_poses", "--random-poses"},
       {"searches", "--searches"},

@@ -28,6 +28,10 @@ void RegisterPoseSearch(CLI::App& app, int& exit_code);
 std::string PoseSearchJson(const std::string& method, const std::string& cell_name,
                            const std::string& backend_name, const calib::PoseSearchResult& result);
 
+/// A comma-separated list of finite numbers ("0,45.2,51"), as every list flag takes it; throws
+/// InputError("<cli>", flag, ...) naming the item that is not a number.
+std::vector<double> ParseNumberList(const std::string& text, const std::string& flag);
+
 /// Registers `mirrorcal simulate`.
 void RegisterSimulate(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal recalibrate` (the nightly job, cmd_recalibrate.cpp).

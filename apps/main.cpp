@@ -1,10 +1,44 @@
 // mirrorcal: see and calibrate around a robot arm with a depth sensor, a tilt unit and a mirror.
 // Results go to stdout, logs to stderr (wired here: library code only logs through the hook).
+//
+// One exit-code contract for every command: 0 success, 1 the job ran and failed (or an internal
+// error), 2 bad input (argument, file or field: the message names it); the nightly job adds its
+// own (docs/nightly.md). With --json, a failure to start also prints an error object on stdout
+// ({"success": false, "error": {"kind", "file", "field", "message"}}), so a script that reads
+// stdout never gets an empty document.
+#include <algorithm>
 #include <cstdlib>
 #include <iostream>
+#include <new>
+#include <string>
 
 #include "commands.hpp"
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/geometry/error.hpp"
+
+namespace {
+
+// Prints the --json error object on stdout.
+void PrintJsonError(const std::string& kind, const std::string& file, const std::string& field,
+                    const std::string& message) {
+  mirrorcal::datasets::Document doc = mirrorcal::datasets::Document::Object();
+  doc["success"] = false;
+  mirrorcal::datasets::Document& error = doc["error"];
+  error["kind"] = kind;
+  error["file"] = file;
+  error["field"] = field;
+  error["message"] = message;
+  std::cout << doc.Json() << "\n";
+}
+
+// The reason of an InputError without its "<file>: field '<field>': " prefix.
+std::string Reason(const mirrorcal::InputError& e) {
+  const std::string what = e.what();
+  const std::string prefix = e.source() + ": field '" + e.field() + "': ";
+  return what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what;
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   // Debug messages (per-stage timings) only with MIRRORCAL_LOG=debug.
@@ -29,16 +63,32 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
+  const bool json = std::any_of(argv + 1, argv + argc,
+                                [](const char* a) { return std::string(a) == "--json"; });
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version are "errors" with code 0 to CLI11: they print and succeed.
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::cerr << "mirrorcal: error: <cli>: " << e.what() << "\n"
+              << "Run with --help for the options.\n";
+    if (json) PrintJsonError("input", "<cli>", "<args>", e.what());
+    return 2;
   } catch (const mirrorcal::InputError& e) {
     std::cerr << "mirrorcal: error: " << e.what() << "\n";
+    if (json) PrintJsonError("input", e.source(), e.field(), Reason(e));
     return 2;
+  } catch (const std::bad_alloc&) {
+    const std::string msg =
+        "out of memory: the input asks for more than this machine has (a size in a file header "
+        "or a flag such as a resolution too large?)";
+    std::cerr << "mirrorcal: error: " << msg << "\n";
+    if (json) PrintJsonError("resources", "", "", msg);
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << "mirrorcal: internal error: " << e.what() << "\n";
-    return 3;
+    if (json) PrintJsonError("internal", "", "", e.what());
+    return 1;
   }
   return exit_code;
 }

@@ -1,9 +1,12 @@
 # mirrorcal::datasets: the atomic file writer (file_io), the cell model, the simulated cell
 # (digital twin), the capture format on disk and the evaluation-set generator.
+find_package(nlohmann_json 3 REQUIRED)
 mirrorcal_add_library(datasets
   SOURCES
     # the project's one atomic file writer and JSON string escaper
     src/file_io.cpp
+    # the one serialiser of result documents (JSON via nlohmann-json, YAML via yaml-cpp)
+    src/document.cpp
     # capture format (capture_io.hpp): the capture as a whole, and its files
     src/capture_io.cpp
     src/capture_io/common.cpp
@@ -20,4 +23,4 @@ mirrorcal_add_library(datasets
     # evaluation set (scenes, BEV ground truth, PGM)
     src/eval_set.cpp
   PUBLIC_DEPS mirrorcal::geometry
-  PRIVATE_DEPS yaml-cpp Threads::Threads)
+  PRIVATE_DEPS yaml-cpp nlohmann_json::nlohmann_json Threads::Threads)

@@ -45,6 +45,11 @@ mirrorcal_add_gtest(datasets_test
           datasets/file_io_test.cpp datasets/scene_grid_test.cpp
   DEPS mirrorcal::datasets)
 
+# The one serialiser (datasets/document.hpp); parses its output with yaml-cpp.
+mirrorcal_add_gtest(document_test
+  SOURCES datasets/document_test.cpp
+  DEPS mirrorcal::datasets yaml-cpp)
+
 mirrorcal_add_gtest(solvers_test
   SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
     solvers/projective_index_test.cpp

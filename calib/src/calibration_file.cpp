@@ -7,48 +7,11 @@
 #include <iomanip>
 #include <sstream>
 
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::calib {
-namespace {
-
-using datasets::JsonString;
-
-// Every numeric value written with full double precision (round trip exact).
-std::string Num(double v) {
-  if (!std::isfinite(v)) return "null";
-  std::ostringstream os;
-  os << std::setprecision(17) << v;
-  return os.str();
-}
-
-template <typename Matrix>
-std::string JsonMatrix(const Matrix& M) {
-  std::ostringstream os;
-  os << "[";
-  for (Eigen::Index r = 0; r < M.rows(); ++r) {
-    os << (r ? ", " : "") << "[";
-    for (Eigen::Index c = 0; c < M.cols(); ++c) os << (c ? ", " : "") << Num(M(r, c));
-    os << "]";
-  }
-  os << "]";
-  return os.str();
-}
-
-template <typename Matrix>
-void EmitMatrix(YAML::Emitter& out, const Matrix& M) {
-  out << YAML::BeginSeq;
-  for (Eigen::Index r = 0; r < M.rows(); ++r) {
-    out << YAML::Flow << YAML::BeginSeq;
-    for (Eigen::Index c = 0; c < M.cols(); ++c) out << M(r, c);
-    out << YAML::EndSeq;
-  }
-  out << YAML::EndSeq;
-}
-
-}  // namespace
-
 std::string UtcNow() {
   const std::time_t t = std::time(nullptr);
   std::tm tm{};
@@ -58,186 +21,112 @@ std::string UtcNow() {
   return buf;
 }
 
-std::string CalibrationToYaml(const calib::CalibrationSummary& s,
-                              const CalibrationProvenance& p) {
-  YAML::Emitter out;
-  out.SetDoublePrecision(17);
-  out << YAML::BeginMap;
-  out << YAML::Key << "schema" << YAML::Value << kCalibrationSchema;
-  out << YAML::Key << "schema_version" << YAML::Value << kCalibrationSchemaVersion;
-  out << YAML::Key << "mirrorcal_version" << YAML::Value << p.mirrorcal_version;
-  out << YAML::Key << "created_utc" << YAML::Value << p.created_utc;
-  out << YAML::Key << "inputs" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "cell" << YAML::Value << p.cell;
-  out << YAML::Key << "mirror_index" << YAML::Value << p.mirror_index;
-  out << YAML::Key << "sensor_id" << YAML::Value << p.sensor_id;
-  out << YAML::Key << "captures" << YAML::Value << YAML::BeginSeq;
+datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
+                                         const CalibrationProvenance& p) {
+  using datasets::Document;
+  Document doc = Document::Object();
+  doc["schema"] = kCalibrationSchema;
+  doc["schema_version"] = kCalibrationSchemaVersion;
+  doc["mirrorcal_version"] = p.mirrorcal_version;
+  doc["created_utc"] = p.created_utc;
+  doc["success"] = s.success;
+  doc["termination"] = geometry::ToString(s.termination);
+  doc["failure_reason"] = s.failure_reason;
+  Document& inputs = doc["inputs"];
+  inputs["cell"] = p.cell;
+  inputs["mirror_index"] = p.mirror_index;
+  inputs["sensor_id"] = p.sensor_id;
+  Document& captures = inputs["captures"] = Document::Array();
   for (std::size_t i = 0; i < p.captures.size(); ++i) {
-    out << YAML::BeginMap << YAML::Key << "path" << YAML::Value << p.captures[i];
-    out << YAML::Key << "hash" << YAML::Value
-        << (i < p.capture_hashes.size() ? p.capture_hashes[i] : std::string());
-    out << YAML::EndMap;
+    Document c = Document::Object();
+    c["path"] = p.captures[i];
+    c["hash"] = i < p.capture_hashes.size() ? p.capture_hashes[i] : std::string();
+    captures.Append(std::move(c));
   }
-  out << YAML::EndSeq << YAML::EndMap;
-  out << YAML::Key << "method" << YAML::Value << calib::ToString(s.method);
-  out << YAML::Key << "point_selection" << YAML::Value << calib::ToString(s.selection);
+  doc["method"] = calib::ToString(s.method);
+  doc["point_selection"] = calib::ToString(s.selection);
 
-  out << YAML::Key << "mirror" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "frame" << YAML::Value << "base";
-  out << YAML::Key << "normal" << YAML::Value << YAML::Flow << YAML::BeginSeq << s.plane.n.x()
-      << s.plane.n.y() << s.plane.n.z() << YAML::EndSeq;
-  out << YAML::Key << "offset_m" << YAML::Value << s.plane.d;
-  out << YAML::Key << "H_real_virtual" << YAML::Value;
-  EmitMatrix(out, s.H_real_virtual);
-  out << YAML::EndMap;
+  if (s.success) {  // a failure has no estimate: the three blocks are left out
+    Document& mirror = doc["mirror"];
+    mirror["frame"] = "base";
+    mirror["normal"] = Document::Vector(s.plane.n);
+    mirror["offset_m"] = s.plane.d;
+    mirror["H_real_virtual"] = Document::Matrix(s.H_real_virtual);
 
-  out << YAML::Key << "tilt_unit" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "radius_m" << YAML::Value << s.tilt_radius_m;
-  out << YAML::Key << "radius_estimated" << YAML::Value << s.radius_estimated;
-  out << YAML::Key << "radius_observable" << YAML::Value << s.radius_observable;
-  out << YAML::Key << "encoder_zero_offset_rad" << YAML::Value << s.encoder_offset_rad;
-  out << YAML::Key << "encoder_zero_offset_estimated" << YAML::Value << s.encoder_offset_estimated;
-  out << YAML::EndMap;
+    Document& tilt = doc["tilt_unit"];
+    tilt["radius_m"] = s.tilt_radius_m;
+    tilt["radius_estimated"] = s.radius_estimated;
+    tilt["radius_observable"] = s.radius_observable;
+    tilt["encoder_zero_offset_rad"] = s.encoder_offset_rad;
+    tilt["encoder_zero_offset_estimated"] = s.encoder_offset_estimated;
 
-  out << YAML::Key << "uncertainty" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "normal_std_deg" << YAML::Value << s.normal_std_rad * kRadToDeg;
-  out << YAML::Key << "offset_std_mm" << YAML::Value << s.offset_std_m * 1e3;
-  out << YAML::Key << "radius_std_mm" << YAML::Value << s.radius_std_m * 1e3;
-  out << YAML::Key << "encoder_zero_offset_std_rad" << YAML::Value << s.encoder_offset_std_rad;
-  out << YAML::Key << "covariance_order" << YAML::Value << YAML::Flow << YAML::BeginSeq << "n_x"
-      << "n_y" << "n_z" << "d_m" << "r_m" << YAML::EndSeq;
-  out << YAML::Key << "covariance" << YAML::Value;
-  EmitMatrix(out, s.covariance);
-  out << YAML::Key << "covariance_tangent_order" << YAML::Value << YAML::Flow << YAML::BeginSeq
-      << "dn1_rad" << "dn2_rad" << "d_m" << "r_m" << YAML::EndSeq;
-  out << YAML::Key << "covariance_tangent" << YAML::Value;
-  EmitMatrix(out, s.covariance_tangent);
-  out << YAML::EndMap;
+    Document& u = doc["uncertainty"];
+    u["normal_std_deg"] = s.normal_std_rad * kRadToDeg;
+    u["offset_std_mm"] = s.offset_std_m * 1e3;
+    u["radius_std_mm"] = s.radius_std_m * 1e3;
+    u["encoder_zero_offset_std_rad"] = s.encoder_offset_std_rad;
+    u["covariance_order"] = Document::Strings({"n_x", "n_y", "n_z", "d_m", "r_m"});
+    u["covariance"] = Document::Matrix(s.covariance);
+    u["covariance_tangent_order"] = Document::Strings({"dn1_rad", "dn2_rad", "d_m", "r_m"});
+    u["covariance_tangent"] = Document::Matrix(s.covariance_tangent);
+  }
 
-  out << YAML::Key << "quality" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "residual_rms_mm" << YAML::Value << s.residual_rms_m * 1e3;
-  out << YAML::Key << "residual_median_mm" << YAML::Value << s.residual_median_m * 1e3;
-  out << YAML::Key << "residual_p95_mm" << YAML::Value << s.residual_p95_m * 1e3;
-  out << YAML::Key << "inliers" << YAML::Value << s.inliers;
-  out << YAML::Key << "inlier_ratio" << YAML::Value << s.inlier_ratio;
-  out << YAML::Key << "overlap" << YAML::Value << s.overlap;
-  out << YAML::Key << "structure_support" << YAML::Value << s.structure_support;
-  out << YAML::Key << "points" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "virtual_raw" << YAML::Value << s.points.virtual_raw;
-  out << YAML::Key << "virtual_selected" << YAML::Value << s.points.virtual_selected;
-  out << YAML::Key << "tilted_direct_raw" << YAML::Value << s.points.tilted_direct_raw;
-  out << YAML::Key << "tilted_direct_selected" << YAML::Value << s.points.tilted_direct_selected;
-  out << YAML::Key << "target" << YAML::Value << s.points.target;
-  out << YAML::Key << "ambiguous" << YAML::Value << s.points.ambiguous;
-  out << YAML::EndMap << YAML::EndMap;
+  Document& q = doc["quality"];
+  q["residual_rms_mm"] = s.residual_rms_m * 1e3;
+  q["residual_median_mm"] = s.residual_median_m * 1e3;
+  q["residual_p95_mm"] = s.residual_p95_m * 1e3;
+  q["inliers"] = s.inliers;
+  q["inlier_ratio"] = s.inlier_ratio;
+  q["overlap"] = s.overlap;
+  q["structure_support"] = s.structure_support;
+  Document& pts = q["points"];
+  pts["virtual_raw"] = s.points.virtual_raw;
+  pts["virtual_selected"] = s.points.virtual_selected;
+  pts["tilted_direct_raw"] = s.points.tilted_direct_raw;
+  pts["tilted_direct_selected"] = s.points.tilted_direct_selected;
+  pts["target"] = s.points.target;
+  pts["ambiguous"] = s.points.ambiguous;
 
   // The model check (calibrate.hpp, ModelMisfit): written whenever it ran.
   if (s.misfit.computed) {
     const calib::ModelMisfit& m = s.misfit;
-    out << YAML::Key << "model_misfit" << YAML::Value << YAML::BeginMap;
-    out << YAML::Key << "flagged" << YAML::Value << m.flagged;
-    out << YAML::Key << "significant" << YAML::Value << m.significant;
-    out << YAML::Key << "max_abs_z" << YAML::Value << m.max_abs_z;
-    out << YAML::Key << "worst" << YAML::Value << m.worst;
-    out << YAML::Key << "normal_shift_deg" << YAML::Value << m.normal_shift_rad * kRadToDeg;
-    out << YAML::Key << "offset_shift_mm" << YAML::Value << m.offset_shift_m * 1e3;
-    out << YAML::Key << "terms" << YAML::Value << YAML::BeginMap;
+    Document& mm = doc["model_misfit"];
+    mm["flagged"] = m.flagged;
+    mm["significant"] = m.significant;
+    mm["max_abs_z"] = m.max_abs_z;
+    mm["worst"] = m.worst;
+    mm["normal_shift_deg"] = m.normal_shift_rad * kRadToDeg;
+    mm["offset_shift_mm"] = m.offset_shift_m * 1e3;
+    Document& terms = mm["terms"] = Document::Object();
     for (const calib::MisfitTerm& t : m.terms) {
-      out << YAML::Key << t.name << YAML::Value << YAML::Flow << YAML::BeginMap;
-      out << YAML::Key << "value" << YAML::Value << t.value << YAML::Key << "std" << YAML::Value
-          << t.std << YAML::Key << "unit" << YAML::Value << t.unit;
-      out << YAML::EndMap;
+      Document& term = terms[t.name];
+      term["value"] = t.value;
+      term["std"] = t.std;
+      term["unit"] = t.unit;
     }
-    out << YAML::EndMap << YAML::EndMap;
   }
 
-  out << YAML::Key << "solver" << YAML::Value << YAML::BeginMap;
-  out << YAML::Key << "termination" << YAML::Value << geometry::ToString(s.termination);
-  out << YAML::Key << "ransac_inliers" << YAML::Value << s.ransac_inliers;
-  out << YAML::Key << "icp_iterations" << YAML::Value << s.icp_iterations;
-  out << YAML::Key << "outer_iterations" << YAML::Value << s.outer_iterations;
-  out << YAML::Key << "ceres_iterations" << YAML::Value << s.ceres_iterations;
-  out << YAML::Key << "initial_cost" << YAML::Value << s.initial_cost;
-  out << YAML::Key << "final_cost" << YAML::Value << s.final_cost;
-  out << YAML::Key << "seconds" << YAML::Value << s.seconds;
-  out << YAML::EndMap;
-  out << YAML::EndMap;
-  return std::string(out.c_str()) + "\n";
+  // Last, so that a file cut short lacks solver.seconds (LoadCalibrationFile checks it).
+  Document& solver = doc["solver"];
+  solver["termination"] = geometry::ToString(s.termination);
+  solver["ransac_inliers"] = s.ransac_inliers;
+  solver["icp_iterations"] = s.icp_iterations;
+  solver["outer_iterations"] = s.outer_iterations;
+  solver["ceres_iterations"] = s.ceres_iterations;
+  solver["initial_cost"] = s.initial_cost;
+  solver["final_cost"] = s.final_cost;
+  solver["seconds"] = s.seconds;
+  return doc;
+}
+
+std::string CalibrationToYaml(const calib::CalibrationSummary& s,
+                              const CalibrationProvenance& p) {
+  return CalibrationToDocument(s, p).Yaml();
 }
 
 std::string CalibrationToJson(const calib::CalibrationSummary& s,
                               const CalibrationProvenance& p) {
-  std::ostringstream os;
-  os << "{\"schema\": " << JsonString(kCalibrationSchema)
-     << ", \"schema_version\": " << kCalibrationSchemaVersion
-     << ", \"mirrorcal_version\": " << JsonString(p.mirrorcal_version)
-     << ", \"created_utc\": " << JsonString(p.created_utc)
-     << ", \"success\": " << (s.success ? "true" : "false")
-     << ", \"termination\": " << JsonString(geometry::ToString(s.termination))
-     << ", \"failure_reason\": " << JsonString(s.failure_reason)
-     << ", \"method\": " << JsonString(calib::ToString(s.method))
-     << ", \"point_selection\": " << JsonString(calib::ToString(s.selection))
-     << ", \"inputs\": {\"cell\": " << JsonString(p.cell)
-     << ", \"mirror_index\": " << p.mirror_index << ", \"sensor_id\": " << JsonString(p.sensor_id)
-     << ", \"captures\": [";
-  for (std::size_t i = 0; i < p.captures.size(); ++i) {
-    os << (i ? ", " : "") << "{\"path\": " << JsonString(p.captures[i]) << ", \"hash\": "
-       << JsonString(i < p.capture_hashes.size() ? p.capture_hashes[i] : "") << "}";
-  }
-  os << "]}";
-  if (s.success) {
-    os << ", \"mirror\": {\"frame\": \"base\", \"normal\": [" << Num(s.plane.n.x()) << ", "
-       << Num(s.plane.n.y()) << ", " << Num(s.plane.n.z()) << "]"
-       << ", \"offset_m\": " << Num(s.plane.d)
-       << ", \"H_real_virtual\": " << JsonMatrix(s.H_real_virtual) << "}"
-       << ", \"tilt_unit\": {\"radius_m\": " << Num(s.tilt_radius_m)
-       << ", \"radius_estimated\": " << (s.radius_estimated ? "true" : "false")
-       << ", \"radius_observable\": " << (s.radius_observable ? "true" : "false")
-       << ", \"encoder_zero_offset_rad\": " << Num(s.encoder_offset_rad)
-       << ", \"encoder_zero_offset_estimated\": " << (s.encoder_offset_estimated ? "true" : "false")
-       << ", \"encoder_zero_offset_std_rad\": " << Num(s.encoder_offset_std_rad) << "}"
-       << ", \"uncertainty\": {\"normal_std_deg\": " << Num(s.normal_std_rad * kRadToDeg)
-       << ", \"offset_std_mm\": " << Num(s.offset_std_m * 1e3)
-       << ", \"radius_std_mm\": " << Num(s.radius_std_m * 1e3)
-       << ", \"encoder_zero_offset_std_rad\": " << Num(s.encoder_offset_std_rad)
-       << ", \"covariance_order\": [\"n_x\", \"n_y\", \"n_z\", \"d_m\", \"r_m\"]"
-       << ", \"covariance\": " << JsonMatrix(s.covariance)
-       << ", \"covariance_tangent_order\": [\"dn1_rad\", \"dn2_rad\", \"d_m\", \"r_m\"]"
-       << ", \"covariance_tangent\": " << JsonMatrix(s.covariance_tangent) << "}";
-  }
-  os << ", \"quality\": {\"residual_rms_mm\": " << Num(s.residual_rms_m * 1e3)
-     << ", \"residual_median_mm\": " << Num(s.residual_median_m * 1e3)
-     << ", \"residual_p95_mm\": " << Num(s.residual_p95_m * 1e3)
-     << ", \"inliers\": " << s.inliers << ", \"inlier_ratio\": " << Num(s.inlier_ratio)
-     << ", \"overlap\": " << Num(s.overlap)
-     << ", \"structure_support\": " << Num(s.structure_support)
-     << ", \"points\": {\"virtual_raw\": " << s.points.virtual_raw
-     << ", \"virtual_selected\": " << s.points.virtual_selected
-     << ", \"tilted_direct_raw\": " << s.points.tilted_direct_raw
-     << ", \"tilted_direct_selected\": " << s.points.tilted_direct_selected
-     << ", \"target\": " << s.points.target << ", \"ambiguous\": " << s.points.ambiguous << "}}";
-  if (s.misfit.computed) {
-    const calib::ModelMisfit& m = s.misfit;
-    os << ", \"model_misfit\": {\"flagged\": " << (m.flagged ? "true" : "false")
-       << ", \"significant\": " << (m.significant ? "true" : "false")
-       << ", \"max_abs_z\": " << Num(m.max_abs_z) << ", \"worst\": " << JsonString(m.worst)
-       << ", \"normal_shift_deg\": " << Num(m.normal_shift_rad * kRadToDeg)
-       << ", \"offset_shift_mm\": " << Num(m.offset_shift_m * 1e3) << ", \"terms\": {";
-    for (std::size_t i = 0; i < m.terms.size(); ++i)
-      os << (i ? ", " : "") << JsonString(m.terms[i].name) << ": {\"value\": "
-         << Num(m.terms[i].value) << ", \"std\": " << Num(m.terms[i].std)
-         << ", \"unit\": " << JsonString(m.terms[i].unit) << "}";
-    os << "}}";
-  }
-  os
-     << ", \"solver\": {\"termination\": " << JsonString(geometry::ToString(s.termination))
-     << ", \"ransac_inliers\": " << s.ransac_inliers
-     << ", \"icp_iterations\": " << s.icp_iterations
-     << ", \"outer_iterations\": " << s.outer_iterations
-     << ", \"ceres_iterations\": " << s.ceres_iterations
-     << ", \"initial_cost\": " << Num(s.initial_cost) << ", \"final_cost\": " << Num(s.final_cost)
-     << ", \"seconds\": " << Num(s.seconds) << "}}";
-  return os.str();
+  return CalibrationToDocument(s, p).Json();
 }
 
 namespace {

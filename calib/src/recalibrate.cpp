@@ -16,6 +16,7 @@
 
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
@@ -74,68 +75,43 @@ bool ParseEntryName(const std::string& name, int* seq, std::string* utc, std::st
   return true;
 }
 
-// A small ordered document that prints as YAML and as JSON (the journal record and --json).
+// The journal record and --json: one datasets::Document printed two ways (the project's one
+// serialiser). Numbers are rounded to `precision` significant digits (the journal is read by
+// people) and then printed in their shortest round-trip form.
 struct Doc {
-  struct Item {
-    std::string key;
-    std::string scalar;      // JSON form of a scalar (already quoted when a string)
-    std::string yaml_scalar; // YAML form
-    std::shared_ptr<Doc> child;
-  };
-  std::vector<Item> items;
+  datasets::Document doc = datasets::Document::Object();
 
   Doc& Str(const std::string& k, const std::string& v) {
-    // YAML: double-quoted with JSON escapes is valid YAML too.
-    items.push_back({k, JsonString(v), JsonString(v), nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Number(const std::string& k, double v, int precision = 6) {
     const std::string s = Num(v, precision);
-    items.push_back({k, s, s == "null" ? ".nan" : s, nullptr});
+    doc[k] = s == "null" ? v : std::stod(s);
     return *this;
   }
   Doc& Int(const std::string& k, long long v) {
-    items.push_back({k, std::to_string(v), std::to_string(v), nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Bool(const std::string& k, bool v) {
-    items.push_back({k, v ? "true" : "false", v ? "true" : "false", nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Child(const std::string& k) {
-    items.push_back({k, "", "", std::make_shared<Doc>()});
-    return *items.back().child;
+    doc[k] = datasets::Document::Object();  // keeps the key's place among the scalars
+    children.emplace_back(k, std::make_unique<Doc>());
+    return *children.back().second;
   }
-  std::string Json() const {
-    std::ostringstream os;
-    os << "{";
-    for (std::size_t i = 0; i < items.size(); ++i) {
-      os << (i ? ", " : "") << JsonString(items[i].key) << ": "
-         << (items[i].child ? items[i].child->Json() : items[i].scalar);
-    }
-    os << "}";
-    return os.str();
+  // Filled after their place was taken; merged in when printed.
+  std::vector<std::pair<std::string, std::unique_ptr<Doc>>> children;
+  datasets::Document Build() const {
+    datasets::Document out = doc;
+    for (const auto& [k, c] : children) out[k] = c->Build();
+    return out;
   }
-  void Yaml(std::ostringstream& os, int indent) const {
-    for (const Item& it : items) {
-      os << std::string(indent, ' ') << it.key << ":";
-      if (it.child) {
-        if (it.child->items.empty()) {
-          os << " {}\n";
-        } else {
-          os << "\n";
-          it.child->Yaml(os, indent + 2);
-        }
-      } else {
-        os << " " << it.yaml_scalar << "\n";
-      }
-    }
-  }
-  std::string Yaml() const {
-    std::ostringstream os;
-    Yaml(os, 0);
-    return os.str();
-  }
+  std::string Json() const { return Build().Json(); }
+  std::string Yaml() const { return Build().Yaml(); }
 };
 
 void AddScore(Doc& d, const CalibrationScore& s) {

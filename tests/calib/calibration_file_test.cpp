@@ -131,7 +131,7 @@ std::set<std::string> KeyPaths(const std::string& text) {
   return out;
 }
 
-TEST(CalibrationFile, JsonCarriesEveryKeyOfTheYaml) {
+TEST(CalibrationFile, JsonAndYamlCarryTheSameKeys) {
   CalibrationSummary s = Example();
   s.covariance_tangent = Eigen::Matrix4d::Identity() * 1e-8;
   s.points.virtual_raw = 1200;
@@ -146,8 +146,9 @@ TEST(CalibrationFile, JsonCarriesEveryKeyOfTheYaml) {
   for (const std::string& k : json)
     if (!yaml.count(k)) json_only.insert(k);
   for (const std::string& k : yaml) EXPECT_EQ(json.count(k), 1u) << "JSON lacks " << k;
-  EXPECT_EQ(json_only, (std::set<std::string>{"success", "termination", "failure_reason",
-                                              "tilt_unit.encoder_zero_offset_std_rad"}));
+  EXPECT_TRUE(json_only.empty()) << "JSON-only key " << *json_only.begin();
+  for (const char* key : {"success", "termination", "failure_reason"})
+    EXPECT_EQ(yaml.count(key), 1u) << key;
   // And the values agree where the JSON adds them.
   const YAML::Node j = YAML::Load(CalibrationToJson(s, Prov()));
   EXPECT_EQ(j["quality"]["points"]["virtual_raw"].as<int>(), 1200);
@@ -167,7 +168,6 @@ TEST(CalibrationFile, JsonOfAFailureLeavesOutOnlyTheEstimate) {
   };
   for (const std::string& k : KeyPaths(CalibrationToYaml(Example(), Prov())))
     if (!estimate(k)) expected.insert(k);
-  expected.insert({"success", "termination", "failure_reason"});
   EXPECT_EQ(KeyPaths(CalibrationToJson(s, Prov())), expected);
 }
 
@@ -180,6 +180,24 @@ TEST(CalibrationFile, JsonOfAFailureCarriesTheReasonAndNoEstimate) {
   EXPECT_NE(j.find("\"success\": false"), std::string::npos);
   EXPECT_NE(j.find("only 3 \\\"points\\\""), std::string::npos);
   EXPECT_EQ(j.find("\"mirror\""), std::string::npos);
+}
+
+TEST(CalibrationFile, NumbersAreWrittenInTheirShortestRoundTripForm) {
+  CalibrationSummary s = Example();
+  s.tilt_radius_m = 0.06;
+  s.normal_std_rad = 1.0 * kDegToRad;  // 1 deg: printed as 1, not 0.99999999999999989
+  const std::string yaml = CalibrationToYaml(s, Prov());
+  EXPECT_NE(yaml.find("radius_m: 0.06\n"), std::string::npos) << yaml;
+  EXPECT_NE(yaml.find("normal_std_deg: 1\n"), std::string::npos) << yaml;
+  const std::string json = CalibrationToJson(s, Prov());
+  EXPECT_NE(json.find("\"radius_m\": 0.06,"), std::string::npos) << json;
+  // And still exact: the file reads back to the same doubles.
+  const fs::path path = Tmp("shortest.yaml");
+  datasets::WriteFileAtomically(path.string(), yaml);
+  const LoadedCalibration c = LoadCalibrationFile(path.string());
+  EXPECT_EQ(c.tilt_radius_m, 0.06);
+  EXPECT_EQ(c.plane.n, s.plane.n);
+  EXPECT_EQ(c.plane.d, s.plane.d);
 }
 
 }  // namespace

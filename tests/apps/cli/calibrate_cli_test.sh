@@ -4,7 +4,10 @@
 #     the estimate is within 0.05 deg of the simulator's truth;
 #  2. a capture whose reflection scan does not see the mirror fails (exit 1) with a reason, and
 #     an existing output file is left byte-identical;
-#  3. a missing capture is an input error (exit 2) naming the file, output untouched.
+#  3. a missing capture is an input error (exit 2) naming the file, output untouched;
+#  4. the output contract: with --json a bad input prints an error object on stdout naming the
+#     file and the field; an unknown flag exits 2 (not CLI11's own codes); the YAML file and the
+#     JSON carry the same keys, and the numbers are in their shortest round-trip form.
 # Usage: calibrate_cli_test.sh MIRRORCAL_BINARY WORK_DIR
 set -euo pipefail
 bin=$1
@@ -29,9 +32,8 @@ def normal_and_offset(path, nkey, dkey):
     d = float(re.search(dkey + r":\s*([-0-9.e+]+)", text).group(1))
     return n, d
 n_est, d_est = normal_and_offset(sys.argv[1], "normal", "offset_m")
-text = open(sys.argv[2]).read()
-n_true = [float(v) for v in re.search(r"\bn:\s*\[([^\]]+)\]", text).group(1).split(",")]
-d_true = float(re.search(r"\bd_m:\s*([-0-9.e+]+)", text).group(1))
+# The truth names the plane with the calibration file's keys.
+n_true, d_true = normal_and_offset(sys.argv[2], "normal", "offset_m")
 dot = sum(a * b for a, b in zip(n_est, n_true))
 if dot < 0:
     dot, d_true = -dot, -d_true
@@ -63,4 +65,59 @@ set -e
 [ "$rc" -eq 2 ] || { echo "expected exit 2, got $rc"; exit 1; }
 grep -q "$work/missing" "$work/missing.err"
 [ ! -e "$work/new.yaml" ]
+
+# 4. The output contract.
+set +e
+"$bin" calibrate --cell "$work/good/cell.yaml" --capture "$work/missing" \
+  --out "$work/new.yaml" --json > "$work/missing.json" 2> /dev/null
+rc=$?
+"$bin" calibrate --no-such-flag > /dev/null 2> "$work/flag.err"
+rc_flag=$?
+"$bin" pose-search --method bogus --json > "$work/flag.json" 2> /dev/null
+rc_flag_json=$?
+set -e
+[ "$rc" -eq 2 ] && [ "$rc_flag" -eq 2 ] && [ "$rc_flag_json" -eq 2 ] || {
+  echo "expected exit 2, got $rc / $rc_flag / $rc_flag_json"; exit 1; }
+/usr/bin/env python3 - "$work/missing.json" "$work/flag.json" "$work/calib.yaml" "$work/good.json" <<'PY'
+import json, re, sys
+err = json.load(open(sys.argv[1]))
+assert err["success"] is False and err["error"]["kind"] == "input", err
+assert "missing" in err["error"]["file"], err
+assert err["error"]["field"] and err["error"]["message"], err
+flag = json.load(open(sys.argv[2]))
+assert flag["success"] is False and flag["error"]["kind"] == "input", flag
+# Same keys in the file and the JSON (the YAML's key paths, read with a small indentation parser
+# so that the test needs no YAML module).
+def yaml_paths(text):
+    paths, stack = set(), []
+    for line in text.splitlines():
+        m = re.match(r"^( *)(?:- )?([A-Za-z_][A-Za-z0-9_]*):", line)
+        if not m:
+            continue
+        indent = len(m.group(1)) + (2 if line.lstrip().startswith("- ") else 0)
+        while stack and stack[-1][0] >= indent:
+            stack.pop()
+        stack.append((indent, m.group(2)))
+        paths.add(".".join(k for _, k in stack))
+    return paths
+def json_paths(d, prefix=""):
+    out = set()
+    for k, v in d.items():
+        out.add(prefix + k)
+        if isinstance(v, dict):
+            out |= json_paths(v, prefix + k + ".")
+        elif isinstance(v, list):
+            for item in v:
+                if isinstance(item, dict):
+                    out |= json_paths(item, prefix + k + ".")
+    return out
+text = open(sys.argv[3]).read()
+y, j = yaml_paths(text), json_paths(json.load(open(sys.argv[4])))
+assert y == j, ("only in YAML", sorted(y - j), "only in JSON", sorted(j - y))
+# Shortest round-trip numbers: no 17-digit tails such as 0.059999999999999998.
+for num in re.findall(r"-?\d+\.\d+(?:e[-+]?\d+)?", text):
+    assert float(repr(float(num))) == float(num) and len(repr(float(num))) <= len(num), num
+    assert repr(float(num)) == num or repr(float(num)).replace("e-0", "e-") == num.replace("e-0", "e-"), num
+print(f"contract: {len(y)} keys in both, numbers shortest")
+PY
 echo "calibrate CLI checks passed"

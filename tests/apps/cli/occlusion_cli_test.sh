@@ -11,7 +11,7 @@
 #     rendered at the planned tilts, and the reflection data observe the shadows;
 #  3. bad input exits 2 and writes nothing: a calibration of another mirror index, one of a plane
 #     far from the cell's mirror, an output directory that is the capture, existing outputs
-#     without --overwrite (left byte-identical), --capture with --simulated.
+#     without --force (left byte-identical), --capture with --simulated.
 # Usage: occlusion_cli_test.sh MIRRORCAL_BINARY WORK_DIR SOURCE_DIR
 set -euo pipefail
 bin=$1
@@ -124,7 +124,7 @@ expect_refused overlap "choose another output directory" --cell "$work/cap/cell.
   --capture "$work/cap" --out "$work/cap"
 ls "$work/cap" | cmp - "$work/cap_before.txt"
 cp "$work/out1/occlusions.json" "$work/before.json"
-expect_refused exists "overwrite" --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \
+expect_refused exists "pass --force" --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \
   --capture "$work/cap" --out "$work/out1"
 cmp "$work/out1/occlusions.json" "$work/before.json"
 expect_refused both "exactly one" --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \

@@ -43,15 +43,21 @@ expect 0 "$bin" recalibrate --cell "$cell" --state-dir "$state" --json
 /usr/bin/env python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); assert d["outcome"]=="unchanged" and d["exit_code"]==0, d' "$work/out"
 [ "$(state_hash)" = "$before" ]
 
-# 3. Another job holds the lock (flock(1) from util-linux, in a subshell that sleeps 3 s).
+# 3. Another job holds the lock (flock(1) from util-linux, in a subshell that holds it for up to
+#    60 s). The second job must give up at once: it exits 5 while the holder still holds the
+#    lock (no wall-clock bound, which a loaded machine would break).
 if command -v flock > /dev/null; then
-  ( flock -n 9 && sleep 3 ) 9> "$state/lock" &
+  ( flock -n 9 && sleep 60 ) 9> "$state/lock" &
   holder=$!
-  sleep 0.5
-  start=$(date +%s)
+  for _ in $(seq 50); do  # until the holder has the lock
+    flock -n "$state/lock" true 2> /dev/null || break
+    sleep 0.1
+  done
   expect 5 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3
-  [ $(( $(date +%s) - start )) -lt 2 ] || { echo "the second job waited for the lock"; exit 1; }
-  wait "$holder"
+  kill -0 "$holder" 2> /dev/null || { echo "the second job waited for the lock to be released"; exit 1; }
+  pkill -P "$holder" 2> /dev/null || true  # the sleep, if the subshell did not exec it
+  kill "$holder" 2> /dev/null || true
+  wait "$holder" 2> /dev/null || true
   [ "$(state_hash)" = "$before" ]
 fi
 

@@ -1,13 +1,15 @@
 #pragma once
 /// @file calibration_file.hpp
 /// The calibration file written by `mirrorcal calibrate` (YAML, documented in docs/formats.md)
-/// and its JSON twin for `--json`. Write it with datasets::WriteFileAtomically. SI units inside the file's numeric fields unless the key
-/// names the unit (`*_mm`, `*_deg`).
+/// and its JSON twin for `--json`, one document printed two ways. Write it with
+/// datasets::WriteFileAtomically. SI units in the numeric fields unless the key names the unit
+/// (`*_mm`, `*_deg`).
 
 #include <string>
 #include <vector>
 
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/datasets/document.hpp"
 
 namespace mirrorcal::calib {
 
@@ -28,15 +30,18 @@ struct CalibrationProvenance {
 /// The current UTC time as ISO-8601 with a Z suffix.
 std::string UtcNow();
 
-/// The YAML document of a successful calibration.
+/// The calibration document (docs/formats.md, "Calibration file"): one tree printed as the YAML
+/// file and as `--json`, so both carry the same keys. `success`, `termination` and
+/// `failure_reason` sit at the top level; a failed calibration has no `mirror`, `tilt_unit` and
+/// `uncertainty` blocks (there is no estimate), and is never written as a file.
+datasets::Document CalibrationToDocument(const calib::CalibrationSummary& summary,
+                                         const CalibrationProvenance& provenance);
+
+/// CalibrationToDocument(...).Yaml(): the file `mirrorcal calibrate` writes.
 std::string CalibrationToYaml(const calib::CalibrationSummary& summary,
                               const CalibrationProvenance& provenance);
 
-/// The same document as JSON (one object): every key of CalibrationToYaml at the same path,
-/// plus "success", "termination" and "failure_reason" at the top level, and
-/// tilt_unit.encoder_zero_offset_std_rad (a copy of the uncertainty's, where earlier JSON
-/// readers found it). Also for failed calibrations: then "success" is false and the mirror,
-/// tilt_unit and uncertainty blocks (no estimate) are left out.
+/// CalibrationToDocument(...).Json(): what `mirrorcal calibrate --json` prints.
 std::string CalibrationToJson(const calib::CalibrationSummary& summary,
                               const CalibrationProvenance& provenance);
 

@@ -39,6 +39,7 @@ add_subdirectory(studies)
 if(MIRRORCAL_BUILD_APPS)
   add_subdirectory(apps)
 endif()
+add_subdirectory(tools)
 if(MIRRORCAL_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
@@ -61,3 +62,12 @@ install(FILES
   ${CMAKE_CURRENT_BINARY_DIR}/mirrorcalConfig.cmake
   ${CMAKE_CURRENT_BINARY_DIR}/mirrorcalConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mirrorcal)
+
+# ---- documentation and data for users of the installed package ----
+# <prefix>/share/doc/mirrorcal: the README, licence, changelog, citation and docs/ (with figures);
+# <prefix>/share/mirrorcal: the example cell files (besides plot_study.py from apps/).
+install(FILES README.md LICENSE CHANGELOG.md CITATION.cff
+  DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY datasets/cells DESTINATION ${CMAKE_INSTALL_DATADIR}/mirrorcal
+  FILES_MATCHING PATTERN "*.yaml")

@@ -11,7 +11,8 @@ PACKAGES=(
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  python3-matplotlib python3-numpy
+  python3-matplotlib python3-numpy python3-yaml python3-pytest
+  python3-rosbag python3-sensor-msgs
 )
 
 missing=()

@@ -120,6 +120,24 @@ mirrorcal_add_gtest(table1_test HEAVY
   SOURCES studies/table1_test.cpp
   DEPS mirrorcal::studies)
 
+# mirrorcal-import-rosbag (tools/) on bags the test writes itself, with pytest under Debian's
+# /usr/bin/python3: cloud layouts, time matching and the refusal rule (unit); simulate -> bag ->
+# import -> calibrate against the truth (heavy, below). Exit 77 = skipped, with a message, when
+# python3-rosbag, python3-sensor-msgs, python3-yaml or python3-pytest is missing.
+find_program(MIRRORCAL_TEST_ROS_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(MIRRORCAL_TEST_ROS_PYTHON)
+  set(MIRRORCAL_IMPORT_ROSBAG_TEST ${CMAKE_CURRENT_SOURCE_DIR}/tools/import_rosbag_test.py)
+  set(MIRRORCAL_IMPORT_ROSBAG_ENV
+    MIRRORCAL_IMPORTER=${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_BINDIR}/mirrorcal-import-rosbag
+    MIRRORCAL_TEST_TMP=${CMAKE_CURRENT_BINARY_DIR}/tmp)
+  add_test(NAME tools.import_rosbag
+    COMMAND ${CMAKE_COMMAND} -E env ${MIRRORCAL_IMPORT_ROSBAG_ENV}
+            ${MIRRORCAL_TEST_ROS_PYTHON} ${MIRRORCAL_IMPORT_ROSBAG_TEST} -k "not calibrates")
+  set_tests_properties(tools.import_rosbag PROPERTIES LABELS unit SKIP_RETURN_CODE 77)
+else()
+  message(STATUS "tools.import_rosbag: no /usr/bin/python3, the ROS bag importer is not tested")
+endif()
+
 # The command-line tool (needs the apps) and the studies: argument parsing through the
 # mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
 # study sharding/merging, seeds, figures (plot_study.py).
@@ -143,6 +161,14 @@ add_test(NAME cli.recalibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/recalibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
 set_tests_properties(cli.recalibrate PROPERTIES LABELS heavy)
+
+if(MIRRORCAL_TEST_ROS_PYTHON)
+  add_test(NAME tools.import_rosbag_calibrate
+    COMMAND ${CMAKE_COMMAND} -E env ${MIRRORCAL_IMPORT_ROSBAG_ENV}
+            MIRRORCAL_BIN=$<TARGET_FILE:mirrorcal>
+            ${MIRRORCAL_TEST_ROS_PYTHON} ${MIRRORCAL_IMPORT_ROSBAG_TEST} -k calibrates -s)
+  set_tests_properties(tools.import_rosbag_calibrate PROPERTIES LABELS heavy SKIP_RETURN_CODE 77)
+endif()
 
 find_program(MIRRORCAL_TEST_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT MIRRORCAL_TEST_PLOT_PYTHON)

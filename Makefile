@@ -41,6 +41,10 @@ examples: install
 	$(BUILD_DIR)/consumer/consumer
 	$(BUILD_DIR)/install/bin/mirrorcal --version
 	test -f $(BUILD_DIR)/install/share/mirrorcal/plot_study.py
+	test -f $(BUILD_DIR)/install/share/mirrorcal/cells/default.yaml
+	$(BUILD_DIR)/install/bin/mirrorcal-import-rosbag --help > /dev/null
+	for f in LICENSE CHANGELOG.md CITATION.cff README.md rosbag.md formats.md; do \
+	  test -f $(BUILD_DIR)/install/share/doc/mirrorcal/$$f || { echo "not installed: $$f"; exit 1; }; done
 
 bench: build
 	$(BUILD_DIR)/bench/bench_geometry

@@ -120,6 +120,12 @@ mirrorcal_add_gtest(table1_test HEAVY
   SOURCES studies/table1_test.cpp
   DEPS mirrorcal::studies)
 
+# LICENSE, CHANGELOG.md and CITATION.cff agree with the project version.
+add_test(NAME package.metadata
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DVERSION=${PROJECT_VERSION}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/package/metadata_check.cmake)
+set_tests_properties(package.metadata PROPERTIES LABELS unit)
+
 # mirrorcal-import-rosbag (tools/) on bags the test writes itself, with pytest under Debian's
 # /usr/bin/python3: cloud layouts, time matching and the refusal rule (unit); simulate -> bag ->
 # import -> calibrate against the truth (heavy, below). Exit 77 = skipped, with a message, when

@@ -234,24 +234,35 @@ def parse_robot(spec):
     return parts[0], parts[1], joints
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Shows a flag's default only where there is one worth reading."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if action.default not in (None, False, argparse.SUPPRESS) and "default" not in h:
+            h += " (default: %(default)s)"
+        return h
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
-        prog=PROG, description=__doc__.split("\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        prog=PROG, description=__doc__.split("\n")[0], formatter_class=HelpFormatter,
+        epilog="Exit status: 0 capture written (refused clouds listed on stderr), 1 no cloud "
+               "usable, 2 bad input. See docs/rosbag.md.")
     ap.add_argument("bag", help="ROS 1 bag file (.bag)")
-    ap.add_argument("--out", required=True, help="capture directory to write (must not exist)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="capture directory to write (must not exist)")
     g = ap.add_argument_group("topics and joints")
-    g.add_argument("--cloud-topic", default="/camera/depth/points",
+    g.add_argument("--cloud-topic", metavar="TOPIC", default="/camera/depth/points",
                    help="sensor_msgs/PointCloud2 topic of the depth sensor")
-    g.add_argument("--tilt-topic", default="/ptu/joint_states",
+    g.add_argument("--tilt-topic", metavar="TOPIC", default="/ptu/joint_states",
                    help="sensor_msgs/JointState topic of the tilt unit")
-    g.add_argument("--tilt-joint", default="ptu_tilt", help="the tilt joint's name")
+    g.add_argument("--tilt-joint", metavar="NAME", default="ptu_tilt", help="the tilt joint's name")
     g.add_argument("--tilt-units", choices=("rad", "deg"), default="rad",
                    help="unit of the tilt joint's position (ROS: rad)")
     g.add_argument("--tilt-sign", type=int, choices=(1, -1), default=1,
                    help="theta = sign * (q - zero): -1 when the unit's positive direction turns "
                         "the optical axis toward +x of the sensor (docs/conventions.md)")
-    g.add_argument("--tilt-zero-deg", type=float, default=0.0,
+    g.add_argument("--tilt-zero-deg", metavar="DEG", type=float, default=0.0,
                    help="joint reading (deg) at which the sensor looks straight (theta = 0)")
     g.add_argument("--robot", action="append", metavar="ID:TOPIC[:J1,...]",
                    help="a robot's id (as in the cell file), its JointState topic and joint names "
@@ -263,30 +274,30 @@ def build_parser():
     g = ap.add_argument_group("time matching and the refusal rule")
     g.add_argument("--stamp", choices=("header", "bag"), default="header",
                    help="time of a message: its header stamp or the bag's receive time")
-    g.add_argument("--exposure-s", type=float, default=0.2,
+    g.add_argument("--exposure-s", metavar="S", type=float, default=0.2,
                    help="length of a cloud's acquisition window (s)")
     g.add_argument("--stamp-at", choices=("start", "middle", "end"), default="start",
                    help="where in the window the cloud's stamp lies")
-    g.add_argument("--tolerance-s", type=float, default=0.1,
+    g.add_argument("--tolerance-s", metavar="S", type=float, default=0.1,
                    help="nearest joint sample accepted this far from a time when no two samples "
                         "bracket it (s)")
-    g.add_argument("--max-gap-s", type=float, default=1.0,
+    g.add_argument("--max-gap-s", metavar="S", type=float, default=1.0,
                    help="bracketing joint samples at most this far apart are interpolated (s)")
-    g.add_argument("--max-tilt-change-deg", type=float, default=0.05,
+    g.add_argument("--max-tilt-change-deg", metavar="DEG", type=float, default=0.05,
                    help="refuse a cloud whose tilt changed more over its window (deg)")
-    g.add_argument("--max-tilt-speed-deg-s", type=float, default=0.5,
+    g.add_argument("--max-tilt-speed-deg-s", metavar="DEG_S", type=float, default=0.5,
                    help="refuse a cloud whose tilt joint reported a faster velocity in its "
                         "window (deg/s; only when the messages carry velocities)")
-    g.add_argument("--max-joint-change-deg", type=float, default=0.1,
+    g.add_argument("--max-joint-change-deg", metavar="DEG", type=float, default=0.1,
                    help="refuse a cloud during which a robot joint changed more (deg)")
-    g.add_argument("--direct-tol-deg", type=float, default=0.05,
+    g.add_argument("--direct-tol-deg", metavar="DEG", type=float, default=0.05,
                    help="tilts within this of 0 are written as 0, the direct scan (deg)")
     g = ap.add_argument_group("output")
     g.add_argument("--cloud-units", choices=("m", "mm"), default="m",
                    help="unit of the cloud's coordinates (mm is divided by 1000)")
-    g.add_argument("--cell", default=None,
+    g.add_argument("--cell", metavar="NAME", default=None,
                    help="cell name for the manifest (informational; default: the bag's name)")
-    g.add_argument("--sensor-id", default="main", help="sensor id as in the cell file")
+    g.add_argument("--sensor-id", metavar="ID", default="main", help="sensor id as in the cell file")
     g.add_argument("--float64", action="store_true", help="write float64 PCD (default float32)")
     g.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     return ap

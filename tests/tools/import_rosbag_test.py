@@ -117,10 +117,10 @@ def joint_state(stamp, names, positions, velocities=None):
 
 
 def write_bag(path, clouds, tilt_samples, robot_samples=(), cloud_topic="/camera/depth/points",
-              tilt_topic="/ptu/joint_states", robot_topic="/joint_states"):
+              tilt_topic="/ptu/joint_states", robot_topic="/joint_states", compression="none"):
     """clouds: PointCloud2 messages; tilt_samples: JointState messages; likewise robots.
     Messages are written at their stamp + 30 ms (the receive delay a bag records)."""
-    with rosbag.Bag(path, "w") as bag:
+    with rosbag.Bag(path, "w", compression=compression) as bag:
         msgs = [(cloud_topic, m) for m in clouds] + [(tilt_topic, m) for m in tilt_samples] + \
                [(robot_topic, m) for m in robot_samples]
         for topic, m in sorted(msgs, key=lambda tm: tm[1].header.stamp.to_sec()):
@@ -248,14 +248,15 @@ def test_cloud_layouts_and_units(work):
 
 
 def test_tilt_and_joints_matched_at_the_stamp(work):
-    # A tilt that is held at 30 deg (PTU sign -1, zero at 5 deg: q = -(theta) + 5 deg), sampled
+    # An lz4-compressed bag. A tilt that is held at 30 deg (PTU sign -1, zero at 5 deg: q = -(theta) + 5 deg), sampled
     # at 2 Hz; robot joints at 50 Hz. A cloud between two held samples interpolates exactly.
     theta = 30.0
     ptu = ptu_series(lambda t: math.radians(-theta + 5.0), T0, T0 + 4, rate_hz=2.0)
     joints = [10.0, -20.0, 95.0, 1.5, 45.0, -3.0]
     robots = robot_series(joints, T0, T0 + 4)
     bag = os.path.join(work, "match.bag")
-    write_bag(bag, [make_cloud(grid(), T0 + 1.25), make_cloud(grid(), T0 + 2.0)], ptu, robots)
+    write_bag(bag, [make_cloud(grid(), T0 + 1.25), make_cloud(grid(), T0 + 2.0)], ptu, robots,
+              compression="lz4")
     out = os.path.join(work, "cap")
     r = run_importer(bag, "--out", out, "--tilt-sign", "-1", "--tilt-zero-deg", "5",
                      "--cell", "my_cell", "--sensor-id", "ensenso", "--json")

@@ -272,6 +272,29 @@ def test_tilt_and_joints_matched_at_the_stamp(work):
     assert '"success": true' in r.stdout
 
 
+def test_robot_specs(work):
+    # Two robots on one merged topic that carries the tilt too: an explicit joint list, and '*'
+    # (every joint of the first message but the tilt joint, in message order).
+    names = ["joint_2", "ptu_tilt", "joint_1", "gripper"]
+    js = [joint_state(T0 + 0.1 * i, names, [math.radians(20), math.radians(-35), math.radians(-5),
+                                            math.radians(1)]) for i in range(30)]
+    bag = os.path.join(work, "merged.bag")
+    write_bag(bag, [make_cloud(grid(), T0 + 1.0)], js, tilt_topic="/joint_states")
+    out = os.path.join(work, "cap")
+    r = run_importer(bag, "--out", out, "--tilt-topic", "/joint_states",
+                     "--robot", "left:/joint_states:joint_1,joint_2", "--robot", "right:/joint_states:*")
+    assert r.returncode == 0, r.stderr
+    s = load_manifest(out)["scans"][0]
+    assert s["tilt_deg"] == pytest.approx(-35.0)
+    assert [(x["id"], x["joints_deg"]) for x in s["robots"]] == [
+        ("left", pytest.approx([-5.0, 20.0])), ("right", pytest.approx([20.0, -5.0, 1.0]))]
+    for bad in (["--robot", "left:/joint_states", "--robot", "left:/joint_states"],
+                ["--robot", "left"], ["--robot", "left:/joint_states:joint_9"]):
+        r = run_importer(bag, "--out", os.path.join(work, "bad"), "--tilt-topic", "/joint_states",
+                         *bad)
+        assert r.returncode == 2 and "--robot" in r.stderr, (bad, r.stderr)
+
+
 def test_nearest_sample_within_tolerance(work):
     # One tilt sample 60 ms before the cloud and none after: nearest within 0.1 s accepted;
     # with --tolerance-s 0.05 the cloud is refused and nothing is written (exit 1).

@@ -157,9 +157,40 @@ def robot_series(joints_deg, t_start, t_end, rate_hz=50.0, moving=None):
     return out
 
 
+class Result:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+_IMPORTER_MODULE = None
+
+
 def run_importer(*args):
-    return subprocess.run([sys.executable, IMPORTER, *map(str, args)], capture_output=True,
-                          text=True)
+    """The importer's main() in this process (a subprocess per call costs ~1-2 s of rosbag
+    imports on a loaded machine); stdout, stderr and the exit status as a subprocess's."""
+    global _IMPORTER_MODULE
+    import contextlib
+    import importlib.machinery
+    import importlib.util
+    import io
+
+    if _IMPORTER_MODULE is None:
+        loader = importlib.machinery.SourceFileLoader("mirrorcal_import_rosbag", IMPORTER)
+        spec = importlib.util.spec_from_loader(loader.name, loader)
+        _IMPORTER_MODULE = importlib.util.module_from_spec(spec)
+        loader.exec_module(_IMPORTER_MODULE)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = _IMPORTER_MODULE.main([str(a) for a in args])
+        except SystemExit as e:  # argparse's usage errors
+            rc = e.code if isinstance(e.code, int) else 2
+    return Result(rc, out.getvalue(), err.getvalue())
+
+
+def run_importer_process(*args):
+    """The importer as installed: its own executable (shebang), a separate process."""
+    return subprocess.run([IMPORTER, *map(str, args)], capture_output=True, text=True)
 
 
 # ---------------------------------------------------------------- reading what it wrote
@@ -361,7 +392,7 @@ def test_bad_input(work):
     assert r.returncode == 2 and "ptu_tilt" in r.stderr
     r = run_importer(bag, "--out", out, "--no-robots", "--tilt-topic", "/camera/depth/points")
     assert r.returncode == 2 and "expected sensor_msgs/JointState" in r.stderr
-    r = run_importer(os.path.join(work, "missing.bag"), "--out", out, "--no-robots")
+    r = run_importer_process(os.path.join(work, "missing.bag"), "--out", out, "--no-robots")
     assert r.returncode == 2 and "missing.bag" in r.stderr
     r = run_importer(bag, "--out", out, "--no-robots", "--exposure-s", "-1")
     assert r.returncode == 2 and "--exposure-s" in r.stderr
@@ -435,8 +466,8 @@ def test_imported_capture_calibrates(work):
     write_bag(bag, clouds, ptu, robots)
 
     cap = os.path.join(work, "imported")
-    r = run_importer(bag, "--out", cap, "--tilt-sign", "-1", "--tilt-zero-deg", "1.5",
-                     "--cell", "default")
+    r = run_importer_process(bag, "--out", cap, "--tilt-sign", "-1", "--tilt-zero-deg", "1.5",
+                             "--cell", "default")
     assert r.returncode == 0, r.stderr
     print(r.stdout, r.stderr)
     m = load_manifest(cap)

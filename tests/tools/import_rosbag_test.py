@@ -501,7 +501,7 @@ def test_imported_capture_calibrates(work):
     # Against the truth, and against the calibration of the simulator's own capture (which at
     # decimation 4 is itself ~0.05 deg / 1 mm off): the import (tilt read back with noise, one
     # scan unorganised) must not move the estimate by more than a fraction of that.
-    H_true = np.array(truth["H_real_virtual"], float)
+    H_true = np.array(truth["mirror"]["H_real_virtual"], float)  # the calibration file's keys
     H_imported = calibrate(cap, os.path.join(work, "calib_imported.yaml"))
     H_direct = calibrate(sim, os.path.join(work, "calib_sim.yaml"))
     rot_deg, trans_mm = reflection_error(H_imported, H_true)

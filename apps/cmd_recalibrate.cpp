@@ -34,6 +34,7 @@ struct RecalibrateArgs {
   bool json = false;
   bool init = false;
   bool accept_large_change = false;
+  bool estimate_encoder_offset = false;
   double drift_deg = 0.0;
   double drift_mm = 0.0;
   std::uint64_t seed = 1;
@@ -161,6 +162,7 @@ int RunRecalibrate(const RecalibrateArgs& a) {
   calib::RecalibrateOptions o;
   o.init = a.init;
   o.accept_large_change = a.accept_large_change;
+  o.calibration.estimate_encoder_offset = a.estimate_encoder_offset;
   o.calibration.threads = a.threads;
   const calib::RecalibrateResult r =
       calib::RunRecalibration(cell, a.cell, a.state_dir, *backend, o, CrashInjectingWriter());
@@ -320,12 +322,15 @@ void RegisterRecalibrate(CLI::App& app, int& exit_code) {
   cmd->add_flag("--init", args.init, "First run: calibrate an empty state directory from the nominal model");
   cmd->add_flag("--accept-large-change", args.accept_large_change,
                 "Install a change beyond the plausibility limits (gate 5)");
+  cmd->add_flag("--estimate-encoder-offset", args.estimate_encoder_offset,
+                "Calibrations estimate the tilt encoder's zero offset from the floor (as calibrate's "
+                "flag); the encoder check of gate 1 then compares with the installed estimate");
   cmd->add_option("--simulate-drift-deg", args.drift_deg, "Simulated backend: mirror drift (deg)");
   cmd->add_option("--simulate-drift-mm", args.drift_mm, "Simulated backend: mirror shift (mm)");
   cmd->add_option("--simulate-seed", args.seed, "Simulated backend: seed of the drift direction and noise");
   cmd->add_option("--simulate-fault", args.fault,
                   "Simulated backend: none, mirror-covered, robot-moved, robot-moved-silent, "
-                  "empty-scan, nan-scan, dropout-50, millimetres");
+                  "empty-scan, nan-scan, dropout-50, millimetres, robot-absent, encoder-offset (0.3 deg)");
   cmd->add_option("--simulate-fault-on", args.fault_on,
                   "Only this capture gets the fault: drift-check, calibration, verification");
   cmd->add_option("--decimation", args.decimation, "Simulated backend: render every n-th pixel");

@@ -317,6 +317,7 @@ const char* ToString(SimulatedFault f) {
     case SimulatedFault::kDropout50: return "dropout-50";
     case SimulatedFault::kMillimetres: return "millimetres";
     case SimulatedFault::kRobotAbsent: return "robot-absent";
+    case SimulatedFault::kEncoderOffset: return "encoder-offset";
   }
   return "?";
 }
@@ -325,12 +326,13 @@ SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& fiel
   for (SimulatedFault f :
        {SimulatedFault::kNone, SimulatedFault::kMirrorCovered, SimulatedFault::kRobotMoved,
         SimulatedFault::kRobotMovedSilent, SimulatedFault::kEmptyScan, SimulatedFault::kNanScan,
-        SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent})
+        SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent,
+        SimulatedFault::kEncoderOffset})
     if (s == ToString(f)) return f;
   throw InputError("<cli>", field,
                    "unknown fault '" + s +
                        "' (none, mirror-covered, robot-moved, robot-moved-silent, empty-scan, "
-                       "nan-scan, dropout-50, millimetres, robot-absent)");
+                       "nan-scan, dropout-50, millimetres, robot-absent, encoder-offset)");
 }
 
 std::string SimulatedBackendOptions::Validate() const {
@@ -339,6 +341,8 @@ std::string SimulatedBackendOptions::Validate() const {
   if (decimation < 1 || decimation > 64) return "decimation: must be in [1, 64]";
   if (!std::isfinite(robot_moved_deg) || std::abs(robot_moved_deg) > 90.0)
     return "robot_moved_deg: must be finite, |x| <= 90";
+  if (!std::isfinite(encoder_offset_deg) || std::abs(encoder_offset_deg) > 28.0)
+    return "encoder_offset_deg: must be finite, |x| <= 28";
   return "";
 }
 
@@ -383,6 +387,8 @@ datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
                       (!options_.fault_purpose || *options_.fault_purpose == purpose);
   const SimulatedFault fault = faulty ? options_.fault : SimulatedFault::kNone;
   if (fault == SimulatedFault::kRobotAbsent) cell.robots.clear();
+  if (fault == SimulatedFault::kEncoderOffset)
+    cell.tilt.zero_offset_rad += options_.encoder_offset_deg * kDegToRad;
   const datasets::SceneState state = datasets::SceneState::FromCell(cell);
   const bool moved = (fault == SimulatedFault::kRobotMoved || fault == SimulatedFault::kRobotMovedSilent) &&
                      !cell.robots.empty() && purpose != CapturePurpose::kDriftCheck;
@@ -620,6 +626,8 @@ std::string RecalibrateOptions::Validate() const {
   if (!ratio(drift_min_inlier_ratio)) return "drift_min_inlier_ratio: must be in [0, 1]";
   if (!ratio(drift_min_structure_support)) return "drift_min_structure_support: must be in [0, 1]";
   if (!pos(max_joint_disagreement_deg)) return "max_joint_disagreement_deg: must be finite and > 0";
+  if (!std::isfinite(max_encoder_offset_change_deg))
+    return "max_encoder_offset_change_deg: must be finite (<= 0 disables the check)";
   if (min_valid_points < 1) return "min_valid_points: must be >= 1";
   if (min_robot_points < 0) return "min_robot_points: must be >= 0";
   if (!pos(max_residual_mm)) return "max_residual_mm: must be finite and > 0";
@@ -776,6 +784,26 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     return MakeCalibrationProblem(cell, {c}, 0, "main", name);
   };
 
+  // Gate 1, the tilt encoder: the floor in the direct scan against the current calibration's
+  // encoder offset (RecalibrateOptions::max_encoder_offset_change_deg).
+  auto encoder_ok = [&](const datasets::Capture& c, const char* name) -> bool {
+    if (!(o.max_encoder_offset_change_deg > 0.0)) return true;
+    const EncoderOffsetEstimate e = EstimateEncoderOffset(problem_of(c, name));
+    if (!e.ok) return true;  // no floor to see: nothing to say (the other gates still apply)
+    const double expected = current ? current->encoder_zero_offset_rad : 0.0;
+    const double limit = std::max(o.max_encoder_offset_change_deg * kDegToRad, 5.0 * e.std_rad);
+    if (std::abs(e.offset_rad - expected) <= limit) return true;
+    std::ostringstream os;
+    os << std::setprecision(3) << name << " capture: the floor in the direct scan says the tilt "
+       << "unit's zero is off by " << e.offset_rad * kRadToDeg << " deg (std "
+       << e.std_rad * kRadToDeg << ", " << e.floor_points << " floor points) against "
+       << expected * kRadToDeg << " deg in the current calibration (limit " << limit * kRadToDeg
+       << " deg): the tilt unit was re-homed or the sensor mount moved; home it again, or "
+       << "recalibrate with the encoder offset estimated";
+    reject(1, os.str());
+    return false;
+  };
+
   // Drift check.
   datasets::Capture drift_capture;
   if (current) {
@@ -788,6 +816,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       reject(1, "drift-check capture: " + worst + " (the robot moved during the capture)");
       return;
     }
+    if (!encoder_ok(drift_capture, "drift-check")) return;
     r.drift_checked = true;
     r.drift = ScoreCalibration(problem_of(drift_capture, "drift-check"), current->plane,
                                current->tilt_radius_m, o.calibration, o.score);
@@ -827,6 +856,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       return;
     }
   }
+  if (!encoder_ok(cal_capture, "calibration")) return;
   CalibrationProblem problem = problem_of(cal_capture, "calibration");
   const geometry::Plane nominal_plane = problem.nominal_mirror.plane().Canonical();
   const double nominal_r = problem.nominal_tilt.radius();

@@ -230,6 +230,16 @@ TEST_F(Nightly, RobotAbsentIsACaptureFailure) {
   ExpectStateUnchanged();
 }
 
+// A re-homed tilt unit (encoder zero 0.3 deg off): every scan turns, the direct one included,
+// so no residual sees it; the floor in the direct scan does (gate 1).
+TEST_F(Nightly, TiltEncoderOffsetIsRefusedByGate1) {
+  const RecalibrateResult r = Night(Simulated(0.0, 0.0, SimulatedFault::kEncoderOffset));
+  EXPECT_EQ(r.outcome, Outcome::kRejected) << r.reason;
+  EXPECT_EQ(r.gate, 1) << r.reason;
+  EXPECT_NE(r.reason.find("tilt unit's zero is off by 0.3"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
 // Beyond the start search's range (+-20 deg): no install without the flag.
 TEST_F(Nightly, MirrorDisplaced30DegIsNotInstalled) {
   const RecalibrateResult r = Night(Simulated(30.0, 0.0));
@@ -389,6 +399,48 @@ TEST_F(RecordedNight, TruncatedCloudIsACaptureFailure) {
       RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
   EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
   EXPECT_NE(r.reason.find(".pcd"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+// A manifest that is not YAML, and a cloud that is not a PLY file: capture failures naming the
+// file, state byte-identical.
+TEST_F(RecordedNight, CorruptManifestIsACaptureFailure) {
+  SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  std::string manifest = Read(rec / "calibration" / "capture.yaml");
+  manifest = manifest.substr(0, manifest.size() / 3) + "\n  - cloud: [unclosed\n\t: :\n";
+  datasets::WriteFileAtomically((rec / "calibration" / "capture.yaml").string(), manifest);
+  RecordedCaptureBackend backend(rec.string());
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_NE(r.reason.find("capture.yaml"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+TEST_F(RecordedNight, CorruptPlyIsACaptureFailure) {
+  SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  const fs::path dc = rec / "drift-check";
+  std::string manifest = Read(dc / "capture.yaml");
+  const std::size_t at = manifest.find("scan_000.pcd");
+  ASSERT_NE(at, std::string::npos) << manifest;
+  manifest.replace(at, 12, "scan_000.ply");
+  datasets::WriteFileAtomically((dc / "capture.yaml").string(), manifest);
+  // A PLY header that claims 10^9 vertices over a 100-byte body, then garbage.
+  datasets::WriteFileAtomically((dc / "scan_000.ply").string(),
+                                "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000\n"
+                                "property float x\nproperty float y\nproperty float z\nend_header\n" +
+                                    std::string(100, '\x7f'));
+  RecordedCaptureBackend backend(rec.string());
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_NE(r.reason.find("scan_000.ply"), std::string::npos) << r.reason;
   ExpectStateUnchanged();
 }
 

@@ -105,10 +105,13 @@ enum class SimulatedFault {
   kDropout50,          ///< half of the points of every scan dropped at random
   kMillimetres,        ///< the sensor returns millimetres
   kRobotAbsent,        ///< the robot is not in the cell (removed for service); no readbacks
+  kEncoderOffset,      ///< the tilt unit's encoder zero moved (re-homed): physical = commanded
+                       ///< + encoder_offset_deg for every scan, the direct one included
 };
 const char* ToString(SimulatedFault f);
 /// Parses "none", "mirror-covered", "robot-moved", "robot-moved-silent", "empty-scan",
-/// "nan-scan", "dropout-50", "millimetres", "robot-absent"; InputError naming `field` otherwise.
+/// "nan-scan", "dropout-50", "millimetres", "robot-absent", "encoder-offset"; InputError naming
+/// `field` otherwise.
 SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& field = "fault");
 
 struct SimulatedBackendOptions {
@@ -123,6 +126,7 @@ struct SimulatedBackendOptions {
   /// Only the captures of this purpose get the fault (nullopt: every capture).
   std::optional<CapturePurpose> fault_purpose;
   double robot_moved_deg = 15.0;      ///< joint 1 turn of the robot-moved faults (degrees)
+  double encoder_offset_deg = 0.3;    ///< the encoder-offset fault's zero shift (degrees)
   std::string Validate() const;
 };
 
@@ -262,6 +266,15 @@ struct RecalibrateOptions {
 
   // Gate 1: joint readbacks of all scans of the night agree within this (deg).
   double max_joint_disagreement_deg = 0.05;
+  /// Gate 1 too: the tilt encoder's zero, seen by the floor in the direct scan
+  /// (calib::EstimateEncoderOffset), must agree with the current calibration's
+  /// tilt_unit.encoder_zero_offset_rad (0 unless it was estimated) within
+  /// max(this, 5 x the estimate's std) degrees. A re-homed tilt unit turns every scan, the direct
+  /// one included, so no residual sees it; the fused cloud would be tilted by the offset.
+  /// <= 0 disables the check. With calibration.estimate_encoder_offset the calibrations
+  /// carry the estimate and the check compares with it (then a sensor mount that is not level
+  /// is absorbed at the first install).
+  double max_encoder_offset_change_deg = 0.1;
   // Capture sanity (else kCaptureFailed): finite points per scan, and the direct scan's median
   // range within the sensor's range (a sensor returning millimetres).
   int min_valid_points = 500;

@@ -16,6 +16,7 @@ endif()
 option(MIRRORCAL_BUILD_TESTS "Build the unit tests" ON)
 option(MIRRORCAL_BUILD_APPS "Build the mirrorcal command-line app" ON)
 option(MIRRORCAL_BUILD_BENCH "Build the benchmarks" ON)
+option(MIRRORCAL_BUILD_PYTHON "Build the Python bindings (pybind11, python/)" ON)
 option(MIRRORCAL_WERROR "Treat warnings as errors on mirrorcal's own targets" ON)
 
 include(GNUInstallDirs)
@@ -45,6 +46,11 @@ if(MIRRORCAL_BUILD_TESTS)
 endif()
 if(MIRRORCAL_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+# After tests/: its CTest tests (pytest) need enable_testing(). A sanitizer build cannot be
+# loaded into an uninstrumented interpreter, so the asan preset turns it off.
+if(MIRRORCAL_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 
 # ---- package export: find_package(mirrorcal) after cmake --install ----

@@ -123,6 +123,9 @@ void BindDatasets(py::module_& m) {
                                      "The scans of a capture (items are references into it: do "
                                      "not keep one across an append or removal).");
   py::bind_vector<std::vector<ScanTruth>>(m, "ScanTruthList");
+  // Plain lists are accepted wherever a ScanList / ScanTruthList is expected (copied in).
+  py::implicitly_convertible<py::iterable, std::vector<Scan>>();
+  py::implicitly_convertible<py::iterable, std::vector<ScanTruth>>();
 
   py::class_<Capture>(m, "Capture", "The scans of one static scene (docs/formats.md)")
       .def(py::init([](std::vector<Scan> scans, std::string cell_name) {
@@ -131,7 +134,8 @@ void BindDatasets(py::module_& m) {
              c.cell_name = std::move(cell_name);
              return c;
            }),
-           py::arg("scans") = std::vector<Scan>{}, py::arg("cell_name") = "")
+           py::arg("scans") = std::vector<Scan>{}, py::arg("cell_name") = "",
+           "scans: a list of Scan (copied in)")
       .def_readwrite("cell_name", &Capture::cell_name)
       .def_readwrite("scans", &Capture::scans, "ScanList (in place: capture.scans.append(s))")
       .def_readwrite("truth", &Capture::truth, "ScanTruthList (empty for real captures)")

@@ -41,6 +41,10 @@ examples: install
 	$(BUILD_DIR)/consumer/consumer
 	$(BUILD_DIR)/install/bin/mirrorcal --version
 	test -f $(BUILD_DIR)/install/share/mirrorcal/plot_study.py
+	@# The installed Python package imports from the prefix alone (docs/python.md).
+	pydir=$$(sed -n 's/^MIRRORCAL_PYTHON_INSTALL_DIR:STRING=//p' $(BUILD_DIR)/CMakeCache.txt); \
+	if [ -n "$$pydir" ]; then cd / && PYTHONPATH=$(abspath $(BUILD_DIR)/install)/$$pydir \
+	  /usr/bin/python3 -c 'import mirrorcal; print("python package:", mirrorcal.__file__, mirrorcal.default_cell())'; fi
 
 bench: build
 	$(BUILD_DIR)/bench/bench_geometry

@@ -88,8 +88,8 @@ if(MIRRORCAL_BUILD_TESTS)
     TIMEOUT 600)
   add_test(NAME python.example.error_vs_mirror_angle
     COMMAND "${Python_EXECUTABLE}" "${PROJECT_SOURCE_DIR}/examples/python/error_vs_mirror_angle.py"
-            --angles-deg -3,0,3 --runs 1 --decimation 4 --methods constrained
-            --out "${CMAKE_CURRENT_BINARY_DIR}/example/error_vs_mirror_angle.png")
+            --angles-deg=-3,0,3 --runs 1 --decimation 4 --methods constrained --min-converged 3
+            --out "${CMAKE_CURRENT_BINARY_DIR}/error_vs_mirror_angle.png")
   set_tests_properties(python.example.error_vs_mirror_angle PROPERTIES LABELS "heavy;python"
     ENVIRONMENT "${_pyenv}" TIMEOUT 600)
 endif()

@@ -282,6 +282,7 @@ void BindCalib(py::module_& m) {
          const std::string& sensor_id) {
         std::vector<std::string> dirs;
         const auto caps = CapturesArg(captures, &dirs);
+        py::gil_scoped_release release;
         return MakeCalibrationProblem(cell, caps, mirror_index, sensor_id,
                                       dirs.empty() ? "<captures>" : dirs.front());
       },

@@ -153,7 +153,12 @@ void BindStudies(py::module_& m) {
           auto held = std::make_shared<py::object>(progress);
           cb = [held](int done, int total, const std::string& what) {
             py::gil_scoped_acquire gil;
-            (*held)(done, total, what);
+            try {
+              (*held)(done, total, what);
+            } catch (py::error_already_set& e) {
+              // Called from worker threads: an exception cannot cross them. Report, go on.
+              e.discard_as_unraisable("mirrorcal study progress callback");
+            }
           };
         }
         StudyResult r;

@@ -66,9 +66,16 @@ def test_calibrated_mirror_matches_the_truth(simulated, calibrated):
 def test_calibrate_from_arrays_equals_calibrate_from_capture(simulated, calibrated):
     p = mc.make_problem(simulated.cell, simulated.capture)
     scans = [(t.tilt_rad, t.points_tilted) for t in p.reflection_scans]
-    s = mc.calibrate_arrays(p.direct_points_base, scans, p.nominal_mirror, p.nominal_tilt,
-                            p.floor_z_base_m, p.height_threshold_m)
+    messages = []
+    mc.set_log_sink(lambda level, msg: messages.append((level, msg)))
+    try:
+        s = mc.calibrate_arrays(p.direct_points_base, scans, p.nominal_mirror, p.nominal_tilt,
+                                p.floor_z_base_m, p.height_threshold_m)
+    finally:
+        mc.set_log_sink(None)
     assert s.success
+    # The library's log reached Python (stage timings at debug level, from worker threads too).
+    assert messages and {lvl for lvl, _ in messages} <= {"debug", "info", "warning", "error"}
     np.testing.assert_allclose(s.plane.n, calibrated.plane.n, atol=1e-12)
     assert s.plane.d == pytest.approx(calibrated.plane.d, abs=1e-12)
 

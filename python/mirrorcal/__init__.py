@@ -83,3 +83,26 @@ def calibrate_capture(cell, captures, mirror_index=0, sensor_id="main", options=
         cell = load_cell(os.fspath(cell))
     problem = make_problem(cell, captures, mirror_index, sensor_id)
     return calibrate(problem, options, **kwargs)
+
+
+def _to_plain(value):
+    """A bound mirrorcal object as a dict of its properties (recursively), lists item-wise."""
+    if isinstance(value, (list, tuple)):
+        return [_to_plain(v) for v in value]
+    if type(value).__module__ != _mirrorcal.__name__:
+        return value
+    if hasattr(value, "_fields"):
+        return value.to_dict()
+    cls = type(value)
+    return {name: _to_plain(getattr(value, name)) for name in dir(cls)
+            if not name.startswith("_") and isinstance(getattr(cls, name), property)}
+
+
+def _summary_to_dict(self):
+    """Every field by name: numbers, strings, numpy arrays; the plane as {"n", "d"}, the
+    point counts and the model check as dicts."""
+    return _to_plain(self)
+
+
+CalibrationSummary.to_dict = _summary_to_dict
+Calibration.to_dict = _summary_to_dict

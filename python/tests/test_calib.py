@@ -61,6 +61,8 @@ def test_calibrated_mirror_matches_the_truth(simulated, calibrated):
     assert 0 < s.offset_std_m < 1e-3
     assert s.final_cost <= s.initial_cost
     assert s.points.virtual_selected > 0 and s.inliers > 0
+    d = s.to_dict()
+    assert d["plane"]["d"] == s.plane.d and d["covariance"].shape == (5, 5)
 
 
 def test_calibrate_from_arrays_equals_calibrate_from_capture(simulated, calibrated):
@@ -152,3 +154,23 @@ def test_apply_calibration_matches_the_model_and_the_truth(simulated, calibrated
     np.testing.assert_allclose(mc.apply_calibration(c, virtual, theta, via_mirror=False),
                                virtual @ mc.tilt_transform(theta, c.tilt_radius_m)[:3, :3].T
                                + mc.tilt_transform(theta, c.tilt_radius_m)[:3, 3], atol=1e-12)
+
+
+def test_numerical_failure_is_a_summary_not_an_exception(simulated, tmp_path):
+    p = mc.make_problem(simulated.cell, simulated.capture)
+    # A "reflection scan" of random points: nothing is seen through the mirror.
+    junk = np.random.default_rng(0).uniform([-1, -1, 1], [1, 1, 3], size=(5000, 3))
+    s = mc.calibrate_arrays(p.direct_points_base, [(p.reflection_scans[0].tilt_rad, junk)],
+                            p.nominal_mirror, p.nominal_tilt, p.floor_z_base_m)
+    assert not s.success and not s.converged
+    assert s.termination == "no_overlap" and s.failure_reason
+    assert '"success": false' in s.to_json()
+    d = s.to_dict()
+    assert d["success"] is False and d["termination"] == "no_overlap"
+    assert d["points"]["virtual_selected"] == 0
+    with pytest.raises(mc.InputError) as e:
+        mc.save_calibration(s, str(tmp_path / "c.yaml"))
+    assert (e.value.file, e.value.field) == ("<summary>", "success")
+    assert not (tmp_path / "c.yaml").exists()
+    with pytest.raises(mc.InputError):
+        mc.apply_calibration(s, junk, 0.3)

@@ -41,13 +41,22 @@ def _options(options, kwargs, cls):
         out = options.copy()
     else:
         raise TypeError(f"options must be a {cls.__name__} or a dict, not {type(options).__name__}")
-    if kwargs:
-        merged = cls(**kwargs).to_dict()
-        given = out.to_dict()
-        for key in kwargs:
-            given[key] = merged[key]
-        out = cls(**given)
+    _set_fields(out, kwargs)
     return out
+
+
+def _set_fields(obj, kwargs):
+    """Sets fields by name on an options object; a dict sets the fields of a nested options
+    object and leaves its other fields as they are."""
+    for key, value in kwargs.items():
+        if key not in type(obj)._fields:
+            raise TypeError(f"{type(obj).__name__}: unknown option '{key}' "
+                            f"(fields: {', '.join(type(obj)._fields)})")
+        current = getattr(obj, key)
+        if isinstance(value, dict) and hasattr(current, "_fields"):
+            _set_fields(current, value)  # nested options are returned by reference
+        else:
+            setattr(obj, key, value)
 
 
 def calibrate(problem, options=None, **kwargs):

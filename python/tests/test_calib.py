@@ -20,6 +20,11 @@ def test_options_keywords_nested_and_validation():
     with pytest.raises(mc.InputError) as e:
         mc.CalibrationOptions(method="magic")
     assert e.value.field == "method"
+    # Keyword arguments of calibrate() override single fields of a given options object.
+    base = mc.CalibrationOptions(nls={"min_gate_m": 0.01})
+    merged = mc._options(base, {"nls": {"huber_m": 0.005}, "seed": 7}, mc.CalibrationOptions)
+    assert (merged.nls.min_gate_m, merged.nls.huber_m, merged.seed) == (0.01, 0.005, 7)
+    assert base.nls.huber_m == mc.NlsOptions().huber_m  # the given object is not changed
     o.nls.huber_m = -1.0
     assert o.validate().startswith("nls.huber_m:")
 

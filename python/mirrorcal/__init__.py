@@ -115,3 +115,29 @@ def _summary_to_dict(self):
 
 CalibrationSummary.to_dict = _summary_to_dict
 Calibration.to_dict = _summary_to_dict
+
+
+def _accept_paths(fn):
+    """Wraps a binding so that pathlib.Path (any os.PathLike) works wherever it takes a path
+    string, in lists too (``captures=[Path(...)]``)."""
+    import functools
+    import os
+
+    def conv(v):
+        if isinstance(v, os.PathLike):
+            return os.fspath(v)
+        if isinstance(v, list) and any(isinstance(x, os.PathLike) for x in v):
+            return [os.fspath(x) if isinstance(x, os.PathLike) else x for x in v]
+        return v
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        return fn(*[conv(a) for a in args], **{k: conv(v) for k, v in kwargs.items()})
+    return wrapper
+
+
+for _name in ("load_capture", "save_capture", "hash_capture", "read_cloud", "write_pcd",
+              "load_cell", "save_cell", "load_calibration", "save_calibration", "read_study"):
+    globals()[_name] = _accept_paths(getattr(_mirrorcal, _name))
+StudyResult.write = _accept_paths(_mirrorcal.StudyResult.write)
+del _name

@@ -50,8 +50,8 @@ def test_views_keep_their_owner_alive(sample_capture_dir):
 def test_capture_round_trip_float64_is_exact(sample_capture_dir, tmp_path):
     cap = mc.load_capture(str(sample_capture_dir), load_truth=True)
     out = tmp_path / "copy"
-    mc.save_capture(cap, str(out), precision="float64")
-    back = mc.load_capture(str(out), load_truth=True)
+    mc.save_capture(cap, out, precision="float64")  # pathlib paths work as strings do
+    back = mc.load_capture(out, load_truth=True)
     assert len(back) == len(cap)
     for a, b in zip(cap.scans, back.scans):
         np.testing.assert_array_equal(a.points, b.points)  # NaN == NaN here

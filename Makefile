@@ -45,6 +45,10 @@ examples: install
 	$(BUILD_DIR)/install/bin/mirrorcal-import-rosbag --help > /dev/null
 	for f in LICENSE CHANGELOG.md CITATION.cff README.md rosbag.md formats.md; do \
 	  test -f $(BUILD_DIR)/install/share/doc/mirrorcal/$$f || { echo "not installed: $$f"; exit 1; }; done
+	@# The installed Python package imports from the prefix alone (docs/python.md).
+	pydir=$$(sed -n 's/^MIRRORCAL_PYTHON_INSTALL_DIR:STRING=//p' $(BUILD_DIR)/CMakeCache.txt); \
+	if [ -n "$$pydir" ]; then cd / && PYTHONPATH=$(abspath $(BUILD_DIR)/install)/$$pydir \
+	  /usr/bin/python3 -c 'import mirrorcal; print("python package:", mirrorcal.__file__, mirrorcal.default_cell())'; fi
 
 bench: build
 	$(BUILD_DIR)/bench/bench_geometry

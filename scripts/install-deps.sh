@@ -13,6 +13,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-matplotlib python3-numpy python3-yaml python3-pytest
   python3-rosbag python3-sensor-msgs
+  python3-dev pybind11-dev
 )
 
 missing=()

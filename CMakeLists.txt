@@ -17,6 +17,7 @@ option(MIRRORCAL_BUILD_TESTS "Build the unit tests" ON)
 option(MIRRORCAL_BUILD_APPS "Build the mirrorcal command-line app" ON)
 option(MIRRORCAL_BUILD_BENCH "Build the benchmarks" ON)
 option(MIRRORCAL_WERROR "Treat warnings as errors on mirrorcal's own targets" ON)
+option(MIRRORCAL_FUZZ "Build only the libFuzzer targets of fuzz/ (clang; the `fuzz` preset)" OFF)
 
 include(GNUInstallDirs)
 # Installed binaries find the installed shared libraries relative to themselves.
@@ -28,6 +29,12 @@ list(APPEND CMAKE_MODULE_PATH "${PROJECT_SOURCE_DIR}/cmake")
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)
 find_package(Threads REQUIRED)
+
+# The fuzz preset builds the loaders into libFuzzer targets and nothing else (docs/fuzzing.md).
+if(MIRRORCAL_FUZZ)
+  add_subdirectory(fuzz)
+  return()
+endif()
 
 add_subdirectory(geometry)
 add_subdirectory(datasets)

@@ -15,6 +15,7 @@
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::apps {
 namespace {
@@ -128,7 +129,8 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.gates.max_residual_rms_m = a.max_residual_mm * 1e-3;
   o.estimate_encoder_offset = a.estimate_encoder_offset;
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
-  if (a.threads < 1) throw InputError("<cli>", "--threads", "must be >= 1");
+  if (a.threads < 1 || a.threads > kMaxThreads)
+    throw InputError("<cli>", "--threads", "must be in [1, " + std::to_string(kMaxThreads) + "]");
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
   if (s.success) datasets::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {

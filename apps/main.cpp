@@ -1,6 +1,7 @@
 // mirrorcal: see and calibrate around a robot arm with a depth sensor, a tilt unit and a mirror.
 // Results go to stdout, logs to stderr (wired here: library code only logs through the hook).
 #include <cstdlib>
+#include <new>
 #include <iostream>
 
 #include "commands.hpp"
@@ -32,9 +33,17 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version are "errors" with code 0. Every other one is a bad argument: CLI11's
+    // own codes (101-130) would collide with the documented ones, so they all become 2.
+    return app.exit(e) == 0 ? 0 : 2;
   } catch (const mirrorcal::InputError& e) {
     std::cerr << "mirrorcal: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::bad_alloc&) {
+    // Inputs are checked against the file sizes and the image dimensions before allocating;
+    // what still does not fit is an input too large for this machine.
+    std::cerr << "mirrorcal: error: out of memory: the inputs (cloud sizes, resolutions, "
+                 "decimation) need more memory than is available\n";
     return 2;
   } catch (const std::exception& e) {
     std::cerr << "mirrorcal: internal error: " << e.what() << "\n";

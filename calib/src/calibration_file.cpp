@@ -257,14 +257,16 @@ double FiniteNumber(const YAML::Node& node, const std::string& path, const std::
 }  // namespace
 
 LoadedCalibration LoadCalibrationFile(const std::string& path) {
+  // A regular file of bounded size, every key once (datasets/file_io.hpp).
+  const std::string text = datasets::ReadTextFile(path, "calibration file");
+  datasets::CheckYamlKeys(text, path);
   YAML::Node root;
   try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw InputError(path, "<file>", "cannot be read");
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw InputError(path, "<yaml>", e.what());
   }
+  if (!root.IsMap()) throw InputError(path, "<root>", "must be a YAML mapping");
   if (!root["schema"] || root["schema"].as<std::string>("") != kCalibrationSchema)
     throw InputError(path, "schema", std::string("expected '") + kCalibrationSchema + "'");
   if (!root["schema_version"] || root["schema_version"].as<int>(-1) != kCalibrationSchemaVersion)

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::calib {
 namespace {
@@ -202,6 +203,7 @@ std::string CalibrationOptions::Validate() const {
   c.Nested("rigid", rigid.Validate());
   c.Nested("gates", gates.Validate());
   c.AtLeast(threads, 1, "threads");
+  c.Require(threads <= kMaxThreads, "threads", "must be <= " + std::to_string(kMaxThreads));
   return c.error();
 }
 

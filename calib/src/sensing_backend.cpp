@@ -11,6 +11,7 @@
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::calib {
 namespace {
@@ -47,7 +48,8 @@ ScanPair SensingBackend::Sense(const std::vector<double>& joints_rad) {
 
 std::string SimulatorBackendOptions::Validate() const {
   if (decimation < 1) return "decimation: must be >= 1";
-  if (num_threads < 0) return "num_threads: must be >= 0";
+  if (num_threads < 0 || num_threads > kMaxThreads)
+    return "num_threads: must be in [0, " + std::to_string(kMaxThreads) + "]";
   if (robot_index < 0) return "robot_index: must be >= 0";
   if (mirror_index < 0) return "mirror_index: must be >= 0";
   if (!std::isfinite(fixed_tilt_rad)) return "fixed_tilt_rad: must be finite";
@@ -109,11 +111,11 @@ RecordedBackend::RecordedBackend(const std::string& dir, const std::string& sens
                                  bool load_truth)
     : dir_(dir), sensor_id_(sensor_id), load_truth_(load_truth) {
   index_path_ = (std::filesystem::path(dir) / kPoseIndexName).string();
+  const std::string text = datasets::ReadTextFile(index_path_, "pose index");
+  datasets::CheckYamlKeys(text, index_path_);
   YAML::Node root;
   try {
-    root = YAML::LoadFile(index_path_);
-  } catch (const YAML::BadFile&) {
-    throw InputError(index_path_, "<file>", "cannot read the pose index");
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw InputError(index_path_, "<yaml>", e.what());
   }

@@ -115,7 +115,8 @@ std::string SaveOptions::Validate() const {
 }
 
 Points3 ReadCloud(const std::string& path, int* width, int* height) {
-  if (!fs::is_regular_file(path)) Fail(path, "<file>", "cloud file not found");
+  if (const std::string why = NotRegularFileReason(path); !why.empty())
+    Fail(path, "<file>", "cloud file " + why);
   const std::string ext = internal::Lower(fs::path(path).extension().string());
   if (ext == ".pcd") return internal::ReadPcd(path, width, height);
   if (ext == ".ply") return internal::ReadPly(path, width, height);
@@ -132,9 +133,8 @@ Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
     const ManifestScan& ms = m.scans[i];
     const std::string f = Indexed("scans", i);
     const std::string cloud_path = (fs::path(dir) / ms.cloud).string();
-    if (!fs::is_regular_file(cloud_path)) {
-      Fail(src, f + ".cloud", "cloud file '" + cloud_path + "' does not exist");
-    }
+    if (const std::string why = NotRegularFileReason(cloud_path); !why.empty())
+      Fail(src, f + ".cloud", "cloud file '" + cloud_path + "' " + why);
     Scan s;
     s.sensor_id = ms.sensor_id;
     s.tilt_rad = ms.tilt_deg * kPi / 180.0;
@@ -170,9 +170,8 @@ Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
              "missing; LoadOptions::load_truth needs a truth file for every scan");
       }
       const std::string truth_path = (fs::path(dir) / ms.truth).string();
-      if (!fs::is_regular_file(truth_path)) {
-        Fail(src, f + ".truth", "truth file '" + truth_path + "' does not exist");
-      }
+      if (const std::string why = NotRegularFileReason(truth_path); !why.empty())
+        Fail(src, f + ".truth", "truth file '" + truth_path + "' " + why);
       int tw = 0, th = 0;
       ScanTruth t = ReadTruth(truth_path, &tw, &th);
       if (static_cast<long>(tw) * th != declared || (!IsPly(cloud_path) && (tw != w || th != h))) {
@@ -212,6 +211,9 @@ void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptio
   }
 
   const bool with_truth = options.write_truth && !capture.truth.empty();
+  // Temporary directories of savers killed before their rename (never ".old-": after a kill
+  // between the two renames that is the only copy of the previous capture).
+  internal::RemoveStaleTemporaries(parent.string(), "." + name + ".tmp-");
   const fs::path tmp = parent / ("." + name + ".tmp-" + UniqueSuffix());
   if (!fs::create_directory(tmp, ec) || ec) {
     Fail(dir, "<dir>", "cannot create temporary directory '" + tmp.string() + "': " + ec.message());

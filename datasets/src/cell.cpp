@@ -634,6 +634,7 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
 }
 
 CellConfig ParseCell(const std::string& yaml, const std::string& source) {
+  CheckYamlKeys(yaml, source);  // duplicate and non-scalar keys
   YAML::Node root;
   try {
     root = YAML::Load(yaml);
@@ -701,11 +702,8 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
 }
 
 CellConfig LoadCell(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path, "<file>", "cannot open cell file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ParseCell(ss.str(), path);
+  // A regular file of bounded size (a FIFO or /dev/zero is refused, not read).
+  return ParseCell(ReadTextFile(path, "cell file"), path);
 }
 
 namespace {

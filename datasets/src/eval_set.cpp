@@ -13,6 +13,7 @@
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::datasets {
 
@@ -164,7 +165,7 @@ std::string EvalSetOptions::Validate() const {
     return "reflection_tilts: must be in [1, 10]";
   if (!(std::isfinite(bev_resolution_m) && bev_resolution_m >= 1e-4 && bev_resolution_m <= 0.1))
     return "bev_resolution_m: must be in [0.0001, 0.1] m";
-  if (!(num_threads >= 0 && num_threads <= 256)) return "num_threads: must be in [0, 256]";
+  if (!(num_threads >= 0 && num_threads <= kMaxThreads)) return "num_threads: must be in [0, 256]";
   return "";
 }
 

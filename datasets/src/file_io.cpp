@@ -3,29 +3,49 @@
 #include "file_io_internal.hpp"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <yaml-cpp/yaml.h>
 
 #include <atomic>
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <set>
 
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::datasets {
+
+namespace fs = std::filesystem;
 
 namespace internal {
 std::string UniqueSuffix() {
   static std::atomic<unsigned> counter{0};
   return std::to_string(static_cast<long>(::getpid())) + "-" + std::to_string(counter++);
 }
+
+void RemoveStaleTemporaries(const std::string& dir, const std::string& prefix) {
+  std::error_code ec;
+  for (fs::directory_iterator it(dir.empty() ? "." : dir, ec), end; !ec && it != end;
+       it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() <= prefix.size() || name.compare(0, prefix.size(), prefix) != 0) continue;
+    // "<pid>-<counter>": only the temporaries of processes that no longer exist.
+    char* rest = nullptr;
+    const long pid = std::strtol(name.c_str() + prefix.size(), &rest, 10);
+    if (pid <= 0 || *rest != '-' || pid == static_cast<long>(::getpid())) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;
+    std::error_code ignored;
+    fs::remove_all(it->path(), ignored);
+  }
+}
 }  // namespace internal
 
 namespace {
-
-namespace fs = std::filesystem;
 
 std::string SystemError(int err) { return std::strerror(err); }
 
@@ -79,12 +99,19 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
   if (!fs::is_directory(dir, ec))
     throw InputError(path, "<file>", "the directory " + dir.string() + " does not exist");
 
+  // A process killed between creating its temporary and the rename leaves it behind: the
+  // next writer of the same file removes those of processes that no longer exist.
+  const std::string tmp_prefix = "." + target.filename().string() + ".tmp-";
+  internal::RemoveStaleTemporaries(dir.string(), tmp_prefix);
+  // An existing target keeps its permission bits (a private 0600 file stays private).
+  struct stat old_st {};
+  const bool keep_mode = ::stat(path.c_str(), &old_st) == 0 && S_ISREG(old_st.st_mode);
+
   int fd = -1;
   std::string tmp;
   int err = 0;
   for (int attempt = 0; attempt < 100 && fd < 0; ++attempt) {
-    tmp = (dir / ("." + target.filename().string() + ".tmp-" + internal::UniqueSuffix()))
-              .string();
+    tmp = (dir / (tmp_prefix + internal::UniqueSuffix())).string();
     fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
     err = errno;
     if (fd < 0 && err != EEXIST) break;
@@ -93,6 +120,8 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
     throw InputError(path, "<file>",
                      "cannot create a temporary file in " + dir.string() + ": " + SystemError(err));
   TempFile file(fd, tmp);
+  if (keep_mode && ::fchmod(file.fd(), old_st.st_mode & 07777) != 0)
+    throw InputError(path, "<file>", "cannot keep the file's permissions: " + SystemError(errno));
 
   const char* p = bytes.data();
   std::size_t left = bytes.size();
@@ -108,10 +137,126 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
     throw InputError(path, "<file>", "cannot sync the temporary file: " + SystemError(errno));
   if (file.Close() != 0)
     throw InputError(path, "<file>", "cannot close the temporary file: " + SystemError(errno));
-  if (std::rename(file.path().c_str(), path.c_str()) != 0)
-    throw InputError(path, "<file>", "cannot replace the file: " + SystemError(errno));
+  if (std::rename(file.path().c_str(), path.c_str()) != 0) {
+    const int rename_err = errno;  // before anything else can overwrite it
+    throw InputError(path, "<file>", "cannot replace the file: " + SystemError(rename_err));
+  }
   file.Release();
   SyncDirectory(path, dir);
+}
+
+std::string NotRegularFileReason(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) {
+    const int err = errno;
+    if (err == ENOENT) return "does not exist";
+    if (err == ENOTDIR) return "does not exist (a component of the path is not a directory)";
+    return "cannot be examined: " + SystemError(err);
+  }
+  if (S_ISREG(st.st_mode)) return "";
+  if (S_ISDIR(st.st_mode)) return "is a directory, not a file";
+  if (S_ISFIFO(st.st_mode)) return "is a FIFO (named pipe), not a regular file";
+  if (S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode)) return "is a device, not a regular file";
+  if (S_ISSOCK(st.st_mode)) return "is a socket, not a regular file";
+  return "is not a regular file";
+}
+
+std::string ReadTextFile(const std::string& path, const std::string& what,
+                         std::uint64_t max_bytes) {
+  // O_NONBLOCK: opening a FIFO must not wait for a writer; the type is checked on the open
+  // descriptor (no window between a check and the open).
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) {
+    const int err = errno;
+    throw InputError(path, "<file>",
+                     "cannot open " + what + ": " +
+                         (err == ENOENT ? std::string("does not exist") : SystemError(err)));
+  }
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  if (::fstat(fd, &st) != 0)
+    throw InputError(path, "<file>", "cannot examine " + what + ": " + SystemError(errno));
+  if (!S_ISREG(st.st_mode)) {
+    const std::string reason = S_ISDIR(st.st_mode)    ? "is a directory"
+                               : S_ISFIFO(st.st_mode) ? "is a FIFO (named pipe)"
+                               : S_ISCHR(st.st_mode) || S_ISBLK(st.st_mode) ? "is a device"
+                                                                           : "is not a regular file";
+    throw InputError(path, "<file>", what + " " + reason + "; a regular file is needed");
+  }
+  const auto size = static_cast<std::uint64_t>(st.st_size);
+  if (size > max_bytes)
+    throw InputError(path, "<file>",
+                     what + " is " + std::to_string(size) + " bytes, more than the limit of " +
+                         std::to_string(max_bytes));
+  std::string out(static_cast<std::size_t>(size), '\0');
+  std::size_t done = 0;
+  // Reads to the end of the file (it may have changed since fstat), never past the limit.
+  while (true) {
+    if (done == out.size()) {
+      if (out.size() >= max_bytes + 1) break;
+      out.resize(static_cast<std::size_t>(std::min<std::uint64_t>(max_bytes + 1, out.size() + 4096)));
+    }
+    const ssize_t n = ::read(fd, out.data() + done, out.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw InputError(path, "<file>", "cannot read " + what + ": " + SystemError(errno));
+    if (n == 0) break;
+    done += static_cast<std::size_t>(n);
+  }
+  if (done > max_bytes)
+    throw InputError(path, "<file>",
+                     what + " grew past the limit of " + std::to_string(max_bytes) +
+                         " bytes while it was read");
+  out.resize(done);
+  return out;
+}
+
+namespace {
+
+struct YamlKeyChecker {
+  const std::string& source;
+  std::size_t nodes = 0;
+
+  void Check(const YAML::Node& n, const std::string& path, int depth) {
+    static constexpr int kMaxDepth = 64;
+    static constexpr std::size_t kMaxNodes = 1000000;
+    const std::string where = path.empty() ? "<root>" : path;
+    if (depth > kMaxDepth)
+      throw InputError(source, where, "nested deeper than " + std::to_string(kMaxDepth) + " levels");
+    if (++nodes > kMaxNodes)
+      throw InputError(source, where,
+                       "more than " + std::to_string(kMaxNodes) + " nodes (alias expansion?)");
+    if (n.IsSequence()) {
+      for (std::size_t i = 0; i < n.size(); ++i)
+        Check(n[i], where + "[" + std::to_string(i) + "]", depth + 1);
+    } else if (n.IsMap()) {
+      std::set<std::string> seen;
+      for (const auto& kv : n) {
+        if (!kv.first.IsScalar())
+          throw InputError(source, where, "a mapping key is not a scalar (a list or mapping as key)");
+        const std::string& key = kv.first.Scalar();
+        const std::string field = path.empty() ? key : path + "." + key;
+        if (!seen.insert(key).second)
+          throw InputError(source, field, "duplicate key (given twice in one mapping)");
+        Check(kv.second, field, depth + 1);
+      }
+    }
+  }
+};
+
+}  // namespace
+
+void CheckYamlKeys(const std::string& yaml, const std::string& source) {
+  std::vector<YAML::Node> docs;
+  try {
+    docs = YAML::LoadAll(yaml);
+  } catch (const YAML::Exception&) {
+    return;  // the caller's parser reports syntax errors with its own field
+  }
+  YamlKeyChecker checker{source};
+  for (const YAML::Node& d : docs) checker.Check(d, "", 0);
 }
 
 std::string JsonEscape(const std::string& text) {

@@ -9,4 +9,9 @@ namespace mirrorcal::datasets::internal {
 /// several processes (the pid).
 std::string UniqueSuffix();
 
+/// Removes the entries of `dir` named `prefix` + "<pid>-..." whose process no longer exists:
+/// the temporaries of a writer killed before its rename. Entries of live processes (and of
+/// this one) are left alone; failures to remove are ignored (the next writer tries again).
+void RemoveStaleTemporaries(const std::string& dir, const std::string& prefix);
+
 }  // namespace mirrorcal::datasets::internal

@@ -288,7 +288,7 @@ struct SensorView {
 
 std::string RenderOptions::Validate() const {
   if (decimation < 1 || decimation > 256) return "decimation: must be in [1, 256]";
-  if (num_threads < 0 || num_threads > 256) return "num_threads: must be in [0, 256]";
+  if (num_threads < 0 || num_threads > kMaxThreads) return "num_threads: must be in [0, 256]";
   return {};
 }
 

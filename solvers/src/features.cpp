@@ -10,13 +10,15 @@
 #include <flann/flann.hpp>
 
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::solvers {
 
 std::string FpfhOptions::Validate() const {
   if (!(std::isfinite(radius_m) && radius_m > 0.0))
     return "radius_m: must be finite and > 0 (metres)";
-  if (threads < 1) return "threads: must be >= 1";
+  if (threads < 1 || threads > kMaxThreads)
+    return "threads: must be in [1, " + std::to_string(kMaxThreads) + "]";
   return "";
 }
 

@@ -23,7 +23,7 @@ std::string ReflectionIcpOptions::Validate() const {
   else if (!(max_normal_angle_rad > 0.0) || max_normal_angle_rad > M_PI)
     os << "max_normal_angle_rad: must be in (0, pi]";
   else if (min_correspondences < 3) os << "min_correspondences: must be >= 3";
-  else if (threads < 1) os << "threads: must be >= 1";
+  else if (threads < 1 || threads > kMaxThreads) os << "threads: must be in [1, " << kMaxThreads << "]";
   return os.str();
 }
 

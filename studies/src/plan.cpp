@@ -1,5 +1,6 @@
 // Study plans: options, the poses studied, the runs and their seeds, shards (study.hpp).
 #include "study_internal.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::studies {
 
@@ -103,7 +104,7 @@ std::string StudyOptions::Validate() const {
   if (!(shard_index >= 1 && shard_index <= shard_count))
     return "shard_index: must be in [1, shard_count]";
   if (!(jobs >= 1 && jobs <= 256)) return "jobs: must be in [1, 256]";
-  if (!(render_threads >= 1 && render_threads <= 256)) return "render_threads: must be in [1, 256]";
+  if (!(render_threads >= 1 && render_threads <= kMaxThreads)) return "render_threads: must be in [1, 256]";
   return "";
 }
 

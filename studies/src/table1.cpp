@@ -12,6 +12,7 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::studies {
 
@@ -271,8 +272,10 @@ std::string Table1Options::Validate() const {
     return "coverage_resolution_m: must be in [0, 0.2] m";
   if (shard_count < 1) return "shard_count: must be >= 1";
   if (shard_index < 1 || shard_index > shard_count) return "shard_index: must be in [1, shard_count]";
-  if (jobs < 1) return "jobs: must be >= 1";
-  if (render_threads < 1) return "render_threads: must be >= 1";
+  if (jobs < 1 || jobs > kMaxThreads)
+    return "jobs: must be in [1, " + std::to_string(kMaxThreads) + "]";
+  if (render_threads < 1 || render_threads > kMaxThreads)
+    return "render_threads: must be in [1, " + std::to_string(kMaxThreads) + "]";
   return "";
 }
 

@@ -72,7 +72,8 @@ double ParseDouble(const std::string& s, const std::string& source, const std::s
 // ---- files -----------------------------------------------------------------------------------
 
 FileReader::FileReader(const std::string& path) : path_(path) {
-  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  // O_NONBLOCK: a FIFO put in place after the caller's check must not block the open.
+  fd_ = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (fd_ < 0)
     Fail(path, "<file>", "cannot open file for reading: " + std::string(std::strerror(errno)));
   struct stat st {};

@@ -8,6 +8,7 @@
 #include "common.hpp"
 #include "manifest.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/random.hpp"
 
 namespace mirrorcal::datasets {
@@ -40,10 +41,9 @@ std::string HashCapture(const std::string& dir) {
   }
   for (std::size_t i = 0; i < m.scans.size(); ++i) {
     const std::string cloud_path = (std::filesystem::path(dir) / m.scans[i].cloud).string();
-    if (!std::filesystem::is_regular_file(cloud_path)) {
+    if (const std::string why = NotRegularFileReason(cloud_path); !why.empty())
       internal::Fail(src, internal::Indexed("scans", i) + ".cloud",
-                     "cloud file '" + cloud_path + "' does not exist");
-    }
+                     "cloud file '" + cloud_path + "' " + why);
     // Path and content are each prefixed by their length so that concatenation boundaries
     // cannot collide.
     const std::uint64_t path_len = m.scans[i].cloud.size();

@@ -14,6 +14,7 @@
 
 #include "common.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 
 namespace mirrorcal::datasets::internal {
 
@@ -86,6 +87,24 @@ std::string CheckRelativePath(const std::string& p, const std::string& src,
   return fp.lexically_normal().generic_string();
 }
 
+// The relative path `rel` (already free of ".." and absolute parts) must also stay inside the
+// capture after symbolic links are followed: a link in the capture must not make mirrorcal read
+// (and quote in its messages) a file elsewhere. Paths that do not exist are left to the
+// callers' "does not exist".
+void CheckInsideCapture(const std::string& dir, const std::string& rel, const std::string& src,
+                        const std::string& field) {
+  std::error_code ec;
+  const fs::path root = fs::canonical(dir, ec);
+  if (ec) return;
+  const fs::path target = fs::weakly_canonical(root / rel, ec);
+  if (ec) return;
+  const fs::path inside = target.lexically_relative(root);
+  if (inside.empty() || *inside.begin() == "..")
+    Fail(src, field,
+         "'" + rel + "' leads out of the capture directory through a symbolic link; clouds must "
+         "be inside the capture");
+}
+
 std::string Quote(const std::string& s) {
   std::string out = "\"";
   for (char c : s) {
@@ -111,12 +130,14 @@ std::string ManifestPath(const std::string& dir) {
 
 Manifest ParseManifest(const std::string& dir) {
   const std::string src = ManifestPath(dir);
-  if (!fs::is_regular_file(src)) {
+  if (const std::string why = NotRegularFileReason(src); why == "does not exist") {
     Fail(src, "<file>", "capture manifest not found (is '" + dir + "' a capture directory?)");
   }
+  const std::string text = ReadTextFile(src, "capture manifest");
+  CheckYamlKeys(text, src);  // duplicate and non-scalar keys
   YAML::Node root;
   try {
-    root = YAML::LoadFile(src);
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     Fail(src, "<yaml>", std::string("YAML syntax error: ") + e.what());
   }
@@ -168,9 +189,11 @@ Manifest ParseManifest(const std::string& dir) {
     ManifestScan ms;
     ms.cloud = CheckRelativePath(
         AsString(Require(s, "cloud", src, f + ".cloud"), src, f + ".cloud"), src, f + ".cloud");
+    CheckInsideCapture(dir, ms.cloud, src, f + ".cloud");
     claim(ms.cloud, f + ".cloud");
     if (s["truth"].IsDefined() && !s["truth"].IsNull()) {
       ms.truth = CheckRelativePath(AsString(s["truth"], src, f + ".truth"), src, f + ".truth");
+      CheckInsideCapture(dir, ms.truth, src, f + ".truth");
       claim(ms.truth, f + ".truth");
     }
     ms.tilt_deg =

@@ -69,9 +69,9 @@ PcdHeaderInfo ParsePcd(FileReader& in) {
   bool have_data = false;
   std::string line;
   while (in.NextLine(&line)) {
-    const std::size_t first = line.find_first_not_of(" \t");
-    if (first == std::string::npos || line[first] == '#') continue;
+    // Blank (any whitespace, e.g. a stray '\r' or '\v') and comment lines carry no keyword.
     std::vector<std::string> tok = SplitWs(line);
+    if (tok.empty() || tok[0][0] == '#') continue;
     const std::string key = tok[0];
     std::vector<std::string> args(tok.begin() + 1, tok.end());
     if (key == "VERSION") {
@@ -214,7 +214,8 @@ void WritePcdBinary(const std::string& path, const Points3& points, int width, i
 }
 
 ScanTruth ReadTruth(const std::string& path, int* width, int* height) {
-  if (!std::filesystem::is_regular_file(path)) Fail(path, "<file>", "truth file not found");
+  if (const std::string why = NotRegularFileReason(path); !why.empty())
+    Fail(path, "<file>", "truth file " + why);
   FileReader in(path);
   const PcdHeaderInfo f = ParsePcd(in);
   std::array<int, 3> want{};

@@ -1,0 +1,74 @@
+schema: mirrorcal-calibration
+schema_version: 1
+schema_version: 2
+mirrorcal_version: 0.1.0
+created_utc: 2026-12-17T17:33:59Z
+success: true
+termination: max_iterations
+failure_reason: ""
+inputs:
+  cell: /tmp/fzdemo/cell.yaml
+  mirror_index: 0
+  sensor_id: main
+  captures:
+    - path: /tmp/fzdemo/capture
+      hash: fnv1a64:c7190c020c92f5d9
+method: constrained
+point_selection: static-surfaces
+mirror:
+  frame: base
+  normal: [0.9987097991621604, -0.02599447728331597, -0.04362366569013209]
+  offset_m: 1.2345318763203195
+  H_real_virtual:
+    - [-0.9948425258850455, 0.051921878373891665, 0.08713476480021809, -2.4658781645183026]
+    - [0.051921878373891665, 0.9986485743015343, -0.002267948773594218, 0.06418202162907596]
+    - [0.08713476480021809, -0.002267948773594218, 0.9961939515835112, 0.10770961171281822]
+    - [0, 0, 0, 1]
+tilt_unit:
+  radius_m: 0.05998858082774568
+  radius_estimated: true
+  radius_observable: true
+  encoder_zero_offset_rad: 0
+  encoder_zero_offset_estimated: false
+uncertainty:
+  normal_std_deg: 0.004267225102511363
+  offset_std_mm: 0.09779117111651724
+  radius_std_mm: 0.05784375599524754
+  encoder_zero_offset_std_rad: 0
+  covariance_order: [n_x, n_y, n_z, d_m, r_m]
+  covariance:
+    - [3.9423727996038535e-12, 1.4411837089886945e-10, 4.307940531312953e-12, -4.3781660921683766e-11, 1.601235282674823e-11]
+    - [1.4411837089886945e-10, 5.46743692496178e-09, 3.881836294800533e-11, -1.4054793694873936e-09, -8.434783543976823e-11]
+    - [4.307940531312953e-12, 3.8818362948005365e-11, 7.546329179250877e-11, -1.6412282567999434e-10, 4.168200918923547e-10]
+    - [-4.378166092168378e-11, -1.405479369487394e-09, -1.641228256799944e-10, 9.563113148339956e-09, 1.0310703326313544e-09]
+    - [1.6012352826748248e-11, -8.434783543976767e-11, 4.168200918923548e-10, 1.031070332631354e-09, 3.345900107637735e-09]
+  covariance_tangent_order: [dn1_rad, dn2_rad, d_m, r_m]
+  covariance_tangent:
+    - [8.129409816116518e-11, 1.7935829218923523e-10, -2.008400705866374e-10, 4.1489106136578166e-10]
+    - [1.793582921892352e-10, 5.465548491392728e-09, -1.4013881189176978e-09, -9.473831849019005e-11]
+    - [-2.0084007058663745e-10, -1.4013881189176982e-09, 9.563113148339956e-09, 1.0310703326313544e-09]
+    - [4.148910613657818e-10, -9.47383184901895e-11, 1.031070332631354e-09, 3.345900107637735e-09]
+quality:
+  residual_rms_mm: 1.4976525512756114
+  residual_median_mm: 0.9830290301398037
+  residual_p95_mm: 2.9641300015210703
+  inliers: 441149
+  inlier_ratio: 0.8942941647667755
+  overlap: 0.9742744469776327
+  structure_support: 0.616658778987222
+  points:
+    virtual_raw: 330545
+    virtual_selected: 42094
+    tilted_direct_raw: 1097630
+    tilted_direct_selected: 16750
+    target: 57900
+    ambiguous: 160412
+solver:
+  termination: max_iterations
+  ransac_inliers: 2794
+  icp_iterations: 80
+  outer_iterations: 6
+  ceres_iterations: 17
+  initial_cost: 0.05575581505379203
+  final_cost: 0.04667735002425931
+  seconds: 13.448577264

@@ -4,7 +4,7 @@ PRESET ?= release
 BUILD_DIR := build/$(PRESET)
 JOBS ?= $(shell nproc)
 
-.PHONY: all deps configure build demo test asan-test install examples bench format clean
+.PHONY: all deps configure build demo test asan-test fuzz install examples bench format clean
 
 all: build
 
@@ -29,6 +29,11 @@ test: build
 
 asan-test:
 	$(MAKE) test PRESET=asan
+
+# libFuzzer targets of the loaders (fuzz preset, clang): FUZZ_SECONDS per target (docs/fuzzing.md).
+FUZZ_SECONDS ?= 60
+fuzz: deps
+	fuzz/run.sh $(FUZZ_SECONDS)
 
 install: build
 	cmake --install $(BUILD_DIR)

@@ -15,7 +15,7 @@
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
-#include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::apps {
 namespace {
@@ -104,6 +104,13 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
 
 int RunCalibrate(const CalibrateArgs& a) {
   if (a.captures.empty()) throw InputError("<cli>", "--capture", "at least one capture is needed");
+  // Every argument is checked before anything is loaded.
+  if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
+  if (a.threads < 1 || a.threads > kMaxThreads)
+    throw InputError("<cli>", "--threads", "must be in [1, " + std::to_string(kMaxThreads) + "]");
+  std::vector<std::string> inputs = a.captures;
+  inputs.push_back(a.cell);
+  datasets::CheckOutputIsNotInput(a.out, "--out", inputs);
   const datasets::CellConfig cell = datasets::LoadCell(a.cell);
   calib::CalibrationProvenance prov;
   prov.mirrorcal_version = MIRRORCAL_VERSION;
@@ -128,9 +135,6 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.seed = a.seed;
   o.gates.max_residual_rms_m = a.max_residual_mm * 1e-3;
   o.estimate_encoder_offset = a.estimate_encoder_offset;
-  if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
-  if (a.threads < 1 || a.threads > kMaxThreads)
-    throw InputError("<cli>", "--threads", "must be in [1, " + std::to_string(kMaxThreads) + "]");
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
   if (s.success) datasets::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {

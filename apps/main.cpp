@@ -7,6 +7,30 @@
 #include "commands.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
+namespace {
+
+// CLI11 (2.1) converts "-1" to 2^64 - 1 and saturates 2^64 for unsigned options. Every seed of
+// every subcommand (an option whose long name ends in "seed") takes the decimal digits of an
+// integer in [0, 2^64 - 1] and nothing else.
+void CheckSeeds(CLI::App& app) {
+  const CLI::Validator seed_digits(
+      [](std::string& s) -> std::string {
+        const std::string max = "18446744073709551615";
+        const bool digits = !s.empty() && s.find_first_not_of("0123456789") == std::string::npos;
+        if (!digits || s.size() > max.size() || (s.size() == max.size() && s > max))
+          return "must be an integer in [0, 2^64 - 1], got '" + s + "'";
+        return "";
+      },
+      "UINT64");
+  for (CLI::Option* opt : app.get_options()) {
+    for (const std::string& name : opt->get_lnames())
+      if (name.size() >= 4 && name.compare(name.size() - 4, 4, "seed") == 0) opt->check(seed_digits);
+  }
+  for (CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) CheckSeeds(*sub);
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   // Debug messages (per-stage timings) only with MIRRORCAL_LOG=debug.
   const char* env = std::getenv("MIRRORCAL_LOG");
@@ -30,6 +54,7 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
+  CheckSeeds(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

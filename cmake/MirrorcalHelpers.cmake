@@ -3,11 +3,13 @@
 # Warnings (as errors when MIRRORCAL_WERROR) on our own targets only, PRIVATE so that
 # consumers and third-party headers are never affected.
 function(mirrorcal_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wno-unused-parameter)
   # -Wshadow=local is GCC's spelling (clang, used by the fuzz preset, has no such option).
+  set(shadow "")
   if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
-    target_compile_options(${target} PRIVATE -Wshadow=local)
+    set(shadow -Wshadow=local)
   endif()
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic ${shadow}
+    -Wno-unused-parameter)
   if(MIRRORCAL_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

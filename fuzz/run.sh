@@ -22,6 +22,8 @@ cmake --build --preset fuzz -j "$JOBS"
 
 out=build/fuzz
 mkdir -p "$out/logs"
+# The targets write each input to a file (the loaders take paths): keep that off the disk.
+if [ -z "${TMPDIR:-}" ] && [ -w /dev/shm ]; then export TMPDIR=/dev/shm; fi
 run_one() {
   local t=$1
   mkdir -p "$out/corpus/$t" "$out/artifacts/$t"

@@ -45,6 +45,11 @@ mirrorcal_add_gtest(datasets_test
           datasets/file_io_test.cpp datasets/scene_grid_test.cpp
   DEPS mirrorcal::datasets)
 
+# Issue 12's hostile inputs and the fuzzers' corpus (docs/fuzzing.md).
+mirrorcal_add_gtest(hostile_input_test
+  SOURCES datasets/hostile_input_test.cpp
+  DEPS mirrorcal::datasets mirrorcal::calib mirrorcal::solvers)
+
 mirrorcal_add_gtest(solvers_test
   SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
     solvers/projective_index_test.cpp
@@ -123,6 +128,13 @@ mirrorcal_add_gtest(table1_test HEAVY
 # The command-line tool (needs the apps) and the studies: argument parsing through the
 # mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
 # study sharding/merging, seeds, figures (plot_study.py).
+# Hostile command lines (issue 12): all refused before any work, so a unit test.
+if(TARGET mirrorcal)
+  add_test(NAME cli.hostile
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/hostile_cli_test.sh $<TARGET_FILE:mirrorcal>
+            ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
+  set_tests_properties(cli.hostile PROPERTIES LABELS unit)
+endif()
 if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
   return()
 endif()

@@ -6,7 +6,7 @@
 #include <sstream>
 
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::calib {
 namespace {

@@ -13,6 +13,7 @@
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/frames.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::datasets {
 
@@ -286,6 +287,10 @@ void ValidateSensor(const SensorConfig& s, const std::string& src, const std::st
                     bool with_height) {
   Require(!s.id.empty(), src, p + ".id", "must not be empty");
   Require(s.width_px >= 1 && s.height_px >= 1, src, p + ".resolution_px", "must be positive");
+  Require(static_cast<std::int64_t>(s.width_px) * s.height_px <= kMaxSensorPixels, src,
+          p + ".resolution_px",
+          "width * height must be at most " + std::to_string(kMaxSensorPixels) +
+              " pixels (a rendered scan takes 31 bytes per pixel)");
   Require(std::isfinite(s.hfov_rad) && s.hfov_rad > 0.0 && s.hfov_rad < M_PI &&
               std::isfinite(s.vfov_rad) && s.vfov_rad > 0.0 && s.vfov_rad < M_PI,
           src, p + ".fov_deg", "must be in (0, 180) degrees");

@@ -145,6 +145,27 @@ void WriteFileAtomically(const std::string& path, const std::string& bytes) {
   SyncDirectory(path, dir);
 }
 
+void CheckOutputIsNotInput(const std::string& out, const std::string& flag,
+                           const std::vector<std::string>& inputs) {
+  std::error_code ec;
+  // The output need not exist yet: its directory must, and is what locates it.
+  const fs::path out_abs = fs::weakly_canonical(fs::absolute(out, ec), ec);
+  if (ec) return;  // the writer reports an impossible path itself
+  for (const std::string& in : inputs) {
+    std::error_code e2;
+    if (fs::exists(out, e2) && fs::equivalent(out, in, e2) && !e2)
+      throw InputError("<cli>", flag, "'" + out + "' is the input '" + in + "'; refusing to overwrite it");
+    if (!fs::is_directory(in, e2)) continue;
+    const fs::path dir = fs::canonical(in, e2);
+    if (e2) continue;
+    const fs::path rel = out_abs.lexically_relative(dir);
+    if (!rel.empty() && *rel.begin() != "..")
+      throw InputError("<cli>", flag,
+                       "'" + out + "' is inside the input directory '" + in +
+                           "'; write the output elsewhere (inputs are never modified)");
+  }
+}
+
 std::string NotRegularFileReason(const std::string& path) {
   struct stat st {};
   if (::stat(path.c_str(), &st) != 0) {

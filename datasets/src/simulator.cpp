@@ -11,6 +11,7 @@
 #include "hash.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::datasets {
 
@@ -451,7 +452,7 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
   for (int u = 0; u < W; ++u) xs[u] = (u + 0.5 - cx) / fx;
   std::vector<int> list1;
   std::vector<std::vector<int>> list2(mirrors.size());
-  auto ShadePixel = [&](int u, int v, int idx) -> bool {
+  auto ShadePixel = [&](int u, int v, Eigen::Index idx) -> bool {
     const double y = (v + 0.5 - cy) / fy;
     const double x = xs[u];
     const Vec3 ds = Vec3(x, y, 1.0) * (1.0 / std::sqrt(x * x + y * y + 1.0));
@@ -538,7 +539,9 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
     }
     for (int v = v0; v < v1; ++v) {
       for (int u = u0; u < u1; ++u) {
-        const int idx = v * W + u;
+        // 64-bit: W * H may exceed 2^31 - 1 (the cell caps it at kMaxSensorPixels, but the
+        // index type must not be what limits it).
+        const Eigen::Index idx = static_cast<Eigen::Index>(v) * W + u;
         // Every pixel is written exactly once (hit or miss), so the output needs no prior fill.
         if (!ShadePixel(u, v, idx)) {
           out.scan.points.col(idx).setConstant(kNaN);

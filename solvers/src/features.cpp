@@ -10,7 +10,7 @@
 #include <flann/flann.hpp>
 
 #include "mirrorcal/geometry/error.hpp"
-#include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::solvers {
 

@@ -9,6 +9,7 @@
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::solvers {
 

@@ -1,6 +1,6 @@
 // Study plans: options, the poses studied, the runs and their seeds, shards (study.hpp).
 #include "study_internal.hpp"
-#include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::studies {
 

@@ -12,7 +12,7 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
-#include "mirrorcal/geometry/parallel.hpp"
+#include "mirrorcal/geometry/limits.hpp"
 
 namespace mirrorcal::studies {
 

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace mirrorcal::datasets {
 
@@ -23,6 +24,17 @@ namespace mirrorcal::datasets {
 /// that were killed before their rename (their process no longer exists) are removed.
 /// @throws InputError(path, "<file>", reason) naming the failed step and the system's error.
 void WriteFileAtomically(const std::string& path, const std::string& bytes);
+
+/// Refuses an output path that would overwrite an input: `out` names the same file as one of
+/// `inputs` (after following symbolic links and hard links), or lies inside one of them that is
+/// a directory (a capture: its manifest, clouds and truth files are inputs). Call it before
+/// loading anything.
+/// @param out output file the command will write
+/// @param flag the flag that named it, for the error ("--out")
+/// @param inputs input files and directories
+/// @throws InputError("<cli>", flag, reason)
+void CheckOutputIsNotInput(const std::string& out, const std::string& flag,
+                           const std::vector<std::string>& inputs);
 
 /// The largest text input ReadTextFile reads by default (16 MiB: the YAML inputs are a few kB).
 inline constexpr std::uint64_t kMaxTextFileBytes = std::uint64_t{16} << 20;

@@ -20,11 +20,6 @@
 
 namespace mirrorcal {
 
-/// The largest thread count any option or flag accepts. Thread counts are validated against
-/// it everywhere (options' Validate(), the CLI's --threads) before they reach a thread pool or
-/// OpenMP: an unchecked --threads 100000 once crashed PCL's OpenMP FPFH.
-inline constexpr int kMaxThreads = 256;
-
 namespace internal {
 // First exception by index among the failed work items.
 class FirstError {

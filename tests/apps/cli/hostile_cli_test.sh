@@ -34,7 +34,7 @@ before=$(cd "$work" && find cap cell.yaml -type f -exec md5sum {} + | sort)
 # Wrong exit codes: CLI11's own (104-114) are now 2; help and version stay 0.
 expect 0 version "$bin" --version
 expect 0 help "$bin" calibrate --help
-expect 2 unknown-flag "$bin" calibrate --no-such-flag
+expect 2 unknown-flag "$bin" calibrate --cell "$work/cell.yaml" --capture "$work/cap" --out "$work/o.yaml" --no-such-flag
 expect 2 missing-required "$bin" calibrate --cell "$work/cell.yaml"
 expect 2 not-a-number "$bin" calibrate --cell "$work/cell.yaml" --capture "$work/cap" --out "$work/o.yaml" --threads abc
 expect 2 no-subcommand "$bin"
@@ -42,7 +42,7 @@ expect 2 no-subcommand "$bin"
 expect 2 threads-100000 "$bin" calibrate --cell "$work/cell.yaml" --capture "$work/cap" --out "$work/o.yaml" --threads 100000
 expect 2 threads-0 "$bin" calibrate --cell "$work/cell.yaml" --capture "$work/cap" --out "$work/o.yaml" --threads 0
 expect 2 eval-threads "$bin" dataset eval --out "$work/eval" --threads 100000
-expect 2 study-threads "$bin" study poses --out "$work/study" --threads 100000
+expect 2 study-threads "$bin" study table1 --out "$work/study" --threads 100000
 # Seeds: -1 and 2^64 are not silently 2^64 - 1.
 expect 2 seed-minus-1 "$bin" demo --out-dir "$work/demo" --seed -1
 expect 2 seed-2-64 "$bin" demo --out-dir "$work/demo" --seed 18446744073709551616
@@ -55,7 +55,8 @@ expect 2 out-is-cell "$bin" calibrate --cell "$work/cell.yaml" --capture "$work/
 mkfifo "$work/fifo.yaml"
 expect 2 cell-fifo "$bin" calibrate --cell "$work/fifo.yaml" --capture "$work/cap" --out "$work/o.yaml"
 expect 2 cell-dev-zero "$bin" calibrate --cell /dev/zero --capture "$work/cap" --out "$work/o.yaml"
-expect 2 cell-directory "$bin" calibrate --cell "$work" --capture "$work/cap" --out "$work/o.yaml"
+mkdir -p "$work/celldir"
+expect 2 cell-directory "$bin" calibrate --cell "$work/celldir" --capture "$work/cap" --out "$work/o.yaml"
 # Duplicate and non-scalar keys in the cell file.
 { cat "$work/cell.yaml"; echo "name: duplicate"; } > "$work/dup.yaml"
 expect 2 cell-duplicate-key "$bin" calibrate --cell "$work/dup.yaml" --capture "$work/cap" --out "$work/o.yaml"

@@ -270,14 +270,17 @@ struct YamlKeyChecker {
 }  // namespace
 
 void CheckYamlKeys(const std::string& yaml, const std::string& source) {
-  std::vector<YAML::Node> docs;
+  // The first document, the one the loaders read. Not YAML::LoadAll: yaml-cpp 0.7's loops
+  // forever on a stray ',' before the first node (found by fuzz_calibration; fixed upstream in
+  // yaml-cpp 0.8, jbeder/yaml-cpp#1319).
+  YAML::Node doc;
   try {
-    docs = YAML::LoadAll(yaml);
+    doc = YAML::Load(yaml);
   } catch (const YAML::Exception&) {
     return;  // the caller's parser reports syntax errors with its own field
   }
   YamlKeyChecker checker{source};
-  for (const YAML::Node& d : docs) checker.Check(d, "", 0);
+  checker.Check(doc, "", 0);
 }
 
 std::string JsonEscape(const std::string& text) {

@@ -54,7 +54,7 @@ std::string NotRegularFileReason(const std::string& path);
 std::string ReadTextFile(const std::string& path, const std::string& what,
                          std::uint64_t max_bytes = kMaxTextFileBytes);
 
-/// Checks the keys of every mapping of the YAML document `yaml`: a key given twice (YAML 1.2
+/// Checks the keys of every mapping of the (first) YAML document of `yaml`: a key given twice (YAML 1.2
 /// requires unique keys; yaml-cpp would silently use the first) and a key that is not a
 /// scalar (`? [a, b]`) are refused, and so is a document nested deeper than 64 levels or of
 /// more than 10^6 nodes (alias expansion). Syntax errors are left to the caller's parser.

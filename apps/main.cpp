@@ -2,7 +2,8 @@
 // Results go to stdout, logs to stderr (wired here: library code only logs through the hook).
 //
 // One exit-code contract for every command: 0 success, 1 the job ran and failed (or an internal
-// error), 2 bad input (argument, file or field: the message names it); the nightly job adds its
+// error), 2 bad input (argument, file or field: the message names it; also an input too large
+// for the memory); the nightly job adds its
 // own (docs/nightly.md). With --json, a failure to start also prints an error object on stdout
 // ({"success": false, "error": {"kind", "file", "field", "message"}}), so a script that reads
 // stdout never gets an empty document.
@@ -38,6 +39,26 @@ std::string Reason(const mirrorcal::InputError& e) {
   return what.rfind(prefix, 0) == 0 ? what.substr(prefix.size()) : what;
 }
 
+// CLI11 (2.1) converts "-1" to 2^64 - 1 and saturates 2^64 for unsigned options. Every seed of
+// every subcommand (an option whose long name ends in "seed") takes the decimal digits of an
+// integer in [0, 2^64 - 1] and nothing else.
+void CheckSeeds(CLI::App& app) {
+  const CLI::Validator seed_digits(
+      [](std::string& s) -> std::string {
+        const std::string max = "18446744073709551615";
+        const bool digits = !s.empty() && s.find_first_not_of("0123456789") == std::string::npos;
+        if (!digits || s.size() > max.size() || (s.size() == max.size() && s > max))
+          return "must be an integer in [0, 2^64 - 1], got '" + s + "'";
+        return "";
+      },
+      "UINT64");
+  for (CLI::Option* opt : app.get_options()) {
+    for (const std::string& name : opt->get_lnames())
+      if (name.size() >= 4 && name.compare(name.size() - 4, 4, "seed") == 0) opt->check(seed_digits);
+  }
+  for (CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) CheckSeeds(*sub);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -63,6 +84,7 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
+  CheckSeeds(app);
   const bool json = std::any_of(argv + 1, argv + argc,
                                 [](const char* a) { return std::string(a) == "--json"; });
   try {
@@ -79,12 +101,14 @@ int main(int argc, char** argv) {
     if (json) PrintJsonError("input", e.source(), e.field(), Reason(e));
     return 2;
   } catch (const std::bad_alloc&) {
+    // Inputs are checked against the file sizes and the image dimensions before allocating;
+    // what still does not fit is an input too large for this machine: bad input.
     const std::string msg =
-        "out of memory: the input asks for more than this machine has (a size in a file header "
-        "or a flag such as a resolution too large?)";
+        "out of memory: the inputs (cloud sizes, resolutions, decimation) need more memory than "
+        "is available";
     std::cerr << "mirrorcal: error: " << msg << "\n";
-    if (json) PrintJsonError("resources", "", "", msg);
-    return 1;
+    if (json) PrintJsonError("input", "", "", msg);
+    return 2;
   } catch (const std::exception& e) {
     std::cerr << "mirrorcal: internal error: " << e.what() << "\n";
     if (json) PrintJsonError("internal", "", "", e.what());

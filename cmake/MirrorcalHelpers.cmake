@@ -3,7 +3,12 @@
 # Warnings (as errors when MIRRORCAL_WERROR) on our own targets only, PRIVATE so that
 # consumers and third-party headers are never affected.
 function(mirrorcal_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow=local
+  # -Wshadow=local is GCC's spelling (clang, used by the fuzz preset, has no such option).
+  set(shadow "")
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    set(shadow -Wshadow=local)
+  endif()
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic ${shadow}
     -Wno-unused-parameter)
   if(MIRRORCAL_WERROR)
     target_compile_options(${target} PRIVATE -Werror)

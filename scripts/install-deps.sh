@@ -14,6 +14,8 @@ PACKAGES=(
   python3-matplotlib python3-numpy python3-yaml python3-pytest
   python3-rosbag python3-sensor-msgs
   python3-dev pybind11-dev
+  # the fuzz preset (fuzz/, docs/fuzzing.md): clang, libFuzzer's runtime, llvm-symbolizer
+  clang-14 libclang-rt-14-dev llvm-14
 )
 
 missing=()

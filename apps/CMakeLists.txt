@@ -2,6 +2,7 @@
 # one Register*/Run* pair per subcommand. Tests link mirrorcal_cli to call the parsers and jobs
 # directly. mirrorcal_cli is internal: neither installed nor exported.
 find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 add_library(mirrorcal_cli STATIC
   cmd_calibrate.cpp
   cmd_dataset.cpp
@@ -10,12 +11,13 @@ add_library(mirrorcal_cli STATIC
   cmd_occlusion.cpp
   cmd_pose_search.cpp
   cmd_recalibrate.cpp
+  cmd_report.cpp
   cmd_simulate.cpp
   cmd_study.cpp)
 target_include_directories(mirrorcal_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mirrorcal_cli
   PUBLIC mirrorcal::studies mirrorcal::pipeline mirrorcal::calib mirrorcal::datasets CLI11::CLI11
-  PRIVATE yaml-cpp)
+  PRIVATE yaml-cpp nlohmann_json::nlohmann_json)
 # The study figures: tools/plot_study.py is copied to <build>/share/mirrorcal and installed to
 # <prefix>/share/mirrorcal; the binary finds it relative to its own location (../share/mirrorcal).
 find_program(MIRRORCAL_PLOT_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
@@ -28,7 +30,9 @@ target_compile_definitions(mirrorcal_cli PRIVATE
   MIRRORCAL_DATADIR_REL="${CMAKE_INSTALL_DATADIR}/mirrorcal")
 configure_file(${PROJECT_SOURCE_DIR}/tools/plot_study.py
   ${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_DATADIR}/mirrorcal/plot_study.py COPYONLY)
-install(PROGRAMS ${PROJECT_SOURCE_DIR}/tools/plot_study.py
+configure_file(${PROJECT_SOURCE_DIR}/tools/plot_report.py
+  ${PROJECT_BINARY_DIR}/${CMAKE_INSTALL_DATADIR}/mirrorcal/plot_report.py COPYONLY)
+install(PROGRAMS ${PROJECT_SOURCE_DIR}/tools/plot_study.py ${PROJECT_SOURCE_DIR}/tools/plot_report.py
   DESTINATION ${CMAKE_INSTALL_DATADIR}/mirrorcal)
 mirrorcal_warnings(mirrorcal_cli)
 

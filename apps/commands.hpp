@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/pose_search.hpp"
+#include "mirrorcal/calib/report.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/studies/study.hpp"
@@ -63,6 +64,29 @@ void RegisterOcclusion(CLI::App& app, int& exit_code);
 /// Runs `mirrorcal occlusion` with these arguments (without the program and subcommand names);
 /// returns the exit code. Bad input throws mirrorcal::InputError naming the file or flag.
 int RunOcclusionArgs(const std::vector<std::string>& args);
+
+/// Registers `mirrorcal report` (the calibration report; cmd_report.cpp).
+void RegisterReport(CLI::App& app, int& exit_code);
+/// `mirrorcal report` after parsing and validation.
+struct ReportRequest {
+  std::string calibration;     ///< --calibration
+  std::string capture_dir;     ///< --capture
+  std::string out_dir;         ///< --out
+  std::string cell;            ///< --cell ("" : the capture's cell.yaml)
+  bool force = false;          ///< --force: overwrite an earlier report's files in out_dir
+  bool figures = true;         ///< false with --no-figures
+  std::string python;          ///< --python (empty: search, FindPlotPython)
+  calib::ReportOptions options;  ///< --gate-mm, --grid-mm
+};
+/// Parses the arguments after `report`. Every problem throws mirrorcal::InputError naming the
+/// flag ("<args>" for CLI11's own errors).
+ReportRequest ParseReportArgs(const std::vector<std::string>& args);
+/// Checks the inputs and the output directory (before loading anything), computes, writes
+/// DIR/report.{json,html}, the CSVs and (through tools/plot_report.py) the PNGs, prints a
+/// summary. Returns 0, or 1 when the figures could not be drawn; bad input throws InputError.
+int RunReport(const ReportRequest& request);
+/// ParseReportArgs then RunReport.
+int RunReportArgs(const std::vector<std::string>& args);
 
 /// Registers `mirrorcal study` (poses, mirror-angle, merge; cmd_study.cpp).
 void RegisterStudy(CLI::App& app, int& exit_code);

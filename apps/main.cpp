@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
+  mirrorcal::apps::RegisterReport(app, exit_code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

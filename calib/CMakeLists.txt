@@ -22,6 +22,7 @@ mirrorcal_add_library(calib
     src/sensing_backend.cpp
     src/pose_search.cpp
     src/score.cpp
+    src/report.cpp
     src/recalibrate.cpp
   PUBLIC_DEPS mirrorcal::solvers mirrorcal::datasets
   PRIVATE_DEPS Ceres::ceres yaml-cpp NLopt::nlopt Threads::Threads)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs mirrorcal's build dependencies from Debian 12 packages, by name.
 # Idempotent: packages already present are skipped, and nothing runs when all are there.
+# chromium renders the calibration report's page in its test (headless; skipped without it).
 # Uses apt-get directly as root, sudo apt-get otherwise. Never waits for input.
 set -euo pipefail
 
@@ -12,6 +13,7 @@ PACKAGES=(
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-matplotlib python3-numpy
+  chromium
 )
 
 missing=()

@@ -67,6 +67,11 @@ mirrorcal_add_gtest(calib_honesty_test HEAVY
   SOURCES calib/honesty_test.cpp
   DEPS mirrorcal::calib)
 
+# The calibration report's numbers: uncertainty against a Monte Carlo, the file's optional blocks.
+mirrorcal_add_gtest(calib_report_test
+  SOURCES calib/report_test.cpp
+  DEPS mirrorcal::calib)
+
 mirrorcal_add_gtest(calib_file_test
   SOURCES calib/calibration_file_test.cpp
   DEPS mirrorcal::calib yaml-cpp)
@@ -131,6 +136,11 @@ mirrorcal_add_gtest(apps_test HEAVY
           apps/occlusion_job_test.cpp
           apps/table1_args_test.cpp
   DEPS mirrorcal_cli yaml-cpp)
+# `mirrorcal report` end to end (simulate, calibrate, three reports; figures via matplotlib and
+# the page via headless Chromium when present).
+mirrorcal_add_gtest(report_cli_test HEAVY
+  SOURCES apps/report_cli_test.cpp
+  DEPS mirrorcal_cli nlohmann_json::nlohmann_json)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)

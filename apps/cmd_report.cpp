@@ -12,7 +12,9 @@
 #include <fstream>
 #include <iomanip>
 #include <iostream>
+#include <iterator>
 #include <map>
+#include <random>
 #include <sstream>
 
 #include "commands.hpp"
@@ -349,11 +351,17 @@ int RunReport(const ReportRequest& r) {
         if (s == pipeline::PointSource::kDirect) groups[{0, -1}].push_back(i);
         if (s == pipeline::PointSource::kViaMirror) groups[{1, f.scan_index[i]}].push_back(i);
       }
-      for (const auto& [key, idx] : groups) {
-        const std::size_t stride = std::max<std::size_t>(1, idx.size() / kMaxFusedPointsPerGroup + 1);
+      for (auto& [key, idx] : groups) {
+        // A seeded random subset: a stride over an organised scan would draw moire patterns.
+        if (idx.size() > kMaxFusedPointsPerGroup) {
+          std::mt19937_64 rng(1);
+          std::vector<Eigen::Index> keep;
+          std::sample(idx.begin(), idx.end(), std::back_inserter(keep), kMaxFusedPointsPerGroup, rng);
+          idx.swap(keep);
+        }
         const double tilt = key.second >= 0 ? Deg(capture.scans[key.second].tilt_rad) : 0.0;
-        for (std::size_t k = 0; k < idx.size(); k += stride) {
-          const Vec3 p = f.points.col(idx[k]);
+        for (const Eigen::Index i : idx) {
+          const Vec3 p = f.points.col(i);
           os << (v == 0 ? "nominal" : "calibrated") << ","
              << (key.first == 0 ? "direct" : "via_mirror") << "," << tilt << "," << p.x() << ","
              << p.y() << "," << p.z() << "\n";

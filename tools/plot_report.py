@@ -31,7 +31,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-DIRECT_COLOUR = "#7f8c99"
+DIRECT_COLOUR = "#5a6570"
+FLOOR_BAND_M = 0.015  # the top view leaves out the floor: points up to this height (m)
 TILT_COLOURS = ["#e07020", "#2a7fd4", "#2ca02c", "#9467bd", "#d62728", "#8c564b", "#e377c2"]
 
 
@@ -52,34 +53,48 @@ def tilt_colour(i):
 
 
 def residual_histogram(rep, rows, out, dpi):
+    """Left: the calibrated mirror's residuals per tilt, zoomed on their spread. Right: all tilts,
+    calibrated against nominal, over the whole gate (log counts: the nominal mirror's residuals
+    spread over the gate and lose most of their pairs)."""
     gate = rep["options"]["gate_mm"]
     cal = [r for r in rows if r["calibration"] == "calibrated" and r["via_mirror"] == "1"]
     nom = [r for r in rows if r["calibration"] == "nominal" and r["via_mirror"] == "1"]
     tilts = sorted({fnum(r["tilt_deg"]) for r in cal})
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11.0, 4.2), gridspec_kw={"width_ratios": [1.25, 1]})
     p99 = np.percentile(np.abs([fnum(r["residual_mm"]) for r in cal]), 99.5) if cal else gate
-    lim = min(gate, max(1.0, 1.3 * p99))
-    bins = np.linspace(-lim, lim, 81)
-    if nom:
-        v = np.clip([fnum(r["residual_mm"]) for r in nom], -lim, lim)
-        ax.hist(v, bins=bins, color="#bbbbbb", alpha=0.6,
-                label="nominal mirror, all tilts (n=%d)" % len(v))
-    per_tilt = {t["tilt_deg"]: t for t in rep["residuals"]["calibrated"]["per_tilt"]}
+    lim = min(gate, max(1.0, 1.2 * p99))
+    bins = np.linspace(-lim, lim, 71)
+    per_tilt = rep["residuals"]["calibrated"]["per_tilt"]
     for i, t in enumerate(tilts):
-        v = np.clip([fnum(r["residual_mm"]) for r in cal if fnum(r["tilt_deg"]) == t], -lim, lim)
-        st = min(per_tilt.items(), key=lambda kv: abs(kv[0] - t))[1] if per_tilt else {}
+        v = np.array([fnum(r["residual_mm"]) for r in cal if fnum(r["tilt_deg"]) == t])
+        st = min(per_tilt, key=lambda s: abs(s["tilt_deg"] - t)) if per_tilt else {}
         ax.hist(v, bins=bins, histtype="step", linewidth=1.8, color=tilt_colour(i),
-                label="tilt %.1f deg: n=%d, rms %.2f mm, mean %+.2f mm"
+                label="tilt %.1f deg: n=%d, rms %.2f, mean %+.2f mm"
                 % (t, len(v), st.get("rms_mm") or 0.0, st.get("mean_mm") or 0.0))
     ax.axvline(0.0, color="k", linewidth=0.8)
+    ax.set_xlim(-lim, lim)
     ax.set_xlabel("signed point-to-plane residual [mm] (+ toward the sensor)")
-    ax.set_ylabel("virtual points")
+    ax.set_ylabel("virtual points per bin")
     r = rep["residuals"]["calibrated"]
-    ax.set_title("Residuals of the points seen through the mirror\n"
-                 "calibrated: rms %.2f mm, %d of %d paired within %.0f mm"
-                 % (r["rms_mm"] or 0.0, r["matched"], r["selected"], gate), fontsize=10)
+    ax.set_title("Calibrated mirror, per tilt: rms %.2f mm, %d of %d paired"
+                 % (r["rms_mm"] or 0.0, r["matched"], r["selected"]), fontsize=10)
     ax.legend(fontsize=7.5, loc="upper left")
     ax.grid(alpha=0.3)
+
+    wide = np.linspace(-gate, gate, 61)
+    rn = rep["residuals"]["nominal"]
+    ax2.hist([fnum(x["residual_mm"]) for x in nom], bins=wide, color="#bbbbbb",
+             label="nominal: rms %.1f mm, %d of %d paired" % (rn["rms_mm"] or 0.0, rn["matched"],
+                                                               rn["selected"]))
+    ax2.hist([fnum(x["residual_mm"]) for x in cal], bins=wide, histtype="step", linewidth=1.8,
+             color="#1f4e79", label="calibrated: rms %.2f mm" % (r["rms_mm"] or 0.0))
+    ax2.set_yscale("log")
+    ax2.set_xlim(-gate, gate)
+    ax2.set_xlabel("signed residual [mm], whole %.0f mm gate" % gate)
+    ax2.set_ylabel("virtual points per bin (log)")
+    ax2.set_title("All tilts: nominal mirror vs calibrated", fontsize=10)
+    ax2.legend(fontsize=7.5, loc="upper left")
+    ax2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
@@ -104,22 +119,28 @@ def residual_map(rep, rows, fused, out, dpi):
                   if r["view"] == "calibrated" and r["source"] == "direct"]).reshape(-1, 2)
     ax.scatter(d[::2, 0], d[::2, 1], s=0.3, c="#d0d0d0", rasterized=True, label="direct scan")
     if cal:
+        # The mean signed residual per 4 cm cell: the sensor's noise averages out, what the
+        # plane gets wrong (a tilt of it: a gradient; a shift: one colour) stays.
         x = np.array([fnum(r["x_w"]) for r in cal])
         y = np.array([fnum(r["y_w"]) for r in cal])
         v = np.array([fnum(r["residual_mm"]) for r in cal])
-        lim = max(0.5, float(np.percentile(np.abs(v), 95)))
-        order = np.argsort(np.abs(v))  # large residuals drawn last, on top
-        sc = ax.scatter(x[order], y[order], s=3, c=v[order], cmap="RdBu_r", vmin=-lim, vmax=lim,
-                        rasterized=True)
-        cb = fig.colorbar(sc, ax=ax, shrink=0.85, extend="both")
-        cb.set_label("signed residual [mm] (+ toward the sensor)")
+        lim = max(0.5, float(np.percentile(np.abs(v), 80)))
+        hb = ax.hexbin(x, y, C=v, reduce_C_function=np.mean, gridsize=int(
+            max(10, (x.max() - x.min()) / 0.04)), mincnt=3, cmap="RdBu_r", vmin=-lim, vmax=lim,
+            linewidths=0.0)
+        cells = np.asarray(hb.get_array())
+        if cells.size:
+            lim = max(0.3, float(np.percentile(np.abs(cells), 95)))
+            hb.set_clim(-lim, lim)
+        cb = fig.colorbar(hb, ax=ax, shrink=0.85, extend="both")
+        cb.set_label("mean signed residual per cell [mm] (+ toward the sensor)")
     mirror_line(ax, rep, "calibrated_corners", color="#444444", linewidth=2.5, label="mirror")
     working_area_box(ax, rep)
     ax.set_aspect("equal")
     ax.set_xlabel("x_W [m]")
     ax.set_ylabel("y_W [m]")
-    ax.set_title("Residuals of the virtual points, bird's-eye view (calibrated mirror)",
-                 fontsize=10)
+    ax.set_title("Residuals of the virtual points, bird's-eye view (calibrated mirror)\n"
+                 "mean per 4 cm cell (at least 3 points), over the direct scan", fontsize=10)
     ax.legend(fontsize=7.5, loc="lower right", markerscale=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -135,12 +156,16 @@ def fused_view(rep, fused, out, dpi, side):
     for ax, view in zip(axes, ["nominal", "calibrated"]):
         d = np.array([[fnum(r["x_w"]), fnum(r["y_w"]), fnum(r["z_w"])] for r in fused
                       if r["view"] == view and r["source"] == "direct"]).reshape(-1, 3)
+        if not side:  # from above, the floor hides everything: only what stands on it
+            d = d[d[:, 2] > FLOOR_BAND_M]
         ax.scatter(d[:, 0], d[:, j], s=0.4, c=DIRECT_COLOUR, rasterized=True,
                    label="direct scan (n=%d)" % len(d))
         for i, t in enumerate(tilts):
             p = np.array([[fnum(r["x_w"]), fnum(r["y_w"]), fnum(r["z_w"])] for r in fused
                           if r["view"] == view and r["source"] == "via_mirror"
                           and fnum(r["tilt_deg"]) == t]).reshape(-1, 3)
+            if not side:
+                p = p[p[:, 2] > FLOOR_BAND_M]
             ax.scatter(p[:, 0], p[:, j], s=0.4, c=tilt_colour(i), rasterized=True, alpha=0.6,
                        label="via mirror, tilt %.1f deg (n=%d)" % (t, len(p)))
         if not side:
@@ -156,13 +181,17 @@ def fused_view(rep, fused, out, dpi, side):
             ax.set_aspect("equal")
         ax.legend(fontsize=7, loc="upper right", markerscale=10)
     lo, hi = rep["working_area_w"]["min"], rep["working_area_w"]["max"]
-    axes[0].set_xlim(lo[0] - 0.6, hi[0] + 0.4)
+    mirror_x = min(c[0] for c in rep["mirror_w"]["nominal_corners"] + rep["mirror_w"]["calibrated_corners"])
+    axes[0].set_xlim(min(lo[0] - 0.6, mirror_x - 0.05), hi[0] + 0.4)
     if side:
-        axes[0].set_ylim(-0.05, 1.0)
+        z = np.array([fnum(r["z_w"]) for r in fused])
+        axes[0].set_ylim(min(-0.03, np.nanpercentile(z, 0.5) - 0.01),
+                         max(0.3, np.nanpercentile(z, 99.9) + 0.05))
     else:
         axes[0].set_ylim(lo[1] - 0.4, hi[1] + 0.4)
     fig.suptitle("Fused view %s: points seen through the mirror, unreflected, over the direct scan"
-                 % ("from the side" if side else "from above"), fontsize=11)
+                 % ("from the side" if side else "from above (points more than %.0f mm above the "
+                    "floor)" % (FLOOR_BAND_M * 1e3)), fontsize=11)
     fig.tight_layout()
     fig.savefig(out, dpi=dpi)
     plt.close(fig)

@@ -170,7 +170,8 @@ std::string SummaryHtml(const json& j, const fs::path& dir, const std::string& f
   std::ostringstream h;
   h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n"
     << "<title>mirrorcal calibration report</title>\n<style>\n"
-    << "body{font-family:'DejaVu Sans',Arial,sans-serif;margin:16px 24px;color:#222;font-size:13px}\n"
+    << "body{font-family:'DejaVu Sans',Arial,sans-serif;margin:16px 24px;color:#222;font-size:13px;"
+    << "max-width:1240px}\n"
     << "h1{font-size:20px;margin:0 0 4px}h2{font-size:15px;margin:14px 0 6px}\n"
     << ".sub{color:#555;margin-bottom:10px}\n"
     << ".cols{display:flex;gap:18px;flex-wrap:wrap}\n"
@@ -178,7 +179,9 @@ std::string SummaryHtml(const json& j, const fs::path& dir, const std::string& f
     << "th{background:#f0f0f0}td.n{text-align:right;font-variant-numeric:tabular-nums}\n"
     << ".ok{color:#1a7f37;font-weight:bold}.bad{color:#c62828;font-weight:bold}\n"
     << ".figs{display:grid;grid-template-columns:1fr 1fr;gap:10px;margin-top:8px}\n"
-    << ".figs figure{margin:0}.figs img{width:100%;border:1px solid #ccc}\n"
+    << ".figs figure{margin:0}.figs figure.wide{grid-column:span 2}.figs img{width:100%;border:1px solid #ccc}\n"
+    << ".verdict{padding:6px 10px;margin:6px 0;border-radius:4px;font-size:14px}"
+    << ".verdict.ok{background:#e6f4ea}.verdict.bad{background:#fde7e7}\n"
     << "figcaption{color:#444;font-size:12px}.note{color:#c62828}\n"
     << "</style></head><body>\n";
   const std::string term = c["termination"].get<std::string>();
@@ -190,6 +193,11 @@ std::string SummaryHtml(const json& j, const fs::path& dir, const std::string& f
     << HtmlEscape(j["inputs"]["capture"].get<std::string>()) << "</code>, cell <code>"
     << HtmlEscape(j["inputs"]["cell"].get<std::string>()) << "</code>; report "
     << HtmlEscape(j["created_utc"].get<std::string>()) << "</div>\n";
+  const bool consistent = j["agreement"]["consistent"].get<bool>();
+  h << "<div class=\"verdict " << (consistent ? "ok" : "bad") << "\">"
+    << (consistent ? "This capture agrees with the calibration: "
+                   : "This capture does NOT agree with the calibration: ")
+    << HtmlEscape(j["agreement"]["reason"].get<std::string>()) << "</div>\n";
   h << "<div class=\"cols\"><div><h2>Calibration</h2><table>\n"
     << "<tr><th>termination</th><td class=\"" << (good ? "ok" : "bad") << "\">"
     << HtmlEscape(term.empty() ? "(not in the file)" : term) << "</td></tr>\n"
@@ -241,18 +249,23 @@ std::string SummaryHtml(const json& j, const fs::path& dir, const std::string& f
   struct Fig {
     const char* file;
     const char* caption;
+    bool wide;  // two panels: the page's full width
   };
   const Fig figs[] = {
-      {"residual_histogram.png", "Signed point-to-plane residuals of the virtual points, per tilt"},
-      {"residual_map.png", "Residuals on the bird's-eye map of the cell (W), over the direct scan"},
-      {"fused_top.png", "Fused view from above: nominal mirror vs calibrated, over the direct scan"},
-      {"fused_side.png", "Fused view from the side (x_W vs height)"},
+      {"residual_histogram.png", "Signed point-to-plane residuals of the virtual points, per tilt",
+       true},
+      {"residual_map.png", "Residuals on the bird's-eye map of the cell (W), over the direct scan",
+       false},
       {"uncertainty_map.png",
-       "How far a floor point seen through the mirror moves under 1 sigma of the calibration"}};
+       "How far a floor point seen through the mirror moves under 1 sigma of the calibration",
+       false},
+      {"fused_top.png", "Fused view from above: nominal mirror vs calibrated, over the direct scan",
+       true},
+      {"fused_side.png", "Fused view from the side (x_W vs height)", true}};
   h << "<div class=\"figs\">\n";
   for (const Fig& f : figs) {
     if (!fs::exists(dir / f.file)) continue;
-    h << "<figure><img alt=\"" << f.file << "\" src=\"data:image/png;base64,"
+    h << "<figure" << (f.wide ? " class=\"wide\"" : "") << "><img alt=\"" << f.file << "\" src=\"data:image/png;base64,"
       << Base64(ReadBytes(dir / f.file)) << "\"><figcaption>" << HtmlEscape(f.caption)
       << " (" << f.file << ")</figcaption></figure>\n";
   }
@@ -422,6 +435,30 @@ int RunReport(const ReportRequest& r) {
                               {"working_area_max_mm", Mm(change.working_area_max_m)},
                               {"working_area_rms_mm", Mm(change.working_area_rms_m)}};
   j["residuals"] = {{"calibrated", ResidualsJson(res)}, {"nominal", ResidualsJson(res_nominal)}};
+  // Does this capture agree with the calibration? Its residuals against what the solver reached
+  // when it computed it (the file's quality block), else against the sensor's noise scale.
+  {
+    const double ref_m = cal.has_quality ? cal.residual_rms_m : 0.0015;
+    const double limit_m = std::max(2.0 * ref_m, ref_m + 1e-3);
+    std::ostringstream why;
+    bool consistent = res.ok;
+    why << std::fixed << std::setprecision(2);
+    if (!res.ok) {
+      why << res.message;
+    } else if (res.rms_m > limit_m) {
+      consistent = false;
+      why << "residual rms " << Mm(res.rms_m) << " mm on this capture, against "
+          << Mm(ref_m) << (cal.has_quality ? " mm when the calibration was computed" : " mm expected");
+    } else if (res.inlier_ratio < 0.5) {
+      consistent = false;
+      why << "only " << 100.0 * res.inlier_ratio << " % of the virtual points pair with the direct scan";
+    } else {
+      why << "residual rms " << Mm(res.rms_m) << " mm (limit " << Mm(limit_m) << " mm), "
+          << 100.0 * res.inlier_ratio << " % paired";
+    }
+    j["agreement"] = {{"consistent", consistent}, {"reason", why.str()},
+                      {"rms_limit_mm", Mm(limit_m)}};
+  }
   j["uncertainty"] = {{"computed", unc.seen > 0},
                       {"message", unc_message},
                       {"points", unc.rows * unc.cols},
@@ -496,6 +533,8 @@ int RunReport(const ReportRequest& r) {
        << unc.rows * unc.cols << " grid points seen)\n";
   else
     os << "  uncertainty: " << unc_message << "\n";
+  os << "  " << (j["agreement"]["consistent"].get<bool>() ? "agrees" : "DOES NOT AGREE") << ": "
+     << j["agreement"]["reason"].get<std::string>() << "\n";
   os << "  written: " << (dir / "report.html").string() << " (and report.json, CSVs"
      << (exit_code == 0 && r.figures ? ", PNGs" : "") << ")\n";
   std::cout << os.str();

@@ -138,6 +138,8 @@ TEST_F(ReportCli, GoodNominalAndWrongCalibrationsAreToldApartByTheirResiduals) {
             << "), nominal " << n_rms << " mm (" << n["matched"] << "), wrong " << w_rms
             << " mm (" << w["matched"] << "), wrong mean " << w["mean_mm"] << " mm\n";
   EXPECT_TRUE(g["ok"].get<bool>());
+  EXPECT_TRUE(good["agreement"]["consistent"].get<bool>()) << good["agreement"]["reason"];
+  EXPECT_FALSE(wrong["agreement"]["consistent"].get<bool>()) << wrong["agreement"]["reason"];
   // The calibration explains the capture at the sensor's noise (1 mm at 2 m).
   EXPECT_LT(g_rms, 3.0);
   EXPECT_GT(g["inlier_ratio"].get<double>(), 0.8);

@@ -267,6 +267,19 @@ TEST_F(ReportCli, BadInputsAreNamedAndTheOutputDirectoryRulesHold) {
   EXPECT_TRUE(fs::exists(out / "notes.txt")) << "--force touches only the report's own files";
 }
 
+// Without matplotlib (here: an interpreter that does not exist) the numbers and the page are
+// still written, the page says why it has no figures, and the exit code is 1.
+TEST_F(ReportCli, WithoutMatplotlibTheNumbersAndThePageAreWrittenAndTheExitCodeSaysSo) {
+  const fs::path out = Dir() / "nomatplotlib";
+  EXPECT_EQ(Report((Dir() / "good.yaml").string(), out, {"--python", "/nonexistent/python3"}), 1);
+  EXPECT_TRUE(fs::exists(out / "report.json"));
+  EXPECT_FALSE(fs::exists(out / "residual_histogram.png"));
+  std::ifstream html(out / "report.html");
+  std::ostringstream page;
+  page << html.rdbuf();
+  EXPECT_NE(page.str().find("Figures not drawn: no python3 that imports matplotlib"), std::string::npos);
+}
+
 TEST_F(ReportCli, FiguresAndThePageRender) {
   const fs::path out = Dir() / "render";
   const int rc = Report((Dir() / "good.yaml").string(), out);

@@ -32,7 +32,7 @@ namespace mirrorcal::apps {
 namespace {
 
 namespace fs = std::filesystem;
-using nlohmann::json;
+using json = nlohmann::ordered_json;  // keys in the order written (schema first)
 
 // Every file the report writes (the output-directory rules check these, nothing else is
 // touched, and --force overwrites only these).

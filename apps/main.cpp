@@ -84,6 +84,7 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
+  mirrorcal::apps::RegisterReport(app, exit_code);
   CheckSeeds(app);
   const bool json = std::any_of(argv + 1, argv + argc,
                                 [](const char* a) { return std::string(a) == "--json"; });

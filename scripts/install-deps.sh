@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs mirrorcal's build dependencies from Debian 12 packages, by name.
 # Idempotent: packages already present are skipped, and nothing runs when all are there.
+# chromium renders the calibration report's page in its test (headless; skipped without it).
 # Uses apt-get directly as root, sudo apt-get otherwise. Never waits for input.
 set -euo pipefail
 
@@ -16,6 +17,8 @@ PACKAGES=(
   python3-dev pybind11-dev
   # the fuzz preset (fuzz/, docs/fuzzing.md): clang, libFuzzer's runtime, llvm-symbolizer
   clang-14 libclang-rt-14-dev llvm-14
+  # the calibration report's render check (docs/report.md): headless Chromium
+  chromium
 )
 
 missing=()

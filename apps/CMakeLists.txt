@@ -4,6 +4,7 @@
 find_package(CLI11 REQUIRED)
 add_library(mirrorcal_cli STATIC
   cmd_calibrate.cpp
+  cmd_cell.cpp
   cmd_dataset.cpp
   cmd_demo.cpp
   cmd_geometry.cpp

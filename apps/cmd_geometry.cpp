@@ -8,6 +8,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/geometry/aiming.hpp"
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/frames.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 
@@ -30,30 +31,53 @@ void PrintPoint(const char* name, const Vec3& p) {
             << ", " << p.z() << ") m\n";
 }
 
-int RunGeometryWalkthrough(double target_x, double target_y) {
-  // The default cell (paper setup): sensor 2.1 m above the floor looking down, mirror plane
-  // x = -1.2 m in B (vertical, facing the cell), tilt radius r = 0.06 m.
-  const double height = 2.1, r = 0.06;
-  const geometry::Plane mirror{Vec3::UnitX(), 1.2};
-  geometry::MirrorRectangle rect;
-  rect.center = Vec3(-1.2, 0.0, height - 1.0);  // centre 1.0 m above the floor
-  rect.normal = mirror.n;
-  rect.u = Vec3::UnitY();
-  geometry::TiltUnitModel tilt = geometry::TiltUnitModel::Paper(r);
-  tilt.resolution_rad = 0.01286 * kDegToRad;  // FLIR PTU-E46 step
+int RunGeometryWalkthrough(const datasets::CellConfig& cell, const std::string& source,
+                           double target_x, double target_y) {
+  // The cell's nominal mirror 0 and tilt unit. The default cell (paper setup): sensor 2.1 m
+  // above the floor looking down, mirror plane x = -1.2 m in B (vertical, facing the cell),
+  // tilt radius r = 0.06 m.
+  if (cell.mirrors.empty()) throw InputError(source, "mirrors", "the cell has no mirror");
+  const double height = cell.sensor.height_m, r = cell.tilt.r_m;
+  const geometry::MirrorRectangle rect = datasets::NominalMirror(cell, 0);
+  const geometry::Plane mirror = rect.plane().Canonical();
+  geometry::TiltUnitModel tilt = cell.tilt.Nominal();
+  const geometry::Plane floor = cell.FloorPlane();
 
-  std::cout << "mirrorcal geometry walkthrough (default cell)\n"
-            << "  base frame B: sensor optical frame at zero tilt (x right, y down, z to floor)\n"
-            << "  sensor height " << height << " m, tilt radius r = " << r << " m\n"
-            << "  mirror plane n.x + d = 0 with n = (1, 0, 0), d = 1.2 m  (x = -1.2 m)\n"
-            << "  mirror rectangle 0.9 m x 1.2 m, centre 1.0 m above the floor\n\n";
+  if (source.empty()) {
+    std::cout << "mirrorcal geometry walkthrough (default cell)\n"
+              << "  base frame B: sensor optical frame at zero tilt (x right, y down, z to floor)\n"
+              << "  sensor height " << height << " m, tilt radius r = " << r << " m\n"
+              << "  mirror plane n.x + d = 0 with n = (1, 0, 0), d = 1.2 m  (x = -1.2 m)\n"
+              << "  mirror rectangle 0.9 m x 1.2 m, centre 1.0 m above the floor\n\n";
+  } else {
+    std::cout << "mirrorcal geometry walkthrough (cell '" << cell.name << "', " << source << ")\n"
+              << "  base frame B: sensor optical frame at zero tilt (x right, y down, z along "
+                 "the optical axis)\n"
+              << "  sensor height " << height << " m, tilt radius r = " << r << " m\n"
+              << "  floor plane in B: n = (" << floor.n.x() << ", " << floor.n.y() << ", "
+              << floor.n.z() << "), d = " << floor.d << " m"
+              << (cell.mounting_T_world_base ? " (sensor.mounting)" : " (straight down)") << "\n"
+              << "  mirror '" << cell.mirrors[0].id << "' plane n.x + d = 0 with n = ("
+              << mirror.n.x() << ", " << mirror.n.y() << ", " << mirror.n.z()
+              << "), d = " << mirror.d << " m\n"
+              << "  mirror rectangle " << 2.0 * rect.half_width << " m x "
+              << 2.0 * rect.half_height << " m, centre " << cell.HeightAboveFloor(rect.center)
+              << " m above the floor\n\n";
+  }
 
   const Mat4 H_m = geometry::ReflectionMatrix(mirror);
   PrintMatrix("H_m (H_real_virtual, Householder reflection; paper's row 1 col 3 typo fixed)", H_m);
   std::cout << "  det = " << H_m.topLeftCorner<3, 3>().determinant()
             << ", |H_m H_m - I| = " << (H_m * H_m - Mat4::Identity()).norm() << "\n\n";
 
-  const Vec3 X_t(target_x, target_y, height);
+  // The target on the floor at (target_x, target_y) in B: z_B from the floor plane
+  // n.x + d = 0 (straight down: z_B = height).
+  Vec3 X_t(target_x, target_y, height);
+  if (cell.mounting_T_world_base) {
+    if (std::abs(floor.n.z()) < 1e-6)
+      throw InputError(source, "sensor.mounting", "the optical axis is parallel to the floor");
+    X_t.z() = -(floor.d + floor.n.x() * target_x + floor.n.y() * target_y) / floor.n.z();
+  }
   PrintPoint("target under the arm, on the floor, X_t (B)", X_t);
   const Vec3 X_tv = geometry::VirtualTarget(mirror, X_t);
   PrintPoint("virtual target X_tv = H_m^-1 X_t  (B)     ", X_tv);
@@ -86,7 +110,7 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
   PrintPoint("reflection ray hits the mirror at (B)", ray.hit_point);
   std::cout << "  inside the mirror rectangle: " << (ray.hits ? "yes" : "NO")
             << ", incidence " << ray.incidence_rad * kRadToDeg << " deg, optical path "
-            << ray.path_length_m << " m (direct range to the floor straight below: " << height
+            << ray.path_length_m << " m (direct range to the floor straight below: " << floor.d
             << " m)\n";
 
   const auto direct = geometry::AimTiltAngle(tilt, X_t);
@@ -94,7 +118,7 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
             << " deg (the arm occludes it from here)\n";
 
   // What a 1 degree mirror displacement does: the error metrics every study reports.
-  const Vec3 n_disp = Eigen::AngleAxisd(1.0 * kDegToRad, Vec3::UnitY()) * mirror.n;
+  const Vec3 n_disp = Eigen::AngleAxisd(1.0 * kDegToRad, rect.u) * mirror.n;
   const geometry::Plane displaced{n_disp, -n_disp.dot(rect.center)};
   const geometry::MirrorError e = geometry::ComputeMirrorError(displaced, mirror);
   const Vec3 X_wrong = geometry::Reflect(displaced, X_tv);
@@ -110,11 +134,20 @@ int RunGeometryWalkthrough(double target_x, double target_y) {
 }  // namespace
 
 void RegisterGeometry(CLI::App& app, int& exit_code) {
-  auto* cmd = app.add_subcommand("geometry", "Walk through the geometry of the default cell");
+  auto* cmd = app.add_subcommand(
+      "geometry", "Walk through the geometry of a cell (mirror 0; default: the built-in cell)");
   static double target_x = 0.25, target_y = 0.0;
-  cmd->add_option("--target-x", target_x, "Target x in the base frame (m)");
-  cmd->add_option("--target-y", target_y, "Target y in the base frame (m)");
-  cmd->callback([&exit_code] { exit_code = RunGeometryWalkthrough(target_x, target_y); });
+  static std::string cell_path;
+  cmd->add_option("--cell", cell_path, "Cell file (default: the built-in default cell)");
+  cmd->add_option("--target-x", target_x, "Target x in the base frame (m), on the floor");
+  cmd->add_option("--target-y", target_y, "Target y in the base frame (m), on the floor");
+  cmd->callback([&exit_code] {
+    if (!std::isfinite(target_x)) throw InputError("<cli>", "--target-x", "must be finite");
+    if (!std::isfinite(target_y)) throw InputError("<cli>", "--target-y", "must be finite");
+    const datasets::CellConfig cell =
+        cell_path.empty() ? datasets::DefaultCell() : datasets::LoadCell(cell_path);
+    exit_code = RunGeometryWalkthrough(cell, cell_path, target_x, target_y);
+  });
 }
 
 }  // namespace mirrorcal::apps

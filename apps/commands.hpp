@@ -18,8 +18,12 @@ namespace mirrorcal::apps {
 
 /// Registers `mirrorcal demo` (the main job on the simulated cell).
 void RegisterDemo(CLI::App& app, int& exit_code);
-/// Registers `mirrorcal geometry` (the geometry walkthrough of the default cell).
+/// Registers `mirrorcal geometry` (the geometry walkthrough of a cell; --cell, default built in).
 void RegisterGeometry(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal cell init` (a commented template of a real cell's file; cmd_cell.cpp).
+void RegisterCell(CLI::App& app, int& exit_code);
+/// Registers `mirrorcal plan-tilts` (the tilts to command for a calibration; cmd_cell.cpp).
+void RegisterPlanTilts(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal calibrate`.
 void RegisterCalibrate(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal pose-search`.

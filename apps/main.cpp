@@ -21,6 +21,8 @@ int main(int argc, char** argv) {
   int exit_code = 0;
   mirrorcal::apps::RegisterDemo(app, exit_code);
   mirrorcal::apps::RegisterGeometry(app, exit_code);
+  mirrorcal::apps::RegisterCell(app, exit_code);
+  mirrorcal::apps::RegisterPlanTilts(app, exit_code);
   mirrorcal::apps::RegisterCalibrate(app, exit_code);
   mirrorcal::apps::RegisterSimulate(app, exit_code);
   mirrorcal::apps::RegisterDataset(app, exit_code);
@@ -32,7 +34,10 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // --help and --version exit 0; every other parse error is bad input: exit 2 (CLI11 would
+    // return its own codes, 105 to 109).
+    const int code = app.exit(e);
+    return code == 0 ? 0 : 2;
   } catch (const mirrorcal::InputError& e) {
     std::cerr << "mirrorcal: error: " << e.what() << "\n";
     return 2;

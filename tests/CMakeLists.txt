@@ -42,7 +42,7 @@ mirrorcal_add_gtest(capture_io_test
 
 mirrorcal_add_gtest(datasets_test
   SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/realism_test.cpp
-          datasets/file_io_test.cpp datasets/scene_grid_test.cpp
+          datasets/file_io_test.cpp datasets/scene_grid_test.cpp datasets/real_cell_test.cpp
   DEPS mirrorcal::datasets)
 
 mirrorcal_add_gtest(solvers_test
@@ -123,6 +123,13 @@ mirrorcal_add_gtest(table1_test HEAVY
 # The command-line tool (needs the apps) and the studies: argument parsing through the
 # mirrorcal_cli library, end to end (simulate -> calibrate, a failure keeps the output file), and
 # study sharding/merging, seeds, figures (plot_study.py).
+# `cell init`, `plan-tilts`, `geometry --cell` through the binary (fast: no rendering).
+if(TARGET mirrorcal)
+  add_test(NAME cli.cell
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/cell_cli_test.sh $<TARGET_FILE:mirrorcal>
+            ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
+  set_tests_properties(cli.cell PROPERTIES LABELS unit)
+endif()
 if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
   return()
 endif()

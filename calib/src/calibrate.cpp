@@ -38,6 +38,8 @@ std::string CalibrationProblem::Validate(bool robot_only) const {
   if (!std::isfinite(floor_z_base_m))
     return "floor_z_base_m: must be finite (metres; the floor is the plane z_B = floor_z_base_m, "
            "the cell's sensor height)";
+  if (!(floor_normal_base.allFinite() && std::abs(floor_normal_base.norm() - 1.0) < 1e-9))
+    return "floor_normal_base: must be a unit vector (the floor's upward normal in B)";
   if (robot_only && std::isnan(height_threshold_m))
     return "height_threshold_m: required by the robot-only selection (metres above the floor; "
            "the cell's height threshold, datasets::CellConfig::HeightThreshold())";
@@ -67,7 +69,7 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
     }
     Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
     Vec3 nn = eig.eigenvectors().col(0);
-    if (nn.z() > 0.0) nn = -nn;  // toward the sensor
+    if (nn.dot(problem.floor_normal_base) < 0.0) nn = -nn;  // toward the sensor
     *mean = m;
     *normal = nn;
     *spread_x2 = sx2;
@@ -77,9 +79,8 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
   Vec3 mean, normal;
   double sx2 = 0.0;
   int n = 0;
-  const double floor_z = problem.floor_z_base_m;
-  if (!fit([&](const Vec3& p) { return std::abs(p.z() - floor_z) < 0.05; }, &mean, &normal, &sx2,
-           &n)) {
+  if (!fit([&](const Vec3& p) { return std::abs(problem.HeightAboveFloor(p)) < 0.05; }, &mean,
+           &normal, &sx2, &n)) {
     out.message = "fewer than 100 direct-scan points within 5 cm of the nominal floor";
     return out;
   }
@@ -98,7 +99,15 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
   const double sigma = 1.4826 * solvers::ComputeStats(res).median;
   out.ok = true;
   out.floor_points = n;
-  out.offset_rad = std::atan2(-normal.x(), -normal.z());
+  const Vec3& nb = problem.floor_normal_base;
+  if (std::hypot(nb.x(), nb.z()) < 0.1) {
+    out.ok = false;
+    out.message = "the floor normal is (nearly) along the tilt axis y_B: the floor cannot show "
+                  "the encoder offset";
+    return out;
+  }
+  // Straight down: atan2(-0, 1) = -0, so the difference is the fitted angle bit for bit.
+  out.offset_rad = std::atan2(-normal.x(), -normal.z()) - std::atan2(-nb.x(), -nb.z());
   out.std_rad = sx2 > 0.0 ? sigma / std::sqrt(sx2) : INFINITY;
   return out;
 }

@@ -15,7 +15,9 @@ CalibrationProblem MakeCalibrationProblem(const datasets::CellConfig& cell,
   CalibrationProblem pb;
   pb.nominal_mirror = datasets::NominalMirror(cell, mirror_index);
   pb.nominal_tilt = cell.tilt.Nominal();
-  pb.floor_z_base_m = cell.sensor.height_m;
+  const geometry::Plane floor = cell.FloorPlane();  // the mount's floor in B
+  pb.floor_z_base_m = floor.d;
+  pb.floor_normal_base = floor.n;
   pb.height_threshold_m = cell.HeightThreshold();
   std::vector<const Points3*> direct;
   Eigen::Index n_direct = 0;

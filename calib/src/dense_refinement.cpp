@@ -238,7 +238,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
         const Vec3 w = x - q;
         const double along = m.dot(w);
         if (std::abs(along) > gate_m) continue;
-        if (std::abs(problem.floor_z_base_m - q.z()) >= o.select.floor_band_m) {
+        if (std::abs(problem.HeightAboveFloor(q)) >= o.select.floor_band_m) {
           const double max_t = dense.tangential_gate_factor * target.spacing[slot];
           if (w.squaredNorm() - along * along > max_t * max_t) continue;
         }

@@ -80,7 +80,6 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
   const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
   const geometry::MirrorRectangle mirror = datasets::NominalMirror(cell, options.mirror_index);
   const Mat4 H_real_virtual = geometry::ReflectionMatrix(mirror.plane());
-  const double floor_z = cell.sensor.height_m;
   const double thr = EffectiveHeightThreshold(cell, options);
 
   PointMasks masks;
@@ -90,7 +89,7 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
   for (Eigen::Index i = 0; i < D.cols(); ++i) {
     if (!D.col(i).allFinite()) continue;
     const Vec3 X = Apply(T0, Vec3(D.col(i)));
-    masks.direct[i] = floor_z - X.z() > thr;
+    masks.direct[i] = cell.HeightAboveFloor(X) > thr;
   }
 
   const Points3& R = pair.reflection.points;
@@ -106,7 +105,7 @@ PointMasks RobotPointMasks(const ScanPair& pair, const datasets::CellConfig& cel
     // Counted only when seen through the mirror rectangle shrunk by the margin.
     if (via_mirror(X_v) != geometry::RayPath::kViaMirror) continue;
     const Vec3 X = Apply(H_T, p);
-    masks.reflect[i] = floor_z - X.z() > thr;
+    masks.reflect[i] = cell.HeightAboveFloor(X) > thr;
   }
   return masks;
 }

@@ -254,10 +254,10 @@ std::string CheckCapture(const datasets::Capture& c, const datasets::CellConfig&
       // and a shift along its normal leave in place: such a calibration can be confidently
       // wrong (measured: 0.3 deg off with a reported std of 0.02 deg).
       if (!cell.robots.empty()) {
-        const double floor_z = cell.sensor.height_m, threshold = cell.HeightThreshold();
+        const double threshold = cell.HeightThreshold();
         int robot = 0;
         for (Eigen::Index i = 0; i < s.points.cols(); ++i)
-          robot += s.points.col(i).allFinite() && floor_z - s.points(2, i) > threshold;
+          robot += s.points.col(i).allFinite() && cell.HeightAboveFloor(s.points.col(i)) > threshold;
         if (robot < o.min_robot_points) {
           std::ostringstream os;
           os << "the direct scan has " << robot << " points above the robot height threshold ("

@@ -99,7 +99,8 @@ struct Fit {
   double fitness = 0.0;
   solvers::RobustStats residuals;
 };
-Fit Evaluate(const Scene& scene, const geometry::Plane& plane, double r, double floor_z,
+Fit Evaluate(const Scene& scene, const geometry::Plane& plane, double r,
+             const CalibrationProblem& problem,
              double threshold, double max_range, const solvers::KdTree& tree,
              const Points3& target_normals, double gate) {
   Fit f;
@@ -111,7 +112,7 @@ Fit Evaluate(const Scene& scene, const geometry::Plane& plane, double r, double 
       const Vec3 v = s.virtual_points.col(i);
       if (!v.allFinite() || v.norm() > max_range) continue;
       const Vec3 x = Apply(T, v);
-      if (!(floor_z - x.z() > threshold)) continue;
+      if (!(problem.HeightAboveFloor(x) > threshold)) continue;
       ++f.candidates;
       const int j = tree.NearestWithin(x, gate, nullptr);
       if (j < 0) continue;
@@ -130,7 +131,6 @@ RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& prob
                               const CalibrationOptions& o) {
   const double r0 = problem.nominal_tilt.radius();
   const Mat4 H_nominal = geometry::ReflectionMatrix(problem.nominal_mirror.plane().Canonical());
-  const double floor_z = problem.floor_z_base_m;
   const double threshold = problem.height_threshold_m;
   auto robot = [&](const Points3& P, const Mat4& T, Points3* kept) {
     kept->resize(3, P.cols());
@@ -139,7 +139,7 @@ RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& prob
       const Vec3 p = P.col(i);
       if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
       const Vec3 X = Apply(T, p);
-      if (floor_z - X.z() > threshold) kept->col(m++) = X;
+      if (problem.HeightAboveFloor(X) > threshold) kept->col(m++) = X;
     }
     kept->conservativeResize(3, m);
   };
@@ -167,7 +167,6 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
   const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
   const Mat4 H_nominal = geometry::ReflectionMatrix(nominal);
   const RigidOptions& rig = o.rigid;
-  const double floor_z = problem.floor_z_base_m;
   const double threshold = problem.height_threshold_m;
   auto fail = [out](Termination termination, const std::string& reason) {
     *out = Fail(*out, termination, reason);
@@ -262,7 +261,7 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
 
   // Quality of the reported reflection against the full direct robot cloud.
   const solvers::KdTree tree(target.points);
-  const Fit fit = Evaluate(scene, out->plane, r0, floor_z, threshold, o.select.max_range_m, tree,
+  const Fit fit = Evaluate(scene, out->plane, r0, problem, threshold, o.select.max_range_m, tree,
                            target.normals, rig.evaluation_distance_m);
   out->residual_rms_m = fit.residuals.rms;
   out->residual_median_m = fit.residuals.median;

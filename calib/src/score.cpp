@@ -89,7 +89,7 @@ CalibrationScore ScoreCalibration(const CalibrationProblem& problem_in,
       solvers::Associate(X, NX, prep.tree(), prep.target_normals(), so.support_radius_m,
                          o.icp.max_normal_angle_rad, o.threads);
   for (Eigen::Index i = 0; i < X.cols(); ++i) {
-    if (!(problem.floor_z_base_m - X(2, i) > o.select.floor_band_m)) continue;
+    if (!(problem.HeightAboveFloor(X.col(i)) > o.select.floor_band_m)) continue;
     ++out.structure_points;
     out.structure_supported += match[i] >= 0;
   }

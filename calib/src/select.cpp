@@ -201,7 +201,7 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   const double nan = std::numeric_limits<double>::quiet_NaN();
   // Height above the floor, NaN when the robot-only selection (stage 2) drops the point.
   auto height = [&](const Vec3& X_B) {
-    const double h = problem.floor_z_base_m - X_B.z();
+    const double h = problem.HeightAboveFloor(X_B);
     return robot_only && h < problem.height_threshold_m ? nan : h;
   };
 
@@ -223,7 +223,7 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
       for (Eigen::Index i = begin; i < end; ++i) {
         const Vec3 q = t->points.col(i);
         t->surfaces[i] = LocalSurface{q, t->normals.col(i)};
-        if (!spacing || std::abs(problem.floor_z_base_m - q.z()) < o.select.floor_band_m) continue;
+        if (!spacing || std::abs(problem.HeightAboveFloor(q)) < o.select.floor_band_m) continue;
         t->tree->KNearest(q, 2, &idx, &d2);  // itself, then its nearest neighbour
         if (idx.size() == 2) t->spacing[i] = std::sqrt(d2[1]);
       }

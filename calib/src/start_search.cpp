@@ -81,7 +81,7 @@ class StartSearch {
     const Mat4 H = geometry::ReflectionMatrix(plane);
     std::vector<int> idx;
     for (Eigen::Index i = 0; i < P_.cols(); ++i)
-      if (problem_.floor_z_base_m - Apply(H, Vec3(P_.col(i))).z() > o_.select.floor_band_m)
+      if (problem_.HeightAboveFloor(Apply(H, Vec3(P_.col(i)))) > o_.select.floor_band_m)
         idx.push_back(int(i));
     return idx;
   }
@@ -217,7 +217,7 @@ int StructureSupport(const Prepared& coarse, const CalibrationProblem& problem,
   int score = 0;
   for (Eigen::Index i = 0; i < X.cols(); ++i)
     score += match[i] >= 0 &&
-             (!structure_only || problem.floor_z_base_m - X(2, i) > o.select.floor_band_m);
+             (!structure_only || problem.HeightAboveFloor(X.col(i)) > o.select.floor_band_m);
   return score;
 }
 

@@ -28,6 +28,13 @@ class Fields {
   Fields(const YAML::Node& node, std::string path, const std::string& source)
       : node_(node), path_(std::move(path)), source_(source) {
     if (!node_.IsMap()) Fail("", "must be a mapping");
+    // yaml-cpp keeps both copies of a repeated key and node[key] returns the first: a second
+    // value would be silently ignored.
+    std::set<std::string> seen;
+    for (const auto& kv : node_) {
+      const std::string key = kv.first.as<std::string>();
+      if (!seen.insert(key).second) Fail(key, "duplicate key");
+    }
   }
 
   std::string Path(const std::string& key) const { return path_.empty() ? key : path_ + "." + key; }
@@ -131,7 +138,79 @@ void Require(bool ok, const std::string& source, const std::string& field, const
   if (!ok) throw InputError(source, field, msg);
 }
 
-SensorConfig ParseSensor(Fields& f, bool with_height) {
+// The simulator's per-sensor keys (noise, dropouts, seed). Each is optional; absent, the
+// SensorConfig default stays. They are read from `sensor:` (the older layout, still accepted)
+// or from `simulation:` (main sensor); `*present` collects the keys found.
+void ParseSensorSimulationKeys(Fields& f, SensorConfig* s, std::set<std::string>* present) {
+  if (f.Has("noise_model")) {
+    present->insert("noise_model");
+    const std::string model = f.String("noise_model");
+    if (model == "quadratic")
+      s->noise_model = NoiseModel::kQuadratic;
+    else if (model == "linear")
+      s->noise_model = NoiseModel::kLinear;
+    else
+      f.Fail("noise_model", "must be 'quadratic' or 'linear', got '" + model + "'");
+  }
+  if (f.Has("sigma_2m_mm")) {
+    present->insert("sigma_2m_mm");
+    s->sigma_2m_m = f.NonNegative("sigma_2m_mm") * 1e-3;
+    if (!(s->sigma_2m_m < 0.1)) f.Fail("sigma_2m_mm", "must be in [0, 100) mm");
+  }
+  if (f.Has("min_grazing_deg")) {
+    present->insert("min_grazing_deg");
+    s->min_grazing_rad = f.NonNegative("min_grazing_deg") * kDegToRad;
+    if (!(s->min_grazing_rad < M_PI / 2)) f.Fail("min_grazing_deg", "must be in [0, 90) degrees");
+  }
+  if (f.Has("seed")) {
+    present->insert("seed");
+    s->seed = f.Seed("seed");
+  }
+}
+
+Mat3 RotationRpy(const Vec3& rpy_rad);
+
+// sensor.mounting: T_world_base from position_m and exactly one of rpy_deg / rotation.
+Mat4 ParseMounting(Fields& f) {
+  const Vec3 t = f.Vector3("position_m");
+  const bool rpy = f.Has("rpy_deg"), rows = f.Has("rotation");
+  if (rpy == rows) f.Fail(rpy ? "rotation" : "rpy_deg", "give exactly one of rpy_deg and rotation");
+  Mat3 R;
+  if (rpy) {
+    R = RotationRpy(f.Vector3("rpy_deg") * kDegToRad);
+  } else {
+    const YAML::Node n = f.Get("rotation");
+    if (!n.IsSequence() || n.size() != 3) f.Fail("rotation", "must be 3 rows of 3 numbers");
+    for (int i = 0; i < 3; ++i) {
+      const std::string row = f.Path("rotation") + "[" + std::to_string(i) + "]";
+      if (!n[i].IsSequence() || n[i].size() != 3)
+        throw InputError(f.source(), row, "must be a list of 3 numbers");
+      for (int j = 0; j < 3; ++j) {
+        const std::string field = row + "[" + std::to_string(j) + "]";
+        double v = 0.0;
+        try {
+          v = n[i][j].as<double>();
+        } catch (const YAML::Exception&) {
+          throw InputError(f.source(), field, "must be a number");
+        }
+        if (!std::isfinite(v)) throw InputError(f.source(), field, "must be finite");
+        R(i, j) = v;
+      }
+    }
+    // Typed matrices carry 3 or 4 decimals: accept them within 1e-3 and use the nearest
+    // rotation (polar decomposition by SVD), so that T_world_base is exactly rigid.
+    if ((R.transpose() * R - Mat3::Identity()).norm() > 1e-3 || R.determinant() <= 0.0)
+      f.Fail("rotation", "must be a rotation matrix (orthonormal rows within 1e-3, det +1)");
+    const Eigen::JacobiSVD<Mat3> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    R = svd.matrixU() * svd.matrixV().transpose();
+  }
+  f.Finish();
+  return MakeTransform(R, t);
+}
+
+// `present` (may be null) collects the simulator keys found (ParseSensorSimulationKeys).
+SensorConfig ParseSensor(Fields& f, bool main_sensor, std::set<std::string>* present,
+                         std::optional<Mat4>* mounting) {
   SensorConfig s;
   s.id = f.String("id");
   {
@@ -148,20 +227,27 @@ SensorConfig ParseSensor(Fields& f, bool with_height) {
   const Vec2 fov = f.Vector2("fov_deg") * kDegToRad;
   s.hfov_rad = fov.x();
   s.vfov_rad = fov.y();
-  if (with_height) s.height_m = f.Positive("height_m");
+  if (main_sensor) {
+    if (f.Has("mounting")) {
+      Fields m(f.Get("mounting"), f.Path("mounting"), f.source());
+      *mounting = ParseMounting(m);
+      const double z = (**mounting)(2, 3);
+      if (!(z > 0.0))
+        throw InputError(f.source(), f.Path("mounting.position_m[2]"),
+                         "the optical centre must be above the floor (z_W > 0)");
+      if (f.Has("height_m") && std::abs(f.Number("height_m") - z) > 1e-6)
+        f.Fail("height_m", "must equal mounting.position_m[2] (or leave height_m out)");
+      s.height_m = z;
+    } else {
+      s.height_m = f.Positive("height_m");
+    }
+  }
   const Vec2 range = f.Vector2("range_m");
   s.min_range_m = range.x();
   s.max_range_m = range.y();
-  const std::string model = f.String("noise_model");
-  if (model == "quadratic")
-    s.noise_model = NoiseModel::kQuadratic;
-  else if (model == "linear")
-    s.noise_model = NoiseModel::kLinear;
-  else
-    f.Fail("noise_model", "must be 'quadratic' or 'linear', got '" + model + "'");
-  s.sigma_2m_m = f.NonNegative("sigma_2m_mm") * 1e-3;
-  s.min_grazing_rad = f.NonNegative("min_grazing_deg") * kDegToRad;
-  s.seed = f.Seed("seed");
+  std::set<std::string> found;
+  ParseSensorSimulationKeys(f, &s, &found);
+  if (present) *present = found;
   return s;
 }
 
@@ -183,7 +269,7 @@ MirrorConfig ParseMirror(Fields& f) {
   const Vec2 size = f.Vector2("size_m");
   m.width_m = size.x();
   m.height_m = size.y();
-  m.reflectance = f.Number("reflectance");
+  m.reflectance = f.Number("reflectance", m.reflectance);  // simulator only: optional
   if (f.Has("displacement")) {
     Fields d(f.Get("displacement"), f.Path("displacement"), f.source());
     m.displacement = ParseDisplacement(d);
@@ -250,7 +336,17 @@ constexpr const char* kSimulationBlocks[] = {"grazing_returns", "mixed_pixels", 
 // Every sub-block and every key optional, defaults from the struct, except
 // grazing_returns.enabled (a block that sets a floor but forgets to switch it on would otherwise
 // be silently ideal).
-SimulationConfig ParseSimulation(Fields& f) {
+// The main sensor's simulator keys (seed, noise_model, sigma_2m_mm, min_grazing_deg) may sit at
+// the top of the block; they go to *sensor, and a key also given under `sensor:` (the older
+// layout) is refused, as one of the two values would be silently dropped.
+SimulationConfig ParseSimulation(Fields& f, SensorConfig* sensor,
+                                 const std::set<std::string>& in_sensor) {
+  std::set<std::string> here;
+  ParseSensorSimulationKeys(f, sensor, &here);
+  for (const std::string& k : here)
+    if (in_sensor.count(k))
+      f.Fail(k, "given twice: also as sensor." + k +
+                    " (the older layout); keep only simulation." + k);
   SimulationConfig c;
   const std::vector<SimulationKey> keys = SimulationKeys(c);
   for (const char* block : kSimulationBlocks) {
@@ -370,7 +466,17 @@ std::string SimulationConfig::Validate() const {
   return "";
 }
 
-Mat4 CellConfig::T_world_base() const { return geometry::DefaultWorldFromBase(sensor.height_m); }
+Mat4 CellConfig::T_world_base() const {
+  return mounting_T_world_base ? *mounting_T_world_base
+                               : geometry::DefaultWorldFromBase(sensor.height_m);
+}
+
+double CellConfig::HeightAboveFloor(const Vec3& X) const {
+  if (!mounting_T_world_base) return sensor.height_m - X.z();  // the straight-down mount
+  const Mat4& T = *mounting_T_world_base;
+  // z_W = row 2 of T_world_base applied to X.
+  return T(2, 0) * X.x() + T(2, 1) * X.y() + T(2, 2) * X.z() + T(2, 3);
+}
 
 double CellConfig::DefaultHeightThreshold() const {
   double tallest = 0.0;
@@ -384,7 +490,11 @@ double CellConfig::HeightThreshold() const {
 }
 
 geometry::Plane CellConfig::FloorPlane() const {
-  return geometry::Plane{Vec3(0.0, 0.0, -1.0), sensor.height_m};
+  if (!mounting_T_world_base) return geometry::Plane{Vec3(0.0, 0.0, -1.0), sensor.height_m};
+  // z_W(X) = r_2 . X + t_z with r_2 the third row of R_world_base (a unit vector): the floor
+  // z_W = 0 is the plane n = r_2, d = t_z > 0 (the optical centre, on the + side).
+  const Mat4& T = *mounting_T_world_base;
+  return geometry::Plane{Vec3(T(2, 0), T(2, 1), T(2, 2)), T(2, 3)};
 }
 
 // COBOTTA kinematics. The brief listed the joint offsets as 0 / 0.180 / 0.165 /
@@ -529,6 +639,17 @@ std::vector<BoxPlacement> PlaceBoxes(const CellConfig& cell) {
 void ValidateCell(const CellConfig& c, const std::string& src) {
   Require(!c.name.empty(), src, "name", "must not be empty");
   ValidateSensor(c.sensor, src, "sensor", true);
+  if (c.mounting_T_world_base) {
+    const Mat4& T = *c.mounting_T_world_base;
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    Require(T.allFinite() && (R.transpose() * R - Mat3::Identity()).norm() < 1e-9 &&
+                R.determinant() > 0.0 && T.row(3) == Eigen::RowVector4d(0.0, 0.0, 0.0, 1.0),
+            src, "sensor.mounting", "must be a rigid motion (rotation and translation)");
+    Require(T(2, 3) > 0.0, src, "sensor.mounting.position_m",
+            "the optical centre must be above the floor (z_W > 0)");
+    Require(std::abs(c.sensor.height_m - T(2, 3)) <= 1e-6, src, "sensor.height_m",
+            "must equal sensor.mounting.position_m[2]");
+  }
   const TiltConfig& t = c.tilt;
   Require(std::isfinite(t.r_m) && t.r_m >= 0.0 && t.r_m < 1.0, src, "tilt.r_m",
           "must be in [0, 1) m");
@@ -642,10 +763,11 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
   }
   Fields top(root, "", source);
   CellConfig c;
+  std::set<std::string> sensor_sim_keys;  // simulator keys found under sensor: (older layout)
   c.name = top.String("name");
   {
     Fields f(top.Get("sensor"), "sensor", source);
-    c.sensor = ParseSensor(f, true);
+    c.sensor = ParseSensor(f, true, &sensor_sim_keys, &c.mounting_T_world_base);
     f.Finish();
   }
   {
@@ -655,7 +777,7 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
     c.tilt.min_angle_rad = lim.x();
     c.tilt.max_angle_rad = lim.y();
     c.tilt.resolution_rad = f.NonNegative("resolution_deg") * kDegToRad;
-    c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg") * kDegToRad;
+    c.tilt.zero_offset_rad = f.Number("encoder_zero_offset_deg", 0.0) * kDegToRad;
     c.tilt.true_radius_offset_m = f.Number("true_radius_offset_mm", 0.0) * 1e-3;
     c.tilt.true_axis_about_x_rad = f.Number("true_axis_about_x_deg", 0.0) * kDegToRad;
     c.tilt.true_axis_about_z_rad = f.Number("true_axis_about_z_deg", 0.0) * kDegToRad;
@@ -685,7 +807,7 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
   if (top.Has("second_sensor")) {
     Fields f(top.Get("second_sensor"), "second_sensor", source);
     SecondSensorConfig s;
-    s.sensor = ParseSensor(f, false);
+    s.sensor = ParseSensor(f, false, nullptr, nullptr);
     s.T_base_sensor =
         MakeTransform(RotationRpy(f.Vector3("rpy_deg") * kDegToRad), f.Vector3("position_m"));
     f.Finish();
@@ -693,7 +815,7 @@ CellConfig ParseCell(const std::string& yaml, const std::string& source) {
   }
   if (top.Has("simulation")) {
     Fields f(top.Get("simulation"), "simulation", source);
-    c.simulation = ParseSimulation(f);
+    c.simulation = ParseSimulation(f, &c.sensor, sensor_sim_keys);
   }
   top.Finish();
   ValidateCell(c, source);
@@ -757,6 +879,15 @@ std::string CellToYaml(const CellConfig& c) {
   e << YAML::Key << "name" << YAML::Value << c.name;
   e << YAML::Key << "sensor" << YAML::Value << YAML::BeginMap;
   EmitSensor(e, c.sensor, true);
+  if (c.mounting_T_world_base) {  // only when set: a straight-down cell's text is unchanged
+    const Mat4& T = *c.mounting_T_world_base;
+    e << YAML::Key << "mounting" << YAML::Value << YAML::BeginMap;
+    e << YAML::Key << "position_m" << YAML::Value;
+    EmitVector(e, T.topRightCorner<3, 1>());
+    e << YAML::Key << "rotation" << YAML::Value << YAML::BeginSeq;
+    for (int i = 0; i < 3; ++i) EmitVector(e, T.block<1, 3>(i, 0).transpose());
+    e << YAML::EndSeq << YAML::EndMap;
+  }
   e << YAML::EndMap;
   e << YAML::Key << "tilt" << YAML::Value << YAML::BeginMap;
   e << YAML::Key << "r_m" << YAML::Value << c.tilt.r_m;

@@ -250,9 +250,19 @@ datasets::SecondSensorConfig DefaultEvalSecondSensor(const datasets::CellConfig&
   // Optical centre 1.5 m to the +x side, 1.5 m above the floor; looks at the floor point under
   // the main sensor. Image y points as far "down" (+z_B) as the optical axis allows.
   const double H = cell.sensor.height_m;
-  const Vec3 o(1.5, 0.0, H - 1.5);
-  const Vec3 z = (Vec3(0.0, 0.0, H) - o).normalized();
-  const Vec3 down = Vec3::UnitZ();
+  Vec3 o(1.5, 0.0, H - 1.5);
+  Vec3 target(0.0, 0.0, H);
+  Vec3 down = Vec3::UnitZ();
+  if (cell.mounting_T_world_base) {
+    // Any mount: the same placement in W (1.5 m along x_W from the optical centre, 1.5 m above
+    // the floor, looking at the floor point under it), expressed in B.
+    const Mat4 T_base_world = InverseOrthogonal(cell.T_world_base());
+    const Vec3 c = cell.T_world_base().topRightCorner<3, 1>();
+    o = Apply(T_base_world, Vec3(c.x() + 1.5, c.y(), 1.5));
+    target = Apply(T_base_world, Vec3(c.x(), c.y(), 0.0));
+    down = -T_base_world.topLeftCorner<3, 3>().col(2);
+  }
+  const Vec3 z = (target - o).normalized();
   const Vec3 y = (down - down.dot(z) * z).normalized();
   const Vec3 x = y.cross(z);
   Mat3 R;

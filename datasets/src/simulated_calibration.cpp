@@ -10,14 +10,24 @@ namespace mirrorcal::datasets {
 
 Vec3 OccludedTarget(const CellConfig& cell, const SceneState& state) {
   const double floor_z = cell.sensor.height_m;
-  if (cell.robots.empty() || state.robots.empty()) return Vec3(0.0, 0.0, floor_z);
+  if (cell.robots.empty() || state.robots.empty()) {
+    if (!cell.mounting_T_world_base) return Vec3(0.0, 0.0, floor_z);
+    // The floor point under the optical centre.
+    Vec3 o_world = cell.T_world_base().topRightCorner<3, 1>();
+    o_world.z() = 0.0;
+    return Apply(InverseOrthogonal(cell.T_world_base()), o_world);
+  }
   const Mat4 T_base_world = InverseOrthogonal(cell.T_world_base());
   const RobotFrames frames = ForwardKinematics(
       cell.robots[0], state.robots[0].joints_rad, T_base_world);
   Vec3 c = Vec3::Zero();
   for (const Mat4& T : frames.T_base_link) c += T.topRightCorner<3, 1>();
   c /= static_cast<double>(frames.T_base_link.size());
-  return Vec3(c.x(), c.y(), floor_z);
+  if (!cell.mounting_T_world_base) return Vec3(c.x(), c.y(), floor_z);
+  // Any mount: the mean joint position dropped vertically (along z_W) onto the floor z_W = 0.
+  Vec3 c_world = Apply(cell.T_world_base(), c);
+  c_world.z() = 0.0;
+  return Apply(T_base_world, c_world);
 }
 
 std::vector<double> AutoReflectionTilts(const CellConfig& cell,

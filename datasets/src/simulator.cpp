@@ -317,6 +317,14 @@ SceneState SceneState::FromCell(const CellConfig& cell) {
   return s;
 }
 
+// The floor z_W = 0 in B. Straight down it is z_B = z (the fast path, as it always was);
+// otherwise the general plane (CellConfig::FloorPlane).
+struct Floor {
+  bool straight_down = true;
+  double z = 0.0;
+  geometry::Plane plane;
+};
+
 struct Simulator::Impl {
   CellConfig cell;
   SceneState state;
@@ -327,7 +335,7 @@ struct Simulator::Impl {
   std::vector<Capsule> capsules;
   std::vector<OrientedBox> boxes;
   std::vector<Primitive> prims;  // capsules, boxes and mirrors (not the floor)
-  double floor_z = 0.0;
+  Floor floor;
   // Glass or bow on: reflected legs leave the ideal cone of the tile (shifted, turned), so
   // their culling is skipped.
   bool exact_mirrors = false;
@@ -341,7 +349,9 @@ struct Simulator::Impl {
 
 void Simulator::Impl::Build() {
   const Mat4 T_base_world = InverseOrthogonal(cell.T_world_base());
-  floor_z = cell.sensor.height_m;
+  floor.straight_down = !cell.mounting_T_world_base;
+  floor.z = cell.sensor.height_m;
+  floor.plane = cell.FloorPlane();
   tilt_true = cell.tilt.True();
   for (std::size_t k = 0; k < cell.mirrors.size(); ++k) {
     mirrors.push_back(DisplacedMirror(cell.mirrors[k], state.mirror_displacements[k]));
@@ -394,18 +404,33 @@ void Simulator::Impl::Build() {
 namespace {
 
 // Casts against the floor and a list of primitives.
-inline void Cast(const Vec3& o, const Vec3& d, double floor_z, const std::vector<int>& list,
+inline void Cast(const Vec3& o, const Vec3& d, const Floor& floor, const std::vector<int>& list,
                  const std::vector<Primitive>& prims, const std::vector<Capsule>& capsules,
                  const std::vector<OrientedBox>& boxes,
                  const std::vector<geometry::MirrorRectangle>& mirrors,
                  const std::vector<Vec3>& mirror_v, Hit& hit) {
-  if (d.z() > 1e-12) {
-    const double t = (floor_z - o.z()) / d.z();
-    if (t > 1e-9 && t < hit.t) {
-      hit.t = t;
-      hit.n = Vec3(0.0, 0.0, -1.0);
-      hit.label = 0;
-      hit.mirror = -1;
+  if (floor.straight_down) {
+    if (d.z() > 1e-12) {
+      const double t = (floor.z - o.z()) / d.z();
+      if (t > 1e-9 && t < hit.t) {
+        hit.t = t;
+        hit.n = Vec3(0.0, 0.0, -1.0);
+        hit.label = 0;
+        hit.mirror = -1;
+      }
+    }
+  } else {
+    // Any mount: the ray o + t d meets n.x + d = 0 at t = (n.o + d) / (-n.d), travelling
+    // toward the floor (against its upward normal).
+    const double toward = -floor.plane.n.dot(d);
+    if (toward > 1e-12) {
+      const double t = (floor.plane.n.dot(o) + floor.plane.d) / toward;
+      if (t > 1e-9 && t < hit.t) {
+        hit.t = t;
+        hit.n = floor.plane.n;
+        hit.label = 0;
+        hit.mirror = -1;
+      }
     }
   }
   for (int i : list) {
@@ -457,7 +482,7 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
     const Vec3 ds = Vec3(x, y, 1.0) * (1.0 / std::sqrt(x * x + y * y + 1.0));
     const Vec3 d = R * ds;
     Hit hit;
-    Cast(o, d, floor_z, list1, prims, capsules, boxes, mirrors, mirror_v, hit);
+    Cast(o, d, floor, list1, prims, capsules, boxes, mirrors, mirror_v, hit);
     double L = hit.t;
     Vec3 d_leg = d;
     int via = -1;
@@ -467,7 +492,7 @@ void Simulator::Impl::RenderTileRow(const SensorView& view, const RenderOptions&
       const Bounce b = ReflectAtMirror(mirrors[k], mirror_v[k], real, o, d, hit.t);
       d_leg = b.direction;
       Hit hit2;
-      Cast(b.origin, d_leg, floor_z, list2[k], prims, capsules, boxes, mirrors, mirror_v, hit2);
+      Cast(b.origin, d_leg, floor, list2[k], prims, capsules, boxes, mirrors, mirror_v, hit2);
       if (hit2.mirror >= 0 || !std::isfinite(hit2.t)) return false;  // one bounce only
       L = b.path + hit2.t;
       hit = hit2;

@@ -36,6 +36,35 @@ std::vector<std::uint8_t> OcclusionDetection::ShadowUnion() const {
 
 datasets::BevGrid OcclusionGrid(const datasets::CellConfig& cell, double cell_size_m) {
   MIRRORCAL_CHECK(cell_size_m > 0.0, "cell size must be positive");
+  if (cell.mounting_T_world_base) {
+    const Mat4 T = cell.T_world_base();
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    const Vec3 c = T.topRightCorner<3, 1>();
+    const double tx = std::tan(0.5 * cell.sensor.hfov_rad), ty = std::tan(0.5 * cell.sensor.vfov_rad);
+    Vec2 lo = Vec2::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+    const int kSteps = 16;  // along each image edge: the footprint of a tilted view is a quad
+    for (int e = 0; e < 4; ++e) {
+      for (int k = 0; k <= kSteps; ++k) {
+        const double s = -1.0 + 2.0 * k / kSteps;
+        const Vec2 xy = e == 0 ? Vec2(s, -1.0) : e == 1 ? Vec2(s, 1.0) : e == 2 ? Vec2(-1.0, s)
+                                                                                : Vec2(1.0, s);
+        const Vec3 d = R * Vec3(xy.x() * tx, xy.y() * ty, 1.0).normalized();
+        const double t = d.z() < -1e-9 ? std::min(-c.z() / d.z(), cell.sensor.max_range_m)
+                                       : cell.sensor.max_range_m;
+        const Vec2 p = (c + t * d).head<2>();
+        lo = lo.cwiseMin(p);
+        hi = hi.cwiseMax(p);
+      }
+    }
+    datasets::BevGrid g;
+    g.resolution_m = cell_size_m;
+    const int c0 = static_cast<int>(std::floor(lo.x() / cell_size_m)) - 1;
+    const int r0 = static_cast<int>(std::floor(lo.y() / cell_size_m)) - 1;
+    g.width_px = static_cast<int>(std::ceil(hi.x() / cell_size_m)) + 1 - c0;
+    g.height_px = static_cast<int>(std::ceil(hi.y() / cell_size_m)) + 1 - r0;
+    g.origin_m = Vec2(c0 * cell_size_m, r0 * cell_size_m);
+    return g;
+  }
   const double h = cell.sensor.height_m;
   const double half_x = h * std::tan(0.5 * cell.sensor.hfov_rad) + cell_size_m;
   const double half_y = h * std::tan(0.5 * cell.sensor.vfov_rad) + cell_size_m;
@@ -232,7 +261,8 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
   }
   const int closing_radius = static_cast<int>(std::ceil(closing_m / g.resolution_m));
 
-  const Vec3 C(0.0, 0.0, h);  // optical centre of S(0) in W
+  // Optical centre of S(0) in W (straight down: (0, 0, h)); h is its height above the floor.
+  const Vec3 C = T_world_base.topRightCorner<3, 1>();
   const Mat4 T_base_world = InverseOrthogonal(T_world_base);
   for (std::size_t k = 0; k < order.size(); ++k) {
     OcclusionRegion& reg = out.regions[k];

@@ -3,6 +3,7 @@
 // bench/bench_calibration (docs/accuracy.md).
 #include <gtest/gtest.h>
 
+#include "mirrorcal/geometry/frames.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/datasets/scene_grid.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
@@ -264,6 +265,75 @@ TEST(CalibrationOnSimulator, EncoderOffsetFromTheFloor) {
   const calib::CalibrationSummary b = calib::Calibrate(pb);
   ASSERT_TRUE(b.success) << b.failure_reason;
   EXPECT_GT(geometry::ComputeMirrorError(b.plane, sim.true_plane).rotation_rad, 0.2 * kDegToRad);
+}
+
+// The default cell's world (mirror vertical on the -x wall, robot at the origin) seen by a
+// sensor whose mount is turned by roll_deg about x_B and pitch_deg about y_B from straight
+// down (sensor.mounting): the mirror is re-expressed in the new B, so only the sensor moved.
+datasets::CellConfig TiltedSensorCell(double roll_deg, double pitch_deg) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  const Mat4 T_default = cell.T_world_base();
+  Mat4 T = T_default;
+  T.topLeftCorner<3, 3>() = T_default.topLeftCorner<3, 3>() *
+                            (Eigen::AngleAxisd(roll_deg * kDegToRad, Vec3::UnitX()) *
+                             Eigen::AngleAxisd(pitch_deg * kDegToRad, Vec3::UnitY()))
+                                .toRotationMatrix();
+  cell.mounting_T_world_base = T;
+  const Mat4 T_new_default = InverseOrthogonal(T) * T_default;  // old B into new B
+  const Mat3 R = T_new_default.topLeftCorner<3, 3>();
+  for (datasets::MirrorConfig& m : cell.mirrors) {
+    m.center_m = Apply(T_new_default, m.center_m);
+    m.normal = R * m.normal;
+    m.width_axis = R * m.width_axis;
+  }
+  datasets::ValidateCell(cell, "tilted");
+  return cell;
+}
+
+TEST(CalibrationOnSimulator, SensorMountedAtAnAngleCalibrates) {
+  // Roll 12 deg (the floor's normal in B leaves the tilt plane) and pitch -10 deg (toward the
+  // mirror); the usual tolerances of ConstrainedRecoversDisplacedMirror.
+  for (const auto& [roll, pitch] : {std::pair{12.0, -10.0}, std::pair{-15.0, 0.0}}) {
+    const datasets::CellConfig cell = TiltedSensorCell(roll, pitch);
+    datasets::MirrorDisplacement d;
+    d.rot_horizontal_rad = 3.0 * kDegToRad;
+    d.translation_m = 0.01 * cell.mirrors[0].normal;
+    datasets::RenderOptions ro;
+    ro.decimation = 2;
+    const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, d, {}, 5, ro);
+    const calib::CalibrationProblem pb = calib::MakeCalibrationProblem(cell, {sim.capture});
+    EXPECT_LT((pb.floor_normal_base - cell.FloorPlane().n).norm(), 1e-15);
+    const calib::CalibrationSummary s = calib::Calibrate(pb);
+    ASSERT_TRUE(s.success) << s.failure_reason << " roll " << roll << " pitch " << pitch;
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+    EXPECT_LT(e.rotation_rad, 0.06 * kDegToRad) << roll << " " << pitch;
+    EXPECT_LT(e.translation_m, 0.0015) << roll << " " << pitch;
+    EXPECT_NEAR(s.tilt_radius_m, sim.true_radius_m, 0.0005);
+    // The robot-only selection keeps points by their height above the floor in W.
+    calib::CalibrationOptions robot;
+    robot.selection = calib::PointSelection::kRobotOnly;
+    const calib::CalibrationSummary r = calib::Calibrate(pb, robot);
+    ASSERT_TRUE(r.success) << r.failure_reason;
+    EXPECT_LT(geometry::ComputeMirrorError(r.plane, sim.true_plane).rotation_rad, 0.2 * kDegToRad);
+  }
+}
+
+TEST(CalibrationOnSimulator, EncoderOffsetFromATiltedFloor) {
+  // The floor's normal in B is the mount's, not (0, 0, -1): the offset is the turn about y_B
+  // from it.
+  datasets::CellConfig cell = TiltedSensorCell(8.0, -10.0);
+  cell.tilt.zero_offset_rad = 0.3 * kDegToRad;
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 2.0 * kDegToRad;
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, d, {}, 9, ro);
+  datasets::CellConfig nominal = cell;
+  nominal.tilt.zero_offset_rad = 0.0;
+  const calib::CalibrationProblem pb = calib::MakeCalibrationProblem(nominal, {sim.capture});
+  const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);
+  ASSERT_TRUE(enc.ok) << enc.message;
+  EXPECT_NEAR(enc.offset_rad, 0.3 * kDegToRad, 0.01 * kDegToRad);
 }
 
 TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {

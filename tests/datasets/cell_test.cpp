@@ -115,7 +115,7 @@ TEST(CellTest, RejectsBadFieldsNamingTheField) {
   const std::string y = ReadDefault();
   ASSERT_FALSE(y.empty());
   // missing required key
-  EXPECT_EQ(FieldOfError(ReplaceOnce(y, "    reflectance: 0.92", "")), "mirrors[0].reflectance");
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, "    size_m: [0.9, 1.2]", "")), "mirrors[0].size_m");
   EXPECT_EQ(FieldOfError(ReplaceOnce(y, "  r_m: 0.06", "")), "tilt.r_m");
   // NaN and infinity
   EXPECT_EQ(FieldOfError(ReplaceOnce(y, "height_m: 2.1", "height_m: .nan")), "sensor.height_m");
@@ -128,8 +128,11 @@ TEST(CellTest, RejectsBadFieldsNamingTheField) {
                                      "size_min_m: [0.15, -0.15, 0.10]")),
             "boxes.size_min_m");
   // unknown key (typo)
+  // (reflectance is optional since real cells' files need not give it: the typo is unknown.)
   EXPECT_EQ(FieldOfError(ReplaceOnce(y, "    reflectance: 0.92", "    reflectanse: 0.92")),
-            "mirrors[0].reflectance");  // the required key is reported missing first
+            "mirrors[0].reflectanse");
+  EXPECT_EQ(FieldOfError(ReplaceOnce(y, "    size_m: [0.9, 1.2]", "    size_n: [0.9, 1.2]")),
+            "mirrors[0].size_m");  // a required key is reported missing first
   EXPECT_EQ(FieldOfError(ReplaceOnce(y, "    reflectance: 0.92",
                                      "    reflectance: 0.92\n    colour: silver")),
             "mirrors[0].colour");

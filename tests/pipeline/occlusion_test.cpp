@@ -93,6 +93,66 @@ TEST(OcclusionTruth, OccluderPixelsMatchTheSimulatorsRobotLabels) {
   EXPECT_GT(det.regions[0].shadow_area_m2, 0.01);
 }
 
+// The default cell seen by a sensor whose mount is turned by roll about x_B and pitch about
+// y_B from straight down (sensor.mounting); the mirror re-expressed in the new B.
+datasets::CellConfig TiltedSensorCell(double roll_deg, double pitch_deg) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  const Mat4 T_default = cell.T_world_base();
+  Mat4 T = T_default;
+  T.topLeftCorner<3, 3>() = T_default.topLeftCorner<3, 3>() *
+                            (Eigen::AngleAxisd(roll_deg * kDegToRad, Vec3::UnitX()) *
+                             Eigen::AngleAxisd(pitch_deg * kDegToRad, Vec3::UnitY()))
+                                .toRotationMatrix();
+  cell.mounting_T_world_base = T;
+  const Mat4 T_new_default = InverseOrthogonal(T) * T_default;
+  for (datasets::MirrorConfig& m : cell.mirrors) {
+    m.center_m = Apply(T_new_default, m.center_m);
+    m.normal = T_new_default.topLeftCorner<3, 3>() * m.normal;
+    m.width_axis = T_new_default.topLeftCorner<3, 3>() * m.width_axis;
+  }
+  datasets::ValidateCell(cell, "tilted");
+  return cell;
+}
+
+TEST(OcclusionTruth, TiltedSensorHeightsAreMeasuredFromTheFloorInW) {
+  // Roll 12 deg, pitch -10 deg: occluders are the robot's points above the threshold in W, and
+  // the shadow is cast from the real optical centre onto the floor z_W = 0.
+  const datasets::CellConfig cell = TiltedSensorCell(12.0, -10.0);
+  const datasets::Simulator sim(cell);
+  datasets::RenderOptions ro;
+  ro.decimation = 2;
+  const datasets::RenderedScan noisy = sim.Render(0.0, ro);
+  ro.noise = false;
+  const datasets::RenderedScan clean = sim.Render(0.0, ro);
+  const OcclusionDetection det = DetectOcclusions(cell, noisy.scan);
+  ASSERT_EQ(det.regions.size(), 1u);
+  const PixelScores s = Score(cell, noisy, clean, det);
+  std::printf("tilted sensor, decimation 2, noisy: %zu truth occluder pixels, recall %.4f "
+              "precision %.4f, shadow %.4f m^2\n",
+              s.truth, s.recall, s.precision, det.regions[0].shadow_area_m2);
+  EXPECT_GT(s.truth, 500u);
+  EXPECT_GE(s.recall, 0.99);
+  EXPECT_GE(s.precision, 0.999);
+  EXPECT_TRUE(InRobotShadow(cell, clean, det.regions[0].target_B, 2));
+  EXPECT_NEAR(det.regions[0].target_W.z(), 0.0, 1e-12);
+  EXPECT_NEAR(cell.HeightAboveFloor(det.regions[0].target_B), 0.0, 1e-9);
+  // Shadow cells: the direct view shows the robot there (as ShadowCellsAreFloorTheRobotHides).
+  const OcclusionDetection clean_det = DetectOcclusions(cell, clean.scan);
+  ASSERT_EQ(clean_det.regions.size(), 1u);
+  const Mat4 T_base_world = InverseOrthogonal(cell.T_world_base());
+  std::size_t hidden = 0, total = 0;
+  for (int r = 0; r < clean_det.grid.height_px; ++r)
+    for (int c = 0; c < clean_det.grid.width_px; ++c) {
+      if (!clean_det.regions[0].shadow_mask[static_cast<std::size_t>(r) * clean_det.grid.width_px + c])
+        continue;
+      const Vec2 xy = clean_det.grid.PixelCentre(c, r);
+      ++total;
+      hidden += InRobotShadow(cell, clean, Apply(T_base_world, Vec3(xy.x(), xy.y(), 0.0)), 2);
+    }
+  EXPECT_GT(total, 100u);
+  EXPECT_GE(static_cast<double>(hidden) / total, 0.85);
+}
+
 TEST(OcclusionTruth, ShadowCellsAreFloorTheRobotHides) {
   // Every shadow cell's floor point, looked at in the noise-free direct view, shows a robot,
   // except along the outline: a cell is marked when any pixel's floor point falls into it, so

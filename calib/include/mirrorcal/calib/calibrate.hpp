@@ -59,10 +59,16 @@ struct CalibrationProblem {
   std::vector<TiltedScan> reflection_scans;
   geometry::MirrorRectangle nominal_mirror;   ///< frame B
   geometry::TiltUnitModel nominal_tilt;       ///< nominal tilt-unit parameters (r = radius())
-  /// Floor plane z_B = floor_z_base_m (m; for heights above the floor). Required: it is a
-  /// property of the cell (its sensor height), and a wrong value silently mis-splits floor and
-  /// structure, so there is no default; Calibrate rejects a non-finite value.
+  /// The floor plane in B is floor_normal_base . X + floor_z_base_m = 0 (heights above the floor
+  /// are HeightAboveFloor). floor_z_base_m is the optical centre's height above the floor (m);
+  /// with the straight-down mount's normal (0, 0, -1) the floor is the plane z_B = floor_z_base_m.
+  /// Required: it is a property of the cell (datasets::CellConfig::FloorPlane().d), and a wrong
+  /// value silently mis-splits floor and structure, so there is no default; Calibrate rejects a
+  /// non-finite value.
   double floor_z_base_m = std::numeric_limits<double>::quiet_NaN();
+  /// Unit normal of the floor in B pointing up (toward the sensor): the third row of
+  /// R_world_base (datasets::CellConfig::FloorPlane().n). Default: the straight-down mount.
+  Vec3 floor_normal_base = Vec3(0.0, 0.0, -1.0);
   /// The paper's robot height threshold (m above the floor): the robot-only selection and the
   /// paper's method keep only the points higher than this, in both views. A property of the
   /// cell (datasets::CellConfig::HeightThreshold(), which MakeCalibrationProblem copies), so
@@ -74,6 +80,15 @@ struct CalibrationProblem {
   /// `robot_only`: the selection needs height_threshold_m (finite, > 0); otherwise only a set
   /// (non-NaN) threshold is checked.
   std::string Validate(bool robot_only = false) const;
+
+  /// Height of a point of B above the floor (m): floor_normal_base . X + floor_z_base_m; for the
+  /// straight-down normal exactly floor_z_base_m - X.z().
+  double HeightAboveFloor(const Vec3& X_base) const {
+    if (floor_normal_base.x() == 0.0 && floor_normal_base.y() == 0.0 &&
+        floor_normal_base.z() == -1.0)
+      return floor_z_base_m - X_base.z();
+    return floor_normal_base.dot(X_base) + floor_z_base_m;
+  }
 };
 
 /// Counts of points through the stages (for reports and failure diagnosis).
@@ -194,10 +209,12 @@ struct EncoderOffsetEstimate {
 
 /// The tilt encoder's zero offset delta (physical = commanded + delta). Relative data cannot see
 /// it: every scan, the direct one at commanded 0 included, turns by the same delta. The floor
-/// can: the base frame B is defined by the mount so that the floor is the plane
-/// z_B = floor_z_base_m with normal (0, 0, -1). With the direct scan really at tilt delta, the
-/// floor normal fitted in it is n_S = R_y(delta) (0, 0, -1) = (-sin delta, 0, -cos delta), so
-/// delta = atan2(-n_S.x, -n_S.z). The plane is fitted by PCA to the points within 5 cm of the
+/// can: the mount fixes the floor's normal in B, floor_normal_base (the straight-down mount:
+/// (0, 0, -1), the plane z_B = floor_z_base_m). With the direct scan really at tilt delta, the
+/// floor normal fitted in it is n_S = R_y(delta) n_B, the straight-down one
+/// (-sin delta, 0, -cos delta); so delta = atan2(-n_S.x, -n_S.z) - atan2(-n_B.x, -n_B.z), the
+/// turn about the tilt axis y_B (a floor normal along y_B, the tilt axis vertical, cannot show
+/// it: the estimate then fails). The plane is fitted by PCA to the points within 5 cm of the
 /// nominal floor, refitted on those within 1 cm of the first fit; its std follows from the
 /// residual spread and the extent of the floor along x. Throws InputError when
 /// `problem.floor_z_base_m` is not finite.

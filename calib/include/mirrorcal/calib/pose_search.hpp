@@ -53,7 +53,7 @@ struct PointCount {
 double EffectiveHeightThreshold(const datasets::CellConfig& cell, const PointCountOptions& options);
 
 /// Robot points after the height-threshold filter (EffectiveHeightThreshold). Height =
-/// floor_z - z_B with the floor z_B = cell.sensor.height_m. N_direct: finite points of the direct scan (T_base_tilted(0) p,
+/// CellConfig::HeightAboveFloor (z_W; straight down: sensor.height_m - z_B). N_direct: finite points of the direct scan (T_base_tilted(0) p,
 /// nominal tilt) above the threshold. N_reflect: finite points of the reflection scan whose ray
 /// from the tilted optical centre crosses the NOMINAL mirror rectangle (shrunk by the margin)
 /// and whose pre-reflected position H_m,nominal T_base_tilted p is above the threshold.

@@ -1,13 +1,16 @@
 #pragma once
 /// @file cell.hpp
-/// Description of a simulated robot cell (the digital twin): the depth sensor on its tilt unit,
-/// mirrors, robots and cardboard boxes. Loaded from a YAML cell file (docs/cell.md,
-/// datasets/cells/default.yaml). Inside the library everything is SI (metres, radians); the
-/// YAML uses degrees and millimetres where the key name says so (`*_deg`, `*_mm`).
+/// Description of a robot cell: the depth sensor on its tilt unit, mirrors, robots and (for the
+/// simulator) cardboard boxes. Loaded from a YAML cell file (docs/cell.md,
+/// datasets/cells/default.yaml). The physical description is all a real cell's file needs; the
+/// simulator's keys are optional (the `simulation:` block). Inside the library everything is SI
+/// (metres, radians); the YAML uses degrees and millimetres where the key name says so (`*_deg`,
+/// `*_mm`).
 ///
-/// Frames (docs/conventions.md): B = sensor optical frame at zero tilt (x right, y down,
-/// z to the floor); the floor is the plane z_B = sensor.height_m; W = world, z up, with
-/// T_world_base = geometry::DefaultWorldFromBase(sensor.height_m). Mirrors are given in B,
+/// Frames (docs/conventions.md): B = sensor optical frame at zero tilt; W = world, z up from the
+/// floor (z_W = 0). T_world_base() is the sensor mount: the straight-down default
+/// geometry::DefaultWorldFromBase(sensor.height_m) (the floor is z_B = sensor.height_m), or any
+/// pose from sensor.mounting (CellConfig::mounting_T_world_base). Mirrors are given in B,
 /// robots and boxes in W.
 
 #include <array>
@@ -216,6 +219,11 @@ struct CellConfig {
   BoxesConfig boxes;
   std::optional<SecondSensorConfig> second_sensor;
   SimulationConfig simulation;  ///< simulator-only departures from the ideal model
+  /// The main sensor's mount T_world_base (maps B into W), from the file's `sensor.mounting`.
+  /// Unset: the straight-down mount geometry::DefaultWorldFromBase(sensor.height_m), bit for bit.
+  /// When set, it must be a rigid motion with the optical centre above the floor, and
+  /// sensor.height_m must equal its z translation (the parser sets it; ValidateCell checks).
+  std::optional<Mat4> mounting_T_world_base;
   /// The paper's robot height threshold (m above the floor; Sec. III-D): a point higher than
   /// this is a robot point, as nothing else in the cell is allowed to be that tall. Used by the
   /// pose objective N_points (Algorithm 1 and the model searches), the robot-only selection and
@@ -229,10 +237,16 @@ struct CellConfig {
   /// without boxes or robots gives the margin alone.
   double DefaultHeightThreshold() const;
 
-  /// T_world_base = geometry::DefaultWorldFromBase(sensor.height_m).
+  /// T_world_base: mounting_T_world_base when set, else
+  /// geometry::DefaultWorldFromBase(sensor.height_m).
   Mat4 T_world_base() const;
-  /// The floor z_B = height as a plane in B: n = (0, 0, -1), d = height (sensor on + side).
+  /// The floor z_W = 0 as a plane in B, sensor on the + side: n = the third row of R_world_base,
+  /// d = the optical centre's height above the floor. Straight down: n = (0, 0, -1),
+  /// d = sensor.height_m (the plane z_B = height).
   geometry::Plane FloorPlane() const;
+  /// Height above the floor (z_W, metres) of a point given in B: FloorPlane().n . X + d; for the
+  /// straight-down mount exactly sensor.height_m - X.z().
+  double HeightAboveFloor(const Vec3& X_base) const;
 };
 
 /// The built-in default cell (identical to datasets/cells/default.yaml).

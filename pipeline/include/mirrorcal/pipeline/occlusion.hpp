@@ -106,8 +106,10 @@ OcclusionDetection DetectOcclusions(const datasets::CellConfig& cell,
                                     const OcclusionOptions& options = {});
 
 /// The floor grid DetectOcclusions uses: the floor footprint of the main sensor's field of view
-/// at tilt 0 (x_W within +-h tan(hfov/2), y_W within +-h tan(vfov/2)) grown by one cell,
-/// snapped to cell_size_m.
+/// at tilt 0 (straight down: x_W within +-h tan(hfov/2), y_W within +-h tan(vfov/2)) grown by
+/// one cell, snapped to cell_size_m. For any other mount (CellConfig::mounting_T_world_base): the
+/// bounding box in W of the floor points of the image's edge rays (a ray that misses the floor
+/// counts at the sensor's maximum range, dropped onto the floor), grown by one cell and snapped.
 datasets::BevGrid OcclusionGrid(const datasets::CellConfig& cell, double cell_size_m);
 
 }  // namespace mirrorcal::pipeline

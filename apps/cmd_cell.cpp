@@ -17,23 +17,20 @@ namespace {
 
 constexpr const char* kCli = "<cli>";
 
-// Mirror i of `count` in the template. The tilt unit turns about y_B only, so every mirror
-// stands on the -x or the +x wall (even i on -x, odd on +x), two on one wall side by side;
-// reflecting side toward the sensor.
-std::string TemplateMirror(int i, int count) {
-  const bool minus_x = i % 2 == 0;
-  const int on_wall = minus_x ? (count + 1) / 2 : count / 2;
-  const double y = on_wall == 2 ? (i < 2 ? -0.5 : 0.5) : 0.0;
+// Mirror i of the template: 0 on the -x wall, 1 on the +x wall, reflecting side toward the
+// sensor. The tilt unit turns about y_B only, so the reflection rays to a target stay in the
+// x-z plane through it: a mirror must stand on a wall facing x, and one per wall serves a target.
+std::string TemplateMirror(int i) {
+  const bool minus_x = i == 0;
   std::ostringstream os;
-  os << std::fixed << std::setprecision(1) << "  - id: mirror" << i << "\n"
-     << "    center_m: [" << (minus_x ? -1.2 : 1.2) << ", " << y
-     << ", 1.1]    # MEASURE: rectangle centre in B, metres\n"
+  os << "  - id: mirror" << i << "\n"
+     << "    center_m: [" << (minus_x ? "-1.2" : "1.2")
+     << ", 0.0, 1.1]    # MEASURE: rectangle centre in B, metres\n"
      << "    normal: [" << (minus_x ? "1.0" : "-1.0")
      << ", 0.0, 0.0]      # MEASURE: reflecting side's unit normal in B, toward the sensor\n"
      << "    width_axis: [0.0, 1.0, 0.0]  # unit in-plane width direction u in B (height: v = "
         "normal x u)\n"
-     << "    size_m: [" << (on_wall == 2 ? "0.8" : "0.9")
-     << ", 1.2]          # MEASURE: [width along u, height along v], metres\n";
+     << "    size_m: [0.9, 1.2]          # MEASURE: [width along u, height along v], metres\n";
   return os.str();
 }
 
@@ -72,7 +69,7 @@ tilt:
 
 mirrors:
 )";
-  for (int i = 0; i < mirrors; ++i) os << TemplateMirror(i, mirrors);
+  for (int i = 0; i < mirrors; ++i) os << TemplateMirror(i);
   os << R"(
 robots:
   - id: robot0
@@ -90,7 +87,10 @@ height_threshold_m: 0.30
 int RunCellInit(const std::string& out, int mirrors, bool force) {
   namespace fs = std::filesystem;
   if (out.empty()) throw InputError(kCli, "--out", "required");
-  if (mirrors < 1 || mirrors > 4) throw InputError(kCli, "--mirrors", "must be in [1, 4]");
+  if (mirrors < 1 || mirrors > 2)
+    throw InputError(kCli, "--mirrors",
+                     "must be 1 or 2 (the tilt unit turns about y_B: one mirror on the -x wall, "
+                     "one on the +x wall)");
   std::error_code ec;
   if (fs::is_directory(out, ec)) throw InputError(kCli, "--out", out + " is a directory");
   if (!force && fs::exists(out, ec))
@@ -221,7 +221,7 @@ void RegisterCell(CLI::App& app, int& exit_code) {
   static int mirrors = 1;
   static bool force = false;
   init->add_option("--out", out, "Cell file to write (CELL.yaml)")->required();
-  init->add_option("--mirrors", mirrors, "Number of mirrors in the template, 1..4");
+  init->add_option("--mirrors", mirrors, "Mirrors in the template: 1 (-x wall) or 2 (and +x wall)");
   init->add_flag("--force", force, "Replace an existing file");
   init->callback([&exit_code] { exit_code = RunCellInit(out, mirrors, force); });
 }

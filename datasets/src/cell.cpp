@@ -201,8 +201,11 @@ Mat4 ParseMounting(Fields& f) {
     // rotation (polar decomposition by SVD), so that T_world_base is exactly rigid.
     if ((R.transpose() * R - Mat3::Identity()).norm() > 1e-3 || R.determinant() <= 0.0)
       f.Fail("rotation", "must be a rotation matrix (orthonormal rows within 1e-3, det +1)");
-    const Eigen::JacobiSVD<Mat3> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    R = svd.matrixU() * svd.matrixV().transpose();
+    // (A rotation to rounding, as CellToYaml writes, is kept as it is: exact round trip.)
+    if ((R.transpose() * R - Mat3::Identity()).norm() > 1e-12) {
+      const Eigen::JacobiSVD<Mat3> svd(R, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      R = svd.matrixU() * svd.matrixV().transpose();
+    }
   }
   f.Finish();
   return MakeTransform(R, t);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # `mirrorcal cell init`, `plan-tilts` and `geometry --cell` through the real binary:
-#  1. the template of 1..4 mirrors is written, loads as it is (plan-tilts and geometry run on it,
+#  1. the template of 1 or 2 mirrors is written, loads as it is (plan-tilts and geometry run on it,
 #     exit 0), and every mirror gets reflection tilts through its rectangle;
 #  2. an existing file is not replaced without --force;
 #  3. bad input exits 2 naming the file and field (also as a JSON error object), a parse error
@@ -21,7 +21,7 @@ expect_exit() {  # expect_exit CODE command...
   fi
 }
 
-for n in 1 2 3 4; do
+for n in 1 2; do
   "$bin" cell init --out "$work/cell$n.yaml" --mirrors $n > /dev/null
   grep -q "MEASURE" "$work/cell$n.yaml"
   ! grep -q "sigma_2m_mm\|noise_model\|seed" "$work/cell$n.yaml"
@@ -53,7 +53,7 @@ expect_exit 2 "$bin" cell init --out "$work/cell1.yaml" --mirrors 2
 grep -q -- "--out" "$work/err.txt"
 cmp "$work/cell1.yaml" "$work/keep.yaml"
 "$bin" cell init --out "$work/cell1.yaml" --mirrors 2 --force > /dev/null
-expect_exit 2 "$bin" cell init --out "$work/x.yaml" --mirrors 5
+expect_exit 2 "$bin" cell init --out "$work/x.yaml" --mirrors 3
 grep -q -- "--mirrors" "$work/err.txt"
 
 # 3. Bad input: exit 2 naming file and field.

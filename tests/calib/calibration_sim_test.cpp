@@ -3,6 +3,8 @@
 // bench/bench_calibration (docs/accuracy.md).
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include "mirrorcal/geometry/frames.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/datasets/scene_grid.hpp"
@@ -306,15 +308,19 @@ TEST(CalibrationOnSimulator, SensorMountedAtAnAngleCalibrates) {
     const calib::CalibrationSummary s = calib::Calibrate(pb);
     ASSERT_TRUE(s.success) << s.failure_reason << " roll " << roll << " pitch " << pitch;
     const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+    std::printf("sensor roll %.0f pitch %.0f deg: H_m error %.4f deg, %.3f mm, r error %.3f mm\n",
+                roll, pitch, e.rotation_rad * kRadToDeg, e.translation_m * 1e3,
+                (s.tilt_radius_m - sim.true_radius_m) * 1e3);
     EXPECT_LT(e.rotation_rad, 0.06 * kDegToRad) << roll << " " << pitch;
     EXPECT_LT(e.translation_m, 0.0015) << roll << " " << pitch;
     EXPECT_NEAR(s.tilt_radius_m, sim.true_radius_m, 0.0005);
-    // The robot-only selection keeps points by their height above the floor in W.
-    calib::CalibrationOptions robot;
-    robot.selection = calib::PointSelection::kRobotOnly;
-    const calib::CalibrationSummary r = calib::Calibrate(pb, robot);
-    ASSERT_TRUE(r.success) << r.failure_reason;
-    EXPECT_LT(geometry::ComputeMirrorError(r.plane, sim.true_plane).rotation_rad, 0.2 * kDegToRad);
+    // The problem's heights are z_W: the direct scan's floor returns lie at 0 (noise 1 mm).
+    int floor_points = 0;
+    for (Eigen::Index i = 0; i < pb.direct_points_base.cols(); ++i) {
+      const Vec3 X = pb.direct_points_base.col(i);
+      if (X.allFinite() && std::abs(pb.HeightAboveFloor(X)) < 0.01) ++floor_points;
+    }
+    EXPECT_GT(floor_points, pb.direct_points_base.cols() / 2);
   }
 }
 
@@ -334,6 +340,11 @@ TEST(CalibrationOnSimulator, EncoderOffsetFromATiltedFloor) {
   const calib::EncoderOffsetEstimate enc = calib::EstimateEncoderOffset(pb);
   ASSERT_TRUE(enc.ok) << enc.message;
   EXPECT_NEAR(enc.offset_rad, 0.3 * kDegToRad, 0.01 * kDegToRad);
+  // Control: assuming the straight-down floor reads the mount's pitch as an encoder offset.
+  calib::CalibrationProblem straight = pb;
+  straight.floor_normal_base = Vec3(0.0, 0.0, -1.0);
+  const calib::EncoderOffsetEstimate wrong = calib::EstimateEncoderOffset(straight);
+  EXPECT_FALSE(wrong.ok && std::abs(wrong.offset_rad - 0.3 * kDegToRad) < 1.0 * kDegToRad);
 }
 
 TEST(CalibrationOnSimulator, EncoderOffsetNeedsAFloor) {

@@ -6,6 +6,10 @@
 # z_B = sensor.height_m). W = world, z up, origin on the floor under the sensor, x_W = x_B,
 # y_W = -y_B. Mirrors are given in B, robots and boxes in W.
 # Units are in the key names: _m metres, _mm millimetres, _deg degrees, _px pixels.
+# This file is in the older layout (the sensor's noise keys under sensor:). Only the physical keys
+# are required: the simulator's (noise_model, sigma_2m_mm, min_grazing_deg, seed, reflectance,
+# encoder_zero_offset_deg, boxes) are optional and may go in a simulation: block; a sensor that
+# does not look straight down takes sensor.mounting (docs/cell.md; `mirrorcal cell init`).
 
 name: default
 

@@ -5,6 +5,7 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 add_library(mirrorcal_cli STATIC
   cmd_calibrate.cpp
+  cmd_cell.cpp
   cmd_dataset.cpp
   cmd_demo.cpp
   cmd_geometry.cpp

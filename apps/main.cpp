@@ -76,6 +76,8 @@ int main(int argc, char** argv) {
   int exit_code = 0;
   mirrorcal::apps::RegisterDemo(app, exit_code);
   mirrorcal::apps::RegisterGeometry(app, exit_code);
+  mirrorcal::apps::RegisterCell(app, exit_code);
+  mirrorcal::apps::RegisterPlanTilts(app, exit_code);
   mirrorcal::apps::RegisterCalibrate(app, exit_code);
   mirrorcal::apps::RegisterSimulate(app, exit_code);
   mirrorcal::apps::RegisterDataset(app, exit_code);

@@ -71,6 +71,7 @@ struct Table1Flags {
   std::string eval_sets;
   bool keep_eval_sets = false;
   std::string mask = "rectangle";
+  std::string tilts_from = "planner";
   double coverage_res_mm = 0.0;
 };
 
@@ -104,6 +105,10 @@ void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
   c->add_option("--mask", t.mask,
                 "Detection masks: rectangle (the fitted footprint) or region (the segmented "
                 "pixels) [rectangle]");
+  c->add_option("--tilts-from", t.tilts_from,
+                "Reflection tilts: planner (occlusion detection and tilt planning from the direct "
+                "scan, scans re-rendered) or oracle (the eval set's, aimed from the true joints) "
+                "[planner]");
   c->add_option("--shard", f.shard, "Run the K-th of N deterministic slices of the frames: K/N [1/1]");
   c->add_option("--jobs", f.jobs, "Frames evaluated concurrently (results do not change) [1]");
   c->add_option("--threads", t.threads, "Simulator threads per render [2]");
@@ -255,6 +260,12 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
     o.detector.mask = pipeline::BoxMaskMode::kRegion;
   else
     throw InputError(kCli, "--mask", "'" + t.mask + "' is not rectangle or region");
+  if (t.tilts_from == "planner")
+    o.tilts = studies::Table1Tilts::kPlanner;
+  else if (t.tilts_from == "oracle")
+    o.tilts = studies::Table1Tilts::kOracle;
+  else
+    throw InputError(kCli, "--tilts-from", "'" + t.tilts_from + "' is not planner or oracle");
   ParseShard(f.shard, &o.shard_index, &o.shard_count);
   ValidateAsFlags(o, FlagOfTable1Field());
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
@@ -402,6 +413,7 @@ int RunTable1Request(const StudyRequest& r) {
   std::cout << "\n";
   if (static_cast<int>(res.frames.size()) == res.planned_frames) {
     std::cout << studies::FormatTable1(studies::SummarizeTable1(res));
+    std::cout << studies::FormatTable1Tilts(res);
   } else {
     std::cout << "shard " << o.shard_index << "/" << o.shard_count << ": " << res.frames.size() << " of "
               << res.planned_frames << " frames; `mirrorcal study merge --out DIR SHARD_DIR...` scores them\n";

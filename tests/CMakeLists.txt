@@ -119,6 +119,12 @@ mirrorcal_add_gtest(study_io_test
   SOURCES studies/study_io_test.cpp studies/table1_options_test.cpp
   DEPS mirrorcal::studies)
 
+# Table I's planned reflection tilts on a few eval frames (2 scenes x 4 frames, decimation 4):
+# ray through the true mirror, occluded box seen in the re-rendered scan, near the oracle.
+mirrorcal_add_gtest(table1_tilts_test
+  SOURCES studies/table1_tilts_test.cpp
+  DEPS mirrorcal::studies)
+
 # Table I end to end on a tiny eval set (2 scenes x 2 frames, decimation 4; ~1 min): ordering,
 # coverage range, files read back, shards merge byte-identically (heavy).
 mirrorcal_add_gtest(table1_test HEAVY

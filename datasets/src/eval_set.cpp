@@ -138,6 +138,14 @@ double MaxOf(const std::vector<double>& v) {
   return v.empty() ? 0.0 : *std::max_element(v.begin(), v.end());
 }
 
+// Frame times: fixed (2021-10-01 UTC), so files are reproducible; 2 s per frame, reflection
+// scan k at +0.25 (k + 1) s.
+double FrameStamp(int scene_index, int frame_index) {
+  return 1633046400.0 + 1000.0 * scene_index + 2.0 * frame_index;
+}
+// Scan indices (the sensor's noise streams): 16 per frame, 0 direct, 1.. reflections, 15 second.
+std::uint64_t FrameScan0(int frame_index) { return static_cast<std::uint64_t>(frame_index) * 16; }
+
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------
@@ -462,6 +470,28 @@ void PrepareDirectory(const std::string& dir, bool overwrite) {
 
 }  // namespace
 
+datasets::SceneState EvalFrameState(const EvalScene& scene, const EvalFrame& frame) {
+  datasets::SceneState state = datasets::SceneState::FromCell(scene.cell);
+  state.boxes = scene.boxes;
+  if (!state.robots.empty() && !frame.joints_rad.empty()) state.robots[0].joints_rad = frame.joints_rad;
+  return state;
+}
+
+datasets::RenderedScan RenderEvalReflection(const EvalScene& scene, const EvalFrame& frame,
+                                            int scene_index, int frame_index, int k,
+                                            double tilt_rad, const EvalSetOptions& o) {
+  MIRRORCAL_CHECK(k >= 0 && k < 14, "reflection scan " << k << " out of the frame's 14 streams");
+  const datasets::Simulator sim(scene.cell, EvalFrameState(scene, frame));
+  datasets::RenderOptions rr;
+  rr.decimation = o.decimation;
+  rr.noise = o.noise;
+  rr.num_threads = o.num_threads;
+  rr.scan_index = FrameScan0(frame_index) + 1 + static_cast<std::uint64_t>(k);
+  datasets::RenderedScan r = sim.Render(tilt_rad, rr);
+  r.scan.timestamp_s = FrameStamp(scene_index, frame_index) + 0.25 * (k + 1);
+  return r;
+}
+
 EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::string& dir,
                                const EvalSetOptions& o) {
   ThrowIfInvalid(o.Validate());
@@ -488,7 +518,6 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
   const Vec3 C_world = base.T_world_base().topRightCorner<3, 1>();
   const int R = static_cast<int>(base.robots.size());
   const int search_dec = std::max(o.decimation, o.search_decimation);
-  const double stamp0 = 1633046400.0;  // 2021-10-01 UTC: fixed, so files are reproducible
 
   for (int si = 0; si < o.scenes; ++si) {
     EvalScene sc;
@@ -563,7 +592,7 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
       ro.decimation = o.decimation;
       ro.noise = o.noise;
       ro.num_threads = o.num_threads;
-      const std::uint64_t scan0 = static_cast<std::uint64_t>(fi) * 16;
+      const std::uint64_t scan0 = FrameScan0(fi);
       std::optional<datasets::RenderedScan> direct;
       int n_collide = 0, n_region = 0, n_project = 0, n_coarse = 0, n_final = 0;
       for (fr.pose_attempts = 1; fr.pose_attempts <= o.max_pose_attempts; ++fr.pose_attempts) {
@@ -616,7 +645,6 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
       for (int b = 0; b < B; ++b)
         if (fr.hidden_fraction[b] >= o.min_hidden_fraction) fr.occluded_boxes.push_back(b);
 
-      const datasets::Simulator sim(sc.cell, state);
       fr.reflection_tilts_rad = AutoReflectionTilts(sc.cell, state, o.reflection_tilts);
       datasets::Capture cap;
       cap.cell_name = sc.cell.name;
@@ -625,13 +653,15 @@ EvalSetSummary GenerateEvalSet(const datasets::CellConfig& cell_in, const std::s
         cap.scans.push_back(std::move(r.scan));
         cap.truth.push_back(std::move(r.truth));
       };
-      const double t0 = stamp0 + 1000.0 * si + 2.0 * fi;
+      const double t0 = FrameStamp(si, fi);
       add(std::move(*direct), t0);
       for (std::size_t k = 0; k < fr.reflection_tilts_rad.size(); ++k) {
-        datasets::RenderOptions rr = ro;
-        rr.scan_index = scan0 + 1 + k;
-        add(sim.Render(fr.reflection_tilts_rad[k], rr), t0 + 0.25 * (k + 1));
+        datasets::RenderedScan r = RenderEvalReflection(sc, fr, si, fi, static_cast<int>(k),
+                                                        fr.reflection_tilts_rad[k], o);
+        const double stamp = r.scan.timestamp_s;
+        add(std::move(r), stamp);
       }
+      const datasets::Simulator sim(sc.cell, state);
       datasets::RenderOptions r2 = ro;
       r2.scan_index = scan0 + 15;
       add(sim.RenderSecondSensor(r2), t0);

@@ -107,6 +107,7 @@ Csv ReadCsvFile(const fs::path& path, const std::string& header) {
 
 const char* kFramesHeader = "index,image_id,scene,frame,hard,boxes,targets";
 const char* kCoverageHeader = "column,image_id,box,target,coverage";
+const char* kTiltsHeader = "mirror_deg,plane,image_id,regions,unreachable,oracle_deg,planned_deg";
 const char* kCalibrationsHeader =
     "mirror_deg,success,rotation_deg,translation_mm,nominal_rotation_deg,normal_x,normal_y,"
     "normal_z,offset_m,tilt_radius_m";
@@ -121,14 +122,64 @@ std::string Pct(double v) { return v < 0 ? "nan" : Fmt(100.0 * v, 2); }
 struct FrameOutput {
   std::map<std::string, std::vector<pipeline::CocoDetection>> detections;
   std::vector<Table1Coverage> coverage;
+  std::vector<Table1TiltRecord> tilts;
 };
 
-FrameOutput EvaluateFrame(const datasets::EvalScene& scene, const datasets::EvalFrame& frame,
-                          const datasets::BevGrid& grid, const std::string& set_dir, int image_id,
-                          const std::vector<Table1Column>& columns, const Table1Options& o,
+// Where a frame is in its set, and how the set was rendered (for re-rendering its scans).
+struct FrameContext {
+  const datasets::EvalScene* scene = nullptr;
+  const datasets::EvalFrame* frame = nullptr;
+  int scene_index = 0, frame_index = 0;
+  datasets::EvalSetOptions set_options;
+};
+
+// The capture a plane's columns fuse: with Table1Tilts::kPlanner the stored direct and
+// second-sensor scans plus reflection scans rendered at the tilts the pipeline plans from the
+// direct scan through `plane` (occlusion detection, then PlanTilts; no joint state, no true
+// mirror); with kOracle the stored capture as it is.
+datasets::Capture CaptureForPlane(const FrameContext& fc, const datasets::Capture& stored,
+                                  const geometry::Plane& plane, double tilt_radius_m,
+                                  const Table1Options& o, Table1TiltRecord* record) {
+  const datasets::CellConfig& cell = fc.scene->cell;
+  for (double t : fc.frame->reflection_tilts_rad) record->oracle_deg.push_back(Round(t * kRadToDeg, 6));
+  if (o.tilts == Table1Tilts::kOracle) {
+    record->planned_deg = record->oracle_deg;
+    return stored;
+  }
+  const datasets::Scan* direct = nullptr;
+  std::vector<const datasets::Scan*> others;  // the second sensor's
+  for (const datasets::Scan& s : stored.scans) {
+    if (s.sensor_id != cell.sensor.id) others.push_back(&s);
+    else if (!direct && std::abs(s.tilt_rad) <= 1e-12) direct = &s;
+  }
+  if (!direct) throw InputError(fc.frame->dir, "scans", "no direct scan (main sensor at tilt 0)");
+  const pipeline::OcclusionDetection det = pipeline::DetectOcclusions(cell, *direct, o.occlusion);
+  const std::vector<pipeline::PlanningMirror> mirrors = {pipeline::MakePlanningMirror(cell, 0, plane)};
+  const pipeline::TiltPlan plan =
+      pipeline::PlanTilts(cell, pipeline::PlanningTiltUnit(cell, tilt_radius_m), mirrors, det, o.planning);
+  record->regions = static_cast<int>(det.regions.size());
+  record->unreachable = plan.unreachable;
+  datasets::Capture out;
+  out.cell_name = stored.cell_name;
+  out.scans.push_back(*direct);
+  for (std::size_t k = 0; k < plan.scans.size(); ++k) {
+    const double tilt = plan.scans[k].tilt_cmd_rad;
+    record->planned_deg.push_back(Round(tilt * kRadToDeg, 6));
+    out.scans.push_back(datasets::RenderEvalReflection(*fc.scene, *fc.frame, fc.scene_index, fc.frame_index,
+                                                       static_cast<int>(k), tilt, fc.set_options)
+                            .scan);
+  }
+  for (const datasets::Scan* s : others) out.scans.push_back(*s);
+  return out;
+}
+
+FrameOutput EvaluateFrame(const FrameContext& fc, const datasets::BevGrid& grid, const std::string& set_dir,
+                          int image_id, const std::vector<Table1Column>& columns, const Table1Options& o,
                           const std::map<double, Table1Calibration>& calibrations) {
+  const datasets::EvalScene& scene = *fc.scene;
+  const datasets::EvalFrame& frame = *fc.frame;
   FrameOutput out;
-  const datasets::Capture capture = datasets::LoadCapture((fs::path(set_dir) / frame.dir).string());
+  const datasets::Capture stored = datasets::LoadCapture((fs::path(set_dir) / frame.dir).string());
   const pipeline::BevOptions bev = pipeline::BevOptionsForCell(scene.cell, o.bev);
   const bool own_grid = std::abs(o.CoverageResolution() - grid.resolution_m) > 1e-12;
   const datasets::BevGrid coverage_grid =
@@ -145,13 +196,23 @@ FrameOutput EvaluateFrame(const datasets::EvalScene& scene, const datasets::Eval
   for (const Table1Column& c : columns) {
     const int key = static_cast<int>(c.plane);
     if (!fused.count(key)) {
+      geometry::Plane plane;
+      double radius = 0.0;
       if (c.plane == Table1Plane::kNominal) {
-        const geometry::Plane nominal = datasets::NominalMirror(scene.cell, 0).plane().Canonical();
-        fused[key] = pipeline::FuseToWorld(scene.cell, capture, nominal, scene.cell.tilt.Nominal().radius());
+        plane = datasets::NominalMirror(scene.cell, 0).plane().Canonical();
+        radius = scene.cell.tilt.Nominal().radius();
       } else {
         const Table1Calibration& cal = calibrations.at(c.displacement_deg);
-        fused[key] = pipeline::FuseToWorld(scene.cell, capture, cal.plane, cal.tilt_radius_m);
+        plane = cal.plane;
+        radius = cal.tilt_radius_m;
       }
+      Table1TiltRecord record;
+      record.displacement_deg = c.displacement_deg;
+      record.plane = c.plane;
+      record.image_id = image_id;
+      const datasets::Capture capture = CaptureForPlane(fc, stored, plane, radius, o, &record);
+      out.tilts.push_back(std::move(record));
+      fused[key] = pipeline::FuseToWorld(scene.cell, capture, plane, radius);
     }
     const pipeline::BevHeightImage image =
         pipeline::MakeBevHeightImage(fused.at(key), grid, bev, SourcesOf(c.strategy));
@@ -233,6 +294,11 @@ void SortCanonically(Table1Result& r) {
     if (a.image_id != b.image_id) return a.image_id < b.image_id;
     return a.box < b.box;
   });
+  std::stable_sort(r.tilts.begin(), r.tilts.end(), [](const Table1TiltRecord& a, const Table1TiltRecord& b) {
+    if (a.displacement_deg != b.displacement_deg) return a.displacement_deg < b.displacement_deg;
+    if (a.plane != b.plane) return a.plane < b.plane;
+    return a.image_id < b.image_id;
+  });
   for (auto& [name, dets] : r.detections)
     std::stable_sort(dets.begin(), dets.end(), [](const pipeline::CocoDetection& a, const pipeline::CocoDetection& b) {
       return a.image_id < b.image_id;
@@ -246,6 +312,30 @@ void SortCanonically(Table1Result& r) {
 }  // namespace
 
 const char* ToString(Table1Strategy s) { return kStrategyNames[static_cast<int>(s)]; }
+const char* ToString(Table1Tilts t) { return t == Table1Tilts::kPlanner ? "planner" : "oracle"; }
+
+Table1TiltDifference CompareTilts(const std::vector<Table1TiltRecord>& records) {
+  Table1TiltDifference d;
+  double sum = 0.0;
+  int n = 0;
+  for (const Table1TiltRecord& r : records) {
+    if (r.oracle_deg.empty()) continue;
+    if (r.planned_deg.empty()) {
+      ++d.frames_unplanned;
+      continue;
+    }
+    ++d.frames;
+    for (double t : r.oracle_deg) {
+      double best = std::numeric_limits<double>::infinity();
+      for (double p : r.planned_deg) best = std::min(best, std::abs(p - t));
+      sum += best;
+      ++n;
+      d.max_deg = std::max(d.max_deg, best);
+    }
+  }
+  d.mean_deg = n ? sum / n : 0.0;
+  return d;
+}
 
 std::string Table1Options::Validate() const {
   if (scenes < 1 || scenes > 99) return "scenes: must be in [1, 99]";
@@ -255,6 +345,8 @@ std::string Table1Options::Validate() const {
     return "displacement_deg: must be finite, within +-15 deg";
   for (double d : sweep_deg)
     if (!std::isfinite(d) || std::abs(d) > 15.0) return "sweep_deg: each must be finite, within +-15 deg";
+  if (const std::string e = occlusion.Validate(); !e.empty()) return NestedError("occlusion", e);
+  if (const std::string e = planning.Validate(); !e.empty()) return NestedError("planning", e);
   if (calibration_decimation < 1 || calibration_decimation > 16)
     return "calibration_decimation: must be in [1, 16]";
   if (calibration_tilts < 1 || calibration_tilts > 8) return "calibration_tilts: must be in [1, 8]";
@@ -306,6 +398,7 @@ std::string Table1Options::ConfigText() const {
   os << "study=table1\nseed=" << seed << "\nscenes=" << scenes << "\nframes=" << frames
      << "\ndecimation=" << decimation << "\nnoise=" << (noise ? "true" : "false")
      << "\ndisplacement_deg=" << Fmt(displacement_deg, 3) << "\nsweep_deg=" << Join(sweep, ';')
+     << "\ntilts=" << ToString(tilts)
      << "\ncalibration_decimation=" << calibration_decimation
      << "\ncalibration_tilts=" << calibration_tilts
      << "\nbev.height_threshold_m=" << Exact(bev.height_threshold_m)
@@ -415,8 +508,14 @@ Table1Result RunTable1(const datasets::CellConfig& cell_in, const Table1Options&
       const auto t1 = std::chrono::steady_clock::now();
       const int si = mine[i] / o.frames, fi = mine[i] % o.frames;
       const datasets::EvalScene& sc = set.scenes.at(si);
-      outputs[i] = EvaluateFrame(sc, sc.frames.at(fi), set.grid, set_dir, ImageId(si, fi), columns, o,
-                                 calibrations);
+      FrameContext fc;
+      fc.scene = &sc;
+      fc.frame = &sc.frames.at(fi);
+      fc.scene_index = si;
+      fc.frame_index = fi;
+      fc.set_options = eo;
+      // Frames run concurrently (jobs); each re-render uses the render threads of one frame.
+      outputs[i] = EvaluateFrame(fc, set.grid, set_dir, ImageId(si, fi), columns, o, calibrations);
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
       std::lock_guard<std::mutex> lock(mu);
       frame_seconds[i] += s;
@@ -427,6 +526,7 @@ Table1Result RunTable1(const datasets::CellConfig& cell_in, const Table1Options&
       for (auto& [name, dets] : f.detections)
         for (auto& x : dets) r.detections[name].push_back(std::move(x));
       for (auto& c : f.coverage) r.coverage.push_back(std::move(c));
+      for (auto& t : f.tilts) r.tilts.push_back(std::move(t));
     }
     for (const Table1Column& c : columns) r.detections[c.name];  // a column with no detection
     if (!o.keep_eval_sets) {
@@ -563,6 +663,20 @@ void WriteTable1(const Table1Result& r_in, const std::string& dir) {
   }
   {
     std::ostringstream os;
+    os << kTiltsHeader << "\n";
+    auto degs = [](const std::vector<double>& v) {
+      std::vector<std::string> t;
+      for (double x : v) t.push_back(Fmt(x, 6));
+      return Join(t, ';');
+    };
+    for (const Table1TiltRecord& t : r.tilts)
+      os << Fmt(t.displacement_deg, 3) << "," << (t.plane == Table1Plane::kNominal ? "nominal" : "calibrated")
+         << "," << t.image_id << "," << t.regions << "," << t.unreachable << "," << degs(t.oracle_deg) << ","
+         << degs(t.planned_deg) << "\n";
+    datasets::WriteFileAtomically((d / "tilts.csv").string(), os.str());
+  }
+  {
+    std::ostringstream os;
     os << "kind,name,seconds\n";
     for (const Table1Frame& f : r.frames) os << "frame," << f.index << "," << Fmt(f.seconds, 3) << "\n";
     os << "study,total," << Fmt(r.seconds, 3) << "\n";
@@ -630,6 +744,10 @@ Table1Result ReadTable1(const std::string& dir) {
     r.options.sweep_deg.clear();
     for (const std::string& s : Split(get("sweep_deg"), ';'))
       r.options.sweep_deg.push_back(ParseNumber(s, source, "sweep_deg"));
+    // Results written before the planner existed read their scans' tilts from the eval set.
+    const std::string tilts = kv.count("tilts") ? kv.at("tilts") : "oracle";
+    if (tilts != "planner" && tilts != "oracle") throw InputError(source, "tilts", "'" + tilts + "' is not planner or oracle");
+    r.options.tilts = tilts == "planner" ? Table1Tilts::kPlanner : Table1Tilts::kOracle;
     r.options.calibration_decimation = ParseInteger(get("calibration_decimation"), source, "calibration_decimation");
     r.options.calibration_tilts = ParseInteger(get("calibration_tilts"), source, "calibration_tilts");
     r.options.bev.height_threshold_m = ParseNumber(get("bev.height_threshold_m"), source, "bev.height_threshold_m");
@@ -710,6 +828,22 @@ Table1Result ReadTable1(const std::string& dir) {
       r.calibrations.push_back(x);
     }
   }
+  if (fs::exists(d / "tilts.csv")) {
+    const Csv t = ReadCsvFile(d / "tilts.csv", kTiltsHeader);
+    for (std::size_t i = 0; i < t.rows.size(); ++i) {
+      const auto& c = t.rows[i];
+      Table1TiltRecord x;
+      x.displacement_deg = ParseNumber(c[0], t.source, t.Field(i, "mirror_deg"));
+      if (c[1] != "nominal" && c[1] != "calibrated") throw InputError(t.source, t.Field(i, "plane"), "'" + c[1] + "'");
+      x.plane = c[1] == "nominal" ? Table1Plane::kNominal : Table1Plane::kCalibrated;
+      x.image_id = ParseInteger(c[2], t.source, t.Field(i, "image_id"));
+      x.regions = ParseInteger(c[3], t.source, t.Field(i, "regions"));
+      x.unreachable = ParseInteger(c[4], t.source, t.Field(i, "unreachable"));
+      for (const std::string& v : Split(c[5], ';')) x.oracle_deg.push_back(ParseNumber(v, t.source, t.Field(i, "oracle_deg")));
+      for (const std::string& v : Split(c[6], ';')) x.planned_deg.push_back(ParseNumber(v, t.source, t.Field(i, "planned_deg")));
+      r.tilts.push_back(x);
+    }
+  }
   if (fs::exists(d / "timings.csv")) {
     std::istringstream is(ReadAll(d / "timings.csv"));
     std::string line;
@@ -743,6 +877,7 @@ Table1Result MergeTable1(const std::vector<std::string>& dirs, const std::string
       m = s;
       m.frames.clear();
       m.coverage.clear();
+      m.tilts.clear();
       m.ground_truth.images.clear();
       m.ground_truth.annotations.clear();
       for (auto& [name, dets] : m.detections) dets.clear();
@@ -758,6 +893,7 @@ Table1Result MergeTable1(const std::vector<std::string>& dirs, const std::string
       m.frames.push_back(f);
     }
     for (auto& x : s.coverage) m.coverage.push_back(std::move(x));
+    for (auto& x : s.tilts) m.tilts.push_back(std::move(x));
     for (auto& x : s.ground_truth.images) m.ground_truth.images.push_back(std::move(x));
     for (auto& x : s.ground_truth.annotations) m.ground_truth.annotations.push_back(std::move(x));
     for (auto& [name, dets] : s.detections)
@@ -774,6 +910,28 @@ Table1Result MergeTable1(const std::vector<std::string>& dirs, const std::string
   SortCanonically(m);
   WriteTable1(m, out_dir);
   return m;
+}
+
+std::string FormatTable1Tilts(const Table1Result& r) {
+  std::ostringstream os;
+  os << "reflection tilts: " << ToString(r.options.tilts) << "\n";
+  if (r.options.tilts == Table1Tilts::kOracle) return os.str();
+  std::map<std::pair<double, int>, std::vector<Table1TiltRecord>> groups;
+  for (const Table1TiltRecord& t : r.tilts) groups[{t.displacement_deg, static_cast<int>(t.plane)}].push_back(t);
+  for (const auto& [key, records] : groups) {
+    const Table1TiltDifference d = CompareTilts(records);
+    int scans = 0, unreachable = 0;
+    for (const auto& t : records) {
+      scans += static_cast<int>(t.planned_deg.size());
+      unreachable += t.unreachable;
+    }
+    os << "  mirror " << DisplacementTag(key.first) << " deg, "
+       << (key.second == static_cast<int>(Table1Plane::kNominal) ? "nominal" : "calibrated") << " plane: "
+       << scans << " scans planned for " << records.size() << " frames (" << d.frames_unplanned
+       << " without a scan, " << unreachable << " unreachable targets); |planned - oracle| mean "
+       << Fmt(d.mean_deg, 3) << " deg, max " << Fmt(d.max_deg, 3) << " deg\n";
+  }
+  return os.str();
 }
 
 std::string FormatTable1(const std::vector<Table1Row>& rows) {

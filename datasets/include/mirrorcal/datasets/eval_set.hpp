@@ -133,6 +133,19 @@ struct EvalSetSummary {
   std::size_t total_points = 0;  ///< finite points over every scan written
 };
 
+/// The simulator state of a frame: the scene's cell and boxes, robot 0 at the frame's joints
+/// (what GenerateEvalSet rendered the frame from).
+datasets::SceneState EvalFrameState(const EvalScene& scene, const EvalFrame& frame);
+
+/// Renders reflection scan `k` of frame `frame_index` of scene `scene_index` at commanded tilt
+/// `tilt_rad` exactly as GenerateEvalSet does (its noise stream, scan index and timestamp), so a
+/// consumer can re-aim a frame's reflection scans (e.g. at tilts planned from the direct scan)
+/// and compare them scan for scan with the stored ones. `options` must be the set's (decimation,
+/// noise, threads).
+datasets::RenderedScan RenderEvalReflection(const EvalScene& scene, const EvalFrame& frame,
+                                            int scene_index, int frame_index, int k,
+                                            double tilt_rad, const EvalSetOptions& options);
+
 /// Generates the evaluation set into `dir` (created; its parent must exist):
 /// dir/eval_set.yaml, dir/scene_XX/{cell.yaml, boxes.yaml, bev_instances.pgm, masks/box_II.pgm,
 /// frame_YYY/ (a capture with truth)}. Deterministic for options.seed and independent of

@@ -42,6 +42,8 @@
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/pipeline/bev.hpp"
 #include "mirrorcal/pipeline/coco.hpp"
+#include "mirrorcal/pipeline/occlusion.hpp"
+#include "mirrorcal/pipeline/tilt_planning.hpp"
 
 namespace mirrorcal::studies {
 
@@ -67,6 +69,19 @@ struct Table1Column {
   Table1Plane plane = Table1Plane::kNominal;
 };
 
+/// Where a frame's reflection scans are aimed.
+enum class Table1Tilts {
+  /// The pipeline (issue 11, steps 1-2): pipeline::DetectOcclusions on the frame's direct scan,
+  /// pipeline::PlanTilts through the mirror plane the column fuses with (nominal or
+  /// recalibrated), the scans re-rendered at the planned tilts from the frame's stored scene
+  /// (datasets::RenderEvalReflection: the eval set's own noise streams). No joint state used.
+  kPlanner,
+  /// The eval set's scans, aimed by datasets::AutoReflectionTilts from the true arm joints and
+  /// the true mirror (an oracle a real cell does not have).
+  kOracle,
+};
+const char* ToString(Table1Tilts t);
+
 struct Table1Options {
   std::uint64_t seed = 1;  ///< eval-set seed (datasets::EvalSetOptions::seed)
   int scenes = 8;          ///< scenes per set: the first (scenes + 1) / 2 easy, the rest hard
@@ -81,6 +96,9 @@ struct Table1Options {
   /// The displacement figure: more rotations (deg), each with nominal and calibrated columns.
   /// 0 and displacement_deg are always included when the figure is drawn.
   std::vector<double> sweep_deg;
+  Table1Tilts tilts = Table1Tilts::kPlanner;  ///< how the reflection scans are aimed
+  pipeline::OcclusionOptions occlusion;       ///< kPlanner: occlusion detection (defaults)
+  pipeline::TiltPlanningOptions planning;     ///< kPlanner: tilt planning (defaults)
   int calibration_decimation = 2;  ///< the recalibration capture's render decimation
   int calibration_tilts = 2;       ///< its reflection scans (AutoReflectionTilts)
   /// BEV height image; height_threshold_m < 0 = the cell's (pipeline::BevOptionsForCell).
@@ -143,6 +161,26 @@ struct Table1Coverage {
   double coverage = 0.0;  ///< pipeline::BoxCoverage, in [0, 1]
 };
 
+/// The reflection tilts of one frame and mirror plane: the ones used and the eval set's oracle.
+struct Table1TiltRecord {
+  double displacement_deg = 0.0;
+  Table1Plane plane = Table1Plane::kNominal;  ///< the plane planned with (kPlanner)
+  int image_id = 0;
+  int regions = 0;      ///< occlusion regions detected in the direct scan (kPlanner)
+  int unreachable = 0;  ///< of their targets, those no mirror sees (kPlanner)
+  std::vector<double> oracle_deg;   ///< the eval set's (AutoReflectionTilts), commanded (deg)
+  std::vector<double> planned_deg;  ///< PlanTilts' scans, commanded (deg); = oracle_deg for kOracle
+};
+
+/// |planned - oracle| over a result's records (deg): each oracle tilt against the nearest planned
+/// tilt of the same frame and plane; frames with no planned scan are counted, not measured.
+struct Table1TiltDifference {
+  int frames = 0;            ///< records measured
+  int frames_unplanned = 0;  ///< records with no planned scan
+  double mean_deg = 0.0, max_deg = 0.0;
+};
+Table1TiltDifference CompareTilts(const std::vector<Table1TiltRecord>& records);
+
 /// The recalibration of one displaced mirror.
 struct Table1Calibration {
   double displacement_deg = 0.0;
@@ -165,6 +203,7 @@ struct Table1Result {
   std::map<std::string, std::vector<pipeline::CocoDetection>> detections;  ///< per column
   std::vector<Table1Coverage> coverage;
   std::vector<Table1Calibration> calibrations;  ///< per displacement != 0
+  std::vector<Table1TiltRecord> tilts;  ///< per set, plane and frame (tilts.csv)
   double seconds = 0.0;
 };
 
@@ -200,7 +239,7 @@ Table1Result RunTable1(const datasets::CellConfig& cell, const Table1Options& op
 /// Scores the result's columns (COCO over its frames) into rows, in Columns() order.
 std::vector<Table1Row> SummarizeTable1(const Table1Result& result);
 
-/// Writes config.txt, shard.txt, frames.csv, coverage.csv, calibrations.csv, timings.csv,
+/// Writes config.txt, shard.txt, frames.csv, coverage.csv, calibrations.csv, tilts.csv, timings.csv,
 /// coco/ground_truth.json and coco/<column>.json (COCO results), and, when the result holds
 /// every planned frame, table1.csv and sweep.csv. InputError on I/O failure.
 void WriteTable1(const Table1Result& result, const std::string& dir);
@@ -211,6 +250,9 @@ Table1Result ReadTable1(const std::string& dir);
 /// Joins shard directories into `out_dir` (configurations must match, every planned frame must
 /// appear exactly once) and writes it as WriteTable1 does.
 Table1Result MergeTable1(const std::vector<std::string>& shard_dirs, const std::string& out_dir);
+
+/// One line per (set, plane) of a result's tilts against the oracle's, for stdout and docs.
+std::string FormatTable1Tilts(const Table1Result& result);
 
 /// The table as fixed-width text, the paper's averaged numbers beside ours (for stdout, docs).
 std::string FormatTable1(const std::vector<Table1Row>& rows);

@@ -72,6 +72,7 @@ struct Table1Flags {
   bool keep_eval_sets = false;
   std::string mask = "rectangle";
   std::string tilts_from = "planner";
+  bool scan_per_target = false;
   double coverage_res_mm = 0.0;
 };
 
@@ -109,6 +110,9 @@ void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
                 "Reflection tilts: planner (occlusion detection and tilt planning from the direct "
                 "scan, scans re-rendered) or oracle (the eval set's, aimed from the true joints) "
                 "[planner]");
+  c->add_flag("--scan-per-target", t.scan_per_target,
+              "Planner: one reflection scan per occlusion target (e.g. two robots: two tilts), "
+              "never one merged scan for several");
   c->add_option("--shard", f.shard, "Run the K-th of N deterministic slices of the frames: K/N [1/1]");
   c->add_option("--jobs", f.jobs, "Frames evaluated concurrently (results do not change) [1]");
   c->add_option("--threads", t.threads, "Simulator threads per render [2]");
@@ -266,6 +270,9 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
     o.tilts = studies::Table1Tilts::kOracle;
   else
     throw InputError(kCli, "--tilts-from", "'" + t.tilts_from + "' is not planner or oracle");
+  if (t.scan_per_target && o.tilts != studies::Table1Tilts::kPlanner)
+    throw InputError(kCli, "--scan-per-target", "only with --tilts-from planner");
+  o.planning.merge_targets = !t.scan_per_target;
   ParseShard(f.shard, &o.shard_index, &o.shard_count);
   ValidateAsFlags(o, FlagOfTable1Field());
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;

@@ -399,6 +399,7 @@ std::string Table1Options::ConfigText() const {
      << "\ndecimation=" << decimation << "\nnoise=" << (noise ? "true" : "false")
      << "\ndisplacement_deg=" << Fmt(displacement_deg, 3) << "\nsweep_deg=" << Join(sweep, ';')
      << "\ntilts=" << ToString(tilts)
+     << "\nplanning.merge_targets=" << (planning.merge_targets ? "true" : "false")
      << "\ncalibration_decimation=" << calibration_decimation
      << "\ncalibration_tilts=" << calibration_tilts
      << "\nbev.height_threshold_m=" << Exact(bev.height_threshold_m)
@@ -748,6 +749,8 @@ Table1Result ReadTable1(const std::string& dir) {
     const std::string tilts = kv.count("tilts") ? kv.at("tilts") : "oracle";
     if (tilts != "planner" && tilts != "oracle") throw InputError(source, "tilts", "'" + tilts + "' is not planner or oracle");
     r.options.tilts = tilts == "planner" ? Table1Tilts::kPlanner : Table1Tilts::kOracle;
+    if (kv.count("planning.merge_targets"))
+      r.options.planning.merge_targets = ParseFlag(kv.at("planning.merge_targets"), source, "planning.merge_targets");
     r.options.calibration_decimation = ParseInteger(get("calibration_decimation"), source, "calibration_decimation");
     r.options.calibration_tilts = ParseInteger(get("calibration_tilts"), source, "calibration_tilts");
     r.options.bev.height_threshold_m = ParseNumber(get("bev.height_threshold_m"), source, "bev.height_threshold_m");

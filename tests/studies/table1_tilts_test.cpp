@@ -16,6 +16,7 @@
 #include "mirrorcal/datasets/eval_set.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/aiming.hpp"
+#include "mirrorcal/pipeline/fusion.hpp"
 #include "mirrorcal/pipeline/occlusion.hpp"
 #include "mirrorcal/pipeline/tilt_planning.hpp"
 #include "mirrorcal/studies/table1.hpp"
@@ -132,6 +133,85 @@ TEST(Table1TiltsCompare, NearestPlannedTiltPerOracleTilt) {
   EXPECT_EQ(d.frames_unplanned, 1);
   EXPECT_NEAR(d.mean_deg, (1.5 + 0.5 + 1.0) / 3.0, 1e-12);
   EXPECT_NEAR(d.max_deg, 1.5, 1e-12);
+}
+
+
+// The two-robot cell (datasets/cells/two_robots.yaml, the paper's N robots): the study's planner
+// with one scan per target (--scan-per-target) detects two occlusion regions, plans two tilts,
+// and each target's shadow is observed better with its reflection scan than by the direct
+// scan alone (share of the shadow's floor cells holding a fused point below the threshold).
+TEST(Table1TwoRobots, TwoRegionsTwoTiltsAndBothShadowsBetterSeen) {
+  const datasets::CellConfig cell0 =
+      datasets::LoadCell(std::string(MIRRORCAL_SOURCE_DIR) + "/datasets/cells/two_robots.yaml");
+  ASSERT_EQ(cell0.robots.size(), 2u);
+  const fs::path dir = fs::path(MIRRORCAL_TEST_TMP_DIR) / ("table1_two_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir.parent_path());
+  datasets::EvalSetOptions eo;
+  eo.scenes = 1;
+  eo.frames = 3;
+  eo.decimation = 4;
+  const datasets::EvalSetSummary set = datasets::GenerateEvalSet(cell0, dir.string(), eo);
+  const datasets::EvalScene& sc = set.scenes.at(0);
+  const datasets::CellConfig& cell = sc.cell;
+  const geometry::Plane nominal = datasets::NominalMirror(cell, 0).plane().Canonical();
+  const double radius = cell.tilt.Nominal().radius();
+  pipeline::TiltPlanningOptions po;
+  po.merge_targets = false;  // what --scan-per-target sets
+  for (std::size_t fi = 0; fi < sc.frames.size(); ++fi) {
+    const datasets::EvalFrame& fr = sc.frames[fi];
+    SCOPED_TRACE(fr.dir);
+    const datasets::Capture stored = datasets::LoadCapture((dir / fr.dir).string());
+    const pipeline::OcclusionDetection det = pipeline::DetectOcclusions(cell, stored.scans.at(0));
+    ASSERT_EQ(det.regions.size(), 2u);
+    const pipeline::TiltPlan plan = pipeline::PlanTilts(cell, pipeline::PlanningTiltUnit(cell, radius),
+                                                        {pipeline::MakePlanningMirror(cell, 0, nominal)}, det, po);
+    ASSERT_EQ(plan.scans.size(), 2u);
+    EXPECT_EQ(plan.unreachable, 0);
+    // The shadow share seen: floor cells of region g's shadow holding a point below the threshold.
+    auto seen_share = [&](const datasets::Capture& cap, int g) {
+      const pipeline::FusedCloud fused = pipeline::FuseToWorld(cell, cap, nominal, radius);
+      const datasets::BevGrid& grid = det.grid;
+      std::vector<std::uint8_t> hit(det.regions[g].shadow_mask.size(), 0);
+      for (Eigen::Index i = 0; i < fused.points.cols(); ++i) {
+        const Vec3 p = fused.points.col(i);
+        if (p.z() >= det.height_threshold_m) continue;
+        const int c = static_cast<int>(std::floor((p.x() - grid.origin_m.x()) / grid.resolution_m));
+        const int r = grid.height_px - 1 - static_cast<int>(std::floor((p.y() - grid.origin_m.y()) / grid.resolution_m));
+        if (c < 0 || r < 0 || c >= grid.width_px || r >= grid.height_px) continue;
+        hit[static_cast<std::size_t>(r) * grid.width_px + c] = 1;
+      }
+      std::size_t n = 0, seen = 0;
+      for (std::size_t k = 0; k < hit.size(); ++k) {
+        if (!det.regions[g].shadow_mask[k]) continue;
+        ++n;
+        seen += hit[k];
+      }
+      return n ? static_cast<double>(seen) / n : 0.0;
+    };
+    datasets::Capture direct;
+    direct.scans.push_back(stored.scans.at(0));
+    for (std::size_t k = 0; k < plan.scans.size(); ++k) {
+      ASSERT_EQ(plan.scans[k].targets.size(), 1u);
+      const int g = plan.targets.at(plan.scans[k].targets[0]).region;
+      datasets::Capture with = direct;
+      with.scans.push_back(datasets::RenderEvalReflection(sc, fr, 0, static_cast<int>(fi), static_cast<int>(k),
+                                                          plan.scans[k].tilt_cmd_rad, eo)
+                               .scan);
+      const double before = seen_share(direct, g), after = seen_share(with, g);
+      // Strictly better, and by at least a quarter of what the planner predicted from the
+      // direct scan (the prediction counts a cell the mirror's rays reach; at decimation 4 the
+      // mirror view samples the floor sparser than these 1 cm cells, so about half of them get
+      // a point: robot 1's shadow, predicted 92 %, gains 37-41 points). The moving arm
+      // (robot 0) reaches toward the mirror and hides most of its own shadow from it too
+      // (predicted 2-6 %, gains 2-12 points).
+      EXPECT_GT(after, before) << "region " << g;
+      EXPECT_GE(after - before, 0.25 * plan.scans[k].predicted_coverage.at(0))
+          << "region " << g << ": " << before << " -> " << after << ", predicted "
+          << plan.scans[k].predicted_coverage[0] << " at " << plan.scans[k].tilt_cmd_rad * kRadToDeg << " deg";
+    }
+  }
+  fs::remove_all(dir);
 }
 
 }  // namespace

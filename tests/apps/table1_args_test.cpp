@@ -35,6 +35,12 @@ TEST(Table1Args, ValuesReachTheOptions) {
   EXPECT_EQ(q.table1_options.scenes, 2);
   EXPECT_EQ(q.table1_options.frames, 4);
   EXPECT_DOUBLE_EQ(q.table1_options.CoverageResolution(), 0.02);  // 5 mm x decimation 4
+  EXPECT_EQ(q.table1_options.tilts, studies::Table1Tilts::kPlanner);  // the default
+  EXPECT_TRUE(q.table1_options.planning.merge_targets);
+  const StudyRequest p = ParseStudyArgs({"table1", "--out", "x", "--scan-per-target"});
+  EXPECT_FALSE(p.table1_options.planning.merge_targets);
+  const StudyRequest t = ParseStudyArgs({"table1", "--out", "x", "--tilts-from", "oracle"});
+  EXPECT_EQ(t.table1_options.tilts, studies::Table1Tilts::kOracle);
 }
 
 TEST(Table1Args, BadFlagsAreNamed) {
@@ -43,6 +49,8 @@ TEST(Table1Args, BadFlagsAreNamed) {
   EXPECT_EQ(FlagOf({"table1", "--out", "x", "--mask", "ellipse"}), "--mask");
   EXPECT_EQ(FlagOf({"table1", "--out", "x", "--displacement-deg", "40"}), "--displacement-deg");
   EXPECT_EQ(FlagOf({"table1", "--out", "x", "--coverage-res-mm", "-1"}), "--coverage-res-mm");
+  EXPECT_EQ(FlagOf({"table1", "--out", "x", "--tilts-from", "truth"}), "--tilts-from");
+  EXPECT_EQ(FlagOf({"table1", "--out", "x", "--tilts-from", "oracle", "--scan-per-target"}), "--scan-per-target");
   EXPECT_EQ(FlagOf({"table1", "--scenes", "2"}), "<args>");  // --out is required
 }
 

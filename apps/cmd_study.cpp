@@ -71,6 +71,8 @@ struct Table1Flags {
   std::string eval_sets;
   bool keep_eval_sets = false;
   std::string mask = "rectangle";
+  std::string tilts_from = "planner";
+  bool scan_per_target = false;
   double coverage_res_mm = 0.0;
 };
 
@@ -104,6 +106,13 @@ void AddTable1Options(CLI::App* c, StudyFlags& f, Table1Flags& t) {
   c->add_option("--mask", t.mask,
                 "Detection masks: rectangle (the fitted footprint) or region (the segmented "
                 "pixels) [rectangle]");
+  c->add_option("--tilts-from", t.tilts_from,
+                "Reflection tilts: planner (occlusion detection and tilt planning from the direct "
+                "scan, scans re-rendered) or oracle (the eval set's, aimed from the true joints) "
+                "[planner]");
+  c->add_flag("--scan-per-target", t.scan_per_target,
+              "Planner: one reflection scan per occlusion target (e.g. two robots: two tilts), "
+              "never one merged scan for several");
   c->add_option("--shard", f.shard, "Run the K-th of N deterministic slices of the frames: K/N [1/1]");
   c->add_option("--jobs", f.jobs, "Frames evaluated concurrently (results do not change) [1]");
   c->add_option("--threads", t.threads, "Simulator threads per render [2]");
@@ -255,6 +264,15 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
     o.detector.mask = pipeline::BoxMaskMode::kRegion;
   else
     throw InputError(kCli, "--mask", "'" + t.mask + "' is not rectangle or region");
+  if (t.tilts_from == "planner")
+    o.tilts = studies::Table1Tilts::kPlanner;
+  else if (t.tilts_from == "oracle")
+    o.tilts = studies::Table1Tilts::kOracle;
+  else
+    throw InputError(kCli, "--tilts-from", "'" + t.tilts_from + "' is not planner or oracle");
+  if (t.scan_per_target && o.tilts != studies::Table1Tilts::kPlanner)
+    throw InputError(kCli, "--scan-per-target", "only with --tilts-from planner");
+  o.planning.merge_targets = !t.scan_per_target;
   ParseShard(f.shard, &o.shard_index, &o.shard_count);
   ValidateAsFlags(o, FlagOfTable1Field());
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
@@ -402,6 +420,7 @@ int RunTable1Request(const StudyRequest& r) {
   std::cout << "\n";
   if (static_cast<int>(res.frames.size()) == res.planned_frames) {
     std::cout << studies::FormatTable1(studies::SummarizeTable1(res));
+    std::cout << studies::FormatTable1Tilts(res);
   } else {
     std::cout << "shard " << o.shard_index << "/" << o.shard_count << ": " << res.frames.size() << " of "
               << res.planned_frames << " frames; `mirrorcal study merge --out DIR SHARD_DIR...` scores them\n";

@@ -3,6 +3,8 @@
 # directly. mirrorcal_cli is internal: neither installed nor exported.
 find_package(CLI11 REQUIRED)
 add_library(mirrorcal_cli STATIC
+  cli_common.cpp
+  cmd_apply.cpp
   cmd_calibrate.cpp
   cmd_dataset.cpp
   cmd_demo.cpp
@@ -11,7 +13,8 @@ add_library(mirrorcal_cli STATIC
   cmd_pose_search.cpp
   cmd_recalibrate.cpp
   cmd_simulate.cpp
-  cmd_study.cpp)
+  cmd_study.cpp
+  cmd_transform.cpp)
 target_include_directories(mirrorcal_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mirrorcal_cli
   PUBLIC mirrorcal::studies mirrorcal::pipeline mirrorcal::calib mirrorcal::datasets CLI11::CLI11

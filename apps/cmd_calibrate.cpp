@@ -36,11 +36,14 @@ struct CalibrateArgs {
 };
 
 void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProvenance& p,
-                const std::string& out) {
+                const std::string& out, std::size_t nan_dropped) {
   std::ostringstream os;
   os << std::fixed;
   os << "mirrorcal calibrate: " << (s.success ? "OK" : "FAILED") << " (" << s.termination
      << ")\n";
+  if (nan_dropped > 0)
+    os << "  input: " << nan_dropped
+       << " NaN points dropped from unorganised clouds on load (docs/formats.md)\n";
   if (!s.success) {
     os << "  reason: " << s.failure_reason << "\n  output file not written\n";
     std::cout << os.str();
@@ -111,12 +114,20 @@ int RunCalibrate(const CalibrateArgs& a) {
   prov.mirror_index = a.mirror;
   prov.sensor_id = a.sensor;
   std::vector<datasets::Capture> captures;
+  std::size_t nan_dropped = 0;
   for (const std::string& dir : a.captures) {
     captures.push_back(datasets::LoadCapture(dir));
     prov.captures.push_back(dir);
     prov.capture_hashes.push_back(datasets::HashCapture(dir));
+    std::size_t dropped = 0;
+    for (const datasets::Scan& scan : captures.back().scans) dropped += scan.nan_points_dropped;
+    nan_dropped += dropped;
     Log(LogLevel::kInfo, "loaded " + dir + " (" + std::to_string(captures.back().scans.size()) +
-                             " scans, " + prov.capture_hashes.back() + ")");
+                             " scans, " + prov.capture_hashes.back() +
+                             (dropped > 0 ? ", " + std::to_string(dropped) +
+                                                " NaN points of unorganised clouds dropped"
+                                          : std::string()) +
+                             ")");
   }
   const calib::CalibrationProblem problem =
       calib::MakeCalibrationProblem(cell, captures, a.mirror, a.sensor, a.captures.front());
@@ -134,7 +145,7 @@ int RunCalibrate(const CalibrateArgs& a) {
   if (a.json) {
     std::cout << calib::CalibrationToJson(s, prov) << "\n";
   } else {
-    PrintHuman(s, prov, a.out);
+    PrintHuman(s, prov, a.out, nan_dropped);
   }
   if (!s.success) {
     std::cerr << "mirrorcal calibrate: failed (" << s.termination << "): " << s.failure_reason

@@ -77,45 +77,6 @@ void AddOcclusionOptions(CLI::App& cmd, OcclusionFlags& f) {
   cmd.add_flag("--overwrite", f.overwrite, "Replace the outputs in an existing --out directory");
 }
 
-// `inner` is `outer` or lies below it.
-bool Within(const fs::path& inner, const fs::path& outer) {
-  std::error_code ec;
-  const fs::path i = fs::weakly_canonical(inner, ec), o = fs::weakly_canonical(outer, ec);
-  auto it = i.begin();
-  for (auto ot = o.begin(); ot != o.end(); ++ot, ++it) {
-    if (ot->empty()) continue;  // trailing separator
-    if (it == i.end() || *it != *ot) return false;
-  }
-  return true;
-}
-
-// Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and the
-// calibrated plane lies near that mirror's nominal one (a calibration of another cell does not).
-void CheckCalibrationMatchesCell(const calib::LoadedCalibration& c, const std::string& path,
-                                 const datasets::CellConfig& cell, const std::string& cell_path) {
-  const int n = static_cast<int>(cell.mirrors.size());
-  if (c.mirror_index < 0 || c.mirror_index >= n)
-    throw InputError(path, "inputs.mirror_index",
-                     "calibrates mirror " + std::to_string(c.mirror_index) + ", but the cell " +
-                         cell_path + " has " + std::to_string(n) + " mirror(s)");
-  if (!c.sensor_id.empty() && c.sensor_id != cell.sensor.id)
-    throw InputError(path, "inputs.sensor_id",
-                     "'" + c.sensor_id + "' is not the cell's main sensor '" + cell.sensor.id + "'");
-  const geometry::MirrorRectangle nominal = datasets::NominalMirror(cell, c.mirror_index);
-  const double angle_deg =
-      std::acos(std::min(1.0, std::abs(c.plane.n.dot(nominal.normal.normalized())))) * kRadToDeg;
-  const double offset_m = std::abs(c.plane.SignedDistance(nominal.center));
-  constexpr double kMaxAngleDeg = 10.0, kMaxOffsetM = 0.25;
-  if (angle_deg > kMaxAngleDeg || offset_m > kMaxOffsetM) {
-    std::ostringstream os;
-    os << std::fixed << std::setprecision(2) << "the calibrated plane is " << angle_deg
-       << " deg and " << offset_m * 1e3 << " mm from mirror " << c.mirror_index << " of "
-       << cell_path << " (at most " << kMaxAngleDeg << " deg and " << kMaxOffsetM * 1e3
-       << " mm): a calibration of another cell or mirror";
-    throw InputError(path, "mirror", os.str());
-  }
-}
-
 struct Request {
   datasets::CellConfig cell;
   std::string cell_path;
@@ -167,14 +128,14 @@ Request Resolve(const OcclusionFlags& f) {
   for (const std::string& c : f.calibrations) inputs.push_back({"--calibration", c});
   for (const auto& [flag, path] : inputs) {
     if (!fs::is_regular_file(path, ec)) throw InputError(path, "<file>", "cannot be read (" + flag + ")");
-    if (Within(path, out))
+    if (PathWithin(path, out))
       throw InputError(kCli, "--out", f.out + " holds the input " + path + " (" + flag +
                                           "); choose another output directory");
   }
   if (!f.capture.empty()) {
     if (!fs::is_directory(f.capture, ec))
       throw InputError(f.capture, "<dir>", "capture directory cannot be read (--capture)");
-    if (Within(out, f.capture) || Within(f.capture, out))
+    if (PathWithin(out, f.capture) || PathWithin(f.capture, out))
       throw InputError(kCli, "--out", f.out + " and the capture " + f.capture +
                                           " overlap; choose another output directory");
   }

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/calib/pose_search.hpp"
 #include "mirrorcal/datasets/cell.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
@@ -63,6 +64,27 @@ void RegisterOcclusion(CLI::App& app, int& exit_code);
 /// Runs `mirrorcal occlusion` with these arguments (without the program and subcommand names);
 /// returns the exit code. Bad input throws mirrorcal::InputError naming the file or flag.
 int RunOcclusionArgs(const std::vector<std::string>& args);
+
+/// Registers `mirrorcal apply` (a calibration applied to a capture; cmd_apply.cpp).
+void RegisterApply(CLI::App& app, int& exit_code);
+/// Runs `mirrorcal apply` with these arguments (without the program and subcommand names);
+/// returns the exit code. Bad input throws mirrorcal::InputError naming the file or flag.
+int RunApplyArgs(const std::vector<std::string>& args);
+/// Registers `mirrorcal transform` (the per-tilt transforms of a calibration; cmd_transform.cpp).
+void RegisterTransform(CLI::App& app, int& exit_code);
+/// Runs `mirrorcal transform` with these arguments; returns the exit code (output on stdout).
+int RunTransformArgs(const std::vector<std::string>& args);
+/// The shortest decimal form of v that reads back as the same double (std::to_chars); "nan",
+/// "inf", "-inf" for non-finite values.
+std::string ShortestDouble(double v);
+
+/// `inner` is `outer` or lies below it (both resolved with std::filesystem::weakly_canonical).
+bool PathWithin(const std::string& inner, const std::string& outer);
+/// Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and
+/// the calibrated plane lies within 10 deg and 250 mm of that mirror's nominal plane (a
+/// calibration of another cell does not). Throws InputError(path, field) otherwise.
+void CheckCalibrationMatchesCell(const calib::LoadedCalibration& c, const std::string& path,
+                                 const datasets::CellConfig& cell, const std::string& cell_path);
 
 /// Registers `mirrorcal study` (poses, mirror-angle, merge; cmd_study.cpp).
 void RegisterStudy(CLI::App& app, int& exit_code);

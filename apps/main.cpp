@@ -27,6 +27,8 @@ int main(int argc, char** argv) {
   mirrorcal::apps::RegisterPoseSearch(app, exit_code);
   mirrorcal::apps::RegisterStudy(app, exit_code);
   mirrorcal::apps::RegisterOcclusion(app, exit_code);
+  mirrorcal::apps::RegisterApply(app, exit_code);
+  mirrorcal::apps::RegisterTransform(app, exit_code);
   mirrorcal::apps::RegisterRecalibrate(app, exit_code);
   mirrorcal::apps::RegisterCalibration(app, exit_code);
   try {

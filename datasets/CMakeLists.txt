@@ -21,3 +21,9 @@ mirrorcal_add_library(datasets
     src/eval_set.cpp
   PUBLIC_DEPS mirrorcal::geometry
   PRIVATE_DEPS yaml-cpp Threads::Threads)
+# PCL's LZF decoder (pcl::lzfDecompress, pcl/io/lzf.h) decodes `DATA binary_compressed` PCD in
+# src/capture_io/pcd.cpp; mirrorcal's own code validates the header and the sizes around it.
+# PRIVATE: no PCL header reaches the public headers.
+find_package(PCL 1.10 REQUIRED COMPONENTS common io)
+target_include_directories(mirrorcal_datasets SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(mirrorcal_datasets PRIVATE pcl_io)

@@ -13,6 +13,15 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3-matplotlib python3-numpy
 )
+# Test-only packages: never a library dependency. python3-open3d writes the clouds of the
+# Open3D round-trip tests (cloud_formats_test, cli.open3d_capture), which skip without it.
+# MIRRORCAL_NO_TEST_DEPS=1 leaves them out.
+TEST_PACKAGES=(
+  python3-open3d
+)
+if [ "${MIRRORCAL_NO_TEST_DEPS:-0}" != 1 ]; then
+  PACKAGES+=("${TEST_PACKAGES[@]}")
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

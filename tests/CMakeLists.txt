@@ -40,6 +40,20 @@ mirrorcal_add_gtest(capture_io_test
   SOURCES datasets/capture_io_test.cpp
   DEPS mirrorcal::datasets)
 
+# Clouds written by PCL (its writers, linked here only) and by Open3D (a python script run with
+# Debian's /usr/bin/python3; the test is skipped with a message when `import open3d` fails).
+find_package(PCL 1.10 REQUIRED COMPONENTS common io)
+find_program(MIRRORCAL_TEST_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT MIRRORCAL_TEST_PYTHON)
+  set(MIRRORCAL_TEST_PYTHON python3)
+endif()
+mirrorcal_add_gtest(cloud_formats_test
+  SOURCES datasets/cloud_formats_test.cpp
+  DEPS mirrorcal::datasets ${PCL_IO_LIBRARIES} ${PCL_COMMON_LIBRARIES})
+target_include_directories(cloud_formats_test SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(cloud_formats_test PRIVATE
+  MIRRORCAL_TEST_PYTHON="${MIRRORCAL_TEST_PYTHON}")
+
 mirrorcal_add_gtest(datasets_test
   SOURCES datasets/cell_test.cpp datasets/simulator_test.cpp datasets/realism_test.cpp
           datasets/file_io_test.cpp datasets/scene_grid_test.cpp
@@ -131,6 +145,17 @@ mirrorcal_add_gtest(apps_test HEAVY
           apps/occlusion_job_test.cpp
           apps/table1_args_test.cpp
   DEPS mirrorcal_cli yaml-cpp)
+# `mirrorcal apply` / `transform` on a simulated capture (decimation 2).
+mirrorcal_add_gtest(apply_test HEAVY
+  SOURCES apps/apply_test.cpp
+  DEPS mirrorcal_cli yaml-cpp)
+# A simulated capture rewritten by Open3D (binary_compressed, unorganised, NaN left in)
+# calibrates to the same mirror (skipped, exit 77, without python3-open3d).
+add_test(NAME cli.open3d_capture
+  COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/open3d_capture_cli_test.sh
+          $<TARGET_FILE:mirrorcal> ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR}
+          ${MIRRORCAL_TEST_PYTHON})
+set_tests_properties(cli.open3d_capture PROPERTIES LABELS heavy SKIP_RETURN_CODE 77)
 add_test(NAME cli.calibrate
   COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/calibrate_cli_test.sh $<TARGET_FILE:mirrorcal>
           ${CMAKE_CURRENT_BINARY_DIR}/tmp)

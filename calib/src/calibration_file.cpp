@@ -314,6 +314,10 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
       if (!sid.IsScalar()) throw InputError(path, "inputs.sensor_id", "must be a string");
       out.sensor_id = sid.as<std::string>();
     }
+    if (const YAML::Node cell = inputs["cell"]) {
+      if (!cell.IsScalar()) throw InputError(path, "inputs.cell", "must be a string");
+      out.cell = cell.as<std::string>();
+    }
   }
   // YAML has no end marker: a file cut at a line boundary is still a valid document. The last
   // key CalibrationToYaml writes must be there, so that a truncated file is refused.

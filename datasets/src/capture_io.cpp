@@ -9,6 +9,7 @@
 #include <string>
 #include <system_error>
 #include <utility>
+#include <vector>
 
 #include "capture_io/common.hpp"
 #include "file_io_internal.hpp"
@@ -163,6 +164,17 @@ Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
     }
     s.width = ms.width;
     s.height = ms.height;
+    // Unorganised clouds with NaN points (writers that do not filter them): dropped, counted.
+    std::vector<std::size_t> kept;
+    if (s.height == 1 && options.drop_unorganised_nan) {
+      s.nan_points_dropped = internal::DropNanPoints(&s.points, &kept);
+      s.width = static_cast<int>(s.points.cols());
+      if (s.nan_points_dropped > 0) {
+        Log(LogLevel::kInfo, "LoadCapture: " + cloud_path + ": dropped " +
+                                 std::to_string(s.nan_points_dropped) + " NaN points of " +
+                                 std::to_string(declared) + " (unorganised cloud)");
+      }
+    }
     ValidatePoints(cloud_path, "points", s.points, s.height, options.max_median_range_m);
     if (options.load_truth) {
       if (ms.truth.empty()) {
@@ -179,6 +191,15 @@ Capture LoadCapture(const std::string& dir, const LoadOptions& options) {
         Fail(src, f + ".truth",
              "'" + truth_path + "' is " + std::to_string(tw) + " x " + std::to_string(th) +
                  ", the scan " + std::to_string(ms.width) + " x " + std::to_string(ms.height));
+      }
+      if (s.nan_points_dropped > 0) {  // keep the truth index-aligned with the points kept
+        ScanTruth k;
+        for (std::size_t j : kept) {
+          k.label.push_back(t.label[j]);
+          k.via_mirror.push_back(t.via_mirror[j]);
+          k.mirror_index.push_back(t.mirror_index[j]);
+        }
+        t = std::move(k);
       }
       c.truth.push_back(std::move(t));
     }

@@ -689,11 +689,26 @@ TEST_F(BadCapture, NonFinitePoints) {
   P(2, 10) = kInf;  // +-inf is never a valid return, even in organised clouds
   WritePcdBinary((dir_ / "scan_000.pcd").string(), P, 8, 6);
   ExpectLoadError("points", "scan_000.pcd");
-  // NaN is only allowed in organised clouds.
+  // NaN in an unorganised cloud: dropped and counted by default, an error on request.
   Points3 U = Grid(48, 1, 0);
   U(0, 7) = kNaN;
+  U.col(20).setConstant(kNaN);
   WritePcdBinary((dir_ / "scan_000.pcd").string(), U, 48, 1);
   Edit("    width: 8\n    height: 6\n    robots", "    width: 48\n    height: 1\n    robots");
+  const Capture c = LoadCapture(dir_.string());
+  EXPECT_EQ(c.scans[0].nan_points_dropped, 2u);
+  EXPECT_EQ(c.scans[0].width, 46);
+  EXPECT_EQ(c.scans[0].height, 1);
+  ASSERT_EQ(c.scans[0].points.cols(), 46);
+  EXPECT_EQ(c.scans[0].points.col(7), U.col(8));    // order kept
+  EXPECT_EQ(c.scans[0].points.col(19), U.col(21));
+  EXPECT_EQ(c.scans[1].nan_points_dropped, 0u);     // organised: NaN kept
+  LoadOptions strict;
+  strict.drop_unorganised_nan = false;
+  ExpectLoadError("points", "scan_000.pcd", strict);
+  // +-inf is not dropped with the NaN: still an error.
+  U(1, 30) = kInf;
+  WritePcdBinary((dir_ / "scan_000.pcd").string(), U, 48, 1);
   ExpectLoadError("points", "scan_000.pcd");
 }
 
@@ -787,7 +802,7 @@ TEST(BadCloud, PlyProblems) {
   };
   WriteText(d / "c.ply", base);
   EXPECT_EQ(ReadCloud((d / "c.ply").string()).col(0), Vec3(1, 2, 3));
-  check("format ascii 1.0", "format binary_big_endian 1.0", "format");
+  check("format ascii 1.0", "format binary_middle_endian 1.0", "format");
   check("property float z", "property int z", "property");
   check("property float z", "property float w", "property");
   check("element vertex 1", "element vertex 2", "vertex");  // truncated ascii
@@ -823,10 +838,15 @@ TEST(BadCloud, PlyInCaptureTakesManifestOrganisation) {
   EXPECT_EQ(c.scans[0].sensor_id, "main");
   WriteText(d / "capture.yaml", std::regex_replace(manifest, std::regex("width: 3"), "width: 4"));
   ExpectInputError([&] { LoadCapture(d.string()); }, "scans[0].width", "capture.yaml");
-  // The same cloud declared unorganised has a NaN it may not have.
+  // The same cloud declared unorganised: its NaN point is dropped (or refused when asked).
   WriteText(d / "capture.yaml", std::regex_replace(manifest, std::regex("width: 3\n    height: 2"),
                                                    "width: 6\n    height: 1"));
-  ExpectInputError([&] { LoadCapture(d.string()); }, "points", "s.ply");
+  const Capture u = LoadCapture(d.string());
+  EXPECT_EQ(u.scans[0].width, 5);
+  EXPECT_EQ(u.scans[0].nan_points_dropped, 1u);
+  LoadOptions strict;
+  strict.drop_unorganised_nan = false;
+  ExpectInputError([&] { LoadCapture(d.string(), strict); }, "points", "s.ply");
 }
 
 TEST(BadCloud, UnknownExtensionAndMissingFile) {

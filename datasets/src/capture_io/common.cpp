@@ -273,8 +273,25 @@ bool IsTriple(const std::vector<Column>& cols, const std::array<int, 3>& want, S
   return true;
 }
 
+// Reverses the byte order of the scalars of the wanted columns in k records of `stride` bytes
+// (big-endian files on a little-endian host; the other columns are never decoded).
+void SwapWanted(char* records, std::size_t stride, std::size_t k, const std::vector<Column>& cols,
+                const std::array<int, 3>& want) {
+  for (int j = 0; j < 3; ++j) {
+    if ((j == 1 && want[1] == want[0]) || (j == 2 && (want[2] == want[0] || want[2] == want[1])))
+      continue;  // a column listed twice is swapped once
+    const Column& c = cols[want[j]];
+    const std::size_t size = static_cast<std::size_t>(ScalarSize(c.type));
+    char* p = records + c.offset;
+    for (std::size_t r = 0; r < k; ++r, p += stride) {
+      for (int e = 0; e < c.count; ++e) std::reverse(p + e * size, p + (e + 1) * size);
+    }
+  }
+}
+
 Points3 DecodeBinary(FileReader& in, const std::vector<Column>& cols, std::size_t rows,
-                     const std::array<int, 3>& want, const std::string& data_field) {
+                     const std::array<int, 3>& want, const std::string& data_field,
+                     bool big_endian) {
   std::size_t stride = 0;
   for (const Column& c : cols) stride += static_cast<std::size_t>(ScalarSize(c.type)) * c.count;
   const std::uint64_t have = in.remaining();
@@ -296,6 +313,7 @@ Points3 DecodeBinary(FileReader& in, const std::vector<Column>& cols, std::size_
     const std::size_t n = rows * stride;
     const std::size_t got = in.Read(reinterpret_cast<char*>(out.data()), n);
     if (got != n) short_read(got / stride);
+    if (big_endian) SwapWanted(reinterpret_cast<char*>(out.data()), stride, rows, cols, want);
     return out;
   }
   const std::size_t per_chunk = std::max<std::size_t>(1, kChunkBytes / stride);
@@ -304,6 +322,7 @@ Points3 DecodeBinary(FileReader& in, const std::vector<Column>& cols, std::size_
     const std::size_t k = std::min(per_chunk, rows - r);
     const std::size_t got = in.Read(chunk.data(), k * stride);
     if (got != k * stride) short_read(r + got / stride);
+    if (big_endian) SwapWanted(chunk.data(), stride, k, cols, want);
     double* o = out.data() + 3 * r;
     if (f32) {
       DecodeTriple<float>(chunk.data(), stride, cols[want[0]].offset, k, o);
@@ -367,14 +386,42 @@ Points3 DecodeAscii(FileReader& in, const std::vector<Column>& cols, std::size_t
 
 Points3 DecodeColumns(FileReader& in, bool binary, const std::vector<Column>& cols,
                       std::size_t rows, const std::array<int, 3>& want,
-                      const std::string& data_field) {
-  return binary ? DecodeBinary(in, cols, rows, want, data_field)
+                      const std::string& data_field, bool big_endian) {
+  return binary ? DecodeBinary(in, cols, rows, want, data_field, big_endian)
                 : DecodeAscii(in, cols, rows, want, data_field);
+}
+
+Points3 DecodeFieldMajor(const char* data, const std::vector<Column>& cols, std::size_t rows,
+                         const std::array<int, 3>& want) {
+  Points3 out = NewPoints(rows);
+  for (int k = 0; k < 3; ++k) {
+    const Column& c = cols[want[k]];
+    const std::size_t size = static_cast<std::size_t>(ScalarSize(c.type)) * c.count;
+    DecodeField(c.type, data + rows * c.offset, size, 0, rows, k, out.data());
+  }
+  return out;
 }
 
 bool IsPly(const std::string& path) { return Lower(fs::path(path).extension().string()) == ".ply"; }
 
 // ---- points ----------------------------------------------------------------------------------
+
+std::size_t DropNanPoints(Points3* P, std::vector<std::size_t>* kept) {
+  if (kept) kept->clear();
+  Eigen::Index n = 0;
+  for (Eigen::Index i = 0; i < P->cols(); ++i) {
+    const auto p = P->col(i);
+    const bool has_nan = p.hasNaN();
+    const bool has_inf = !has_nan ? !p.allFinite() : (p.array().isInf()).any();
+    if (has_nan && !has_inf) continue;
+    if (n != i) P->col(n) = P->col(i);
+    if (kept) kept->push_back(static_cast<std::size_t>(i));
+    ++n;
+  }
+  const auto dropped = static_cast<std::size_t>(P->cols() - n);
+  if (dropped > 0) P->conservativeResize(3, n);
+  return dropped;
+}
 
 void ValidatePoints(const std::string& source, const std::string& field, const Points3& P,
                     int height, double max_median_range_m) {

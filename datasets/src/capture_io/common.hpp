@@ -14,9 +14,9 @@
 
 #include "mirrorcal/geometry/types.hpp"
 
-// Binary PCD and PLY data are read and written by memcpy of host scalars; both formats as used
-// here are little-endian (PCD binary is host order in PCL, i.e. little-endian on every platform
-// PCL ships for; PLY binary_little_endian by declaration).
+// Binary PCD and PLY data are read and written by memcpy of host scalars: PCD binary is host
+// order in PCL, i.e. little-endian on every platform PCL ships for, and PLY declares its order
+// (binary_little_endian as is, binary_big_endian byte-swapped on reading).
 static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "capture_io assumes a little-endian host");
 
 namespace mirrorcal::datasets::internal {
@@ -105,10 +105,18 @@ int FindColumn(const std::vector<Column>& cols, const std::string& name);
 // formats use and float32/float64 convert to double without rounding). Binary: fixed-size
 // records of the columns' total size. Ascii: whitespace-separated tokens, `count` per column.
 // The file must be able to hold what the header promises before anything is allocated: a
-// truncated or lying header fails InputError(path, data_field).
+// truncated or lying header fails InputError(path, data_field). `big_endian`: binary records
+// whose scalars are big-endian (PLY binary_big_endian); they are byte-swapped as they are read.
 Points3 DecodeColumns(FileReader& in, bool binary, const std::vector<Column>& cols,
                       std::size_t rows, const std::array<int, 3>& want,
-                      const std::string& data_field);
+                      const std::string& data_field, bool big_endian = false);
+
+// The same from field-major data in memory (the decompressed block of a binary_compressed PCD:
+// every record's first field, then every record's second field, ...): column c starts at byte
+// rows * c.offset and its values are SIZE * COUNT bytes apart. `data` must hold rows times the
+// record size (checked by the caller against the file before it allocated `data`).
+Points3 DecodeFieldMajor(const char* data, const std::vector<Column>& cols, std::size_t rows,
+                         const std::array<int, 3>& want);
 
 // ---- clouds ------------------------------------------------------------------------------
 
@@ -116,6 +124,12 @@ Points3 DecodeColumns(FileReader& in, bool binary, const std::vector<Column>& co
 Points3 ReadPcd(const std::string& path, int* width, int* height);
 Points3 ReadPly(const std::string& path, int* width, int* height);
 bool IsPly(const std::string& path);
+
+// Removes the points (columns) of P that have a NaN coordinate and no infinite one (the "no
+// return" of a driver that writes unorganised clouds without filtering them; +-inf stays, for
+// ValidatePoints to reject), keeping the order of the others. `kept`, when given, receives the
+// original index of each point kept. Returns the number of points removed.
+std::size_t DropNanPoints(Points3* P, std::vector<std::size_t>* kept = nullptr);
 
 // Organised clouds (height > 1) may mark no-return pixels with NaN; +-inf is never a valid
 // measurement. Also rejects clouds without a single finite point and clouds whose median range

@@ -1,4 +1,5 @@
-// PCD v0.7 clouds and truth files (docs/formats.md): header parsing, ascii and binary data.
+// PCD v0.7 clouds and truth files (docs/formats.md): header parsing, ascii, binary and
+// binary_compressed data (LZF decoded by PCL, sizes validated here).
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -7,6 +8,8 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <pcl/io/lzf.h>
 
 #include "common.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
@@ -36,6 +39,7 @@ struct PcdHeaderInfo {
   long width = -1;
   long height = -1;
   bool binary = false;
+  bool compressed = false;  // DATA binary_compressed (then binary is true too)
 };
 
 Scalar PcdScalar(char type, long size, const std::string& path, const std::string& name) {
@@ -106,13 +110,15 @@ PcdHeaderInfo ParsePcd(FileReader& in) {
         }
       }
     } else if (key == "DATA") {
-      if (args.size() != 1) Fail(path, "DATA", "expected 'DATA ascii' or 'DATA binary'");
+      if (args.size() != 1)
+        Fail(path, "DATA", "expected 'DATA ascii', 'DATA binary' or 'DATA binary_compressed'");
       if (args[0] == "ascii") {
         f.binary = false;
       } else if (args[0] == "binary") {
         f.binary = true;
       } else if (args[0] == "binary_compressed") {
-        Fail(path, "DATA", "binary_compressed PCD is not supported; save as binary or ascii");
+        f.binary = true;
+        f.compressed = true;
       } else {
         Fail(path, "DATA", "unknown encoding '" + args[0] + "'");
       }
@@ -159,6 +165,74 @@ PcdHeaderInfo ParsePcd(FileReader& in) {
   return f;
 }
 
+// LZF (liblzf's format, which PCL writes) expands at most 88 times: its longest back-reference
+// copies 264 bytes and costs 3 bytes. A header that claims more is corrupt, and is refused
+// before the output buffer is allocated.
+constexpr std::uint64_t kLzfMaxExpansion = 88;
+
+// DATA binary_compressed, as pcl::PCDWriter::writeBinaryCompressed writes it: two little-endian
+// uint32, the compressed and the uncompressed size, then the compressed bytes. Uncompressed,
+// the data is field-major (every record's first field, then every record's second field, ...).
+// Everything the header and the two sizes promise is checked against each other and against the
+// file's length before anything is allocated; PCL's lzfDecompress, which checks every
+// back-reference against its buffers, does the decoding.
+Points3 DecodeCompressed(FileReader& in, const PcdHeaderInfo& f, std::size_t rows,
+                         const std::array<int, 3>& want) {
+  const std::string& path = in.path();
+  std::uint64_t stride = 0;
+  for (const Column& c : f.cols) stride += static_cast<std::uint64_t>(ScalarSize(c.type)) * c.count;
+  std::uint32_t sizes[2] = {0, 0};  // compressed, uncompressed
+  if (in.Read(reinterpret_cast<char*>(sizes), sizeof(sizes)) != sizeof(sizes)) {
+    Fail(path, "DATA", "truncated: binary_compressed data ends before its two size words");
+  }
+  const std::uint64_t compressed = sizes[0], uncompressed = sizes[1];
+  if (stride != 0 && rows > std::numeric_limits<std::uint32_t>::max() / stride) {
+    Fail(path, "DATA",
+         "binary_compressed: " + std::to_string(rows) + " records of " + std::to_string(stride) +
+             " bytes exceed the format's 4 GiB limit");
+  }
+  const std::uint64_t expected = rows * stride;
+  if (uncompressed != expected) {
+    Fail(path, "DATA",
+         "binary_compressed: uncompressed size " + std::to_string(uncompressed) +
+             " bytes != WIDTH * HEIGHT * record size = " + std::to_string(rows) + " * " +
+             std::to_string(stride) + " = " + std::to_string(expected));
+  }
+  if (compressed > in.remaining()) {
+    Fail(path, "DATA",
+         "truncated: binary_compressed data of " + std::to_string(compressed) +
+             " bytes but the file holds " + std::to_string(in.remaining()) + " bytes after the sizes");
+  }
+  if (uncompressed > kLzfMaxExpansion * compressed) {
+    Fail(path, "DATA",
+         "binary_compressed: " + std::to_string(compressed) + " compressed bytes cannot hold " +
+             std::to_string(uncompressed) + " bytes (LZF expands at most " +
+             std::to_string(kLzfMaxExpansion) + " times): corrupt sizes");
+  }
+  if (rows == 0) return Points3(3, 0);
+  std::vector<char> packed(static_cast<std::size_t>(compressed));
+  if (in.Read(packed.data(), packed.size()) != packed.size()) {
+    Fail(path, "DATA", "truncated: binary_compressed data ends early (the file shrank?)");
+  }
+  std::vector<char> raw(static_cast<std::size_t>(uncompressed));
+  const unsigned int got =
+      pcl::lzfDecompress(packed.data(), static_cast<unsigned int>(compressed), raw.data(),
+                         static_cast<unsigned int>(uncompressed));
+  if (got != uncompressed) {
+    Fail(path, "DATA",
+         "binary_compressed: corrupt LZF data (decoded " + std::to_string(got) + " of " +
+             std::to_string(uncompressed) + " bytes)");
+  }
+  return internal::DecodeFieldMajor(raw.data(), f.cols, rows, want);
+}
+
+// The data after the header, in whichever encoding DATA declared.
+Points3 DecodePcdData(FileReader& in, const PcdHeaderInfo& f, const std::array<int, 3>& want) {
+  const std::size_t n = static_cast<std::size_t>(f.width * f.height);
+  if (f.compressed) return DecodeCompressed(in, f, n, want);
+  return internal::DecodeColumns(in, f.binary, f.cols, n, want, "DATA");
+}
+
 std::string PcdHeader(const std::string& fields, const std::string& size, const std::string& type,
                       const std::string& count, int width, int height) {
   std::ostringstream h;
@@ -186,8 +260,7 @@ Points3 internal::ReadPcd(const std::string& path, int* width, int* height) {
       Fail(path, "COUNT", std::string("field '") + n + "' must have COUNT 1");
     want[k] = i;
   }
-  const std::size_t n = static_cast<std::size_t>(f.width * f.height);
-  Points3 P = DecodeColumns(in, f.binary, f.cols, n, want, "DATA");
+  Points3 P = DecodePcdData(in, f, want);
   if (width) *width = static_cast<int>(f.width);
   if (height) *height = static_cast<int>(f.height);
   return P;
@@ -231,7 +304,7 @@ ScanTruth ReadTruth(const std::string& path, int* width, int* height) {
   }
   const std::size_t n = static_cast<std::size_t>(f.width * f.height);
   // Row k of t holds the values of field names[k], decoded exactly to double.
-  const Points3 t = internal::DecodeColumns(in, f.binary, f.cols, n, want, "DATA");
+  const Points3 t = DecodePcdData(in, f, want);
   ScanTruth truth;
   truth.label.resize(n);
   truth.via_mirror.resize(n);

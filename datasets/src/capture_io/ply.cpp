@@ -1,4 +1,4 @@
-// PLY clouds (docs/formats.md): ascii and binary_little_endian vertices, and the coloured binary
+// PLY clouds (docs/formats.md): ascii, binary_little_endian and binary_big_endian vertices, and the coloured binary
 // clouds written for viewers.
 #include <algorithm>
 #include <array>
@@ -41,7 +41,7 @@ Points3 internal::ReadPly(const std::string& path, int* width, int* height) {
   FileReader in(path);
   std::string line;
   if (!in.NextLine(&line) || line != "ply") Fail(path, "ply", "missing 'ply' magic line");
-  bool binary = false, have_format = false, have_end = false;
+  bool binary = false, big_endian = false, have_format = false, have_end = false;
   std::vector<std::string> elements;
   long vertices = -1;
   std::vector<Column> cols;
@@ -60,10 +60,13 @@ Points3 internal::ReadPly(const std::string& path, int* width, int* height) {
         binary = false;
       } else if (tok[1] == "binary_little_endian") {
         binary = true;
+      } else if (tok[1] == "binary_big_endian") {
+        binary = true;
+        big_endian = true;
       } else {
         Fail(path, "format",
              "unsupported PLY encoding '" + tok[1] +
-                 "' (ascii and binary_little_endian are accepted)");
+                 "' (ascii, binary_little_endian and binary_big_endian are accepted)");
       }
       have_format = true;
     } else if (tok[0] == "element") {
@@ -106,7 +109,7 @@ Points3 internal::ReadPly(const std::string& path, int* width, int* height) {
     want[k] = i;
   }
   const std::size_t n = static_cast<std::size_t>(vertices);
-  Points3 P = DecodeColumns(in, binary, cols, n, want, "vertex");
+  Points3 P = DecodeColumns(in, binary, cols, n, want, "vertex", big_endian);
   if (width) *width = static_cast<int>(n);
   if (height) *height = 1;
   return P;

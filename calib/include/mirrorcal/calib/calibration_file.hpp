@@ -52,6 +52,9 @@ struct LoadedCalibration {
   int mirror_index = 0;
   /// inputs.sensor_id: the sensor it was computed for ("" when absent).
   std::string sensor_id;
+  /// inputs.cell: the cell file given to `calibrate`, as it was given (relative paths are
+  /// relative to where calibrate ran; "<built-in default>" for the default cell; "" when absent).
+  std::string cell;
 };
 
 /// Reads and validates a calibration file: schema and version, finite values, a unit normal,

@@ -29,6 +29,9 @@ struct Scan {
   int width = 0;
   int height = 0;
   Points3 points;                   ///< 3 x (width*height), frame S(tilt), metres
+  /// NaN points that LoadCapture removed from this unorganised cloud (the file held
+  /// width + nan_points_dropped points; LoadOptions::drop_unorganised_nan). 0 otherwise.
+  std::size_t nan_points_dropped = 0;
 
   bool organised() const { return height > 1; }
   /// Number of finite points.

@@ -36,6 +36,12 @@ struct LoadOptions {
   /// Sanity check against clouds written in millimetres (metres). A scan whose median range
   /// |p| over finite points exceeds this is rejected. <= 0 disables the check.
   double max_median_range_m = 50.0;
+  /// Unorganised clouds (height 1) hold no "no return" pixels, but writers that do not filter
+  /// (Open3D's write_point_cloud, some drivers) leave NaN points in them. When true, such points
+  /// are removed on load (the scan's width becomes the number kept), counted in
+  /// Scan::nan_points_dropped and logged; when false they are rejected as an error. Organised
+  /// clouds always keep NaN as "no return". +-inf is always rejected.
+  bool drop_unorganised_nan = true;
   /// "" or "<field>: <reason>" for the first field out of range (geometry/error.hpp);
   /// LoadCapture throws it as InputError("<options>", field).
   std::string Validate() const;
@@ -63,6 +69,8 @@ struct SaveOptions {
 
 /// Loads the capture in directory `dir`: parses and validates `capture.yaml`, reads every
 /// cloud, converts degrees to radians, and (only if options.load_truth) the truth files.
+/// NaN points of unorganised clouds are removed (options.drop_unorganised_nan; counted in
+/// Scan::nan_points_dropped, truth filtered alike).
 /// @param dir capture directory (containing capture.yaml)
 /// @param options see LoadOptions
 /// @return the capture; Capture::truth is empty unless options.load_truth
@@ -87,7 +95,8 @@ void SaveCapture(const Capture& capture, const std::string& dir, const SaveOptio
 /// @throws InputError if the manifest is invalid or a cloud file is missing
 std::string HashCapture(const std::string& dir);
 
-/// Reads a PCD (ascii or binary) or PLY (ascii or binary_little_endian) cloud, chosen by the
+/// Reads a PCD (ascii, binary or binary_compressed) or PLY (ascii, binary_little_endian or
+/// binary_big_endian) cloud, chosen by the
 /// file extension (.pcd / .ply, case-insensitive). Extra fields/properties are ignored.
 /// Non-finite points are returned as they are (NaN or inf); callers decide (LoadCapture
 /// rejects inf always and NaN in unorganised clouds).

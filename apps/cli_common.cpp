@@ -1,0 +1,69 @@
+// Helpers shared by the commands (declared in commands.hpp): the path and calibration checks of
+// the commands that take a cell, a calibration and output paths (occlusion, apply), and the
+// shortest round-trip number format.
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <sstream>
+
+#include "commands.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/datasets/cell.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
+
+namespace mirrorcal::apps {
+
+namespace fs = std::filesystem;
+
+std::string ShortestDouble(double v) {
+  if (std::isnan(v)) return "nan";
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
+  if (v == 0.0) v = 0.0;  // no "-0"
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof(buf), v);
+  return std::string(buf, r.ptr);
+}
+
+// `inner` is `outer` or lies below it.
+bool PathWithin(const std::string& inner, const std::string& outer) {
+  std::error_code ec;
+  const fs::path i = fs::weakly_canonical(inner, ec), o = fs::weakly_canonical(outer, ec);
+  auto it = i.begin();
+  for (auto ot = o.begin(); ot != o.end(); ++ot, ++it) {
+    if (ot->empty()) continue;  // trailing separator
+    if (it == i.end() || *it != *ot) return false;
+  }
+  return true;
+}
+
+// Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and the
+// calibrated plane lies near that mirror's nominal one (a calibration of another cell does not).
+void CheckCalibrationMatchesCell(const calib::LoadedCalibration& c, const std::string& path,
+                                 const datasets::CellConfig& cell, const std::string& cell_path) {
+  const int n = static_cast<int>(cell.mirrors.size());
+  if (c.mirror_index < 0 || c.mirror_index >= n)
+    throw InputError(path, "inputs.mirror_index",
+                     "calibrates mirror " + std::to_string(c.mirror_index) + ", but the cell " +
+                         cell_path + " has " + std::to_string(n) + " mirror(s)");
+  if (!c.sensor_id.empty() && c.sensor_id != cell.sensor.id)
+    throw InputError(path, "inputs.sensor_id",
+                     "'" + c.sensor_id + "' is not the cell's main sensor '" + cell.sensor.id + "'");
+  const geometry::MirrorRectangle nominal = datasets::NominalMirror(cell, c.mirror_index);
+  const double angle_deg =
+      std::acos(std::min(1.0, std::abs(c.plane.n.dot(nominal.normal.normalized())))) * kRadToDeg;
+  const double offset_m = std::abs(c.plane.SignedDistance(nominal.center));
+  constexpr double kMaxAngleDeg = 10.0, kMaxOffsetM = 0.25;
+  if (angle_deg > kMaxAngleDeg || offset_m > kMaxOffsetM) {
+    std::ostringstream os;
+    os << std::fixed << std::setprecision(2) << "the calibrated plane is " << angle_deg
+       << " deg and " << offset_m * 1e3 << " mm from mirror " << c.mirror_index << " of "
+       << cell_path << " (at most " << kMaxAngleDeg << " deg and " << kMaxOffsetM * 1e3
+       << " mm): a calibration of another cell or mirror";
+    throw InputError(path, "mirror", os.str());
+  }
+}
+
+}  // namespace mirrorcal::apps

@@ -1,0 +1,174 @@
+// `mirrorcal transform`: the transforms a calibration defines at one tilt, for users who apply
+// it themselves (ROS/TF, their own code; docs/apply.md). Prints
+//   T_base_virtual(theta) = H_m H_S(phi, r),   phi = theta + encoder zero offset,
+// which maps a point of the tilted sensor frame S(theta) seen through the mirror to where it
+// really is in B (Eq. (1) of the paper). It contains the reflection H_m, so det = -1: it is not a
+// rigid motion, no rotation or quaternion represents it, and TF cannot carry it. What TF can
+// carry is its proper part T_base_tilted(theta) = H_S(phi, r) (translation + quaternion), and the
+// mirror plane (n, d) is printed separately, to be applied as a reflection after the TF lookup.
+// Numbers are printed in the shortest form that reads back as the same double.
+#include <cmath>
+#include <iostream>
+#include <sstream>
+
+#include <Eigen/Geometry>
+
+#include "commands.hpp"
+#include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
+#include "mirrorcal/geometry/tilt.hpp"
+
+namespace mirrorcal::apps {
+
+namespace {
+
+const char* const kCli = "<cli>";
+
+struct TransformFlags {
+  std::string calibration;
+  double tilt_deg = std::nan("");
+  int mirror = -1;  // -1: whichever mirror the calibration is for
+  bool json = false;
+};
+
+void AddTransformOptions(CLI::App& cmd, TransformFlags& f) {
+  cmd.add_option("--calibration", f.calibration, "Calibration file (YAML, docs/formats.md)")
+      ->required();
+  cmd.add_option("--tilt-deg", f.tilt_deg, "Commanded tilt angle theta (degrees)")->required();
+  cmd.add_option("--mirror", f.mirror,
+                 "Cell mirror index; must be the one the calibration is for (inputs.mirror_index)");
+  cmd.add_flag("--json", f.json, "Print the transforms as JSON");
+}
+
+// The pieces printed: all in B, SI units.
+struct Transforms {
+  double theta_rad = 0.0, phi_rad = 0.0;
+  Mat4 T_base_virtual, T_base_tilted, H_real_virtual;
+  double det = 0.0;
+  Eigen::Quaterniond q_base_tilted;  // w >= 0
+  geometry::Plane plane;
+  double radius_m = 0.0;
+  int mirror_index = 0;
+};
+
+Transforms Compute(const calib::LoadedCalibration& c, double theta_rad) {
+  Transforms t;
+  t.theta_rad = theta_rad;
+  t.phi_rad = theta_rad + c.encoder_zero_offset_rad;
+  t.plane = c.plane;
+  t.radius_m = c.tilt_radius_m;
+  t.mirror_index = c.mirror_index;
+  t.H_real_virtual = geometry::ReflectionMatrix(c.plane);
+  t.T_base_tilted = geometry::TiltTransform(t.phi_rad, c.tilt_radius_m);
+  t.T_base_virtual = t.H_real_virtual * t.T_base_tilted;
+  t.det = t.T_base_virtual.topLeftCorner<3, 3>().determinant();
+  t.q_base_tilted = Eigen::Quaterniond(Mat3(t.T_base_tilted.topLeftCorner<3, 3>())).normalized();
+  if (t.q_base_tilted.w() < 0) t.q_base_tilted.coeffs() *= -1.0;
+  return t;
+}
+
+std::string Row(const double* v, int n) {
+  std::string s = "[";
+  for (int i = 0; i < n; ++i) s += (i ? ", " : "") + ShortestDouble(v[i]);
+  return s + "]";
+}
+
+std::string MatrixJson(const Mat4& m) {
+  std::string s = "[";
+  for (int r = 0; r < 4; ++r) {
+    const double row[4] = {m(r, 0), m(r, 1), m(r, 2), m(r, 3)};
+    s += (r ? ", " : "") + Row(row, 4);
+  }
+  return s + "]";
+}
+
+std::string MatrixText(const Mat4& m) {
+  std::string s;
+  for (int r = 0; r < 4; ++r) {
+    const double row[4] = {m(r, 0), m(r, 1), m(r, 2), m(r, 3)};
+    s += "    " + Row(row, 4) + "\n";
+  }
+  return s;
+}
+
+std::string Print(const Transforms& t, const std::string& path, bool json) {
+  const Vec3 tr = t.T_base_tilted.topRightCorner<3, 1>();
+  const double trans[3] = {tr.x(), tr.y(), tr.z()};
+  const double q[4] = {t.q_base_tilted.x(), t.q_base_tilted.y(), t.q_base_tilted.z(),
+                       t.q_base_tilted.w()};
+  const double n[3] = {t.plane.n.x(), t.plane.n.y(), t.plane.n.z()};
+  std::ostringstream os;
+  if (json) {
+    os << "{\"command\": \"transform\", \"calibration\": " << datasets::JsonString(path)
+       << ", \"mirror_index\": " << t.mirror_index
+       << ", \"tilt_deg\": " << ShortestDouble(t.theta_rad * kRadToDeg)
+       << ", \"physical_tilt_rad\": " << ShortestDouble(t.phi_rad)
+       << ", \"tilt_radius_m\": " << ShortestDouble(t.radius_m)
+       << ", \"T_base_virtual\": {\"matrix\": " << MatrixJson(t.T_base_virtual)
+       << ", \"determinant\": " << ShortestDouble(t.det)
+       << ", \"proper\": false, \"quaternion\": null}"
+       << ", \"T_base_tilted\": {\"matrix\": " << MatrixJson(t.T_base_tilted)
+       << ", \"translation_m\": " << Row(trans, 3) << ", \"quaternion_xyzw\": " << Row(q, 4)
+       << "}, \"mirror\": {\"frame\": \"base\", \"normal\": " << Row(n, 3)
+       << ", \"offset_m\": " << ShortestDouble(t.plane.d)
+       << ", \"H_real_virtual\": " << MatrixJson(t.H_real_virtual) << "}}\n";
+    return os.str();
+  }
+  os << "mirrorcal transform: " << path << ", mirror " << t.mirror_index << ", commanded tilt "
+     << ShortestDouble(t.theta_rad * kRadToDeg) << " deg (physical "
+     << ShortestDouble(t.phi_rad) << " rad, radius r = " << ShortestDouble(t.radius_m)
+     << " m)\n\n"
+     << "T_base_virtual(theta) = H_m H_S(theta, r): maps a point of the tilted sensor frame seen\n"
+     << "through the mirror to the real point in the base frame B:\n"
+     << MatrixText(t.T_base_virtual) << "  determinant " << ShortestDouble(t.det)
+     << ": IMPROPER (it contains a reflection). It is not a rigid motion: no rotation and no\n"
+     << "  quaternion represent it, and it cannot be published as a TF transform.\n\n"
+     << "T_base_tilted(theta) = H_S(theta, r): the proper part, publishable as TF (parent base,\n"
+     << "child the tilted sensor frame):\n"
+     << MatrixText(t.T_base_tilted) << "  translation (m) " << Row(trans, 3)
+     << "\n  quaternion q_xyzw " << Row(q, 4) << "\n\n"
+     << "mirror plane in B (n.x + d = 0; apply as a reflection after the TF lookup):\n"
+     << "  n " << Row(n, 3) << "\n  d " << ShortestDouble(t.plane.d) << " m\n"
+     << "  H_real_virtual = H_m (T_base_virtual = H_m T_base_tilted):\n"
+     << MatrixText(t.H_real_virtual);
+  return os.str();
+}
+
+int Run(const TransformFlags& f) {
+  if (!std::isfinite(f.tilt_deg) || std::abs(f.tilt_deg) > 90.0)
+    throw InputError(kCli, "--tilt-deg", "must be a finite angle within [-90, 90] degrees");
+  if (f.mirror < -1) throw InputError(kCli, "--mirror", "must be >= 0");
+  const calib::LoadedCalibration c = calib::LoadCalibrationFile(f.calibration);
+  if (f.mirror >= 0 && f.mirror != c.mirror_index)
+    throw InputError(f.calibration, "inputs.mirror_index",
+                     "the calibration is for mirror " + std::to_string(c.mirror_index) +
+                         ", not --mirror " + std::to_string(f.mirror));
+  std::cout << Print(Compute(c, f.tilt_deg * kDegToRad), f.calibration, f.json);
+  return 0;
+}
+
+}  // namespace
+
+int RunTransformArgs(const std::vector<std::string>& args) {
+  CLI::App app{"transform"};
+  TransformFlags f;
+  AddTransformOptions(app, f);
+  std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 consumes from the back
+  try {
+    app.parse(reversed);
+  } catch (const CLI::ParseError& e) {
+    throw InputError(kCli, "<args>", e.what());
+  }
+  return Run(f);
+}
+
+void RegisterTransform(CLI::App& app, int& exit_code) {
+  auto* cmd = app.add_subcommand(
+      "transform", "Print a calibration's transforms at a tilt (4x4, TF-publishable part, plane)");
+  static TransformFlags flags;
+  AddTransformOptions(*cmd, flags);
+  cmd->callback([&exit_code] { exit_code = Run(flags); });
+}
+
+}  // namespace mirrorcal::apps

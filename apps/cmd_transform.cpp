@@ -15,6 +15,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/tilt.hpp"

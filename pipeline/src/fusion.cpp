@@ -169,7 +169,7 @@ void WriteFusedCloud(const std::string& path, const FusedCloud& cloud) {
       << "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << n << "\nDATA binary\n";
   }
   std::string bytes = h.str();
-  bytes.reserve(bytes.size() + n * 23);
+  bytes.reserve(bytes.size() + n * 22);  // 3 x 4 + 3 (or 4) + 1 + 2 + 4 bytes
   for (std::size_t i = 0; i < n; ++i) {
     const auto j = static_cast<Eigen::Index>(i);
     for (int k = 0; k < 3; ++k) Append(&bytes, static_cast<float>(cloud.points(k, j)));

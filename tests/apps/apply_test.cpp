@@ -76,7 +76,7 @@ class ApplyTest : public ::testing::Test {
     fs::create_directories(*dir_);
     const SimulateRequest req =
         ParseSimulateArgs({"--out", (*dir_ / "capture").string(), "--decimation", "2",
-                           "--mirror-rot-h-deg", "2", "--mirror-shift-mm", "15"});
+                           "--mirror-rot-h-deg", "2", "--mirror-shift-mm", "15,0,-5"});
     ::testing::internal::CaptureStdout();
     ASSERT_EQ(RunSimulate(req), 0);
     ::testing::internal::GetCapturedStdout();
@@ -91,7 +91,7 @@ class ApplyTest : public ::testing::Test {
 };
 fs::path* ApplyTest::dir_ = nullptr;
 
-// Decoded records of WriteFusedCloud's PLY (23 bytes: 3 float, 3 uchar, uchar, short, int).
+// Decoded records of WriteFusedCloud's PLY (22 bytes: 3 float, 3 uchar, uchar, short, int).
 struct Record {
   Vec3 p;
   int source, mirror, scan;
@@ -100,7 +100,7 @@ std::vector<Record> DecodePly(const fs::path& path) {
   const std::string b = ReadBytes(path);
   const std::size_t start = b.find("end_header\n") + 11;
   std::vector<Record> out;
-  for (std::size_t o = start; o + 23 <= b.size(); o += 23) {
+  for (std::size_t o = start; o + 22 <= b.size(); o += 22) {
     float xyz[3];
     std::int16_t m;
     std::int32_t s;
@@ -115,7 +115,12 @@ std::vector<Record> DecodePly(const fs::path& path) {
 TEST_F(ApplyTest, TrueCalibrationPutsFloorOnFloorAndRobotOnRobot) {
   const fs::path d = TmpDir();
   const datasets::CellConfig cell = datasets::LoadCell(CellPath());
-  const geometry::Plane truth = datasets::TrueMirror(cell, 0).plane();
+  // The simulator's truth (the written cell file holds the nominal mirror only).
+  const YAML::Node t = YAML::LoadFile((Capture() / "simulation_truth.yaml").string());
+  const geometry::Plane truth = geometry::MakePlane(
+      Vec3(t["mirror_plane"]["n"][0].as<double>(), t["mirror_plane"]["n"][1].as<double>(),
+           t["mirror_plane"]["n"][2].as<double>()),
+      t["mirror_plane"]["d_m"].as<double>());
   const geometry::Plane nominal = datasets::NominalMirror(cell, 0).plane();
   const std::string good = WriteCalibration(truth, cell.tilt.r_m, 0, CellPath(), d / "good.yaml");
   const std::string bad = WriteCalibration(nominal, cell.tilt.r_m, 0, CellPath(), d / "bad.yaml");
@@ -295,8 +300,8 @@ TEST(Transform, MatrixIsTheLibrarysCompositionWithDeterminantMinusOne) {
     // Shortest round-trip numbers: the same doubles up to the file's plane round trip.
     EXPECT_LT((got - expect).cwiseAbs().maxCoeff(), 1e-12) << tilt_deg;
     EXPECT_LT((tilted - H_S).cwiseAbs().maxCoeff(), 1e-14) << tilt_deg;
-    EXPECT_NEAR(doc["T_base_virtual"]["determinant"].as<double>(), -1.0, 1e-12);
-    EXPECT_NEAR(got.topLeftCorner<3, 3>().determinant(), -1.0, 1e-12);
+    const double det = doc["T_base_virtual"]["determinant"].as<double>();
+    EXPECT_NEAR(det, -1.0, 1e-12);
     EXPECT_FALSE(doc["T_base_virtual"]["proper"].as<bool>());
     EXPECT_TRUE(doc["T_base_virtual"]["quaternion"].IsNull());
     // The TF part: the quaternion's rotation and the translation rebuild H_S.

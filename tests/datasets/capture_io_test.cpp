@@ -700,8 +700,8 @@ TEST_F(BadCapture, NonFinitePoints) {
   EXPECT_EQ(c.scans[0].width, 46);
   EXPECT_EQ(c.scans[0].height, 1);
   ASSERT_EQ(c.scans[0].points.cols(), 46);
-  EXPECT_EQ(c.scans[0].points.col(7), U.col(8));    // order kept
-  EXPECT_EQ(c.scans[0].points.col(19), U.col(21));
+  EXPECT_LT((c.scans[0].points.col(7) - U.col(8)).norm(), 1e-6);    // order kept (float32)
+  EXPECT_LT((c.scans[0].points.col(19) - U.col(21)).norm(), 1e-6);
   EXPECT_EQ(c.scans[1].nan_points_dropped, 0u);     // organised: NaN kept
   LoadOptions strict;
   strict.drop_unorganised_nan = false;

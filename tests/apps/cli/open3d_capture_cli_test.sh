@@ -18,7 +18,7 @@ fi
 rm -rf "$work" && mkdir -p "$work"
 trap 'rm -rf "$work"' EXIT
 
-"$bin" simulate --out "$work/sim" --seed 5 --mirror-rot-h-deg 1.5 --mirror-shift-mm 10 \
+"$bin" simulate --out "$work/sim" --seed 5 --mirror-rot-h-deg 1.5 --mirror-shift-mm 10,0,0 \
   --decimation 2 > "$work/sim.log"
 "$py" "$src/tests/datasets/open3d_rewrite_capture.py" "$work/sim" "$work/o3d"
 grep -q "DATA binary_compressed" "$work/o3d/scan_000.pcd"

@@ -117,14 +117,15 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
     return os.str();
   }
   os << "mirrorcal transform: " << path << ", mirror " << t.mirror_index << ", commanded tilt "
-     << ShortestDouble(t.theta_rad * kRadToDeg) << " deg (physical "
-     << ShortestDouble(t.phi_rad) << " rad, radius r = " << ShortestDouble(t.radius_m)
-     << " m)\n\n"
+     << ShortestDouble(t.theta_rad * kRadToDeg) << " deg\n  (physical tilt theta + encoder offset = "
+     << ShortestDouble(t.phi_rad * kRadToDeg) << " deg, tilt radius r = "
+     << ShortestDouble(t.radius_m) << " m)\n\n"
      << "T_base_virtual(theta) = H_m H_S(theta, r): maps a point of the tilted sensor frame seen\n"
      << "through the mirror to the real point in the base frame B:\n"
      << MatrixText(t.T_base_virtual) << "  determinant " << ShortestDouble(t.det)
-     << ": IMPROPER (it contains a reflection). It is not a rigid motion: no rotation and no\n"
-     << "  quaternion represent it, and it cannot be published as a TF transform.\n\n"
+     << ": IMPROPER (it contains a reflection).\n"
+     << "  It is not a rigid motion: no rotation and no quaternion represent it, and it cannot be\n"
+     << "  published as a TF transform.\n\n"
      << "T_base_tilted(theta) = H_S(theta, r): the proper part, publishable as TF (parent base,\n"
      << "child the tilted sensor frame):\n"
      << MatrixText(t.T_base_tilted) << "  translation (m) " << Row(trans, 3)

@@ -16,6 +16,7 @@ endif()
 option(MIRRORCAL_BUILD_TESTS "Build the unit tests" ON)
 option(MIRRORCAL_BUILD_APPS "Build the mirrorcal command-line app" ON)
 option(MIRRORCAL_BUILD_BENCH "Build the benchmarks" ON)
+option(MIRRORCAL_BUILD_PYTHON "Build the Python bindings (pybind11, python/)" ON)
 option(MIRRORCAL_WERROR "Treat warnings as errors on mirrorcal's own targets" ON)
 
 include(GNUInstallDirs)
@@ -39,12 +40,18 @@ add_subdirectory(studies)
 if(MIRRORCAL_BUILD_APPS)
   add_subdirectory(apps)
 endif()
+add_subdirectory(tools)
 if(MIRRORCAL_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
 if(MIRRORCAL_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+# After tests/: its CTest tests (pytest) need enable_testing(). A sanitizer build cannot be
+# loaded into an uninstrumented interpreter, so the asan preset turns it off.
+if(MIRRORCAL_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 
 # ---- package export: find_package(mirrorcal) after cmake --install ----
@@ -61,3 +68,12 @@ install(FILES
   ${CMAKE_CURRENT_BINARY_DIR}/mirrorcalConfig.cmake
   ${CMAKE_CURRENT_BINARY_DIR}/mirrorcalConfigVersion.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/mirrorcal)
+
+# ---- documentation and data for users of the installed package ----
+# <prefix>/share/doc/mirrorcal: the README, licence, changelog, citation and docs/ (with figures);
+# <prefix>/share/mirrorcal: the example cell files (besides plot_study.py from apps/).
+install(FILES README.md LICENSE CHANGELOG.md CITATION.cff
+  DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY datasets/cells DESTINATION ${CMAKE_INSTALL_DATADIR}/mirrorcal
+  FILES_MATCHING PATTERN "*.yaml")

@@ -1,8 +1,6 @@
 // Helpers shared by the commands (declared in commands.hpp): the path and calibration checks of
-// the commands that take a cell, a calibration and output paths (occlusion, apply), and the
-// shortest round-trip number format.
+// the commands that take a cell, a calibration and output paths (occlusion, apply).
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <iomanip>
@@ -17,15 +15,6 @@
 namespace mirrorcal::apps {
 
 namespace fs = std::filesystem;
-
-std::string ShortestDouble(double v) {
-  if (std::isnan(v)) return "nan";
-  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
-  if (v == 0.0) v = 0.0;  // no "-0"
-  char buf[64];
-  const auto r = std::to_chars(buf, buf + sizeof(buf), v);
-  return std::string(buf, r.ptr);
-}
 
 // `inner` is `outer` or lies below it.
 bool PathWithin(const std::string& inner, const std::string& outer) {

@@ -15,6 +15,7 @@
 
 #include "commands.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
@@ -25,6 +26,9 @@ namespace mirrorcal::apps {
 namespace {
 
 const char* const kCli = "<cli>";
+
+// The shortest form that reads back as the same double (datasets::ShortestNumber), without "-0".
+std::string Num(double v) { return datasets::ShortestNumber(v == 0.0 ? 0.0 : v); }
 
 struct TransformFlags {
   std::string calibration;
@@ -71,7 +75,7 @@ Transforms Compute(const calib::LoadedCalibration& c, double theta_rad) {
 
 std::string Row(const double* v, int n) {
   std::string s = "[";
-  for (int i = 0; i < n; ++i) s += (i ? ", " : "") + ShortestDouble(v[i]);
+  for (int i = 0; i < n; ++i) s += (i ? ", " : "") + Num(v[i]);
   return s + "]";
 }
 
@@ -103,26 +107,26 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
   if (json) {
     os << "{\"command\": \"transform\", \"calibration\": " << datasets::JsonString(path)
        << ", \"mirror_index\": " << t.mirror_index
-       << ", \"tilt_deg\": " << ShortestDouble(t.theta_rad * kRadToDeg)
-       << ", \"physical_tilt_rad\": " << ShortestDouble(t.phi_rad)
-       << ", \"tilt_radius_m\": " << ShortestDouble(t.radius_m)
+       << ", \"tilt_deg\": " << Num(t.theta_rad * kRadToDeg)
+       << ", \"physical_tilt_rad\": " << Num(t.phi_rad)
+       << ", \"tilt_radius_m\": " << Num(t.radius_m)
        << ", \"T_base_virtual\": {\"matrix\": " << MatrixJson(t.T_base_virtual)
-       << ", \"determinant\": " << ShortestDouble(t.det)
+       << ", \"determinant\": " << Num(t.det)
        << ", \"proper\": false, \"quaternion\": null}"
        << ", \"T_base_tilted\": {\"matrix\": " << MatrixJson(t.T_base_tilted)
        << ", \"translation_m\": " << Row(trans, 3) << ", \"quaternion_xyzw\": " << Row(q, 4)
        << "}, \"mirror\": {\"frame\": \"base\", \"normal\": " << Row(n, 3)
-       << ", \"offset_m\": " << ShortestDouble(t.plane.d)
+       << ", \"offset_m\": " << Num(t.plane.d)
        << ", \"H_real_virtual\": " << MatrixJson(t.H_real_virtual) << "}}\n";
     return os.str();
   }
   os << "mirrorcal transform: " << path << ", mirror " << t.mirror_index << ", commanded tilt "
-     << ShortestDouble(t.theta_rad * kRadToDeg) << " deg\n  (physical tilt theta + encoder offset = "
-     << ShortestDouble(t.phi_rad * kRadToDeg) << " deg, tilt radius r = "
-     << ShortestDouble(t.radius_m) << " m)\n\n"
+     << Num(t.theta_rad * kRadToDeg) << " deg\n  (physical tilt theta + encoder offset = "
+     << Num(t.phi_rad * kRadToDeg) << " deg, tilt radius r = "
+     << Num(t.radius_m) << " m)\n\n"
      << "T_base_virtual(theta) = H_m H_S(theta, r): maps a point of the tilted sensor frame seen\n"
      << "through the mirror to the real point in the base frame B:\n"
-     << MatrixText(t.T_base_virtual) << "  determinant " << ShortestDouble(t.det)
+     << MatrixText(t.T_base_virtual) << "  determinant " << Num(t.det)
      << ": IMPROPER (it contains a reflection).\n"
      << "  It is not a rigid motion: no rotation and no quaternion represent it, and it cannot be\n"
      << "  published as a TF transform.\n\n"
@@ -131,7 +135,7 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
      << MatrixText(t.T_base_tilted) << "  translation (m) " << Row(trans, 3)
      << "\n  quaternion q_xyzw " << Row(q, 4) << "\n\n"
      << "mirror plane in B (n.x + d = 0; apply as a reflection after the TF lookup):\n"
-     << "  n " << Row(n, 3) << "\n  d " << ShortestDouble(t.plane.d) << " m\n"
+     << "  n " << Row(n, 3) << "\n  d " << Num(t.plane.d) << " m\n"
      << "  H_real_virtual = H_m (T_base_virtual = H_m T_base_tilted):\n"
      << MatrixText(t.H_real_virtual);
   return os.str();

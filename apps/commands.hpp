@@ -29,6 +29,10 @@ void RegisterPoseSearch(CLI::App& app, int& exit_code);
 std::string PoseSearchJson(const std::string& method, const std::string& cell_name,
                            const std::string& backend_name, const calib::PoseSearchResult& result);
 
+/// A comma-separated list of finite numbers ("0,45.2,51"), as every list flag takes it; throws
+/// InputError("<cli>", flag, ...) naming the item that is not a number.
+std::vector<double> ParseNumberList(const std::string& text, const std::string& flag);
+
 /// Registers `mirrorcal simulate`.
 void RegisterSimulate(CLI::App& app, int& exit_code);
 /// Registers `mirrorcal recalibrate` (the nightly job, cmd_recalibrate.cpp).
@@ -74,9 +78,6 @@ int RunApplyArgs(const std::vector<std::string>& args);
 void RegisterTransform(CLI::App& app, int& exit_code);
 /// Runs `mirrorcal transform` with these arguments; returns the exit code (output on stdout).
 int RunTransformArgs(const std::vector<std::string>& args);
-/// The shortest decimal form of v that reads back as the same double (std::to_chars); "nan",
-/// "inf", "-inf" for non-finite values.
-std::string ShortestDouble(double v);
 
 /// `inner` is `outer` or lies below it (both resolved with std::filesystem::weakly_canonical).
 bool PathWithin(const std::string& inner, const std::string& outer);

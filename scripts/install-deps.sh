@@ -11,7 +11,9 @@ PACKAGES=(
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  python3-matplotlib python3-numpy
+  python3-matplotlib python3-numpy python3-yaml python3-pytest
+  python3-rosbag python3-sensor-msgs
+  python3-dev pybind11-dev
 )
 # Test-only packages: never a library dependency. python3-open3d writes the clouds of the
 # Open3D round-trip tests (cloud_formats_test, cli.open3d_capture), which skip without it.

@@ -16,6 +16,7 @@
 
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
+#include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/datasets/simulator.hpp"
@@ -74,68 +75,43 @@ bool ParseEntryName(const std::string& name, int* seq, std::string* utc, std::st
   return true;
 }
 
-// A small ordered document that prints as YAML and as JSON (the journal record and --json).
+// The journal record and --json: one datasets::Document printed two ways (the project's one
+// serialiser). Numbers are rounded to `precision` significant digits (the journal is read by
+// people) and then printed in their shortest round-trip form.
 struct Doc {
-  struct Item {
-    std::string key;
-    std::string scalar;      // JSON form of a scalar (already quoted when a string)
-    std::string yaml_scalar; // YAML form
-    std::shared_ptr<Doc> child;
-  };
-  std::vector<Item> items;
+  datasets::Document doc = datasets::Document::Object();
 
   Doc& Str(const std::string& k, const std::string& v) {
-    // YAML: double-quoted with JSON escapes is valid YAML too.
-    items.push_back({k, JsonString(v), JsonString(v), nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Number(const std::string& k, double v, int precision = 6) {
     const std::string s = Num(v, precision);
-    items.push_back({k, s, s == "null" ? ".nan" : s, nullptr});
+    doc[k] = s == "null" ? v : std::stod(s);
     return *this;
   }
   Doc& Int(const std::string& k, long long v) {
-    items.push_back({k, std::to_string(v), std::to_string(v), nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Bool(const std::string& k, bool v) {
-    items.push_back({k, v ? "true" : "false", v ? "true" : "false", nullptr});
+    doc[k] = v;
     return *this;
   }
   Doc& Child(const std::string& k) {
-    items.push_back({k, "", "", std::make_shared<Doc>()});
-    return *items.back().child;
+    doc[k] = datasets::Document::Object();  // keeps the key's place among the scalars
+    children.emplace_back(k, std::make_unique<Doc>());
+    return *children.back().second;
   }
-  std::string Json() const {
-    std::ostringstream os;
-    os << "{";
-    for (std::size_t i = 0; i < items.size(); ++i) {
-      os << (i ? ", " : "") << JsonString(items[i].key) << ": "
-         << (items[i].child ? items[i].child->Json() : items[i].scalar);
-    }
-    os << "}";
-    return os.str();
+  // Filled after their place was taken; merged in when printed.
+  std::vector<std::pair<std::string, std::unique_ptr<Doc>>> children;
+  datasets::Document Build() const {
+    datasets::Document out = doc;
+    for (const auto& [k, c] : children) out[k] = c->Build();
+    return out;
   }
-  void Yaml(std::ostringstream& os, int indent) const {
-    for (const Item& it : items) {
-      os << std::string(indent, ' ') << it.key << ":";
-      if (it.child) {
-        if (it.child->items.empty()) {
-          os << " {}\n";
-        } else {
-          os << "\n";
-          it.child->Yaml(os, indent + 2);
-        }
-      } else {
-        os << " " << it.yaml_scalar << "\n";
-      }
-    }
-  }
-  std::string Yaml() const {
-    std::ostringstream os;
-    Yaml(os, 0);
-    return os.str();
-  }
+  std::string Json() const { return Build().Json(); }
+  std::string Yaml() const { return Build().Yaml(); }
 };
 
 void AddScore(Doc& d, const CalibrationScore& s) {
@@ -341,6 +317,7 @@ const char* ToString(SimulatedFault f) {
     case SimulatedFault::kDropout50: return "dropout-50";
     case SimulatedFault::kMillimetres: return "millimetres";
     case SimulatedFault::kRobotAbsent: return "robot-absent";
+    case SimulatedFault::kEncoderOffset: return "encoder-offset";
   }
   return "?";
 }
@@ -349,12 +326,13 @@ SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& fiel
   for (SimulatedFault f :
        {SimulatedFault::kNone, SimulatedFault::kMirrorCovered, SimulatedFault::kRobotMoved,
         SimulatedFault::kRobotMovedSilent, SimulatedFault::kEmptyScan, SimulatedFault::kNanScan,
-        SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent})
+        SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent,
+        SimulatedFault::kEncoderOffset})
     if (s == ToString(f)) return f;
   throw InputError("<cli>", field,
                    "unknown fault '" + s +
                        "' (none, mirror-covered, robot-moved, robot-moved-silent, empty-scan, "
-                       "nan-scan, dropout-50, millimetres, robot-absent)");
+                       "nan-scan, dropout-50, millimetres, robot-absent, encoder-offset)");
 }
 
 std::string SimulatedBackendOptions::Validate() const {
@@ -363,6 +341,8 @@ std::string SimulatedBackendOptions::Validate() const {
   if (decimation < 1 || decimation > 64) return "decimation: must be in [1, 64]";
   if (!std::isfinite(robot_moved_deg) || std::abs(robot_moved_deg) > 90.0)
     return "robot_moved_deg: must be finite, |x| <= 90";
+  if (!std::isfinite(encoder_offset_deg) || std::abs(encoder_offset_deg) > 28.0)
+    return "encoder_offset_deg: must be finite, |x| <= 28";
   return "";
 }
 
@@ -407,6 +387,8 @@ datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
                       (!options_.fault_purpose || *options_.fault_purpose == purpose);
   const SimulatedFault fault = faulty ? options_.fault : SimulatedFault::kNone;
   if (fault == SimulatedFault::kRobotAbsent) cell.robots.clear();
+  if (fault == SimulatedFault::kEncoderOffset)
+    cell.tilt.zero_offset_rad += options_.encoder_offset_deg * kDegToRad;
   const datasets::SceneState state = datasets::SceneState::FromCell(cell);
   const bool moved = (fault == SimulatedFault::kRobotMoved || fault == SimulatedFault::kRobotMovedSilent) &&
                      !cell.robots.empty() && purpose != CapturePurpose::kDriftCheck;
@@ -644,6 +626,8 @@ std::string RecalibrateOptions::Validate() const {
   if (!ratio(drift_min_inlier_ratio)) return "drift_min_inlier_ratio: must be in [0, 1]";
   if (!ratio(drift_min_structure_support)) return "drift_min_structure_support: must be in [0, 1]";
   if (!pos(max_joint_disagreement_deg)) return "max_joint_disagreement_deg: must be finite and > 0";
+  if (!std::isfinite(max_encoder_offset_change_deg))
+    return "max_encoder_offset_change_deg: must be finite (<= 0 disables the check)";
   if (min_valid_points < 1) return "min_valid_points: must be >= 1";
   if (min_robot_points < 0) return "min_robot_points: must be >= 0";
   if (!pos(max_residual_mm)) return "max_residual_mm: must be finite and > 0";
@@ -800,6 +784,26 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     return MakeCalibrationProblem(cell, {c}, 0, "main", name);
   };
 
+  // Gate 1, the tilt encoder: the floor in the direct scan against the current calibration's
+  // encoder offset (RecalibrateOptions::max_encoder_offset_change_deg).
+  auto encoder_ok = [&](const datasets::Capture& c, const char* name) -> bool {
+    if (!(o.max_encoder_offset_change_deg > 0.0)) return true;
+    const EncoderOffsetEstimate e = EstimateEncoderOffset(problem_of(c, name));
+    if (!e.ok) return true;  // no floor to see: nothing to say (the other gates still apply)
+    const double expected = current ? current->encoder_zero_offset_rad : 0.0;
+    const double limit = std::max(o.max_encoder_offset_change_deg * kDegToRad, 5.0 * e.std_rad);
+    if (std::abs(e.offset_rad - expected) <= limit) return true;
+    std::ostringstream os;
+    os << std::setprecision(3) << name << " capture: the floor in the direct scan says the tilt "
+       << "unit's zero is off by " << e.offset_rad * kRadToDeg << " deg (std "
+       << e.std_rad * kRadToDeg << ", " << e.floor_points << " floor points) against "
+       << expected * kRadToDeg << " deg in the current calibration (limit " << limit * kRadToDeg
+       << " deg): the tilt unit was re-homed or the sensor mount moved; home it again, or "
+       << "recalibrate with the encoder offset estimated";
+    reject(1, os.str());
+    return false;
+  };
+
   // Drift check.
   datasets::Capture drift_capture;
   if (current) {
@@ -812,6 +816,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       reject(1, "drift-check capture: " + worst + " (the robot moved during the capture)");
       return;
     }
+    if (!encoder_ok(drift_capture, "drift-check")) return;
     r.drift_checked = true;
     r.drift = ScoreCalibration(problem_of(drift_capture, "drift-check"), current->plane,
                                current->tilt_radius_m, o.calibration, o.score);
@@ -851,6 +856,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       return;
     }
   }
+  if (!encoder_ok(cal_capture, "calibration")) return;
   CalibrationProblem problem = problem_of(cal_capture, "calibration");
   const geometry::Plane nominal_plane = problem.nominal_mirror.plane().Canonical();
   const double nominal_r = problem.nominal_tilt.radius();

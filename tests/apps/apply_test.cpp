@@ -117,10 +117,10 @@ TEST_F(ApplyTest, TrueCalibrationPutsFloorOnFloorAndRobotOnRobot) {
   const datasets::CellConfig cell = datasets::LoadCell(CellPath());
   // The simulator's truth (the written cell file holds the nominal mirror only).
   const YAML::Node t = YAML::LoadFile((Capture() / "simulation_truth.yaml").string());
+  const YAML::Node m = t["mirror"];
   const geometry::Plane truth = geometry::MakePlane(
-      Vec3(t["mirror_plane"]["n"][0].as<double>(), t["mirror_plane"]["n"][1].as<double>(),
-           t["mirror_plane"]["n"][2].as<double>()),
-      t["mirror_plane"]["d_m"].as<double>());
+      Vec3(m["normal"][0].as<double>(), m["normal"][1].as<double>(), m["normal"][2].as<double>()),
+      m["offset_m"].as<double>());
   const geometry::Plane nominal = datasets::NominalMirror(cell, 0).plane();
   const std::string good = WriteCalibration(truth, cell.tilt.r_m, 0, CellPath(), d / "good.yaml");
   const std::string bad = WriteCalibration(nominal, cell.tilt.r_m, 0, CellPath(), d / "bad.yaml");

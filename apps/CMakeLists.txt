@@ -4,6 +4,8 @@
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 add_library(mirrorcal_cli STATIC
+  cli_common.cpp
+  cmd_apply.cpp
   cmd_calibrate.cpp
   cmd_cell.cpp
   cmd_dataset.cpp
@@ -14,7 +16,8 @@ add_library(mirrorcal_cli STATIC
   cmd_recalibrate.cpp
   cmd_report.cpp
   cmd_simulate.cpp
-  cmd_study.cpp)
+  cmd_study.cpp
+  cmd_transform.cpp)
 target_include_directories(mirrorcal_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mirrorcal_cli
   PUBLIC mirrorcal::studies mirrorcal::pipeline mirrorcal::calib mirrorcal::datasets CLI11::CLI11

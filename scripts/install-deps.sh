@@ -20,6 +20,15 @@ PACKAGES=(
   # the calibration report's render check (docs/report.md): headless Chromium
   chromium
 )
+# Test-only packages: never a library dependency. python3-open3d writes the clouds of the
+# Open3D round-trip tests (cloud_formats_test, cli.open3d_capture), which skip without it.
+# MIRRORCAL_NO_TEST_DEPS=1 leaves them out.
+TEST_PACKAGES=(
+  python3-open3d
+)
+if [ "${MIRRORCAL_NO_TEST_DEPS:-0}" != 1 ]; then
+  PACKAGES+=("${TEST_PACKAGES[@]}")
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -14,6 +14,7 @@ code) with a message when python3-rosbag, python3-sensor-msgs or python3-pytest 
          a cloud taken while the tilt moved) -> import -> `mirrorcal calibrate`; H_m against the
          simulator's truth.
 """
+import json
 import math
 import os
 import subprocess
@@ -512,3 +513,18 @@ def test_imported_capture_calibrates(work):
           f"{dtrans_mm:.3f} mm")
     assert rot_deg < 0.1 and trans_mm < 2.5
     assert drot_deg < 0.03 and dtrans_mm < 0.8
+
+    # And `mirrorcal apply` fuses the imported capture with that calibration: every scan in, the
+    # via-mirror points tagged, a PLY with the source field.
+    fused = os.path.join(work, "fused.ply")
+    a = subprocess.run([binary, "apply", "--calibration", os.path.join(work, "calib_imported.yaml"),
+                        "--capture", cap, "--cell", os.path.join(sim, "cell.yaml"), "--out", fused,
+                        "--json"], capture_output=True, text=True)
+    assert a.returncode == 0, a.stdout + a.stderr
+    summary = json.loads(a.stdout)
+    print("apply:", summary)
+    with open(fused, "rb") as f:
+        header = f.read(2048).split(b"end_header")[0].decode("ascii", "replace")
+    assert "property uchar source" in header, header
+    assert summary["scans"] == 3 and summary["skipped_scans"] == 0, summary
+    assert summary["counts"]["via_mirror"] > 1000 and summary["counts"]["direct"] > 1000, summary

@@ -17,6 +17,15 @@ namespace mirrorcal::apps {
 namespace fs = std::filesystem;
 
 // `inner` is `outer` or lies below it.
+void ParseSubcommandArgs(CLI::App& app, const std::vector<std::string>& args) {
+  std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 consumes from the back
+  try {
+    app.parse(reversed);
+  } catch (const CLI::ParseError& e) {
+    throw InputError("<cli>", "<args>", e.what());
+  }
+}
+
 bool PathWithin(const std::string& inner, const std::string& outer) {
   std::error_code ec;
   const fs::path i = fs::weakly_canonical(inner, ec), o = fs::weakly_canonical(outer, ec);

@@ -493,12 +493,7 @@ int RunOcclusionArgs(const std::vector<std::string>& args) {
   CLI::App app{"occlusion"};
   OcclusionFlags f;
   AddOcclusionOptions(app, f);
-  std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 consumes from the back
-  try {
-    app.parse(reversed);
-  } catch (const CLI::ParseError& e) {
-    throw InputError(kCli, "<args>", e.what());
-  }
+  ParseSubcommandArgs(app, args);
   return Run(Resolve(f));
 }
 

@@ -587,12 +587,7 @@ ReportRequest ParseReportArgs(const std::vector<std::string>& args) {
                "report"};
   ReportFlags f;
   AddReportOptions(app, f);
-  std::vector<std::string> reversed(args.rbegin(), args.rend());
-  try {
-    app.parse(reversed);
-  } catch (const CLI::ParseError& e) {
-    throw InputError("<args>", "<args>", e.what());
-  }
+  ParseSubcommandArgs(app, args);
   return Resolve(f);
 }
 

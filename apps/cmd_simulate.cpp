@@ -203,12 +203,7 @@ SimulateRequest ParseSimulateArgs(const std::vector<std::string>& args) {
   CLI::App app{"simulate"};
   SimulateFlags f;
   AddSimulateOptions(app, f);
-  std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 consumes from the back
-  try {
-    app.parse(reversed);
-  } catch (const CLI::ParseError& e) {
-    throw InputError(kCli, "<args>", e.what());
-  }
+  ParseSubcommandArgs(app, args);
   return Resolve(f);
 }
 

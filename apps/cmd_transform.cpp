@@ -160,12 +160,7 @@ int RunTransformArgs(const std::vector<std::string>& args) {
   CLI::App app{"transform"};
   TransformFlags f;
   AddTransformOptions(app, f);
-  std::vector<std::string> reversed(args.rbegin(), args.rend());  // CLI11 consumes from the back
-  try {
-    app.parse(reversed);
-  } catch (const CLI::ParseError& e) {
-    throw InputError(kCli, "<args>", e.what());
-  }
+  ParseSubcommandArgs(app, args);
   return Run(f);
 }
 

@@ -106,6 +106,11 @@ void RegisterTransform(CLI::App& app, int& exit_code);
 /// Runs `mirrorcal transform` with these arguments; returns the exit code (output on stdout).
 int RunTransformArgs(const std::vector<std::string>& args);
 
+/// Parses a subcommand's arguments (without the program and subcommand names) into `app`, as
+/// the Run*Args entry points that tests call do; CLI11's own errors become
+/// InputError("<cli>", "<args>", ...) (exit 2 in main.cpp).
+void ParseSubcommandArgs(CLI::App& app, const std::vector<std::string>& args);
+
 /// `inner` is `outer` or lies below it (both resolved with std::filesystem::weakly_canonical).
 bool PathWithin(const std::string& inner, const std::string& outer);
 /// Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and

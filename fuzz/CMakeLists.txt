@@ -22,6 +22,7 @@ add_library(mirrorcal_fuzz_parsers STATIC
   ${root}/geometry/src/aiming.cpp
   ${root}/geometry/src/metrics.cpp
   ${root}/datasets/src/file_io.cpp
+  ${root}/datasets/src/document.cpp
   ${root}/datasets/src/capture_io.cpp
   ${root}/datasets/src/capture_io/common.cpp
   ${root}/datasets/src/capture_io/manifest.cpp
@@ -35,7 +36,14 @@ add_library(mirrorcal_fuzz_parsers STATIC
 target_include_directories(mirrorcal_fuzz_parsers PUBLIC
   ${root}/geometry/include ${root}/datasets/include ${root}/solvers/include
   ${root}/calib/include)
-target_link_libraries(mirrorcal_fuzz_parsers PUBLIC Eigen3::Eigen yaml-cpp Threads::Threads)
+# As in datasets/CMakeLists.txt: nlohmann-json prints the documents (document.cpp), PCL's LZF
+# decoder reads binary_compressed PCD (pcd.cpp; the decoder is not instrumented, its inputs are
+# checked by our code first).
+find_package(nlohmann_json 3 REQUIRED)
+find_package(PCL 1.10 REQUIRED COMPONENTS common io)
+target_include_directories(mirrorcal_fuzz_parsers SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(mirrorcal_fuzz_parsers PUBLIC Eigen3::Eigen yaml-cpp Threads::Threads
+  PRIVATE nlohmann_json::nlohmann_json pcl_io)
 target_compile_options(mirrorcal_fuzz_parsers PUBLIC
   -fsanitize=fuzzer-no-link,${MIRRORCAL_FUZZ_SANITIZERS} -fno-sanitize-recover=undefined
   -fno-omit-frame-pointer)

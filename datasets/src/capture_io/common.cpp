@@ -353,6 +353,9 @@ Points3 DecodeAscii(FileReader& in, const std::vector<Column>& cols, std::size_t
              std::to_string(tokens_per_row) + " values but the file holds only " +
              std::to_string(have) + " bytes of ascii data");
   }
+  // No record: nothing to read, and no row buffer sized by the header's COUNTs (a COUNT of 4e7
+  // on an empty cloud asked for 343 MB here; found by fuzz_pcd).
+  if (rows == 0) return NewPoints(0);
   const std::string text = in.ReadRest();
   // Token index (within a row) of each column.
   std::vector<std::size_t> tok(cols.size());

@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "yaml_number.hpp"
 #include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
@@ -129,21 +130,7 @@ std::string CalibrationToJson(const calib::CalibrationSummary& s,
   return CalibrationToDocument(s, p).Json();
 }
 
-namespace {
-
-double FiniteNumber(const YAML::Node& node, const std::string& path, const std::string& field) {
-  if (!node || !node.IsScalar()) throw InputError(path, field, "missing or not a number");
-  double v = 0.0;
-  try {
-    v = node.as<double>();
-  } catch (const YAML::Exception&) {
-    throw InputError(path, field, "not a number");
-  }
-  if (!std::isfinite(v)) throw InputError(path, field, "must be finite");
-  return v;
-}
-
-}  // namespace
+using internal::FiniteNumber;
 
 LoadedCalibration LoadCalibrationFile(const std::string& path) {
   // A regular file of bounded size, every key once (datasets/file_io.hpp).

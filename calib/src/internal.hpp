@@ -197,4 +197,11 @@ RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& prob
 void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
                     const CalibrationOptions& options, CalibrationSummary* out);
 
+/// The problem as seen under a calibration (plane, tilt radius), which ScoreCalibration and the
+/// report's residuals evaluate (score.cpp): the problem validated and the plane and radius
+/// finite (InputError otherwise), the nominal mirror moved onto the plane (RectangleOnPlane, so
+/// that the split follows the calibrated mirror) and the tilt axis at z_B = -radius.
+CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem,
+                                           const geometry::Plane& plane, double radius_m);
+
 }  // namespace mirrorcal::calib::internal

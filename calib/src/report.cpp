@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "internal.hpp"
+#include "yaml_number.hpp"
 #include "mirrorcal/calib/score.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
@@ -19,18 +20,6 @@ namespace mirrorcal::calib {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-
-double Number(const YAML::Node& node, const std::string& path, const std::string& field) {
-  if (!node || !node.IsScalar()) throw InputError(path, field, "missing or not a number");
-  double v = 0.0;
-  try {
-    v = node.as<double>();
-  } catch (const YAML::Exception&) {
-    throw InputError(path, field, "not a number");
-  }
-  if (!std::isfinite(v)) throw InputError(path, field, "must be finite");
-  return v;
-}
 
 // Median of |values| and their 95th percentile, mean and rms of the signed values.
 void Stats(const std::vector<double>& signed_values, double* mean, double* rms, double* median_abs,
@@ -60,20 +49,20 @@ ReportCalibration LoadReportCalibration(const std::string& path) {
     out.radius_estimated = tilt["radius_estimated"].as<bool>(false);
   if (const YAML::Node q = root["quality"]; q && q.IsMap()) {
     out.has_quality = true;
-    out.residual_rms_m = Number(q["residual_rms_mm"], path, "quality.residual_rms_mm") * 1e-3;
+    out.residual_rms_m = internal::FiniteNumber(q["residual_rms_mm"], path, "quality.residual_rms_mm") * 1e-3;
     out.residual_median_m =
-        Number(q["residual_median_mm"], path, "quality.residual_median_mm") * 1e-3;
-    out.residual_p95_m = Number(q["residual_p95_mm"], path, "quality.residual_p95_mm") * 1e-3;
-    out.inliers = static_cast<int>(Number(q["inliers"], path, "quality.inliers"));
-    out.inlier_ratio = Number(q["inlier_ratio"], path, "quality.inlier_ratio");
+        internal::FiniteNumber(q["residual_median_mm"], path, "quality.residual_median_mm") * 1e-3;
+    out.residual_p95_m = internal::FiniteNumber(q["residual_p95_mm"], path, "quality.residual_p95_mm") * 1e-3;
+    out.inliers = static_cast<int>(internal::FiniteNumber(q["inliers"], path, "quality.inliers"));
+    out.inlier_ratio = internal::FiniteNumber(q["inlier_ratio"], path, "quality.inlier_ratio");
     if (q["structure_support"])
-      out.structure_support = Number(q["structure_support"], path, "quality.structure_support");
+      out.structure_support = internal::FiniteNumber(q["structure_support"], path, "quality.structure_support");
   }
   const YAML::Node u = root["uncertainty"];
   if (!u || !u.IsMap()) return out;
-  out.normal_std_rad = Number(u["normal_std_deg"], path, "uncertainty.normal_std_deg") * kDegToRad;
-  out.offset_std_m = Number(u["offset_std_mm"], path, "uncertainty.offset_std_mm") * 1e-3;
-  out.radius_std_m = Number(u["radius_std_mm"], path, "uncertainty.radius_std_mm") * 1e-3;
+  out.normal_std_rad = internal::FiniteNumber(u["normal_std_deg"], path, "uncertainty.normal_std_deg") * kDegToRad;
+  out.offset_std_m = internal::FiniteNumber(u["offset_std_mm"], path, "uncertainty.offset_std_mm") * 1e-3;
+  out.radius_std_m = internal::FiniteNumber(u["radius_std_mm"], path, "uncertainty.radius_std_mm") * 1e-3;
   const YAML::Node C = u["covariance"];
   if (!C) return out;
   const std::string field = "uncertainty.covariance";
@@ -81,7 +70,7 @@ ReportCalibration LoadReportCalibration(const std::string& path) {
   for (int r = 0; r < 5; ++r) {
     if (!C[r].IsSequence() || C[r].size() != 5) throw InputError(path, field, "must be a 5x5 matrix");
     for (int c = 0; c < 5; ++c)
-      out.covariance(r, c) = Number(C[r][c], path,
+      out.covariance(r, c) = internal::FiniteNumber(C[r][c], path,
                                     field + "[" + std::to_string(r) + "][" + std::to_string(c) + "]");
   }
   const double scale = std::max(out.covariance.cwiseAbs().maxCoeff(), 1e-300);
@@ -106,14 +95,9 @@ ResidualReport CalibrationResiduals(const CalibrationProblem& problem_in,
                                     const ReportOptions& ro, const CalibrationOptions& o) {
   ThrowIfInvalid(o.Validate(), "<options>");
   ThrowIfInvalid(ro.Validate(), "<options>");
-  ThrowIfInvalid(problem_in.Validate(), "<input>");
-  if (!std::isfinite(radius_m) || !plane_in.n.allFinite() || !std::isfinite(plane_in.d))
-    throw InputError("<input>", "calibration", "plane and radius must be finite");
-  ResidualReport out;
   // As ScoreCalibration: split at the calibration's mirror, select under the calibration.
-  CalibrationProblem problem = problem_in;
-  problem.nominal_mirror = RectangleOnPlane(problem_in.nominal_mirror, plane_in);
-  problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -radius_m);
+  const CalibrationProblem problem = internal::ProblemUnderCalibration(problem_in, plane_in, radius_m);
+  ResidualReport out;
   out.tilts.resize(problem.reflection_scans.size());
   for (std::size_t k = 0; k < out.tilts.size(); ++k)
     out.tilts[k].tilt_rad = problem.reflection_scans[k].tilt_rad;

@@ -31,19 +31,29 @@ geometry::MirrorRectangle RectangleOnPlane(const geometry::MirrorRectangle& nomi
   return out;
 }
 
+namespace internal {
+
+CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem_in,
+                                           const geometry::Plane& plane, double radius_m) {
+  ThrowIfInvalid(problem_in.Validate(), "<input>");
+  if (!std::isfinite(radius_m) || !plane.n.allFinite() || !std::isfinite(plane.d))
+    throw InputError("<input>", "calibration", "plane and radius must be finite");
+  CalibrationProblem problem = problem_in;
+  problem.nominal_mirror = RectangleOnPlane(problem_in.nominal_mirror, plane);
+  problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -radius_m);
+  return problem;
+}
+
+}  // namespace internal
+
 CalibrationScore ScoreCalibration(const CalibrationProblem& problem_in,
                                   const geometry::Plane& plane_in, double radius_m,
                                   const CalibrationOptions& o, const ScoreOptions& so) {
   ThrowIfInvalid(o.Validate(), "<options>");
   ThrowIfInvalid(so.Validate(), "<options>");
-  ThrowIfInvalid(problem_in.Validate(), "<input>");
-  if (!std::isfinite(radius_m) || !plane_in.n.allFinite() || !std::isfinite(plane_in.d))
-    throw InputError("<input>", "calibration", "plane and radius must be finite");
+  const CalibrationProblem problem = internal::ProblemUnderCalibration(problem_in, plane_in, radius_m);
   internal::StageTimer timer("score");
   CalibrationScore out;
-  CalibrationProblem problem = problem_in;
-  problem.nominal_mirror = RectangleOnPlane(problem_in.nominal_mirror, plane_in);
-  problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -radius_m);
   if (problem.reflection_scans.empty()) {
     out.message = "no reflection scan";
     return out;

@@ -76,45 +76,33 @@ bool ParseEntryName(const std::string& name, int* seq, std::string* utc, std::st
 }
 
 // The journal record and --json: one datasets::Document printed two ways (the project's one
-// serialiser). Numbers are rounded to `precision` significant digits (the journal is read by
-// people) and then printed in their shortest round-trip form.
+// serialiser). Doc is a view of one of its objects (the Document's references stay valid while
+// keys are added). Numbers are rounded to `precision` significant digits (the journal is read
+// by people) and then printed in their shortest round-trip form.
 struct Doc {
-  datasets::Document doc = datasets::Document::Object();
+  datasets::Document* node;
 
   Doc& Str(const std::string& k, const std::string& v) {
-    doc[k] = v;
+    (*node)[k] = v;
     return *this;
   }
   Doc& Number(const std::string& k, double v, int precision = 6) {
     const std::string s = Num(v, precision);
-    doc[k] = s == "null" ? v : std::stod(s);
+    (*node)[k] = s == "null" ? v : std::stod(s);
     return *this;
   }
   Doc& Int(const std::string& k, long long v) {
-    doc[k] = v;
+    (*node)[k] = v;
     return *this;
   }
   Doc& Bool(const std::string& k, bool v) {
-    doc[k] = v;
+    (*node)[k] = v;
     return *this;
   }
-  Doc& Child(const std::string& k) {
-    doc[k] = datasets::Document::Object();  // keeps the key's place among the scalars
-    children.emplace_back(k, std::make_unique<Doc>());
-    return *children.back().second;
-  }
-  // Filled after their place was taken; merged in when printed.
-  std::vector<std::pair<std::string, std::unique_ptr<Doc>>> children;
-  datasets::Document Build() const {
-    datasets::Document out = doc;
-    for (const auto& [k, c] : children) out[k] = c->Build();
-    return out;
-  }
-  std::string Json() const { return Build().Json(); }
-  std::string Yaml() const { return Build().Yaml(); }
+  Doc Child(const std::string& k) { return Doc{&((*node)[k] = datasets::Document::Object())}; }
 };
 
-void AddScore(Doc& d, const CalibrationScore& s) {
+void AddScore(Doc d, const CalibrationScore& s) {
   d.Bool("ok", s.ok).Str("message", s.message);
   d.Number("residual_rms_mm", s.residual_rms_m * 1e3).Number("residual_median_mm", s.residual_median_m * 1e3);
   d.Number("residual_p95_mm", s.residual_p95_m * 1e3).Int("pairs", s.pairs);
@@ -124,15 +112,16 @@ void AddScore(Doc& d, const CalibrationScore& s) {
   d.Number("step_offset_mm", s.step_offset_m * 1e3);
 }
 
-void AddChange(Doc& d, const CalibrationChange& c) {
+void AddChange(Doc d, const CalibrationChange& c) {
   d.Number("normal_angle_deg", c.normal_angle_rad * kRadToDeg);
   d.Number("offset_mm", c.offset_m * 1e3).Number("radius_mm", c.radius_m * 1e3);
   d.Number("working_area_max_mm", c.working_area_max_m * 1e3);
   d.Number("working_area_rms_mm", c.working_area_rms_m * 1e3);
 }
 
-Doc ResultDoc(const RecalibrateResult& r) {
-  Doc d;
+datasets::Document ResultDoc(const RecalibrateResult& r) {
+  datasets::Document doc = datasets::Document::Object();
+  Doc d{&doc};
   d.Str("schema", "mirrorcal-recalibrate").Int("schema_version", 1);
   d.Str("utc", r.utc).Str("outcome", ToString(r.outcome)).Int("gate", r.gate);
   d.Int("exit_code", ExitCode(r.outcome, r.gate)).Str("reason", r.reason);
@@ -140,11 +129,11 @@ Doc ResultDoc(const RecalibrateResult& r) {
   d.Str("installed", r.installed_path);
   if (r.drift_checked) AddScore(d.Child("drift_check"), r.drift);
   if (r.calibrated) {
-    Doc& c = d.Child("calibration");
+    Doc c = d.Child("calibration");
     const CalibrationSummary& s = r.calibration;
     c.Bool("success", s.success).Str("termination", geometry::ToString(s.termination));
     c.Str("failure_reason", s.failure_reason);
-    Doc& pl = c.Child("plane");
+    Doc pl = c.Child("plane");
     pl.Number("n_x", s.plane.n.x(), 12).Number("n_y", s.plane.n.y(), 12);
     pl.Number("n_z", s.plane.n.z(), 12).Number("d_m", s.plane.d, 12);
     c.Number("tilt_radius_mm", s.tilt_radius_m * 1e3).Bool("radius_estimated", s.radius_estimated);
@@ -155,15 +144,15 @@ Doc ResultDoc(const RecalibrateResult& r) {
     AddChange(d.Child("change"), r.change);
   }
   if (r.verified) {
-    Doc& v = d.Child("verification");
+    Doc v = d.Child("verification");
     AddScore(v.Child("on_calibration_capture"), r.verify_calibration);
     AddScore(v.Child("on_verification_capture"), r.verify_independent);
     AddChange(v.Child("verification_pull"), r.verify_step);
   }
   if (r.truth_known) AddChange(d.Child("current_vs_truth"), r.current_vs_truth);
-  Doc& t = d.Child("timings_s");
+  Doc t = d.Child("timings_s");
   for (const StageTime& st : r.timings) t.Number(st.stage, st.seconds, 4);
-  return d;
+  return doc;
 }
 
 // Max disagreement (rad) of the joint readbacks of `scans` with the first scan's, and a

@@ -4,7 +4,7 @@ PRESET ?= release
 BUILD_DIR := build/$(PRESET)
 JOBS ?= $(shell nproc)
 
-.PHONY: all deps configure build demo test asan-test fuzz install examples bench format clean
+.PHONY: all deps configure build demo test asan-test fuzz fuzz-ci install examples bench format clean
 
 all: build
 
@@ -34,6 +34,10 @@ asan-test:
 FUZZ_SECONDS ?= 60
 fuzz: deps
 	fuzz/run.sh $(FUZZ_SECONDS)
+
+# The CI's fuzz stage: a fixed number of inputs per target from a fixed seed (reproducible).
+fuzz-ci: deps
+	FUZZ_RUNS=ci fuzz/run.sh
 
 install: build
 	cmake --install $(BUILD_DIR)

@@ -229,6 +229,16 @@ TEST(BigEndianPly, ReadsAsTheLittleEndianTwin) {
   const Points3 X = ReadCloud((d / "xyz.ply").string());
   EXPECT_EQ(X.col(0), Vec3(1.0, -2.5, 3.25));
   EXPECT_EQ(X.col(1), Vec3(0.125, 7.0, -0.0625));
+  // No vertex at all (fuzz_ply: the byte swap of zero records once offset a null pointer): an
+  // empty cloud or a named error, never undefined behaviour (the asan preset runs UBSan).
+  const std::string none = "ply\nformat binary_big_endian 1.0\nelement vertex 0\n"
+                           "property double x\nproperty double y\nproperty double z\nend_header\n";
+  WriteBytes(d / "none.ply", none);
+  try {
+    EXPECT_EQ(ReadCloud((d / "none.ply").string()).cols(), 0);
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("none.ply"), std::string::npos) << e.what();
+  }
   // Truncated big-endian data is named like little-endian data.
   WriteBytes(d / "cut.ply", s.substr(0, s.size() - 3));
   ExpectInputError([&] { ReadCloud((d / "cut.ply").string()); }, "vertex", "cut.ply");

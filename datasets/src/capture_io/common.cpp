@@ -278,6 +278,7 @@ bool IsTriple(const std::vector<Column>& cols, const std::array<int, 3>& want, S
 // (big-endian files on a little-endian host; the other columns are never decoded).
 void SwapWanted(char* records, std::size_t stride, std::size_t k, const std::vector<Column>& cols,
                 const std::array<int, 3>& want) {
+  if (k == 0) return;  // no record: `records` may be null, and null + offset is undefined
   for (int j = 0; j < 3; ++j) {
     if ((j == 1 && want[1] == want[0]) || (j == 2 && (want[2] == want[0] || want[2] == want[1])))
       continue;  // a column listed twice is swapped once

@@ -43,6 +43,9 @@ struct StudyFlags {
   int alg1_n = 10;
   int max_evals = 200;
   int min_reflect = 20;
+  bool fixed_boxes = false;
+  int min_boxes = 0;
+  int max_boxes = 6;
   double displacement_deg = 2.0;
   std::vector<double> angles_deg;
   double range_deg = 5.0;
@@ -166,6 +169,11 @@ void AddRunOptions(CLI::App* c, StudyFlags& f, bool angles) {
   c->add_option("--displacement-deg", f.displacement_deg,
                 "True mirror rotation about its horizontal axis in the poses study and the "
                 "searches (deg) [2]");
+  c->add_flag("--fixed-boxes", f.fixed_boxes,
+              "The cell's boxes in every capture (default: each capture draws its own count "
+              "and placement)");
+  c->add_option("--min-boxes", f.min_boxes, "Fewest boxes of a capture's scene [0]");
+  c->add_option("--max-boxes", f.max_boxes, "Most boxes of a capture's scene [6]");
   if (angles) {
     c->add_option("--angles-deg", f.angles_deg, "Explicit mirror angles (deg), comma-separated")
         ->delimiter(',');
@@ -194,6 +202,8 @@ const std::map<std::string, std::string>& FlagOfField() {
       {"searches", "--searches"},
       {"poses", "--poses"},
       {"min_reflect_points", "--min-reflect"},
+      {"min_boxes", "--min-boxes"},
+      {"max_boxes", "--max-boxes"},
       {"alg1_samples", "--alg1-n"},
       {"nlopt_max_evaluations", "--max-evals"},
       {"displacement_deg", "--displacement-deg"},
@@ -312,6 +322,9 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
   o.alg1_samples = pick("--alg1-n", f.alg1_n, 5);
   o.nlopt_max_evaluations = pick("--max-evals", f.max_evals, 40);
   o.min_reflect_points = f.min_reflect;
+  o.vary_boxes = !f.fixed_boxes;
+  o.min_boxes = f.min_boxes;
+  o.max_boxes = f.max_boxes;
   o.displacement_deg = f.displacement_deg;
   o.converge_rotation_deg = f.converge_deg;
   o.converge_translation_mm = f.converge_mm;

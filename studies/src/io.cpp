@@ -308,6 +308,14 @@ StudyOptions ParseConfig(const std::string& text, const std::string& source, std
   if (get("height_threshold_override_m") != "cell")
     o.counting.height_threshold_override_m = getd("height_threshold_override_m");
   o.counting.mirror_margin_m = getd("mirror_margin_m");
+  // Studies written before the option had the cell's boxes in every capture.
+  if (kv.count("vary_boxes")) {
+    o.vary_boxes = geti("vary_boxes") != 0;
+    o.min_boxes = geti("min_boxes");
+    o.max_boxes = geti("max_boxes");
+  } else {
+    o.vary_boxes = false;
+  }
   o.displacement_deg = getd("displacement_deg");
   o.angles_deg.clear();
   for (const auto& a : Split(get("angles_deg"), ','))

@@ -80,6 +80,9 @@ std::string StudyOptions::Validate() const {
     for (std::size_t j = 0; j < i; ++j)
       if (eff[j] == p) return "poses: '" + p + "' is listed twice";
   }
+  if (!(min_boxes >= 0 && min_boxes <= 20)) return "min_boxes: must be in [0, 20]";
+  if (!(max_boxes >= min_boxes && max_boxes <= 20))
+    return "max_boxes: must be in [min_boxes, 20]";
   if (!(min_reflect_points >= 1)) return "min_reflect_points: must be >= 1";
   if (!(std::isfinite(floor_margin_m) && floor_margin_m >= 0.0)) return "floor_margin_m: must be >= 0";
   if (!(max_pose_attempts >= 1)) return "max_pose_attempts: must be >= 1";
@@ -133,6 +136,9 @@ std::string StudyOptions::ConfigText() const {
                                               : std::string("cell"))
      << "\n"
      << "mirror_margin_m=" << Exact(counting.mirror_margin_m) << "\n"
+     << "vary_boxes=" << (vary_boxes ? 1 : 0) << "\n"
+     << "min_boxes=" << min_boxes << "\n"
+     << "max_boxes=" << max_boxes << "\n"
      << "displacement_deg=" << Exact(displacement_deg) << "\n"
      << "angles_deg=" << Join(angles, ',') << "\n"
      << "converge_rotation_deg=" << Exact(converge_rotation_deg) << "\n"

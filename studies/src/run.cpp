@@ -18,6 +18,12 @@ std::vector<StudyRecord> ExecuteStudyGroup(const datasets::CellConfig& cell_in,
   cell.mirrors.at(0).displacement = datasets::MirrorDisplacement{};
   for (int k = 0; k < datasets::kRobotJoints; ++k)
     cell.robots.at(0).joints_rad[k] = runs[0].joints_rad.at(k);
+  if (o.vary_boxes) {
+    // The capture's own boxes (StudyOptions::vary_boxes): count and placement from its seed.
+    const std::uint64_t span = static_cast<std::uint64_t>(o.max_boxes - o.min_boxes + 1);
+    cell.boxes.count = o.min_boxes + static_cast<int>(Key(runs[0].capture_seed, Fnv1a("box count")) % span);
+    cell.boxes.seed = Key(runs[0].capture_seed, Fnv1a("box placement"));
+  }
   datasets::MirrorDisplacement disp;
   disp.rot_horizontal_rad = runs[0].angle_deg * kDegToRad;
 

@@ -219,5 +219,38 @@ TEST(StudyOptions, ValidateNamesTheFieldPath) {
   }
 }
 
+TEST(StudyOptions, VariedBoxesRoundTripAndOldStudiesReadAsFixed) {
+  StudyOptions o;
+  EXPECT_TRUE(o.vary_boxes);  // a study measures over scenes unless told otherwise
+  o.min_boxes = 3;
+  o.max_boxes = 2;
+  EXPECT_EQ(o.Validate(), "max_boxes: must be in [min_boxes, 20]");
+  o.max_boxes = 21;
+  EXPECT_EQ(o.Validate(), "max_boxes: must be in [min_boxes, 20]");
+  o.min_boxes = -1;
+  EXPECT_EQ(o.Validate(), "min_boxes: must be in [0, 20]");
+
+  StudyResult r = HandMadeStudy();
+  r.options.vary_boxes = true;
+  r.options.min_boxes = 2;
+  r.options.max_boxes = 5;
+  const fs::path dir = TmpDir("varied_boxes");
+  WriteStudy(r, dir.string());
+  StudyResult back = ReadStudy(dir.string());
+  EXPECT_TRUE(back.options.vary_boxes);
+  EXPECT_EQ(back.options.min_boxes, 2);
+  EXPECT_EQ(back.options.max_boxes, 5);
+  // A config.txt written before the option (no vary_boxes line) had the cell's boxes.
+  std::istringstream is(Slurp(dir / "config.txt"));
+  std::string text;
+  for (std::string line; std::getline(is, line);)
+    if (line.rfind("vary_boxes=", 0) != 0 && line.rfind("min_boxes=", 0) != 0 &&
+        line.rfind("max_boxes=", 0) != 0)
+      text += line + "\n";
+  std::ofstream(dir / "config.txt", std::ios::binary | std::ios::trunc) << text;
+  back = ReadStudy(dir.string());
+  EXPECT_FALSE(back.options.vary_boxes);
+}
+
 }  // namespace
 }  // namespace mirrorcal::studies

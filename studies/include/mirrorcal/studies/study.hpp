@@ -83,6 +83,18 @@ struct StudyOptions {
   /// N_points definition (alpha 2; the cell's height threshold unless overridden).
   calib::PointCountOptions counting;
 
+  // Scenes
+  /// Boxes per capture: with vary_boxes every (pose, angle, repetition) capture gets its own
+  /// box count, uniform in [min_boxes, max_boxes], and its own placement (the cell's size range
+  /// and region, seeded by the capture's seed), as the scene grid (datasets/scene_grid.hpp)
+  /// draws them, so a study measures the estimator over scenes, not over noise draws of one
+  /// scene. Off: the cell's boxes in every capture (the layout before this option). N_points
+  /// and the pose searches always use the cell's boxes (a pose is chosen once, then used
+  /// whatever the boxes of the night are).
+  bool vary_boxes = true;
+  int min_boxes = 0;
+  int max_boxes = 6;
+
   // Mirror displacement
   /// Poses study: the fixed true rotation of the mirror about its horizontal axis (degrees,
   /// user-facing). The searches are run in the cell with this displacement too.

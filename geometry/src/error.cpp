@@ -1,27 +1,57 @@
 #include "mirrorcal/geometry/error.hpp"
 
+#include <memory>
 #include <mutex>
 
 namespace mirrorcal {
 namespace {
-std::mutex& SinkMutex() {
+struct SinkState {
+  std::shared_ptr<const LogSink> sink;  // null: discard
+  SinkCalls calls = SinkCalls::kSerialized;
+};
+// The registry lock guards which sink is current (held only to copy a pointer); the call lock
+// serialises kSerialized sinks. A kConcurrent sink runs with neither held.
+std::mutex& RegistryMutex() {
   static std::mutex m;
   return m;
 }
-LogSink& Sink() {
-  static LogSink sink;
-  return sink;
+std::mutex& CallMutex() {
+  static std::mutex m;
+  return m;
+}
+SinkState& State() {
+  static SinkState state;
+  return state;
 }
 }  // namespace
 
-void SetLogSink(LogSink sink) {
-  std::lock_guard<std::mutex> lock(SinkMutex());
-  Sink() = std::move(sink);
+void SetLogSink(LogSink sink, SinkCalls calls) {
+  std::shared_ptr<const LogSink> next =
+      sink ? std::make_shared<const LogSink>(std::move(sink)) : nullptr;
+  std::shared_ptr<const LogSink> previous;  // destroyed after the lock is released
+  {
+    std::lock_guard<std::mutex> lock(RegistryMutex());
+    previous = std::move(State().sink);
+    State().sink = std::move(next);
+    State().calls = calls;
+  }
 }
 
 void Log(LogLevel level, const std::string& message) {
-  std::lock_guard<std::mutex> lock(SinkMutex());
-  if (Sink()) Sink()(level, message);
+  std::shared_ptr<const LogSink> sink;
+  SinkCalls calls;
+  {
+    std::lock_guard<std::mutex> lock(RegistryMutex());
+    sink = State().sink;
+    calls = State().calls;
+  }
+  if (!sink) return;
+  if (calls == SinkCalls::kConcurrent) {
+    (*sink)(level, message);
+    return;
+  }
+  std::lock_guard<std::mutex> lock(CallMutex());
+  (*sink)(level, message);
 }
 
 void ThrowIfInvalid(const std::string& error, const std::string& source) {

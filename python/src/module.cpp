@@ -112,9 +112,15 @@ PYBIND11_MODULE(_mirrorcal, m) {
           mirrorcal::SetLogSink({});
           return;
         }
-        // Library code logs from worker threads too: take the GIL for every message. The
-        // sink object is kept alive by the lambda (released when the sink is replaced).
-        auto held = std::make_shared<py::object>(sink);
+        // Library code logs from worker threads too: take the GIL for every message, with no
+        // library lock held (SinkCalls::kConcurrent: the GIL serialises the calls; under the
+        // library's lock a thread waiting for the GIL and a thread holding it while logging
+        // would deadlock). The callable is kept alive by the lambda; the last reference may
+        // drop on a worker thread, so its deleter takes the GIL.
+        std::shared_ptr<py::object> held(new py::object(sink), [](py::object* p) {
+          py::gil_scoped_acquire gil;
+          delete p;
+        });
         mirrorcal::SetLogSink([held](mirrorcal::LogLevel level, const std::string& msg) {
           py::gil_scoped_acquire gil;
           static const char* names[] = {"debug", "info", "warning", "error"};
@@ -123,7 +129,7 @@ PYBIND11_MODULE(_mirrorcal, m) {
           } catch (py::error_already_set& e) {
             e.discard_as_unraisable("mirrorcal log sink");
           }
-        });
+        }, mirrorcal::SinkCalls::kConcurrent);
       },
       py::arg("sink"),
       "Route the library's log (level, message) to a callable, e.g. "

@@ -55,7 +55,23 @@ enum class LogLevel { kDebug = 0, kInfo = 1, kWarning = 2, kError = 3 };
 
 /// The one logging hook. The default sink discards everything (library code never prints).
 using LogSink = std::function<void(LogLevel, const std::string&)>;
-void SetLogSink(LogSink sink);
+
+/// How the library calls a sink when several of its threads log at once.
+enum class SinkCalls {
+  /// One call at a time, under the library's lock: the sink need not be thread-safe (the
+  /// apps' stderr sinks, counters). The sink must not wait for a lock that another thread may
+  /// hold while it logs.
+  kSerialized,
+  /// No library lock is held while the sink runs; calls may overlap, so the sink serialises
+  /// itself. For sinks that take a lock of their own which a logging thread may already hold,
+  /// as a Python callable does with the GIL (thread A in the sink waiting for the GIL under the
+  /// library's lock, thread B holding the GIL and logging: a deadlock with kSerialized).
+  kConcurrent,
+};
+
+/// Replaces the sink. A Log() call that already took the previous sink finishes with it (it is
+/// destroyed after its last call returns, possibly on a logging thread).
+void SetLogSink(LogSink sink, SinkCalls calls = SinkCalls::kSerialized);
 void Log(LogLevel level, const std::string& message);
 
 namespace internal {

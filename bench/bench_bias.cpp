@@ -70,6 +70,9 @@ int main(int argc, char** argv) {
     else if (a == "--tile" && i + 1 < argc) o.dense.cluster_tile_bins = std::atoi(argv[++i]);
     else if (a == "--normal-bins" && i + 1 < argc) o.dense.normal_half_bins = std::atoi(argv[++i]);
     else if (a == "--noise-where" && i + 1 < argc) noise_where = argv[++i];
+    else if (a == "--surface-fit" && i + 1 < argc)
+      o.dense.surface_fit = std::string(argv[++i]) == "pca" ? calib::SurfaceFit::kPca
+                                                            : calib::SurfaceFit::kInverseDepth;
     else if (a == "--spread" && i + 1 < argc) spread = std::atoi(argv[++i]);
     else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
     else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);

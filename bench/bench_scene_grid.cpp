@@ -74,6 +74,10 @@ struct Flags {
   bool misfit_terms = false;  // --misfit-terms: run the model check, print every term
   bool no_tangential = false;  // --no-tangential-gate: nls.tangential_gate_factor = 0
   double tangential_factor = NAN;  // --tangential-gate F: nls.tangential_gate_factor = F
+  int oracle_seeds = 0;  // --oracle N: the bound's check over N noise seeds per scene
+  bool oracle_calibrate = false;  // --oracle-calibrate: the calibration on the same captures too
+  std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
+  int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
 };
 
 // The realism presets of --realism (docs/cell.md, "simulation:"): one departure from the model
@@ -149,6 +153,16 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
         std::fprintf(stderr, "--anchor: expected point, mean or quadric, got '%s'\n", f.anchor.c_str());
         return false;
       }
+    } else if (a == "--oracle" && i + 1 < argc) {
+      f.oracle_seeds = std::atoi(argv[++i]);
+      if (f.oracle_seeds < 1) return false;
+    } else if (a == "--surface-fit" && i + 1 < argc) {
+      f.surface_fit = argv[++i];
+      if (f.surface_fit != "pca" && f.surface_fit != "inverse-depth") return false;
+    } else if (a == "--oracle-pca" && i + 1 < argc) {
+      f.oracle_pca = std::atoi(argv[++i]);
+    } else if (a == "--oracle-calibrate") {
+      f.oracle_calibrate = true;
     } else if (a == "--noise-free") {
       f.noise_free = true;
     } else if (a == "--quick") {
@@ -197,6 +211,113 @@ void PrintPercentiles(const char* name, const std::vector<double>& z, const char
               Rms(z), PassFail(Rms(z) >= 0.5 && Rms(z) <= 2.0), expected);
 }
 
+// --oracle N: a check of the bound. Per scene, N noise seeds; each rendering is split into three
+// captures: noise on the direct scan only, on the reflection scans only, on both (the other scans
+// from the noise-free rendering: same pixels, the dropouts do not depend on the noise). For each,
+// the oracle estimator (information_bound.hpp: stage 7's Gauss-Newton with the association, the
+// normals and the surface at the truth) and, with --oracle-calibrate, the calibration. Over the
+// seeds, RMS of the rotational error over the predicted std: 1 where the prediction is right.
+void RunOracle(const datasets::CellConfig& cell, const std::vector<datasets::SceneSample>& scenes,
+               const datasets::RenderOptions& clean, const calib::CalibrationOptions& options,
+               const Flags& flags) {
+  const char* const kNames[3] = {"direct only", "reflection only", "both"};
+  // Per configuration, over all (scene, seed): squared error over squared predicted std.
+  std::vector<double> oracle_z2[3], calib_z2[3], calib_over_bound, calib_over_independent,
+      oracle_over_bound, oracle_over_independent, pca_z2;
+  std::printf("oracle check: %d noise seeds per scene; rot errors in mdeg; predicted = the\n"
+              "oracle's covariance with the shared direct noise counted\n\n",
+              flags.oracle_seeds);
+  for (const datasets::SceneSample& base : scenes) {
+    const datasets::SimulatedCalibration sim0 = datasets::SimulateScene(cell, base, clean);
+    const bench::InformationBound bound = bench::ComputeInformationBound(sim0);
+    if (!bound.ok) continue;
+    const bench::BoundStd* pred[3] = {&bound.oracle_predicted_direct,
+                                      &bound.oracle_predicted_reflection, &bound.oracle_predicted};
+    std::printf("scene %d: %d virtual + %d tilted-direct residuals in %d direct pixels "
+                "(residuals per pixel, residual-weighted mean %.2f)\n",
+                base.index, bound.virtual_points, bound.tilted_direct_points, bound.direct_pixels,
+                bound.mean_points_per_pixel);
+    std::printf("  rot std [mdeg]: bound (surface unknown) %.3f, independent-residual bound %.3f, "
+                "known surface %.3f; oracle predicted: direct %.3f, reflection %.3f, both %.3f\n",
+                bound.rotation_std_rad * kRadToDeg * 1e3,
+                bound.independent.rotation_std_rad * kRadToDeg * 1e3,
+                bound.known_surface.rotation_std_rad * kRadToDeg * 1e3,
+                pred[0]->rotation_std_rad * kRadToDeg * 1e3,
+                pred[1]->rotation_std_rad * kRadToDeg * 1e3,
+                pred[2]->rotation_std_rad * kRadToDeg * 1e3);
+    for (int s = 0; s < flags.oracle_seeds; ++s) {
+      datasets::SceneSample scene = base;
+      scene.noise_seed = base.noise_seed + 7919ull * static_cast<std::uint64_t>(s + 1);
+      datasets::RenderOptions noisy_render = clean;
+      noisy_render.noise = true;
+      const datasets::SimulatedCalibration noisy = datasets::SimulateScene(cell, scene, noisy_render);
+      std::printf("  seed %d:", s);
+      for (int c = 0; c < 3; ++c) {
+        const bool direct = c != 1, reflection = c != 0;
+        const bench::OracleError oe = bench::ComputeOracleError(sim0, noisy, direct, reflection);
+        const double p = pred[c]->rotation_std_rad;
+        if (oe.ok) oracle_z2[c].push_back(std::pow(oe.rotation_error_rad / p, 2));
+        if (c == 2 && oe.ok) {
+          oracle_over_bound.push_back(oe.rotation_error_rad / bound.rotation_std_rad);
+          oracle_over_independent.push_back(oe.rotation_error_rad /
+                                            bound.independent.rotation_std_rad);
+        }
+        std::printf("  %s: oracle %.3f", kNames[c], oe.rotation_error_rad * kRadToDeg * 1e3);
+        if (flags.oracle_calibrate) {
+          datasets::SimulatedCalibration mixed = noisy;
+          for (std::size_t k = 0; k < mixed.capture.scans.size(); ++k)
+            if ((k == 0 && !direct) || (k > 0 && !reflection))
+              mixed.capture.scans[k].points = sim0.capture.scans[k].points;
+          const calib::CalibrationProblem problem =
+              calib::MakeCalibrationProblem(mixed.cell, {mixed.capture});
+          const calib::CalibrationSummary sum = calib::Calibrate(problem, options);
+          const double err = sum.success ? geometry::ComputeMirrorError(sum.plane.Canonical(),
+                                                                        mixed.true_plane)
+                                               .rotation_rad
+                                         : NAN;
+          if (std::isfinite(err)) calib_z2[c].push_back(std::pow(err / p, 2));
+          if (c == 2 && std::isfinite(err)) {
+            calib_over_bound.push_back(err / bound.rotation_std_rad);
+            calib_over_independent.push_back(err / bound.independent.rotation_std_rad);
+          }
+          std::printf(", calibration %.3f", err * kRadToDeg * 1e3);
+        }
+        std::printf(";");
+      }
+      if (flags.oracle_pca > 0) {
+        const bench::OracleError oe = bench::ComputeOracleError(sim0, noisy, true, false, flags.oracle_pca);
+        if (oe.ok) pca_z2.push_back(std::pow(oe.rotation_error_rad / pred[0]->rotation_std_rad, 2));
+        std::printf("  direct only, PCA normals: oracle %.3f (%+.3f %+.3f mdeg);",
+                    oe.rotation_error_rad * kRadToDeg * 1e3, oe.delta(0) * kRadToDeg * 1e3,
+                    oe.delta(1) * kRadToDeg * 1e3);
+      }
+      std::printf("\n");
+      std::fflush(stdout);
+    }
+  }
+  auto rms = [](const std::vector<double>& z2) {
+    double s = 0;
+    for (double v : z2) s += v;
+    return z2.empty() ? NAN : std::sqrt(s / z2.size());
+  };
+  std::printf("\nsummary: RMS over scenes and seeds of rot. error / the oracle's predicted std "
+              "(1 = the prediction holds)\n");
+  for (int c = 0; c < 3; ++c)
+    std::printf("  %-16s oracle %.2f (n %zu)   calibration %.2f (n %zu)\n", kNames[c],
+                rms(oracle_z2[c]), oracle_z2[c].size(), rms(calib_z2[c]), calib_z2[c].size());
+  if (flags.oracle_pca > 0)
+    std::printf("  direct only, PCA normals (%dx%d): oracle %.2f (n %zu)\n", 2 * flags.oracle_pca + 1,
+                2 * flags.oracle_pca + 1, rms(pca_z2), pca_z2.size());
+  std::printf("error over the bound, both noises (median / worst; efficient: 0.83 / -):\n");
+  std::printf("  oracle       surface-unknown bound %.2f / %.2f   independent-residual bound %.2f / %.2f\n",
+              Median(oracle_over_bound), Max(oracle_over_bound), Median(oracle_over_independent),
+              Max(oracle_over_independent));
+  if (flags.oracle_calibrate)
+    std::printf("  calibration  surface-unknown bound %.2f / %.2f   independent-residual bound %.2f / %.2f\n",
+                Median(calib_over_bound), Max(calib_over_bound), Median(calib_over_independent),
+                Max(calib_over_independent));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -230,10 +351,19 @@ int main(int argc, char** argv) {
   if (flags.anchor == "point") options.dense.anchor = calib::SurfaceAnchor::kPoint;
   if (flags.anchor == "mean") options.dense.anchor = calib::SurfaceAnchor::kMean;
   if (flags.anchor == "quadric") options.dense.anchor = calib::SurfaceAnchor::kQuadric;
+  if (flags.surface_fit == "pca") options.dense.surface_fit = calib::SurfaceFit::kPca;
+  if (flags.surface_fit == "inverse-depth")
+    options.dense.surface_fit = calib::SurfaceFit::kInverseDepth;
   if (flags.no_tangential) options.nls.tangential_gate_factor = 0.0;
   if (std::isfinite(flags.tangential_factor))
     options.nls.tangential_gate_factor = flags.tangential_factor;
 
+  if (flags.oracle_seeds > 0) {
+    if (flags.scenes < 0) flags.scenes = 3;
+    RunOracle(cell, datasets::DrawScenes(cell, grid, flags.scenes, flags.first), clean, options,
+              flags);
+    return 0;
+  }
   std::printf("# bench_scene_grid: calibration over varied scenes\n\nconfiguration\n");
   std::printf("  host              %s, %s, %ld logical CPUs, load %s\n", bench::Hostname().c_str(),
               bench::ReadFirstLine("/proc/cpuinfo", "model name").c_str(),

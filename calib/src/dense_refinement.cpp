@@ -27,7 +27,8 @@ struct Candidate {
 
 // The tangent plane of direct point j from its neighbourhood, or not usable (a range step
 // within +-step_half_bins bins, fewer than min_normal_points within +-normal_half_bins). One pass
-// over the larger window: the step test on squared ranges, the PCA sums on the inner one.
+// over the larger window: the step test on squared ranges, the PCA sums on the inner one; then
+// the fit of DenseOptions::surface_fit.
 void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
   const int slot = t.slot[j];
   const Points3& P = t.index.points();
@@ -58,6 +59,46 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
     return;
   }
   const Vec3 mean = sum / count;
+  if (o.surface_fit == SurfaceFit::kInverseDepth) {
+    // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the
+    // window, z the depth along q's ray and (a, b) the exact direction coordinates of each
+    // point (the direct sensor is at the origin of its frame, ProjectiveIndex). Directions in
+    // milliradians for conditioning (a window spans a few).
+    constexpr double kScale = 1e3;
+    const Vec3 d = q / range;
+    const Vec3 t1 = d.unitOrthogonal(), t2 = d.cross(t1);
+    const bool curved = count >= 9;
+    const int n_terms = curved ? 6 : 3;
+    Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> rhs = Eigen::Matrix<double, 6, 1>::Zero();
+    t.index.ForEachInWindow(j, inner, [&](int k, int, int) {
+      const Vec3 p = P.col(k);
+      const double z = p.dot(d);
+      if (!(z > 0.0)) return;
+      const double a = kScale * p.dot(t1) / z, b = kScale * p.dot(t2) / z;
+      Eigen::Matrix<double, 6, 1> row;
+      row << 1.0, a, b, a * a, a * b, b * b;
+      A.noalias() += row * row.transpose();
+      rhs.noalias() += row / z;
+    });
+    const Eigen::LDLT<Eigen::MatrixXd> ldlt(A.topLeftCorner(n_terms, n_terms));
+    const Eigen::VectorXd c = ldlt.solve(rhs.head(n_terms));
+    const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
+    if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() ||
+        !(c(0) > 0.0) || !(w.norm() > 0.0)) {
+      t.usable[slot] = 0;
+      return;
+    }
+    const Vec3 n = -w.normalized();  // w . q > 0: -w points toward the sensor
+    t.normal[slot] = n.cast<float>();
+    t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
+    double offset = n.dot(q);
+    if (o.anchor == SurfaceAnchor::kMean) offset = n.dot(q + mean);
+    else if (o.anchor == SurfaceAnchor::kQuadric && curved) offset = -1.0 / w.norm();
+    t.plane_offset[slot] = offset;
+    t.usable[slot] = 1;
+    return;
+  }
   const Mat3 C = sum2 / count - mean * mean.transpose();
   Eigen::SelfAdjointEigenSolver<Mat3> eig;
   eig.computeDirect(C);

@@ -186,6 +186,26 @@ enum class SurfaceAnchor {
   kQuadric,
 };
 
+/// Stage 7's estimate of a direct point's tangent plane from its window.
+enum class SurfaceFit {
+  /// PCA of the window's points (then SurfaceAnchor's quadric in the PCA frame). The range
+  /// noise moves each point along its ray, so on a surface seen at an angle the points are
+  /// smeared along the ray as well as across the surface: the PCA plane turns toward the ray by
+  /// ~sigma^2 / spread^2 (degrees on a 5x5 window of the floor at 3 m), and the mirror with it:
+  /// with noise on the direct scan only, a BIAS of 0.005 deg and 0.2 mm on grid scene 0, 4x its
+  /// spread (docs/accuracy.md, "Why stage 7 stayed at twice the bound").
+  kPca,
+  /// Least squares in inverse depth: in the frame of q's ray (unit d, normal to it t1, t2) a
+  /// point p has depth z = p . d along the ray and direction coordinates a = p . t1 / z,
+  /// b = p . t2 / z, exact (the noise is along the ray). A plane w . p = 1 is
+  /// 1 / z = w0 + w1 a + w2 b (w = w0 d + w1 t1 + w2 t2): linear in coefficients with exact
+  /// regressors, so the fit is unbiased where PCA's is not; a, b squared and crossed add the
+  /// curvature (6 terms from 9 points on, else the plane). The tangent plane at q's ray is the
+  /// linear part: normal -w / |w|, and with the kQuadric anchor offset -1 / |w| (the fit at q's
+  /// ray).
+  kInverseDepth,
+};
+
 struct DenseOptions {
   bool enabled = true;                  ///< false: the estimate of stage 5 is final
   int rounds = 2;                       ///< associations (each followed by a solve)
@@ -193,8 +213,8 @@ struct DenseOptions {
   /// Pair gate (m): factor x 1.4826 MAD of the rounds' residuals, at least min_gate_m.
   double gate_residual_factor = 4.0;
   double min_gate_m = 0.004;
-  /// The tangent plane of a direct point: PCA of the points within +-normal_half_bins bins of
-  /// it (about a pixel each), at least min_normal_points of them.
+  /// The tangent plane of a direct point: fitted (surface_fit) to the points within
+  /// +-normal_half_bins bins of it (about a pixel each), at least min_normal_points of them.
   int normal_half_bins = 2;
   int min_normal_points = 6;
   /// Direct points with a range step of more than step_jump_m (m) within +-step_half_bins bins
@@ -203,9 +223,11 @@ struct DenseOptions {
   /// direct view cannot see) would pair with it and pull one way.
   int step_half_bins = 2;
   double step_jump_m = 0.02;
-  /// Where the tangent plane of a direct point q is anchored (its normal is the PCA normal of
-  /// the +-normal_half_bins window either way): see SurfaceAnchor.
+  /// Where the tangent plane of a direct point q is anchored (its normal is fitted to the
+  /// +-normal_half_bins window either way, see surface_fit): see SurfaceAnchor.
   SurfaceAnchor anchor = SurfaceAnchor::kQuadric;
+  /// How the tangent plane's normal (and the quadric anchor) is fitted: see SurfaceFit.
+  SurfaceFit surface_fit = SurfaceFit::kInverseDepth;
   /// As NlsOptions::tangential_gate_factor, against the full scan's spacing.
   double tangential_gate_factor = 0.75;
   /// Every k-th point seen directly in the tilted views (they constrain r only, and a quarter of

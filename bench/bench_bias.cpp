@@ -70,6 +70,7 @@ int main(int argc, char** argv) {
     else if (a == "--tile" && i + 1 < argc) o.dense.cluster_tile_bins = std::atoi(argv[++i]);
     else if (a == "--normal-bins" && i + 1 < argc) o.dense.normal_half_bins = std::atoi(argv[++i]);
     else if (a == "--noise-where" && i + 1 < argc) noise_where = argv[++i];
+    else if (a == "--jacobian-bins" && i + 1 < argc) o.dense.jacobian_half_bins = std::atoi(argv[++i]);
     else if (a == "--surface-fit" && i + 1 < argc)
       o.dense.surface_fit = std::string(argv[++i]) == "pca" ? calib::SurfaceFit::kPca
                                                             : calib::SurfaceFit::kInverseDepth;

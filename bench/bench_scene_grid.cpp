@@ -76,6 +76,7 @@ struct Flags {
   double tangential_factor = NAN;  // --tangential-gate F: nls.tangential_gate_factor = F
   int oracle_seeds = 0;  // --oracle N: the bound's check over N noise seeds per scene
   bool oracle_calibrate = false;  // --oracle-calibrate: the calibration on the same captures too
+  int jacobian_bins = -1;  // --jacobian-bins H: dense.jacobian_half_bins
   std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
   int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
 };
@@ -156,6 +157,8 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
     } else if (a == "--oracle" && i + 1 < argc) {
       f.oracle_seeds = std::atoi(argv[++i]);
       if (f.oracle_seeds < 1) return false;
+    } else if (a == "--jacobian-bins" && i + 1 < argc) {
+      f.jacobian_bins = std::atoi(argv[++i]);
     } else if (a == "--surface-fit" && i + 1 < argc) {
       f.surface_fit = argv[++i];
       if (f.surface_fit != "pca" && f.surface_fit != "inverse-depth") return false;
@@ -351,6 +354,7 @@ int main(int argc, char** argv) {
   if (flags.anchor == "point") options.dense.anchor = calib::SurfaceAnchor::kPoint;
   if (flags.anchor == "mean") options.dense.anchor = calib::SurfaceAnchor::kMean;
   if (flags.anchor == "quadric") options.dense.anchor = calib::SurfaceAnchor::kQuadric;
+  if (flags.jacobian_bins >= 0) options.dense.jacobian_half_bins = flags.jacobian_bins;
   if (flags.surface_fit == "pca") options.dense.surface_fit = calib::SurfaceFit::kPca;
   if (flags.surface_fit == "inverse-depth")
     options.dense.surface_fit = calib::SurfaceFit::kInverseDepth;

@@ -25,6 +25,8 @@ struct Candidate {
 };
 
 
+Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback);
+
 // The tangent plane of direct point j from its neighbourhood, or not usable (a range step
 // within +-step_half_bins bins, fewer than min_normal_points within +-normal_half_bins). One pass
 // over the larger window: the step test on squared ranges, the PCA sums on the inner one; then
@@ -91,6 +93,7 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
     }
     const Vec3 n = -w.normalized();  // w . q > 0: -w points toward the sensor
     t.normal[slot] = n.cast<float>();
+    t.jacobian_normal[slot] = JacobianNormal(t, j, o, n).cast<float>();
     t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
     double offset = n.dot(q);
     if (o.anchor == SurfaceAnchor::kMean) offset = n.dot(q + mean);
@@ -109,6 +112,7 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
   }
   if (n.dot(q) > 0.0) n = -n;  // toward the sensor at the origin
   t.normal[slot] = n.cast<float>();
+  t.jacobian_normal[slot] = JacobianNormal(t, j, o, n).cast<float>();
   t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
   double offset = n.dot(q);
   if (o.anchor == SurfaceAnchor::kMean) {
@@ -137,6 +141,39 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
   t.usable[slot] = 1;
 }
 
+// The Jacobian's normal of direct point j (DenseOptions::jacobian_half_bins): the plane
+// 1 / z = c0 + c1 a + c2 b fitted over the wider window (SurfaceFit::kInverseDepth), points with
+// a range more than step_jump_m from q's left out. Falls back to `fallback`.
+Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback) {
+  if (o.jacobian_half_bins <= 0) return fallback;
+  constexpr double kScale = 1e3;
+  const Points3& P = t.index.points();
+  const Vec3 q = P.col(j);
+  const double range = q.norm();
+  const Vec3 d = q / range;
+  const Vec3 t1 = d.unitOrthogonal(), t2 = d.cross(t1);
+  Mat3 A = Mat3::Zero();
+  Vec3 rhs = Vec3::Zero();
+  int count = 0;
+  t.index.ForEachInWindow(j, o.jacobian_half_bins, [&](int k, int, int) {
+    const Vec3 p = P.col(k);
+    if (std::abs(p.norm() - range) > o.step_jump_m) return;
+    const double z = p.dot(d);
+    if (!(z > 0.0)) return;
+    const Vec3 row(1.0, kScale * p.dot(t1) / z, kScale * p.dot(t2) / z);
+    A.noalias() += row * row.transpose();
+    rhs += row / z;
+    ++count;
+  });
+  if (count < o.min_normal_points) return fallback;
+  const Eigen::LDLT<Mat3> ldlt(A);
+  const Vec3 c = ldlt.solve(rhs);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() || !(c(0) > 0.0))
+    return fallback;
+  const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
+  return -w.normalized();
+}
+
 }  // namespace
 
 Model MakeModel(const Scene& scene, const State& state) {
@@ -162,10 +199,13 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
   const ScanModel& sm = model.scans[p.scan];
   const Vec3 Y = Apply(sm.H_S, Vec3(p.v.cast<double>()));
   const Vec3 m = p.m.cast<double>();
+  // The Jacobian's normal is the wider window's (DenseOptions::jacobian_half_bins): the
+  // residual is against the local plane, its change under a step is what re-pairing leaves.
+  const Vec3 mj = p.m_jacobian.cast<double>();
   if (!p.via) {
     if (J) {
       J->setZero();
-      (*J)(3) = m.dot(sm.dY_dr);
+      (*J)(3) = mj.dot(sm.dY_dr);
     }
     return m.dot(Y) - p.mq;
   }
@@ -174,10 +214,10 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
   const Vec3 X = Y - 2.0 * sd * n;
   if (J) {
     // m^T dX/dn = -2 (sd m^T + (m.n) Y^T)
-    const Eigen::RowVector3d mdn = -2.0 * (sd * m.transpose() + m.dot(n) * Y.transpose());
+    const Eigen::RowVector3d mdn = -2.0 * (sd * mj.transpose() + mj.dot(n) * Y.transpose());
     J->head<2>() = mdn * model.B;
-    (*J)(2) = -2.0 * m.dot(n);
-    (*J)(3) = m.dot(sm.dY_dr - 2.0 * n * n.dot(sm.dY_dr));
+    (*J)(2) = -2.0 * mj.dot(n);
+    (*J)(3) = mj.dot(sm.dY_dr - 2.0 * n * n.dot(sm.dY_dr));
   }
   return m.dot(X) - p.mq;
 }
@@ -252,6 +292,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
         todo.push_back(static_cast<int>(j));
       }
     target.normal.resize(first_slot + todo.size());
+    target.jacobian_normal.resize(first_slot + todo.size());
     target.spacing.resize(first_slot + todo.size());
     target.plane_offset.resize(first_slot + todo.size());
     target.usable.resize(first_slot + todo.size());
@@ -283,7 +324,8 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
           const double max_t = dense.tangential_gate_factor * target.spacing[slot];
           if (w.squaredNorm() - along * along > max_t * max_t) continue;
         }
-        kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), target.plane_offset[slot], cand.target,
+        kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), target.jacobian_normal[slot],
+                                 target.plane_offset[slot], cand.target,
                                  static_cast<short>(task.scan), task.via});
       }
     });

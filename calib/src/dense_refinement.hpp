@@ -35,6 +35,8 @@ struct DenseTarget {
   std::vector<int> slot;
   static constexpr int kNotComputed = -1;
   std::vector<Eigen::Vector3f> normal;  ///< per slot
+  /// Per slot: the normal of the Gauss-Newton Jacobian (DenseOptions::jacobian_half_bins).
+  std::vector<Eigen::Vector3f> jacobian_normal;
   std::vector<float> spacing;           ///< per slot (m)
   /// Per slot: the tangent plane's offset, m . (mean of the neighbourhood) (DenseOptions::
   /// anchor_at_mean) or m . q (q the direct point itself).
@@ -47,6 +49,7 @@ struct DenseTarget {
 struct DensePair {
   Eigen::Vector3f v;
   Eigen::Vector3f m;
+  Eigen::Vector3f m_jacobian;  // the Jacobian's normal (DenseOptions::jacobian_half_bins)
   double mq;
   int target;  // column of the full direct scan (the covariance's clusters)
   short scan;  // index into scene.scans

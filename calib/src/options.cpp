@@ -143,6 +143,7 @@ std::string DenseOptions::Validate() const {
   c.Positive(gate_residual_factor, "gate_residual_factor");
   c.Positive(min_gate_m, "min_gate_m");
   c.AtLeast(normal_half_bins, 1, "normal_half_bins");
+  c.AtLeast(jacobian_half_bins, 0, "jacobian_half_bins");
   c.AtLeast(min_normal_points, 3, "min_normal_points");
   c.AtLeast(step_half_bins, 1, "step_half_bins");
   c.Positive(step_jump_m, "step_jump_m");

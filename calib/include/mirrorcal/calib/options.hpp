@@ -228,6 +228,16 @@ struct DenseOptions {
   SurfaceAnchor anchor = SurfaceAnchor::kQuadric;
   /// How the tangent plane's normal (and the quadric anchor) is fitted: see SurfaceFit.
   SurfaceFit surface_fit = SurfaceFit::kInverseDepth;
+  /// The Gauss-Newton Jacobian's normal: the plane fitted (inverse depth) to the +-this many
+  /// bins about q, points across a range step left out; 0 = the residual's own normal. Each
+  /// round re-pairs every point with the direct point in its direction, so the residual sees
+  /// only the motion along the surface's normal at the scale of a pixel; a 5x5 window's normal
+  /// is off by degrees on a noisy far floor, and with it in the Jacobian a step "sees" the
+  /// tangential slide of the floor's points, information that the re-paired residual does not
+  /// hold: the steps shrink and two rounds stayed near their start (with noise on the direct
+  /// scan only, grid scene 0 erred 0.0044 deg after 2 rounds, 0.0016 after 8; docs/accuracy.md,
+  /// "Why stage 7 stayed at twice the bound"). The residual keeps the local plane.
+  int jacobian_half_bins = 4;
   /// As NlsOptions::tangential_gate_factor, against the full scan's spacing.
   double tangential_gate_factor = 0.75;
   /// Every k-th point seen directly in the tilted views (they constrain r only, and a quarter of

@@ -14,13 +14,21 @@
 // RMS of z is 1. The target: RMS z within [0.5, 2].
 //
 // Bound: the rotational error of H_m over the Cramér-Rao bound computed from all the capture's
-// overlapping points (information_bound.hpp; a noise-free rendering gives the true normals).
+// overlapping points, the surface a nuisance measured by the direct scan (information_bound.hpp;
+// a noise-free rendering gives the true normals).
 //
 // Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
 //                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
 //                         [--realism PRESET] [--rounds-only] [--no-tangential-gate]
 //                         [--anchor point|mean|quadric] [--misfit-terms]
 //   --anchor A    stage 7's tangent-plane anchor (calib::SurfaceAnchor; default quadric)
+//   --surface-fit pca|inverse-depth  stage 7's tangent-plane fit (calib::SurfaceFit)
+//   --jacobian-bins H  dense.jacobian_half_bins (0: the residual's own normal, as before)
+//   --oracle N    the bound's check instead of the grid run (RunOracle): N noise seeds per scene
+//                 (3 scenes unless --scenes), noise on the direct scan only / the reflection
+//                 scans only / both, the oracle estimator against its predicted std;
+//                 --oracle-calibrate runs the calibration on the same captures, --oracle-pca H
+//                 adds the oracle with the normals of the noisy (2H+1)^2 window
 //   --misfit-terms  run the model check (calib::ModelMisfit, experimental, off by default) and
 //                 print every term per scene
 //   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential

@@ -38,8 +38,8 @@ struct DenseTarget {
   /// Per slot: the normal of the Gauss-Newton Jacobian (DenseOptions::jacobian_half_bins).
   std::vector<Eigen::Vector3f> jacobian_normal;
   std::vector<float> spacing;           ///< per slot (m)
-  /// Per slot: the tangent plane's offset, m . (mean of the neighbourhood) (DenseOptions::
-  /// anchor_at_mean) or m . q (q the direct point itself).
+  /// Per slot: the tangent plane's offset m . x (DenseOptions::anchor: through q itself, the
+  /// window's mean, or the fitted surface at q's ray).
   std::vector<double> plane_offset;
   std::vector<signed char> usable;      ///< per slot: 1 usable, 0 not (a step nearby, ...)
 };

@@ -188,18 +188,19 @@ enum class SurfaceAnchor {
 
 /// Stage 7's estimate of a direct point's tangent plane from its window.
 enum class SurfaceFit {
-  /// PCA of the window's points (then SurfaceAnchor's quadric in the PCA frame). The range
-  /// noise moves each point along its ray, so on a surface seen at an angle the points are
-  /// smeared along the ray as well as across the surface: the PCA plane turns toward the ray by
-  /// ~sigma^2 / spread^2 (degrees on a 5x5 window of the floor at 3 m), and the mirror with it:
-  /// with noise on the direct scan only, a BIAS of 0.005 deg and 0.2 mm on grid scene 0, 4x its
-  /// spread (docs/accuracy.md, "Why stage 7 stayed at twice the bound").
+  /// PCA of the window's points (then SurfaceAnchor's quadric in the PCA frame), the fit
+  /// before. The range noise moves each point along its ray, so on a surface seen at an angle
+  /// the points are smeared along the ray as well as across it: the PCA plane turns toward the
+  /// ray by ~sigma^2 / spread^2 (errors in variables). Measured, that did not move the mirror
+  /// (grid scene 0, noise on the direct scan only: 0.0050 deg with PCA, 0.0045 with
+  /// kInverseDepth, both before the Jacobian fix; docs/accuracy.md, "Why stage 7 stayed at
+  /// twice the bound").
   kPca,
   /// Least squares in inverse depth: in the frame of q's ray (unit d, normal to it t1, t2) a
   /// point p has depth z = p . d along the ray and direction coordinates a = p . t1 / z,
   /// b = p . t2 / z, exact (the noise is along the ray). A plane w . p = 1 is
   /// 1 / z = w0 + w1 a + w2 b (w = w0 d + w1 t1 + w2 t2): linear in coefficients with exact
-  /// regressors, so the fit is unbiased where PCA's is not; a, b squared and crossed add the
+  /// regressors, so the fit has no errors-in-variables bias; a, b squared and crossed add the
   /// curvature (6 terms from 9 points on, else the plane). The tangent plane at q's ray is the
   /// linear part: normal -w / |w|, and with the kQuadric anchor offset -1 / |w| (the fit at q's
   /// ray).

@@ -14,6 +14,7 @@
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/reaim.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/geometry/limits.hpp"
 
@@ -146,7 +147,16 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.seed = a.seed;
   o.gates.max_residual_rms_m = a.max_residual_mm * 1e-3;
   o.estimate_encoder_offset = a.estimate_encoder_offset;
-  const calib::CalibrationSummary s = calib::Calibrate(problem, o);
+  calib::CalibrationSummary s = calib::Calibrate(problem, o);
+  if (!s.success && s.termination == geometry::Termination::kNoOverlap &&
+      o.method == calib::Method::kConstrained) {
+    // A recorded capture cannot be re-taken here: when the data still hold a coarse mirror,
+    // say at which tilts to take them again (calib/reaim.hpp).
+    const calib::CoarseMirror coarse = calib::EstimateMirrorCoarsely(problem, o);
+    const std::string advice =
+        calib::ReaimAdvice(cell, datasets::SceneState::FromCell(cell), a.cell, coarse, {}, a.mirror);
+    if (!advice.empty()) s.failure_reason += "; " + advice;
+  }
   if (s.success) datasets::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {
     std::cout << calib::CalibrationToJson(s, prov) << "\n";

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "commands.hpp"
@@ -120,8 +121,20 @@ std::string Num(double v, int precision) {
   return os.str();
 }
 
-int RunPlanTilts(const std::string& cell_path, int count, double spacing_deg, bool json) {
+int RunPlanTilts(const std::string& cell_path, int count, double spacing_deg, bool json,
+                 int mirror_index, const std::string& mirror_plane) {
   if (cell_path.empty()) throw InputError(kCli, "--cell", "required");
+  // --mirror-plane: plan mirror --mirror-index only, through that plane (a coarse or calibrated
+  // estimate, e.g. the one a failed calibration prints) instead of the nominal one.
+  std::optional<geometry::Plane> plane;
+  if (!mirror_plane.empty()) {
+    const std::vector<double> v = ParseNumberList(mirror_plane, "--mirror-plane");
+    if (v.size() != 4) throw InputError(kCli, "--mirror-plane", "need exactly 4 values nx,ny,nz,d");
+    const Vec3 n(v[0], v[1], v[2]);
+    if (!(n.allFinite() && std::isfinite(v[3]) && std::abs(n.norm() - 1.0) < 1e-4))
+      throw InputError(kCli, "--mirror-plane", "n must be a finite unit vector and d finite");
+    plane = geometry::Plane{n.normalized(), v[3]};
+  }
   if (count < 1 || count > 20) throw InputError(kCli, "--count", "must be in [1, 20]");
   if (!(spacing_deg >= 0.0 && spacing_deg <= 30.0))
     throw InputError(kCli, "--spacing-deg", "must be in [0, 30]");
@@ -130,16 +143,23 @@ int RunPlanTilts(const std::string& cell_path, int count, double spacing_deg, bo
   const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
   const Vec3 X_t = datasets::OccludedTarget(cell, state);
   std::vector<MirrorPlan> plans;
+  if (plane && (mirror_index < 0 || mirror_index >= static_cast<int>(cell.mirrors.size())))
+    throw InputError(kCli, "--mirror-index",
+                     "the cell has " + std::to_string(cell.mirrors.size()) + " mirror(s)");
   for (int k = 0; k < static_cast<int>(cell.mirrors.size()); ++k) {
+    if (plane && k != mirror_index) continue;
     MirrorPlan p;
     p.id = cell.mirrors[k].id;
-    const geometry::MirrorRectangle mirror = datasets::NominalMirror(cell, k);
+    const geometry::MirrorRectangle mirror =
+        plane ? datasets::MirrorOnPlane(cell, k, *plane) : datasets::NominalMirror(cell, k);
     const auto theta = geometry::ReflectionTiltAngle(tilt, mirror.plane(), X_t);
     if (!theta) {
       p.reason = "no tilt within the limits aims at the target through this mirror's plane";
     } else {
       p.aim_rad = *theta;
-      p.tilts = datasets::AutoReflectionTilts(cell, state, count, spacing_deg * kDegToRad, k);
+      p.tilts = plane ? datasets::AutoReflectionTilts(cell, state, *plane, count,
+                                                      spacing_deg * kDegToRad, k)
+                      : datasets::AutoReflectionTilts(cell, state, count, spacing_deg * kDegToRad, k);
       const Vec3 X_tv = geometry::VirtualTarget(mirror.plane(), X_t);
       const geometry::MirrorRayCheck ray =
           geometry::CheckReflectionRay(tilt, p.tilts.front(), mirror, X_tv);
@@ -233,12 +253,20 @@ void RegisterPlanTilts(CLI::App& app, int& exit_code) {
   static int count = 2;
   static double spacing_deg = 6.0;
   static bool json = false;
+  static int mirror_index = 0;
+  static std::string mirror_plane;
   cmd->add_option("--cell", cell_path, "Cell file")->required();
+  cmd->add_option("--mirror-plane", mirror_plane,
+                  "Aim through this plane of B, \"nx,ny,nz,d\" (n.X + d = 0; e.g. the coarse "
+                  "estimate a failed calibration prints) instead of the nominal mirror");
+  cmd->add_option("--mirror-index", mirror_index, "The mirror --mirror-plane is (default 0)");
   cmd->add_option("--count", count, "Reflection tilts per mirror (1..20)");
   cmd->add_option("--spacing-deg", spacing_deg,
                   "Step between a mirror's tilts, toward the mirror centre (degrees)");
   cmd->add_flag("--json", json, "Print the plan as JSON (bad input: main.cpp's error object)");
-  cmd->callback([&exit_code] { exit_code = RunPlanTilts(cell_path, count, spacing_deg, json); });
+  cmd->callback([&exit_code] {
+    exit_code = RunPlanTilts(cell_path, count, spacing_deg, json, mirror_index, mirror_plane);
+  });
 }
 
 }  // namespace mirrorcal::apps

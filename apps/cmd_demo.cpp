@@ -16,6 +16,7 @@
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/calib/reaim.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
 
@@ -83,8 +84,26 @@ int RunDemo(const DemoArgs& a) {
             << disp.translation_m.x() * 1e3 << ", " << disp.translation_m.y() * 1e3 << ", "
             << disp.translation_m.z() * 1e3 << ") mm; nobody knows by how much\n";
 
-  // 1. Capture: one direct and two reflection scans aimed at the area under the arm.
-  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, disp, {}, a.seed);
+  // 1. Capture: one direct and two reflection scans aimed at the area under the arm, and
+  // 2. calibrate from the nominal model. When the mirror is so far off that the tilts aimed
+  // with the nominal mirror miss the cell (no overlap), the tilts are re-aimed through a coarse
+  // estimate from that capture and the capture is taken again (calib/reaim.hpp).
+  datasets::CellConfig displaced = cell;
+  displaced.mirrors[0].displacement = disp;
+  const datasets::SceneState state = datasets::SceneState::FromCell(displaced);
+  datasets::SimulatedCalibration sim;
+  const calib::ReaimedCalibration rc = calib::CalibrateWithReaim(
+      cell, state, datasets::AutoReflectionTilts(cell, state),
+      [&](const std::vector<double>& tilts) {
+        sim = datasets::SimulateCalibration(cell, disp, tilts, a.seed);
+        return sim.capture;
+      });
+  if (rc.reaimed) {
+    std::cout << "  the first capture (tilts";
+    for (double t : rc.first_tilts_rad) std::cout << " " << std::setprecision(2) << t * kRadToDeg;
+    std::cout << " deg) failed: " << rc.first.failure_reason << "\n  re-aimed through a coarse "
+              << "estimate of the mirror (" << rc.coarse.message << ")\n";
+  }
   const std::string capture_dir = (fs::path(a.out_dir) / "capture").string();
   datasets::SaveOptions save;
   save.overwrite = true;
@@ -95,9 +114,8 @@ int RunDemo(const DemoArgs& a) {
   for (const auto& s : sim.capture.scans) std::cout << " " << std::setprecision(2) << s.tilt_rad * kRadToDeg;
   std::cout << " deg -> " << capture_dir << "\n";
 
-  // 2. Calibrate from the nominal model.
   const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(cell, {sim.capture});
-  const calib::CalibrationSummary s = calib::Calibrate(problem);
+  const calib::CalibrationSummary& s = rc.summary;
   if (!s.success) {
     std::cout << "  calibration FAILED (" << s.termination << "): " << s.failure_reason << "\n";
     return 1;

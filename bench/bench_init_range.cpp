@@ -15,8 +15,12 @@
 // <= 2 mm), "failed" (success = false, with its reason: an explicit failure), or "WRONG"
 // (success with a larger error: the silent failure that must not happen).
 //
-// Usage: bench_init_range [--seeds N] [--corners]   (default 3 seeds; --corners: only the
-//        tip x yaw corners)
+// When the first capture fails with no overlap, the tilts are re-aimed through a coarse estimate
+// of the mirror from that capture and a second capture is calibrated (calib/reaim.hpp): what a
+// job with a live backend does. --no-reaim reports the first capture's result alone.
+//
+// Usage: bench_init_range [--seeds N] [--corners] [--no-reaim] [--tip DEG]   (default 3 seeds;
+//        --corners: only the tip x yaw corners; --tip: only the cases with that tip)
 // Results go to stdout; the exit code is 0 whatever the outcome (it is a benchmark).
 
 #include <unistd.h>
@@ -37,6 +41,7 @@
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/calib/reaim.hpp"
 
 namespace {
 
@@ -82,10 +87,16 @@ std::string ReadLoad() {
 int main(int argc, char** argv) {
   int seeds = 3;
   bool corners_only = false;
+  bool reaim = true;
+  double only_tip = NAN;  // --tip DEG: only the cases with that tip
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--corners") {
       corners_only = true;
+    } else if (a == "--no-reaim") {
+      reaim = false;
+    } else if (a == "--tip" && i + 1 < argc) {
+      only_tip = std::strtod(argv[++i], nullptr);
     } else if (a == "--seeds" && i + 1 < argc) {
       char* end = nullptr;
       const long v = std::strtol(argv[++i], &end, 10);
@@ -95,7 +106,7 @@ int main(int argc, char** argv) {
       }
       seeds = static_cast<int>(v);
     } else {
-      std::printf("usage: %s [--seeds N] [--corners]\n", argv[0]);
+      std::printf("usage: %s [--seeds N] [--corners] [--no-reaim] [--tip DEG]\n", argv[0]);
       return 0;
     }
   }
@@ -109,6 +120,10 @@ int main(int argc, char** argv) {
     cases.erase(std::remove_if(cases.begin(), cases.end(),
                                [](const Case& c) { return std::abs(c.h_deg) != 15.0 || std::abs(c.v_deg) != 5.0; }),
                 cases.end());
+  if (std::isfinite(only_tip))
+    cases.erase(std::remove_if(cases.begin(), cases.end(),
+                               [&](const Case& c) { return c.h_deg != only_tip; }),
+                cases.end());
   const datasets::RenderOptions render;  // full resolution, noise and dropouts on
   const calib::CalibrationOptions options;
 
@@ -119,15 +134,18 @@ int main(int argc, char** argv) {
   std::printf("  cell           %s, %dx%d px (decimation %d), default noise, auto tilts (nominal mirror)\n",
               cell.name.c_str(), cell.sensor.width_px, cell.sensor.height_px, render.decimation);
   std::printf("  method         defaults (constrained, static surfaces, threads %d)\n", options.threads);
+  std::printf("  re-aim         %s\n", reaim ? "on: a failure with no overlap re-aims the tilts through a coarse "
+                                             "estimate and calibrates a second capture (re column)"
+                                           : "off (--no-reaim)");
   std::printf("  cases          %zu displacements x %d seeds (noise seeds 1..%d)\n", cases.size(),
               seeds, seeds);
   std::printf("  classes        right: success, rot <= %.2f deg and trans <= %.1f mm; failed: "
               "explicit failure; WRONG: success beyond those\n\n",
               kRightRotDeg, kRightTransMm);
   std::printf("  h[deg]  v[deg] shift[mm] | seed | via-mirror pts | outcome | rot err[deg] "
-              "trans err[mm] | struct supp | time[s] | reason\n");
+              "trans err[mm] | struct supp | re | time[s] | reason\n");
 
-  int right = 0, failed = 0, wrong = 0;
+  int right = 0, failed = 0, wrong = 0, reaimed = 0;
   std::map<std::string, int> reasons;
   double max_right_rot = 0.0, max_right_trans = 0.0, max_t = 0.0;
   const auto t0 = std::chrono::steady_clock::now();
@@ -137,19 +155,37 @@ int main(int argc, char** argv) {
     d.rot_vertical_rad = c.v_deg * kDegToRad;
     d.translation_m = (c.shift_mm * 1e-3) * nominal_normal;
     for (int k = 1; k <= seeds; ++k) {
-      const datasets::SimulatedCalibration sim =
-          datasets::SimulateCalibration(cell, d, {}, static_cast<std::uint64_t>(k), render);
+      datasets::SimulatedCalibration sim;
+      double render_secs = 0.0;  // the renders are not the calibration's time
+      auto capture = [&](const std::vector<double>& tilts) {
+        const auto tr = std::chrono::steady_clock::now();
+        sim = datasets::SimulateCalibration(cell, d, tilts, static_cast<std::uint64_t>(k), render);
+        render_secs += std::chrono::duration<double>(std::chrono::steady_clock::now() - tr).count();
+        return sim.capture;
+      };
+      calib::ReaimOptions reaim_options;
+      reaim_options.enabled = reaim;
+      const datasets::CellConfig displaced = [&] {
+        datasets::CellConfig dc = cell;
+        dc.mirrors[0].displacement = d;
+        return dc;
+      }();
+      const datasets::SceneState state = datasets::SceneState::FromCell(displaced);
+      const auto ts = std::chrono::steady_clock::now();
+      const calib::ReaimedCalibration rc = calib::CalibrateWithReaim(
+          displaced, state, datasets::AutoReflectionTilts(displaced, state), capture, options,
+          reaim_options);
+      // Calibration time: both calibrations and the coarse estimate, without the renders.
+      const double secs =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count() - render_secs;
+      const calib::CalibrationSummary& s = rc.summary;
       std::size_t via = 0;
       for (std::size_t i = 1; i < sim.capture.scans.size(); ++i)
         for (std::size_t p = 0; p < sim.capture.truth[i].via_mirror.size(); ++p)
           via += sim.capture.truth[i].via_mirror[p] &&
                  std::isfinite(sim.capture.scans[i].points(0, static_cast<Eigen::Index>(p)));
-      const calib::CalibrationProblem problem =
-          calib::MakeCalibrationProblem(sim.cell, {sim.capture});
-      const auto ts = std::chrono::steady_clock::now();
-      const calib::CalibrationSummary s = calib::Calibrate(problem, options);
-      const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
       max_t = std::max(max_t, secs);
+      reaimed += rc.reaimed;
       double rot = NAN, trans = NAN;
       const char* outcome = "failed";
       if (s.success) {
@@ -171,9 +207,9 @@ int main(int argc, char** argv) {
       }
       std::string reason = s.success ? "" : std::string(geometry::ToString(s.termination)) + ": " + s.failure_reason;
       if (reason.size() > 110) reason = reason.substr(0, 107) + "...";
-      std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %7.2f | %s\n",
+      std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %2s | %7.2f | %s\n",
                   c.h_deg, c.v_deg, c.shift_mm, k, via, outcome, rot, trans, s.structure_support,
-                  secs, reason.c_str());
+                  rc.reaimed ? "y" : "-", secs, reason.c_str());
       std::fflush(stdout);
     }
   }
@@ -183,6 +219,7 @@ int main(int argc, char** argv) {
               max_right_rot, max_right_trans);
   std::printf("  failed  %d/%d (explicit, with the reason)", failed, total);
   for (const auto& [k, n] : reasons) std::printf("  %s: %d", k.c_str(), n);
+  std::printf("\n  re-aimed %d/%d (a second capture at tilts aimed through the coarse estimate)", reaimed, total);
   std::printf("\n  WRONG   %d/%d (success with a wrong mirror; must be 0)\n", wrong, total);
   std::printf("  max time per calibration %.2f s; wall %.0f s; load average at end %s\n", max_t,
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),

@@ -24,6 +24,7 @@ mirrorcal_add_library(calib
     src/score.cpp
     src/report.cpp
     src/recalibrate.cpp
+    src/reaim.cpp
   PUBLIC_DEPS mirrorcal::solvers mirrorcal::datasets
   PRIVATE_DEPS Ceres::ceres yaml-cpp NLopt::nlopt Threads::Threads)
 # The nightly job names the version in the calibrations it installs.

@@ -105,6 +105,11 @@ mirrorcal_add_gtest(calib_sim_test HEAVY
   SOURCES calib/calibration_sim_test.cpp
   DEPS mirrorcal::calib)
 
+# The re-aim of the tilts from a coarse mirror (a +15 deg / +5 deg corner at full resolution).
+mirrorcal_add_gtest(calib_reaim_test HEAVY
+  SOURCES calib/reaim_test.cpp
+  DEPS mirrorcal::calib)
+
 # The nightly job: state directory, comparisons and options (unit) and whole simulated nights
 # with the fault suite (heavy: ~3-5 s per night at decimation 4).
 mirrorcal_add_gtest(recalibrate_state_test

@@ -638,6 +638,7 @@ std::string RecalibrateOptions::Validate() const {
     return "min_install_change_mm: must be finite and >= 0";
   if (const std::string e = calibration.Validate(); !e.empty()) return NestedError("calibration", e);
   if (const std::string e = score.Validate(); !e.empty()) return NestedError("score", e);
+  if (const std::string e = reaim.Validate(); !e.empty()) return NestedError("reaim", e);
   return "";
 }
 
@@ -856,6 +857,45 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   r.calibrated = true;
   r.calibration = Calibrate(problem, o.calibration);
   lap("calibration");
+  if (!r.calibration.success && o.reaim.enabled &&
+      r.calibration.termination == geometry::Termination::kNoOverlap) {
+    // The tilts missed the cell: aim them through a coarse mirror from this capture, take the
+    // calibration capture again and calibrate that (calib/reaim.hpp).
+    const CoarseMirror coarse = EstimateMirrorCoarsely(problem, o.calibration, o.reaim);
+    std::vector<double> reaimed;
+    if (coarse.ok) {
+      try {
+        reaimed = ReaimedTilts(cell, pose, coarse.plane, o.reaim);
+      } catch (const InputError&) {
+        reaimed.clear();
+      }
+    }
+    lap("coarse estimate");
+    if (!reaimed.empty()) {
+      Log(LogLevel::kInfo, "recalibrate: the calibration capture failed (" +
+                               r.calibration.failure_reason +
+                               "): re-aiming through a coarse mirror (" + coarse.message + ")");
+      const std::size_t first_scans = cal_capture.scans.size();
+      if (!capture(CapturePurpose::kCalibration, reaimed, &cal_capture)) return;
+      lap("re-aimed calibration capture");
+      night_scans.resize(night_scans.size() - first_scans);
+      for (const auto& s : cal_capture.scans) night_scans.push_back(&s);
+      std::string worst;
+      if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
+        reject(1, "re-aimed calibration capture: " + worst + " (the robot moved during the capture)");
+        return;
+      }
+      if (!encoder_ok(cal_capture, "re-aimed calibration")) return;
+      problem = problem_of(cal_capture, "re-aimed calibration");
+      if (current) {
+        problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
+        problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
+      }
+      r.reaimed = true;
+      r.calibration = Calibrate(problem, o.calibration);
+      lap("re-aimed calibration");
+    }
+  }
   const CalibrationSummary& s = r.calibration;
   r.change = current ? CompareCalibrations(current->plane, current->tilt_radius_m, s.plane,
                                            s.tilt_radius_m, area)

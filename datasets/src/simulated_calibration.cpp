@@ -30,13 +30,27 @@ Vec3 OccludedTarget(const CellConfig& cell, const SceneState& state) {
   return Apply(T_base_world, c_world);
 }
 
-std::vector<double> AutoReflectionTilts(const CellConfig& cell,
-                                        const SceneState& state, int count,
-                                        double spacing_rad, int mirror_index) {
-  if (mirror_index < 0 || mirror_index >= static_cast<int>(cell.mirrors.size()))
-    throw InputError("<cell>", "mirrors", "the cell has no mirror " + std::to_string(mirror_index));
+geometry::MirrorRectangle MirrorOnPlane(const CellConfig& cell, int index,
+                                        const geometry::Plane& plane) {
+  if (index < 0 || index >= static_cast<int>(cell.mirrors.size()))
+    throw InputError("<cell>", "mirrors", "the cell has no mirror " + std::to_string(index));
+  if (!plane.n.allFinite() || !std::isfinite(plane.d) || std::abs(plane.n.norm() - 1.0) > 1e-6)
+    throw InputError("<options>", "mirror", "must be a finite plane with a unit normal");
+  const geometry::MirrorRectangle nominal = NominalMirror(cell, index);
+  geometry::MirrorRectangle r = nominal;
+  r.center = plane.Project(nominal.center);
+  // The reflecting side faces the sensor, whose optical centre is the origin of B.
+  r.normal = plane.n.dot(-r.center) >= 0.0 ? plane.n : Vec3(-plane.n);
+  r.u = (nominal.u - nominal.u.dot(r.normal) * r.normal).normalized();
+  return r;
+}
+
+namespace {
+
+std::vector<double> TiltsThrough(const CellConfig& cell, const SceneState& state,
+                                 const geometry::MirrorRectangle& mirror, int count,
+                                 double spacing_rad) {
   const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
-  const geometry::MirrorRectangle mirror = NominalMirror(cell, mirror_index);
   const Vec3 X_t = OccludedTarget(cell, state);
   const auto theta = geometry::ReflectionTiltAngle(tilt, mirror.plane(), X_t);
   if (!theta) throw InputError("<cell>", "mirrors", "no tilt aims at the target via the mirror");
@@ -47,9 +61,30 @@ std::vector<double> AutoReflectionTilts(const CellConfig& cell,
   for (int k = 0; k < count; ++k) {
     const double t = std::clamp(*theta + dir * k * spacing_rad, tilt.min_angle_rad,
                                 tilt.max_angle_rad);
-    out.push_back(tilt.Quantize(t));
+    double q = tilt.Quantize(t);
+    // A limit that is not a multiple of the step: rounding may leave the range; step back in.
+    if (q > tilt.max_angle_rad) q -= tilt.resolution_rad;
+    if (q < tilt.min_angle_rad) q += tilt.resolution_rad;
+    out.push_back(q);
   }
   return out;
+}
+
+}  // namespace
+
+std::vector<double> AutoReflectionTilts(const CellConfig& cell,
+                                        const SceneState& state, int count,
+                                        double spacing_rad, int mirror_index) {
+  if (mirror_index < 0 || mirror_index >= static_cast<int>(cell.mirrors.size()))
+    throw InputError("<cell>", "mirrors", "the cell has no mirror " + std::to_string(mirror_index));
+  return TiltsThrough(cell, state, NominalMirror(cell, mirror_index), count, spacing_rad);
+}
+
+std::vector<double> AutoReflectionTilts(const CellConfig& cell, const SceneState& state,
+                                        const geometry::Plane& mirror_plane, int count,
+                                        double spacing_rad, int mirror_index) {
+  return TiltsThrough(cell, state, MirrorOnPlane(cell, mirror_index, mirror_plane), count,
+                      spacing_rad);
 }
 
 SimulatedCalibration SimulateCalibration(const CellConfig& cell_in,

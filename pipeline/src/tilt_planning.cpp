@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/geometry/error.hpp"
 
 namespace mirrorcal::pipeline {
@@ -36,16 +37,10 @@ PlanningMirror MakePlanningMirror(const datasets::CellConfig& cell, int index,
                                               std::to_string(cell.mirrors.size()) + ")");
   if (!plane.n.allFinite() || !std::isfinite(plane.d) || std::abs(plane.n.norm() - 1.0) > 1e-6)
     throw InputError("<options>", "mirror", "must be a finite plane with a unit normal");
-  const geometry::MirrorRectangle nominal = datasets::NominalMirror(cell, index);
   PlanningMirror m;
   m.index = index;
   m.plane = plane;
-  geometry::MirrorRectangle& r = m.rectangle;
-  r = nominal;
-  r.center = plane.Project(nominal.center);
-  // The reflecting side faces the sensor, whose optical centre is the origin of B.
-  r.normal = plane.n.dot(-r.center) >= 0.0 ? plane.n : Vec3(-plane.n);
-  r.u = (nominal.u - nominal.u.dot(r.normal) * r.normal).normalized();
+  m.rectangle = datasets::MirrorOnPlane(cell, index, plane);
   return m;
 }
 

@@ -44,6 +44,7 @@
 
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/calib/reaim.hpp"
 #include "mirrorcal/calib/score.hpp"
 #include "mirrorcal/datasets/capture.hpp"
 #include "mirrorcal/datasets/cell.hpp"
@@ -316,6 +317,10 @@ struct RecalibrateOptions {
 
   CalibrationOptions calibration;         ///< Calibrate's own options
   ScoreOptions score;
+  /// When the calibration capture fails with no overlap (the mirror so far off that the tilts
+  /// miss the cell), a second calibration capture at tilts re-aimed through a coarse estimate
+  /// from the first (calib/reaim.hpp); its calibration replaces the first's.
+  ReaimOptions reaim;
 
   std::string Validate() const;
 };
@@ -348,6 +353,8 @@ struct RecalibrateResult {
   bool drift_checked = false;
   CalibrationScore drift;             ///< current calibration on the drift-check capture
   bool calibrated = false;
+  /// The calibration capture was taken again at re-aimed tilts (RecalibrateOptions::reaim).
+  bool reaimed = false;
   CalibrationSummary calibration;     ///< the new estimate
   CalibrationChange change;           ///< new against current (or nominal with init)
   bool verified = false;

@@ -27,6 +27,20 @@ std::vector<double> AutoReflectionTilts(const CellConfig& cell, const SceneState
                                         int count = 2, double spacing_rad = 6.0 * M_PI / 180.0,
                                         int mirror_index = 0);
 
+/// Mirror `index` of the cell moved onto `plane` (e.g. a calibrated or a coarse estimate): the
+/// nominal rectangle's centre projected onto the plane, its normal the plane's (turned to face
+/// the sensor), its width axis the nominal one made orthogonal to that normal, the nominal sizes.
+/// Throws InputError if index is out of range or the plane is not finite with a unit normal.
+geometry::MirrorRectangle MirrorOnPlane(const CellConfig& cell, int index,
+                                        const geometry::Plane& plane);
+
+/// AutoReflectionTilts aimed through `mirror_plane` (B) instead of the nominal mirror: the
+/// re-aim after a first, coarse estimate (calib/reaim.hpp).
+std::vector<double> AutoReflectionTilts(const CellConfig& cell, const SceneState& state,
+                                        const geometry::Plane& mirror_plane, int count,
+                                        double spacing_rad = 6.0 * M_PI / 180.0,
+                                        int mirror_index = 0);
+
 /// A simulated calibration capture with the truth it was rendered from.
 struct SimulatedCalibration {
   CellConfig cell;                    ///< the cell with the true displacement applied

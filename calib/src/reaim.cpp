@@ -1,0 +1,273 @@
+// The re-aim: a coarse mirror from a capture the calibration could not use, and a second capture
+// at the tilts aimed through it (reaim.hpp explains why).
+#include "mirrorcal/calib/reaim.hpp"
+
+#include <cmath>
+#include <iomanip>
+#include <sstream>
+
+#include "internal.hpp"
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/tilt.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+// The coarse grid: tips of +-kTips x 0.5 deg, shifts of +-kShifts x 1 cm, about 2000 points:
+// the initialisation range the calibration is built for (+-15 deg, +-50 mm) with a margin.
+// Wider grids find spurious planes: at -23.5 deg and +40 cm a mirror tipped the other way maps
+// twice as many of the points seen through a +15 deg mirror onto the floor plane as the true
+// one does (most of them are not the floor), from beyond the mirror.
+constexpr int kTips = 40;
+constexpr double kTipStepRad = 0.5 * M_PI / 180.0;
+constexpr int kShifts = 10;
+constexpr double kShiftStepM = 0.01;
+constexpr std::size_t kCoarseSamples = 2000;
+// A reflected floor point counts within this of the floor: the grid's own error (half a step
+// of 0.5 deg is ~1.5 cm at 3.5 m of optical path) and the range noise.
+constexpr double kFloorBandM = 0.03;
+// The tilt scan of ReaimedTilts: every 0.5 deg, rays of a 40 x 32 grid of the image.
+constexpr double kScanStepRad = 0.5 * M_PI / 180.0;
+constexpr int kPredictCols = 40, kPredictRows = 32;
+
+}  // namespace
+
+std::string ReaimOptions::Validate() const {
+  if (!(coarse_min_points >= 10 && coarse_min_points <= 1000))
+    return "coarse_min_points: must be in [10, 1000]";
+  if (!(coarse_min_support >= 0.0 && coarse_min_support <= 1.0))
+    return "coarse_min_support: must be in [0, 1]";
+  if (!(tilt_count >= 1 && tilt_count <= 20)) return "tilt_count: must be in [1, 20]";
+  if (!(tilt_spacing_rad >= 0.0 && tilt_spacing_rad <= 0.5))
+    return "tilt_spacing_rad: must be in [0, 0.5] (radians)";
+  return "";
+}
+
+CoarseMirror EstimateMirrorCoarsely(const CalibrationProblem& problem,
+                                    const CalibrationOptions& options, const ReaimOptions& reaim) {
+  ThrowIfInvalid(options.Validate(), "<options>");
+  ThrowIfInvalid(reaim.Validate(), "<options>");
+  ThrowIfInvalid(problem.Validate(), "<input>");
+  internal::StageTimer timer("coarse estimate for the re-aim");
+  CoarseMirror out;
+  const geometry::Plane nominal = problem.nominal_mirror.plane().Canonical();
+  out.plane = nominal;
+  // The points seen through the nominal rectangle (stage 1's split), in B with the nominal r.
+  // Of a mirror tipped far up they are mostly the floor beyond what the direct scan sees, so
+  // the direct surface cannot score them; the floor plane, which the cell knows, can: under
+  // the right mirror the reflected floor points lie on it. A turn about the mirror's vertical
+  // axis maps the floor onto itself and is not seen; the aim does not need it (the tilt turns
+  // about the horizontal axis, and a sideways turn of the view is nothing a tilt corrects).
+  CalibrationOptions o = options;
+  o.method = Method::kRigid;  // the split alone, without the normals' reference clouds
+  const internal::Scene scene = internal::SplitScans(problem, o);
+  const double r0 = problem.nominal_tilt.radius();
+  std::size_t total = 0;
+  for (const internal::SplitScan& sc : scene.scans) total += sc.virtual_points.cols();
+  if (total < static_cast<std::size_t>(reaim.coarse_min_points)) {
+    out.message = "only " + std::to_string(total) + " points seen through the mirror";
+    return out;
+  }
+  const std::size_t stride = std::max<std::size_t>(1, total / kCoarseSamples);
+  std::vector<Vec3> V;
+  for (const internal::SplitScan& sc : scene.scans) {
+    const Mat4 T_base_tilted = geometry::TiltTransform(sc.tilt_rad, r0);
+    for (Eigen::Index i = 0; i < sc.virtual_points.cols(); i += static_cast<Eigen::Index>(stride))
+      V.push_back(Apply(T_base_tilted, Vec3(sc.virtual_points.col(i))));
+  }
+  // Grid over the tip about the nominal rectangle's horizontal axis u through its centre and
+  // the shift along the tipped normal, scored by the points H_m maps within kFloorBand of the
+  // floor; ties go to the cell nearest the nominal plane.
+  const Vec3 axis = problem.nominal_mirror.u.normalized();
+  const Vec3 pivot = nominal.Project(problem.nominal_mirror.center);
+  auto plane_at = [&](int t, int k) {
+    const Vec3 n = Eigen::AngleAxisd(t * kTipStepRad, axis) * nominal.n;
+    return geometry::Plane{n, -n.dot(pivot) + k * kShiftStepM};
+  };
+  int best = -1, best_t = 0, best_k = 0;
+  for (int t = -kTips; t <= kTips; ++t)
+    for (int k = -kShifts; k <= kShifts; ++k) {
+      const Mat4 H = geometry::ReflectionMatrix(plane_at(t, k));
+      int score = 0;
+      for (const Vec3& v : V) score += std::abs(problem.HeightAboveFloor(Apply(H, v))) < kFloorBandM;
+      if (score > best || (score == best && std::abs(t) + std::abs(k) < std::abs(best_t) + std::abs(best_k)))
+        best = score, best_t = t, best_k = k;
+    }
+  out.plane = plane_at(best_t, best_k).Canonical();
+  out.support = best;
+  out.structure = static_cast<int>(V.size());
+  const double share = double(best) / V.size();
+  out.ok = best >= reaim.coarse_min_points && share >= reaim.coarse_min_support;
+  std::ostringstream os;
+  os << std::setprecision(3) << best << " of " << V.size() << " points seen through the mirror ("
+     << share * 100 << " %) reflect onto the floor within " << kFloorBandM * 1e2
+     << " cm with the mirror tipped " << best_t * kTipStepRad * kRadToDeg << " deg and shifted "
+     << best_k * kShiftStepM * 1e3 << " mm from nominal";
+  out.message = (out.ok ? "" : "too little support: ") + os.str();
+  Log(LogLevel::kDebug, "re-aim: coarse mirror: " + out.message);
+  return out;
+}
+
+double PredictedFloorReturns(const datasets::CellConfig& cell,
+                             const geometry::MirrorRectangle& mirror, double tilt_cmd_rad) {
+  const datasets::SensorConfig& sensor = cell.sensor;
+  const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
+  const geometry::Plane floor = cell.FloorPlane();
+  const Mat4 T = tilt.TBaseTilted(tilt_cmd_rad);
+  const Vec3 C = T.topRightCorner<3, 1>();
+  const Mat3 R = T.topLeftCorner<3, 3>();
+  const double fx = sensor.fx(), fy = sensor.fy();
+  const double w = sensor.width_px, h = sensor.height_px;
+  const double sin_grazing = std::sin(sensor.min_grazing_rad);
+  int seen = 0, rays = 0;
+  for (int j = 0; j < kPredictRows; ++j)
+    for (int i = 0; i < kPredictCols; ++i) {
+      ++rays;
+      const double u = (i + 0.5) * w / kPredictCols, v = (j + 0.5) * h / kPredictRows;
+      const Vec3 dir = (R * Vec3((u - 0.5 * w) / fx, (v - 0.5 * h) / fy, 1.0)).normalized();
+      const auto s1 = mirror.IntersectRay(C, dir);
+      if (!s1) continue;
+      const Vec3 M = C + *s1 * dir;
+      const Vec3 n = mirror.normal;
+      const Vec3 out = dir - 2.0 * dir.dot(n) * n;  // the reflected ray
+      const double along = floor.n.dot(out);
+      if (!(along < 0.0)) continue;                 // away from the floor
+      const double s2 = -(floor.n.dot(M) + floor.d) / along;
+      if (!(s2 > 0.0) || *s1 + s2 > sensor.max_range_m) continue;
+      if (-along < sin_grazing) continue;           // grazing: no return
+      // The floor point must be where the direct scan (tilt 0, frame B) sees it too.
+      const Vec3 X = M + s2 * out;
+      if (!(X.z() > 0.0) || X.norm() > sensor.max_range_m || X.norm() < sensor.min_range_m) continue;
+      if (std::abs(X.x() / X.z() * fx) > 0.5 * w || std::abs(X.y() / X.z() * fy) > 0.5 * h) continue;
+      if (std::abs(floor.n.dot(X.normalized())) < sin_grazing) continue;
+      ++seen;
+    }
+  return double(seen) / rays;
+}
+
+std::vector<double> ReaimedTilts(const datasets::CellConfig& cell,
+                                 const datasets::SceneState& state, const geometry::Plane& plane,
+                                 const ReaimOptions& reaim, int mirror_index) {
+  ThrowIfInvalid(reaim.Validate(), "<options>");
+  (void)state;
+  const geometry::MirrorRectangle mirror = datasets::MirrorOnPlane(cell, mirror_index, plane);
+  const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
+  // The tilt range in steps of kScanStepRad, each tilt scored by the predicted share of its
+  // pixels that see, through `mirror`, floor the direct scan sees too (PredictedFloorReturns):
+  // the best, then further tilts `tilt_spacing_rad` apart toward the better side.
+  auto score = [&](double t) { return PredictedFloorReturns(cell, mirror, tilt.Quantize(t)); };
+  double best_t = 0.0, best = -1.0;
+  for (double t = tilt.min_angle_rad; t <= tilt.max_angle_rad; t += kScanStepRad) {
+    const double sc = score(t);
+    if (sc > best) best = sc, best_t = t;
+  }
+  if (!(best > 0.0))
+    throw InputError("<calibration>", "mirror",
+                     "no tilt sees, through the coarse mirror, floor that the direct scan sees");
+  auto inside = [&](double t) { return t >= tilt.min_angle_rad && t <= tilt.max_angle_rad; };
+  const double up = best_t + reaim.tilt_spacing_rad, down = best_t - reaim.tilt_spacing_rad;
+  const double dir = !inside(down) || (inside(up) && score(up) >= score(down)) ? 1.0 : -1.0;
+  std::vector<double> out;
+  for (int k = 0; k < reaim.tilt_count; ++k) {
+    double q = tilt.Quantize(std::clamp(best_t + dir * k * reaim.tilt_spacing_rad,
+                                        tilt.min_angle_rad, tilt.max_angle_rad));
+    if (q > tilt.max_angle_rad) q -= tilt.resolution_rad;
+    if (q < tilt.min_angle_rad) q += tilt.resolution_rad;
+    out.push_back(q);
+  }
+  std::ostringstream os;
+  os << std::setprecision(3) << "re-aim: tilt " << best_t * kRadToDeg << " deg sees "
+     << best * 100 << " % of its pixels on floor the direct scan sees, through the coarse mirror";
+  Log(LogLevel::kDebug, os.str());
+  return out;
+}
+
+namespace {
+
+std::string Degrees(const std::vector<double>& tilts_rad) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(3);
+  for (std::size_t i = 0; i < tilts_rad.size(); ++i)
+    os << (i ? ", " : "") << tilts_rad[i] * kRadToDeg;
+  return os.str();
+}
+
+}  // namespace
+
+ReaimedCalibration CalibrateWithReaim(const datasets::CellConfig& cell,
+                                      const datasets::SceneState& state,
+                                      const std::vector<double>& first_tilts_rad,
+                                      const CaptureAtTilts& capture,
+                                      const CalibrationOptions& options,
+                                      const ReaimOptions& reaim) {
+  ThrowIfInvalid(reaim.Validate(), "<options>");
+  ReaimedCalibration out;
+  out.first_tilts_rad = first_tilts_rad;
+  out.capture = capture(first_tilts_rad);
+  const CalibrationProblem first = MakeCalibrationProblem(cell, {out.capture});
+  out.first = Calibrate(first, options);
+  out.summary = out.first;
+  if (out.first.success || !reaim.enabled ||
+      out.first.termination != geometry::Termination::kNoOverlap)
+    return out;
+  out.coarse = EstimateMirrorCoarsely(first, options, reaim);
+  if (!out.coarse.ok) {
+    out.summary.failure_reason += "; no re-aim: the coarse estimate failed (" +
+                                  out.coarse.message + ")";
+    return out;
+  }
+  try {
+    out.reaimed_tilts_rad = ReaimedTilts(cell, state, out.coarse.plane, reaim);
+  } catch (const InputError& e) {
+    out.summary.failure_reason += std::string("; no re-aim: ") + e.what();
+    return out;
+  }
+  Log(LogLevel::kInfo, "re-aim: the first capture (tilts " + Degrees(first_tilts_rad) +
+                           " deg) failed: " + out.first.failure_reason +
+                           "; capturing again at " + Degrees(out.reaimed_tilts_rad) +
+                           " deg, aimed through the coarse mirror (" + out.coarse.message + ")");
+  out.capture = capture(out.reaimed_tilts_rad);
+  out.reaimed = true;
+  // The second calibration starts from the coarse mirror: the split at the rectangle moved
+  // onto it and the start search from it (the yaw it cannot see, a few degrees, is well inside
+  // the start search's basin); every gate is the calibration's own.
+  CalibrationProblem second = MakeCalibrationProblem(cell, {out.capture});
+  second.nominal_mirror = datasets::MirrorOnPlane(cell, 0, out.coarse.plane);
+  out.summary = Calibrate(second, options);
+  if (!out.summary.success && out.summary.termination == geometry::Termination::kNoOverlap) {
+    // Few points came back even so (a mirror tipped up sends most rays beyond the sensor's
+    // range, whatever the tilt): the initialisation on every selected point instead of a
+    // quarter of them, so that its ICP keeps gates.min_overlap_points pairs.
+    CalibrationOptions full = options;
+    full.select.coarse_budget_divisor = 1;
+    out.full_budget = true;
+    out.summary = Calibrate(second, full);
+  }
+  if (!out.summary.success)
+    out.summary.failure_reason += " (after a re-aim to " + Degrees(out.reaimed_tilts_rad) +
+                                  " deg; the first capture: " + out.first.failure_reason + ")";
+  return out;
+}
+
+std::string ReaimAdvice(const datasets::CellConfig& cell, const datasets::SceneState& state,
+                        const std::string& cell_path, const CoarseMirror& coarse,
+                        const ReaimOptions& reaim, int mirror_index) {
+  if (!coarse.ok) return "";
+  std::vector<double> tilts;
+  try {
+    tilts = ReaimedTilts(cell, state, coarse.plane, reaim, mirror_index);
+  } catch (const InputError&) {
+    return "";
+  }
+  std::ostringstream os;
+  os << std::setprecision(9) << "the mirror is far from its nominal pose (a coarse estimate: "
+     << coarse.message << "): re-take the reflection scans at " << Degrees(tilts)
+     << " deg (`mirrorcal plan-tilts --cell " << cell_path << " --mirror-index " << mirror_index
+     << " --mirror-plane " << coarse.plane.n.x() << "," << coarse.plane.n.y() << ","
+     << coarse.plane.n.z() << "," << coarse.plane.d << "`) and calibrate those";
+  return os.str();
+}
+
+}  // namespace mirrorcal::calib

@@ -1,0 +1,108 @@
+// The re-aim (calib/reaim.hpp): a +15 deg tip with +5 deg of yaw sends the tilts aimed with the
+// nominal mirror over the cell; the coarse estimate from that capture finds the tip, the tilts
+// are re-aimed and a second capture is calibrated. Full resolution (the corner's numbers in
+// docs/accuracy.md are full resolution), so heavy.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/calib/reaim.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+
+namespace mirrorcal::calib {
+namespace {
+
+TEST(Reaim, TippedUpAndTurnedMirrorIsReaimedAndNeverWrong) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 15.0 * kDegToRad;
+  d.rot_vertical_rad = 5.0 * kDegToRad;
+  cell.mirrors[0].displacement = d;
+  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
+  const std::vector<double> nominal_tilts = datasets::AutoReflectionTilts(cell, state);
+  datasets::SimulatedCalibration sim;
+  int captures = 0;
+  const CaptureAtTilts capture = [&](const std::vector<double>& tilts) {
+    ++captures;
+    sim = datasets::SimulateCalibration(cell, d, tilts, 1);
+    return sim.capture;
+  };
+  const ReaimedCalibration rc = CalibrateWithReaim(cell, state, nominal_tilts, capture);
+  // The first capture cannot be calibrated: an explicit failure, not a wrong mirror.
+  EXPECT_FALSE(rc.first.success);
+  EXPECT_EQ(rc.first.termination, geometry::Termination::kNoOverlap) << rc.first.failure_reason;
+  ASSERT_TRUE(rc.coarse.ok) << rc.coarse.message;
+  // The coarse mirror has the tip of the truth within a degree (its turn about the vertical
+  // axis stays nominal: 5 deg off): close enough to aim with.
+  const Vec3 u = datasets::NominalMirror(cell, 0).u.normalized();
+  auto tip_of = [&](const Vec3& n) { return std::atan2(n.dot(Vec3::UnitZ().cross(u)), n.z()); };
+  EXPECT_NEAR(tip_of(rc.coarse.plane.n), tip_of(sim.true_plane.n), 1.0 * kDegToRad)
+      << rc.coarse.message;
+  EXPECT_LT(std::acos(std::min(1.0, rc.coarse.plane.n.dot(sim.true_plane.n))), 6.0 * kDegToRad);
+  ASSERT_TRUE(rc.reaimed);
+  EXPECT_EQ(captures, 2);
+  ASSERT_EQ(rc.reaimed_tilts_rad.size(), nominal_tilts.size());
+  EXPECT_GT(std::abs(rc.reaimed_tilts_rad[0] - nominal_tilts[0]), 5.0 * kDegToRad);
+  // NOT YET: the goal is a success within 0.1 deg / 2 mm. The re-aimed capture returns ~32 k
+  // points through the mirror and under 1 % of them overlap the direct view (the sensor's
+  // 4.5 m range and grazing limit, docs/accuracy.md "The basin's corners"), so the calibration
+  // still fails. What must hold meanwhile: the failure is explicit, never a wrong mirror.
+  if (rc.summary.success) {
+    const geometry::MirrorError e = geometry::ComputeMirrorError(rc.summary.plane, sim.true_plane);
+    EXPECT_LT(e.rotation_rad, 0.1 * kDegToRad);
+    EXPECT_LT(e.translation_m, 0.002);
+    EXPECT_NEAR(rc.summary.tilt_radius_m, sim.true_radius_m, 0.0005);
+  } else {
+    EXPECT_NE(rc.summary.failure_reason.find("after a re-aim"), std::string::npos)
+        << rc.summary.failure_reason;
+  }
+}
+
+TEST(Reaim, SuccessOnTheFirstCaptureTakesNoSecond) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 2.0 * kDegToRad;
+  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
+  int captures = 0;
+  datasets::RenderOptions render;
+  render.decimation = 2;
+  const ReaimedCalibration rc = CalibrateWithReaim(
+      cell, state, datasets::AutoReflectionTilts(cell, state),
+      [&](const std::vector<double>& tilts) {
+        ++captures;
+        return datasets::SimulateCalibration(cell, d, tilts, 2, render).capture;
+      });
+  EXPECT_TRUE(rc.summary.success) << rc.summary.failure_reason;
+  EXPECT_FALSE(rc.reaimed);
+  EXPECT_EQ(captures, 1);
+}
+
+TEST(ReaimOptions, ValidateNamesTheField) {
+  ReaimOptions o;
+  EXPECT_EQ(o.Validate(), "");
+  o.coarse_min_points = 5;
+  EXPECT_EQ(o.Validate().rfind("coarse_min_points:", 0), 0u);
+  o = {};
+  o.coarse_min_support = 1.5;
+  EXPECT_EQ(o.Validate().rfind("coarse_min_support:", 0), 0u);
+  o = {};
+  o.tilt_count = 0;
+  EXPECT_EQ(o.Validate().rfind("tilt_count:", 0), 0u);
+}
+
+TEST(AutoReflectionTilts, ThroughTheNominalPlaneEqualsTheNominalTilts) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  const datasets::SceneState state = datasets::SceneState::FromCell(cell);
+  const geometry::Plane nominal = datasets::NominalMirror(cell, 0).plane();
+  EXPECT_EQ(datasets::AutoReflectionTilts(cell, state, nominal, 2),
+            datasets::AutoReflectionTilts(cell, state));
+  EXPECT_THROW(datasets::AutoReflectionTilts(cell, state, geometry::Plane{Vec3(1, 1, 0), 0.5}, 2),
+               InputError);
+}
+
+}  // namespace
+}  // namespace mirrorcal::calib

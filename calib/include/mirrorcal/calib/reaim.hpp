@@ -117,8 +117,9 @@ ReaimedCalibration CalibrateWithReaim(
     const CalibrationOptions& options = {}, const ReaimOptions& reaim = {});
 
 /// The sentence a failed calibration of a RECORDED capture adds to its reason when the mirror
-/// could be estimated coarsely: the tilts to re-take the scans at (degrees) and the command
-/// that prints them (`mirrorcal plan-tilts --cell CELL --mirror-index K --mirror-plane nx,ny,nz,d`).
+/// could be estimated coarsely: the tilts to re-take the scans at (degrees, ReaimedTilts) and
+/// the plan-tilts command that aims at the target through the coarse plane
+/// (`mirrorcal plan-tilts --cell CELL --mirror-index K --mirror-plane nx,ny,nz,d`).
 std::string ReaimAdvice(const datasets::CellConfig& cell, const datasets::SceneState& state,
                         const std::string& cell_path, const CoarseMirror& coarse,
                         const ReaimOptions& reaim = {}, int mirror_index = 0);

@@ -10,6 +10,7 @@ function(mirrorcal_add_bench name)
 endfunction()
 
 mirrorcal_add_bench(bench_geometry SOURCES bench_geometry.cpp DEPS mirrorcal::geometry)
+mirrorcal_add_bench(bench_projective_index SOURCES bench_projective_index.cpp DEPS mirrorcal::solvers)
 find_package(benchmark REQUIRED)
 
 add_executable(bench_simulator bench_simulator.cpp)

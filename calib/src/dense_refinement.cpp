@@ -143,8 +143,8 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
 
 double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
 
-DenseTarget::DenseTarget(const Points3& direct_points_base)
-    : index(direct_points_base), slot(direct_points_base.cols(), kNotComputed) {}
+DenseTarget::DenseTarget(const Points3& direct_points_base, int threads)
+    : index(direct_points_base, 0.0, threads), slot(direct_points_base.cols(), kNotComputed) {}
 
 DenseResult RefineDense(const Scene& scene, DenseTarget& target, const CalibrationProblem& problem,
                         const State& start, double gate_m, bool estimate_radius,

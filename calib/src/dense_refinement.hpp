@@ -29,7 +29,8 @@ namespace mirrorcal::calib::internal {
 /// points computed on first use (kept across the calls of one calibration). Memory is touched
 /// only for the points that are reached: fresh pages are expensive.
 struct DenseTarget {
-  explicit DenseTarget(const Points3& direct_points_base);
+  /// `threads` build the index (the result does not depend on it).
+  explicit DenseTarget(const Points3& direct_points_base, int threads = 1);
   solvers::ProjectiveIndex index;
   /// Per direct point: kNotComputed, or the slot of its tangent plane below.
   std::vector<int> slot;

@@ -107,7 +107,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     StageTimer timer("dense refinement");
     if (!dense_target) {
       StageTimer t("dense: index");
-      dense_target = std::make_unique<DenseTarget>(problem.direct_points_base);
+      dense_target = std::make_unique<DenseTarget>(problem.direct_points_base, o.threads);
     }
     const double dense_gate = std::max(
         o.dense.min_gate_m, o.dense.gate_residual_factor * kMadToSigma * st.median);

@@ -1,29 +1,50 @@
 #include "mirrorcal/solvers/projective_index.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::solvers {
 
-ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size) : points_(&points) {
+ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size, int threads)
+    : points_(&points) {
   MIRRORCAL_CHECK(std::isfinite(bin_size) && bin_size >= 0.0, "bin_size " << bin_size);
+  MIRRORCAL_CHECK(threads >= 1, "threads " << threads);
   const Eigen::Index n = points.cols();
   cell_of_.assign(static_cast<std::size_t>(n), -1);
   std::vector<float> uv(2 * static_cast<std::size_t>(n));
+  // Projection and extent in parallel chunks: min, max and counts are exact in any order, so
+  // the index is the same for every thread count.
+  struct Extent {
+    double u_lo = INFINITY, u_hi = -INFINITY, v_lo = INFINITY, v_hi = -INFINITY;
+    int count = 0;
+  };
+  std::vector<Extent> extents(static_cast<std::size_t>(threads));
+  std::atomic<int> next_extent{0};
+  ParallelFor(n, threads, [&](Eigen::Index begin, Eigen::Index end) {
+    Extent e;
+    for (Eigen::Index i = begin; i < end; ++i) {
+      const double x = points(0, i), y = points(1, i), z = points(2, i);
+      if (!(z > 0.0) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) continue;
+      const double inv = 1.0 / z, u = x * inv, v = y * inv;
+      uv[2 * i] = static_cast<float>(u);
+      uv[2 * i + 1] = static_cast<float>(v);
+      cell_of_[i] = 0;  // indexed; the cell follows
+      e.u_lo = std::min(e.u_lo, u), e.u_hi = std::max(e.u_hi, u);
+      e.v_lo = std::min(e.v_lo, v), e.v_hi = std::max(e.v_hi, v);
+      ++e.count;
+    }
+    extents[static_cast<std::size_t>(next_extent++)] = e;
+  });
   double u_lo = INFINITY, u_hi = -INFINITY, v_lo = INFINITY, v_hi = -INFINITY;
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const double x = points(0, i), y = points(1, i), z = points(2, i);
-    if (!(z > 0.0) || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) continue;
-    const double inv = 1.0 / z, u = x * inv, v = y * inv;
-    uv[2 * i] = static_cast<float>(u);
-    uv[2 * i + 1] = static_cast<float>(v);
-    cell_of_[i] = 0;  // indexed; the cell follows
-    u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u);
-    v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
-    ++count_;
+  for (const Extent& e : extents) {
+    u_lo = std::min(u_lo, e.u_lo), u_hi = std::max(u_hi, e.u_hi);
+    v_lo = std::min(v_lo, e.v_lo), v_hi = std::max(v_hi, e.v_hi);
+    count_ += e.count;
   }
   if (count_ == 0) return;
   // One point per bin on average over the cloud's extent (a scan fills most of its extent).
@@ -34,15 +55,19 @@ ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size) : point
   u0_ = u_lo, v0_ = v_lo;
   nu_ = static_cast<int>((u_hi - u_lo) / bin_) + 1;
   nv_ = static_cast<int>((v_hi - v_lo) / bin_) + 1;
+  ParallelFor(n, threads, [&](Eigen::Index begin, Eigen::Index end) {
+    for (Eigen::Index i = begin; i < end; ++i) {
+      if (cell_of_[i] < 0) continue;
+      int a = 0, b = 0;
+      BinOf(uv[2 * i], uv[2 * i + 1], &a, &b);
+      a = std::clamp(a, 0, nu_ - 1), b = std::clamp(b, 0, nv_ - 1);  // float rounding at the rim
+      cell_of_[i] = b * nu_ + a;
+    }
+  });
+  // Counting sort by cell, stable in the column order.
   start_.assign(static_cast<std::size_t>(nu_) * nv_ + 1, 0);
-  for (Eigen::Index i = 0; i < n; ++i) {
-    if (cell_of_[i] < 0) continue;
-    int a = 0, b = 0;
-    BinOf(uv[2 * i], uv[2 * i + 1], &a, &b);
-    a = std::clamp(a, 0, nu_ - 1), b = std::clamp(b, 0, nv_ - 1);  // float rounding at the rim
-    cell_of_[i] = b * nu_ + a;
-    ++start_[cell_of_[i] + 1];
-  }
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (cell_of_[i] >= 0) ++start_[cell_of_[i] + 1];
   for (std::size_t c = 1; c < start_.size(); ++c) start_[c] += start_[c - 1];
   entries_.resize(count_);
   std::vector<int> fill(start_.begin(), start_.end() - 1);

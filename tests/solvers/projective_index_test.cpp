@@ -4,6 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+#include <vector>
+
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -31,6 +34,25 @@ Points3 Scan(int W, int H, double pitch, double noise_m, std::uint64_t seed) {
       P.col(v * W + u) = (t + n(rng)) * d;
     }
   return P;
+}
+
+TEST(ProjectiveIndex, TheSameForAnyThreadCount) {
+  // 240 x 200 = 48 k points: several chunks of the parallel passes.
+  Points3 P = Scan(240, 200, 0.002, 0.001, 5);
+  P.col(17).setConstant(std::numeric_limits<double>::quiet_NaN());  // skipped, keeps its index
+  const ProjectiveIndex serial(P, 0.0, 1), parallel(P, 0.0, 2), wide(P, 0.0, 7);
+  for (const ProjectiveIndex* other : {&parallel, &wide}) {
+    ASSERT_EQ(other->size(), serial.size());
+    EXPECT_EQ(other->bin_size(), serial.bin_size());
+    for (int i = 0; i < P.cols(); i += 13) {
+      EXPECT_EQ(other->Tile(i, 8), serial.Tile(i, 8));
+      EXPECT_EQ(other->NearestInDirection(P.col(i) * 1.001), serial.NearestInDirection(P.col(i) * 1.001));
+      std::vector<int> a, b;
+      serial.ForEachInWindow(i, 1, [&](int k, int, int) { a.push_back(k); });
+      other->ForEachInWindow(i, 1, [&](int k, int, int) { b.push_back(k); });
+      EXPECT_EQ(a, b);
+    }
+  }
 }
 
 TEST(ProjectiveIndex, NearestInDirectionIsTheBruteForceChoice) {

@@ -24,7 +24,8 @@ class ProjectiveIndex {
   /// @param points cloud in the viewpoint's frame (the sensor at the origin, looking along +z)
   /// @param bin_size bin width on the image plane (1 / focal length in pixels is one pixel);
   ///        0 = estimated from the cloud (the bin that holds one point on average)
-  explicit ProjectiveIndex(const Points3& points, double bin_size = 0.0);
+  /// @param threads threads of the projection passes (>= 1); the index does not depend on it
+  explicit ProjectiveIndex(const Points3& points, double bin_size = 0.0, int threads = 1);
 
   /// Nearest indexed point within max_distance (metres) of `query` among the bins the query's
   /// distance sphere can reach, or -1; writes the squared distance when asked.

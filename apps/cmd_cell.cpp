@@ -131,8 +131,8 @@ int RunPlanTilts(const std::string& cell_path, int count, double spacing_deg, bo
     const std::vector<double> v = ParseNumberList(mirror_plane, "--mirror-plane");
     if (v.size() != 4) throw InputError(kCli, "--mirror-plane", "need exactly 4 values nx,ny,nz,d");
     const Vec3 n(v[0], v[1], v[2]);
-    if (!(n.allFinite() && std::isfinite(v[3]) && std::abs(n.norm() - 1.0) < 1e-4))
-      throw InputError(kCli, "--mirror-plane", "n must be a finite unit vector and d finite");
+    if (!(n.allFinite() && std::isfinite(v[3]) && std::abs(n.norm() - 1.0) < 1e-3))
+      throw InputError(kCli, "--mirror-plane", "n must be a finite unit vector (within 1e-3; it is normalised) and d finite");
     plane = geometry::Plane{n.normalized(), v[3]};
   }
   if (count < 1 || count > 20) throw InputError(kCli, "--count", "must be in [1, 20]");

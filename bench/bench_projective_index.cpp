@@ -1,7 +1,7 @@
 // Stage 7's index of the full direct scan (solvers::ProjectiveIndex): built with 1 thread (the
 // serial passes it had before) and with 2, on a cloud the size and shape of the default cell's
 // direct scan (1280 x 1024 rays of a 60 x 50 deg pinhole onto a floor 2.1 m away, with
-// boxes). The index is the same for any thread count (ProjectiveIndexTest checks it); the
+// boxes). The index is the same for any thread count (ProjectiveIndex.TheSameForAnyThreadCount checks it); the
 // ratio of the two timings is the speed-up.
 #include <benchmark/benchmark.h>
 

@@ -34,6 +34,7 @@ struct CalibrateArgs {
   std::uint64_t seed = 1;
   double max_residual_mm = 10.0;
   bool estimate_encoder_offset = false;
+  bool model_check = false;
 };
 
 void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProvenance& p,
@@ -81,20 +82,15 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
      << s.structure_support * 100 << "%\n";
   if (s.misfit.computed) {
     const calib::ModelMisfit& m = s.misfit;
-    os << std::setprecision(1) << "  model check: largest unexplained term " << m.worst << " at "
-       << m.max_abs_z << " std";
+    os << std::setprecision(1) << "  model check: largest tested statistic " << m.worst << " at "
+       << m.max_abs_z << " std (jackknife over " << m.groups << " tiles)";
     if (m.flagged) {
       os << ": THE MODEL DOES NOT FIT (";
       for (const calib::MisfitTerm& t : m.terms)
         if (t.name == m.worst)
           os << std::setprecision(3) << t.name << " " << t.value << " +- " << t.std << " "
              << t.unit;
-      os << "); freeing the flagged terms moves the mirror " << std::setprecision(4)
-         << m.normal_shift_rad * kRadToDeg << " deg / " << std::setprecision(2)
-         << m.offset_shift_m * 1e3
-         << " mm, so the stds above understate the error (docs/accuracy.md, \"Model misfit\")\n";
-    } else if (m.significant) {
-      os << " (seen, but freeing it moves the mirror less than its std)\n";
+      os << "); the stds above do not hold (docs/accuracy.md, \"Model misfit\")\n";
     } else {
       os << " (fits)\n";
     }
@@ -146,6 +142,7 @@ int RunCalibrate(const CalibrateArgs& a) {
   o.seed = a.seed;
   o.gates.max_residual_rms_m = a.max_residual_mm * 1e-3;
   o.estimate_encoder_offset = a.estimate_encoder_offset;
+  o.misfit.enabled = a.model_check;
   const calib::CalibrationSummary s = calib::Calibrate(problem, o);
   if (s.success) datasets::WriteFileAtomically(a.out, calib::CalibrationToYaml(s, prov));
   if (a.json) {
@@ -183,6 +180,10 @@ void RegisterCalibrate(CLI::App& app, int& exit_code) {
                   "Fail when the residual RMS exceeds this (mm)");
   cmd->add_flag("--estimate-encoder-offset", args.estimate_encoder_offset,
                 "Also estimate the tilt encoder's zero offset (from the floor in the direct scan)");
+  cmd->add_flag("--model-check", args.model_check,
+                "Test the data for what the model leaves out (tilt axis, range bias, bow, glass, "
+                "encoder offset; docs/accuracy.md, \"Model misfit\"): a model_check block in "
+                "the file and the JSON, a warning when the model does not fit");
   cmd->callback([&exit_code] { exit_code = RunCalibrate(args); });
 }
 

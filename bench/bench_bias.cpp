@@ -19,7 +19,9 @@
 #include <vector>
 
 #include "internal.hpp"
+#include "realism.hpp"
 #include "joint_refinement.hpp"
+#include "start_search.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/datasets/scene_grid.hpp"
@@ -54,6 +56,8 @@ int main(int argc, char** argv) {
   bool noise = false;
   int spread = 0;
   bool verbose = false;
+  bool support_profile = false;
+  std::string realism = "none";
   std::string noise_where = "both";  // with --spread: which scans get range noise  // > 0: per scene, this many noise seeds, only the full calibration
   calib::CalibrationOptions o;
   for (int i = 1; i < argc; ++i) {
@@ -66,6 +70,9 @@ int main(int argc, char** argv) {
     else if (a == "--dense-iterations" && i + 1 < argc) o.dense.iterations = std::atoi(argv[++i]);
     else if (a == "--dense-tangential" && i + 1 < argc) o.dense.tangential_gate_factor = std::atof(argv[++i]);
     else if (a == "--verbose") verbose = true;
+    else if (a == "--misfit") o.misfit.enabled = true;
+    else if (a == "--support-profile") support_profile = true;
+    else if (a == "--realism" && i + 1 < argc) realism = argv[++i];
     else if (a == "--threads" && i + 1 < argc) o.threads = std::atoi(argv[++i]);
     else if (a == "--tile" && i + 1 < argc) o.dense.cluster_tile_bins = std::atoi(argv[++i]);
     else if (a == "--normal-bins" && i + 1 < argc) o.dense.normal_half_bins = std::atoi(argv[++i]);
@@ -83,7 +90,12 @@ int main(int argc, char** argv) {
   SetLogSink([verbose](LogLevel level, const std::string& msg) {
     if (verbose || level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
-  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::CellConfig cell = datasets::DefaultCell();
+  if (!bench::ApplyRealism(realism, &cell)) {
+    std::fprintf(stderr, "--realism: unknown preset '%s' (one of: %s)\n", realism.c_str(),
+                 bench::kRealismPresets);
+    return 2;
+  }
   datasets::SceneGridOptions grid;
   grid.seed = seed;
   datasets::RenderOptions render;
@@ -157,10 +169,47 @@ int main(int argc, char** argv) {
     if (!sum.success) std::printf("  FAILED: %s\n", sum.failure_reason.c_str());
     Print("after RANSAC", sum.initial_plane, sim.true_plane, sim.true_radius_m, sim.true_radius_m);
     Print("calibrate", sum.plane, sim.true_plane, sum.tilt_radius_m, sim.true_radius_m);
+    {
+      calib::CalibrationOptions rounds_only = o;
+      rounds_only.dense.enabled = false;
+      const calib::CalibrationSummary s2 = calib::Calibrate(problem, rounds_only);
+      Print("rounds (no stage 7)", s2.plane, sim.true_plane, s2.tilt_radius_m, sim.true_radius_m);
+    }
+    const bench::EffectivePlane eff = bench::GlassEffectivePlane(sim);
+    if (eff.ok) {
+      std::printf("  glass: effective plane moved back by %.3f mm (delta over the returns %.3f mm "
+                  "range, mean incidence %.1f deg, %d returns)\n",
+                  eff.mean_shift_m * 1e3, eff.shift_range_m * 1e3,
+                  eff.mean_incidence_rad * kRadToDeg, eff.returns);
+      Print("effective vs front", eff.plane, sim.true_plane, sim.true_radius_m, sim.true_radius_m);
+      Print("calibrate vs effective", sum.plane, eff.plane, sum.tilt_radius_m, sim.true_radius_m);
+    }
     std::printf("  %-22s normal std %.5f deg  offset std %.4f mm  r std %.4f mm  inliers %d\n", "",
                 sum.normal_std_rad * kRadToDeg, sum.offset_std_m * 1e3, sum.radius_std_m * 1e3,
                 sum.inliers);
 
+    if (support_profile) {
+      // The start search's structure support along the true normal (stage 4's coarse samples).
+      calib::CalibrationOptions coarse = o;
+      coarse.selection = calib::PointSelection::kStaticSurfaces;
+      coarse.select.max_target_points /= o.select.coarse_budget_divisor;
+      coarse.select.max_source_points /= o.select.coarse_budget_divisor;
+      coarse.select.max_structure_points /= o.select.coarse_budget_divisor;
+      calib::internal::Scene sc = calib::internal::SplitScans(problem, coarse);
+      const calib::internal::Prepared cp = calib::internal::Prepare(sc, problem, coarse);
+      Points3 N;
+      const Points3 P = calib::internal::StackVirtual(cp, problem.nominal_tilt.radius(),
+                                                      Mat4::Identity(), &N);
+      for (double sh = -0.07; sh <= 0.0201; sh += 0.005) {
+        const geometry::Plane pl{sim.true_plane.n, sim.true_plane.d + sh};
+        std::printf("  support at offset %+5.1f mm: 1 cm %4d  2 cm %4d  3 cm %4d  (all 1 cm %5d)\n",
+                    sh * 1e3,
+                    calib::internal::StructureSupport(cp, problem, coarse, P, N, pl, 0.01, 2),
+                    calib::internal::StructureSupport(cp, problem, coarse, P, N, pl, 0.02, 2),
+                    calib::internal::StructureSupport(cp, problem, coarse, P, N, pl, 0.03, 2),
+                    calib::internal::StructureSupport(cp, problem, coarse, P, N, pl, 0.01, 2, false));
+      }
+    }
     // The same selection made with the truth.
     // Prepared with a tangential gate, so that the targets carry their spacing for the gated
     // solves below (selection and samples do not depend on it).

@@ -44,6 +44,7 @@
 
 #include "bench_util.hpp"
 #include "information_bound.hpp"
+#include "realism.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/datasets/scene_grid.hpp"
@@ -76,41 +77,8 @@ struct Flags {
   double tangential_factor = NAN;  // --tangential-gate F: nls.tangential_gate_factor = F
 };
 
-// The realism presets of --realism (docs/cell.md, "simulation:"): one departure from the model
-// the estimator assumes, at a size a real cell shows.
-const char* const kRealismPresets =
-    "none, grazing, flying-pixels, range-error, glass, bow, tilt-radius, tilt-axis, encoder, "
-    "unorganised";
-
-bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
-  datasets::SimulationConfig& sim = cell->simulation;
-  if (name == "none") return true;
-  if (name == "grazing") {
-    sim.grazing_returns.enabled = true;  // floor 10 deg, noise x5 at most
-  } else if (name == "flying-pixels") {
-    sim.mixed_pixels.probability = 0.5;
-    sim.mixed_pixels.jump_m = 0.05;
-  } else if (name == "range-error") {
-    sim.range_error.bias_m = 0.001;
-    sim.range_error.scale = 0.001;
-  } else if (name == "glass") {
-    sim.mirror_glass.thickness_m = 0.004;
-  } else if (name == "bow") {
-    sim.mirror_bow.sagitta_height_m = 0.0003;
-  } else if (name == "tilt-radius") {
-    cell->tilt.true_radius_offset_m = 0.003;
-  } else if (name == "tilt-axis") {
-    cell->tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
-    cell->tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
-  } else if (name == "encoder") {
-    cell->tilt.zero_offset_rad = 0.1 * kDegToRad;
-  } else if (name == "unorganised") {
-    sim.unorganised = true;
-  } else {
-    return false;
-  }
-  return true;
-}
+using bench::ApplyRealism;
+using bench::kRealismPresets;
 
 bool ParseFlags(int argc, char** argv, Flags& f) {
   auto number = [&](int& i, double lo, double hi, double* out) {
@@ -188,6 +156,8 @@ struct Result {
   double offset_error_m = 0.0, radius_error_m = 0.0;
   double seconds = 0.0;
   bench::InformationBound bound;
+  bench::EffectivePlane effective;  // the glass's (realism glass only)
+  geometry::MirrorError eff_error;
 };
 
 void PrintPercentiles(const char* name, const std::vector<double>& z, const char* expected) {
@@ -266,8 +236,8 @@ int main(int argc, char** argv) {
     csv << "scene,tip_deg,yaw_deg,shift_mm,boxes,success,termination,rot_err_deg,trans_err_mm,"
            "normal_err_deg,offset_err_mm,r_err_mm,normal_std_deg,offset_std_mm,r_std_mm,"
            "radius_estimated,inliers,seconds,bound_rot_deg,bound_offset_mm,bound_r_mm,"
-           "bound_points,misfit_max_z,misfit_worst,misfit_flagged,misfit_normal_shift_deg,"
-           "misfit_offset_shift_mm\n";
+           "bound_points,misfit_max_z,misfit_worst,misfit_flagged,eff_rot_err_deg,eff_trans_err_mm,"
+           "eff_offset_err_mm\n";
   }
 
   std::printf("%6s %7s %7s %7s %5s | %4s %9s %8s | %6s %6s %6s | %8s %6s | %s\n", "scene",
@@ -288,6 +258,9 @@ int main(int argc, char** argv) {
     res.error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), sim.true_plane);
     res.offset_error_m = res.summary.plane.Canonical().d - sim.true_plane.d;
     res.radius_error_m = res.summary.tilt_radius_m - sim.true_radius_m;
+    res.effective = bench::GlassEffectivePlane(sim);
+    if (res.effective.ok)
+      res.eff_error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), res.effective.plane);
     if (flags.bound)
       res.bound = bench::ComputeInformationBound(
           flags.noise_free ? sim : datasets::SimulateScene(cell, scene, clean));
@@ -310,19 +283,23 @@ int main(int argc, char** argv) {
         s.misfit.computed ? s.misfit.worst.c_str() : "(off)",
         s.misfit.flagged ? " FLAGGED" : (s.misfit.significant ? " (significant)" : ""));
     if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
+    if (res.effective.ok)
+      std::printf("       against the glass's effective plane (moved back %.2f mm): rot %.5f deg, "
+                  "trans %.4f mm\n",
+                  res.effective.mean_shift_m * 1e3, res.eff_error.rotation_rad * kRadToDeg,
+                  res.eff_error.translation_m * 1e3);
     if (flags.misfit_terms && s.misfit.computed) {
       std::printf("       misfit:");
       for (const calib::MisfitTerm& term : s.misfit.terms)
         std::printf(" %s %.4g+-%.2g %s (z %.1f);", term.name.c_str(), term.value, term.std,
                     term.unit.c_str(), term.z());
-      std::printf(" shift %.5f deg / %.4f mm\n", s.misfit.normal_shift_rad * kRadToDeg,
-                  s.misfit.offset_shift_m * 1e3);
+      std::printf(" (%d groups)\n", s.misfit.groups);
     }
     if (csv) {
       char buf[1024];
       std::snprintf(buf, sizeof(buf),
                     "%d,%.4f,%.4f,%.3f,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%d,"
-                    "%.4f,%.9g,%.9g,%.9g,%d,%.4g,%s,%d,%.9g,%.9g\n",
+                    "%.4f,%.9g,%.9g,%.9g,%d,%.4g,%s,%d,%.9g,%.9g,%.9g\n",
                     scene.index, tip, yaw, shift, scene.box_count, s.success ? 1 : 0,
                     geometry::ToString(s.termination), res.error.rotation_rad * kRadToDeg,
                     res.error.translation_m * 1e3, res.error.normal_angle_rad * kRadToDeg,
@@ -332,7 +309,9 @@ int main(int argc, char** argv) {
                     res.bound.rotation_std_rad * kRadToDeg, res.bound.offset_std_m * 1e3,
                     res.bound.radius_std_m * 1e3, res.bound.virtual_points, s.misfit.max_abs_z,
                     s.misfit.worst.c_str(), s.misfit.flagged ? 1 : 0,
-                    s.misfit.normal_shift_rad * kRadToDeg, s.misfit.offset_shift_m * 1e3);
+                    res.effective.ok ? res.eff_error.rotation_rad * kRadToDeg : NAN,
+                    res.effective.ok ? res.eff_error.translation_m * 1e3 : NAN,
+                    res.effective.ok ? (res.summary.plane.Canonical().d - res.effective.plane.d) * 1e3 : NAN);
       csv << buf;
       csv.flush();
     }

@@ -91,19 +91,19 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
   // The model check (calibrate.hpp, ModelMisfit): written whenever it ran.
   if (s.misfit.computed) {
     const calib::ModelMisfit& m = s.misfit;
-    Document& mm = doc["model_misfit"];
-    mm["flagged"] = m.flagged;
-    mm["significant"] = m.significant;
-    mm["max_abs_z"] = m.max_abs_z;
+    Document& mm = doc["model_check"];
+    mm["verdict"] = m.flagged ? "misfit" : "fits";
     mm["worst"] = m.worst;
-    mm["normal_shift_deg"] = m.normal_shift_rad * kRadToDeg;
-    mm["offset_shift_mm"] = m.offset_shift_m * 1e3;
-    Document& terms = mm["terms"] = Document::Object();
+    mm["max_abs_z"] = m.max_abs_z;
+    mm["groups"] = m.groups;
+    Document& terms = mm["statistics"] = Document::Object();
     for (const calib::MisfitTerm& t : m.terms) {
       Document& term = terms[t.name];
       term["value"] = t.value;
       term["std"] = t.std;
+      term["z"] = t.z();
       term["unit"] = t.unit;
+      term["tested"] = t.tested;
     }
   }
 

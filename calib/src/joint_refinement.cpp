@@ -187,15 +187,13 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     out->offset_std_m = std::sqrt(cov.tangent(2, 2));
     out->radius_std_m = estimate_r ? std::sqrt(cov.tangent(3, 3)) : 0.0;
   }
-  ModelMisfit& misfit = out->misfit;
-  misfit.flagged = misfit.significant && (misfit.normal_shift_rad > out->normal_std_rad ||
-                                          std::abs(misfit.offset_shift_m) > out->offset_std_m);
+  const ModelMisfit& misfit = out->misfit;
   if (misfit.flagged) {
     std::ostringstream os;
     os << "model misfit: " << misfit.worst << " at " << misfit.max_abs_z
-       << " standard deviations; freeing it moves the mirror " << misfit.normal_shift_rad * kRadToDeg
-       << " deg / " << misfit.offset_shift_m * 1e3
-       << " mm, more than the reported std: the data hold structure the model does not explain";
+       << " standard deviations (jackknife over " << misfit.groups
+       << " tiles): the data hold structure the model does not explain, the reported "
+          "standard deviations do not hold";
     Log(LogLevel::kWarning, os.str());
   }
   out->residual_rms_m = st.rms;

@@ -43,7 +43,12 @@
 #include "model_misfit.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <array>
+#include <functional>
+#include <sstream>
+#include <unordered_map>
 #include <cmath>
 
 #include "mirrorcal/geometry/manifold.hpp"
@@ -80,12 +85,86 @@ struct ScanTerms {
   Vec3 centre;
 };
 
+// The family a statistic belongs to, as MisfitOptions::tested names it.
+std::string TestedFamily(const std::string& name) {
+  return name.rfind("tilts_", 0) == 0 ? std::string("tilts") : name;
+}
+
 Mat4 AxisTurned(double theta, double r, double alpha, double beta) {
   geometry::TiltUnitModel unit = geometry::TiltUnitModel::Paper(r);
   unit.axis_direction = (Eigen::AngleAxisd(beta, Vec3::UnitZ()) *
                          Eigen::AngleAxisd(alpha, Vec3::UnitX())) *
                         (-Vec3::UnitY());
   return unit.TBaseTilted(theta);
+}
+
+// (iii) The direct scan's floor against the cell's: the turn about y_B of the floor plane
+// fitted to the direct points within 1 cm of the floor (after a 5 cm pass), as
+// EstimateEncoderOffset measures it (calibrate.cpp). An encoder zero offset turns the direct
+// scan, and every tilt, by delta about the tilt axis while the model takes commanded for
+// physical: the floor then leans by delta about y. Jackknife over `blocks` runs of consecutive
+// points (rows of an organised scan). Not computed when the floor normal is nearly y_B.
+bool FloorTiltAboutY(const CalibrationProblem& problem, int blocks, MisfitTerm* term) {
+  const Vec3& nb = problem.floor_normal_base;
+  if (std::hypot(nb.x(), nb.z()) < 0.1) return false;
+  const Points3& D = problem.direct_points_base;
+  struct Moments {
+    double n = 0.0;
+    Vec3 s1 = Vec3::Zero();
+    Mat3 s2 = Mat3::Zero();
+    void Add(const Vec3& p) { n += 1.0, s1 += p, s2 += p * p.transpose(); }
+  };
+  auto fit = [](const Moments& m, Vec3* normal, Vec3* mean) {
+    if (m.n < 100.0) return false;
+    *mean = m.s1 / m.n;
+    const Mat3 C = m.s2 / m.n - *mean * mean->transpose();
+    const Eigen::SelfAdjointEigenSolver<Mat3> eig(C);
+    *normal = eig.eigenvectors().col(0);
+    return true;
+  };
+  Moments all;
+  for (Eigen::Index i = 0; i < D.cols(); ++i)
+    if (D.col(i).allFinite() && std::abs(problem.HeightAboveFloor(D.col(i))) < 0.05)
+      all.Add(D.col(i));
+  Vec3 n0, m0;
+  if (!fit(all, &n0, &m0)) return false;
+  std::vector<Moments> block(blocks);
+  const Eigen::Index per = std::max<Eigen::Index>(1, (D.cols() + blocks - 1) / blocks);
+  Moments total;
+  for (Eigen::Index i = 0; i < D.cols(); ++i) {
+    if (!D.col(i).allFinite() || std::abs(n0.dot(D.col(i) - m0)) >= 0.01) continue;
+    block[std::min<Eigen::Index>(blocks - 1, i / per)].Add(D.col(i));
+    total.Add(D.col(i));
+  }
+  const double ref = std::atan2(-nb.x(), -nb.z());
+  auto angle = [&](const Moments& m, double* a) {
+    Vec3 n, mean;
+    if (!fit(m, &n, &mean)) return false;
+    if (n.dot(nb) < 0.0) n = -n;
+    *a = std::atan2(-n.x(), -n.z()) - ref;
+    return true;
+  };
+  double full = 0.0;
+  if (!angle(total, &full)) return false;
+  std::vector<double> jack;
+  for (const Moments& b : block) {
+    if (b.n == 0.0) continue;
+    Moments leave = total;
+    leave.n -= b.n, leave.s1 -= b.s1, leave.s2 -= b.s2;
+    double a = 0.0;
+    if (angle(leave, &a)) jack.push_back(a);
+  }
+  if (jack.size() < 2) return false;
+  double mean = 0.0, ss = 0.0;
+  for (double a : jack) mean += a;
+  mean /= jack.size();
+  for (double a : jack) ss += (a - mean) * (a - mean);
+  const double J = static_cast<double>(jack.size());
+  term->name = "floor_tilt_about_y";
+  term->unit = "deg";
+  term->value = full * kRadToDeg;
+  term->std = std::sqrt((J - 1.0) / J * ss) * kRadToDeg;
+  return true;
 }
 
 }  // namespace
@@ -162,99 +241,164 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     return e;
   };
 
-  // Normal equations of the augmented model (columns scaled to unit diagonal for conditioning).
-  Square A = Square::Zero();
-  Column b = Column::Zero();
+  // Normal equations per (scan, group): the groups are tiles of the direct image
+  // (MisfitOptions::tile_bins), the unit the jackknife deletes.
+  std::vector<int> scan_slot(scene.scans.size(), -1);
+  std::vector<int> scans;  // scene.scans indices that hold pairs
+  std::unordered_map<int, int> group_of_tile;
+  struct Block {
+    Square A = Square::Zero();
+    Column b = Column::Zero();
+  };
+  std::vector<std::vector<Block>> blocks;  // [group][slot]
   Row g;
   std::size_t n_pairs = 0;
   for (const auto& task : pairs)
     for (const DensePair& p : task) {
+      if (scan_slot[p.scan] < 0) {
+        scan_slot[p.scan] = static_cast<int>(scans.size());
+        scans.push_back(p.scan);
+        for (auto& gr : blocks) gr.resize(scans.size());
+      }
+      const int tile = target.index.Tile(p.target, mo.tile_bins);
+      auto it = group_of_tile.find(tile);
+      if (it == group_of_tile.end()) {
+        it = group_of_tile.emplace(tile, static_cast<int>(blocks.size())).first;
+        blocks.emplace_back(scans.size());
+      }
       const double e = row(p, &g);
       const double w = HuberWeight(e, huber_m);
-      A.noalias() += w * g.transpose() * g;
-      b.noalias() += (w * e) * g.transpose();
+      Block& blk = blocks[it->second][scan_slot[p.scan]];
+      blk.A.noalias() += w * g.transpose() * g;
+      blk.b.noalias() += (w * e) * g.transpose();
       ++n_pairs;
     }
-  if (n_pairs < static_cast<std::size_t>(4 * columns)) return out;
-  // Terms without any support in these pairs (no virtual pair: no bow or glass) are left out.
-  std::vector<int> used;
-  for (int c = 0; c < columns; ++c)
-    if (A(c, c) > 0.0) used.push_back(c);
-  const int nu = static_cast<int>(used.size());
-  auto solve_with = [&](const std::vector<int>& cols, Eigen::VectorXd* x, Eigen::MatrixXd* bread) {
+  const int G = static_cast<int>(blocks.size());
+  const int S = static_cast<int>(scans.size());
+  if (n_pairs < static_cast<std::size_t>(4 * columns) || G < mo.min_groups) return out;
+  std::vector<Block> total(S);  // per scan, over every group
+  for (const auto& gr : blocks)
+    for (int s = 0; s < S; ++s) total[s].A += gr[s].A, total[s].b += gr[s].b;
+
+  // Least squares in the columns `cols` of the normal equations (A, b), columns scaled to unit
+  // diagonal for conditioning: the Gauss-Newton step from the final state.
+  auto solve = [](const Square& A, const Column& b, const std::vector<int>& cols,
+                  Eigen::VectorXd* x) {
     const int nc = static_cast<int>(cols.size());
     Eigen::MatrixXd As(nc, nc);
     Eigen::VectorXd bs(nc), scale(nc);
-    for (int i = 0; i < nc; ++i) scale(i) = 1.0 / std::sqrt(A(cols[i], cols[i]));
+    for (int i = 0; i < nc; ++i) {
+      if (!(A(cols[i], cols[i]) > 0.0)) return false;
+      scale(i) = 1.0 / std::sqrt(A(cols[i], cols[i]));
+    }
     for (int i = 0; i < nc; ++i) {
       bs(i) = b(cols[i]) * scale(i);
       for (int j = 0; j < nc; ++j) As(i, j) = A(cols[i], cols[j]) * scale(i) * scale(j);
     }
-    As.diagonal().array() += 1e-12;
     const Eigen::LDLT<Eigen::MatrixXd> ldlt(As);
     if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return false;
+    if (ldlt.vectorD().minCoeff() < 1e-10 * ldlt.vectorD().maxCoeff()) return false;
     *x = (-ldlt.solve(bs)).cwiseProduct(scale);
-    if (bread) {
-      *bread = ldlt.solve(Eigen::MatrixXd::Identity(nc, nc));
-      *bread = scale.asDiagonal() * (*bread) * scale.asDiagonal();
-    }
     return x->allFinite();
   };
-  Eigen::VectorXd x;
-  Eigen::MatrixXd bread;
-  if (!solve_with(used, &x, &bread)) return out;
 
-  // Sandwich, clusters = tiles of the direct image, residuals under the augmented solution.
-  Column x_full = Column::Zero();
-  for (int i = 0; i < nu; ++i) x_full(used[i]) = x(i);
-  std::vector<Column> tile_score;
-  for (const auto& task : pairs)
-    for (const DensePair& p : task) {
-      const double e0 = row(p, &g);
-      const double w = HuberWeight(e0, huber_m);
-      const double e = e0 + g.dot(x_full.transpose());
-      const int tile = target.index.Tile(p.target, o.dense.cluster_tile_bins);
-      if (tile >= static_cast<int>(tile_score.size()))
-        tile_score.resize(static_cast<std::size_t>(tile) + 1, Column::Zero());
-      tile_score[tile].noalias() += (w * e) * g.transpose();
-    }
-  Eigen::MatrixXd meat = Eigen::MatrixXd::Zero(nu, nu);
-  for (const Column& full : tile_score) {
-    Eigen::VectorXd sc(nu);
-    for (int i = 0; i < nu; ++i) sc(i) = full(used[i]);
-    meat.noalias() += sc * sc.transpose();
+  // A statistic: a function of the per-scan normal equations. Its value on all the pairs, its
+  // delete-one-group jackknife std: var = (G - 1) / G sum_g (f_(-g) - mean f_(-g))^2 (Efron &
+  // Stein 1981; with tiles as groups it holds for residuals correlated within a tile, which the
+  // per-pair sandwich does not).
+  struct Stat {
+    std::string name, unit;
+    double to_unit;
+    std::function<bool(const std::vector<Block>&, double*)> f;
+  };
+  std::vector<Stat> stats;
+  std::vector<int> base(k);
+  for (int c = 0; c < k; ++c) base[c] = c;
+  // (i) One effect at a time: the term's size with the mirror and r free.
+  for (int t = 0; t < kTerms; ++t) {
+    const int c = k + t;
+    std::vector<int> cols = base;
+    cols.push_back(c);
+    stats.push_back({kInfo[t].name, kInfo[t].unit, kInfo[t].to_unit,
+                     [=](const std::vector<Block>& bl, double* v) {
+                       Square A = Square::Zero();
+                       Column b = Column::Zero();
+                       for (const Block& x : bl) A += x.A, b += x.b;
+                       Eigen::VectorXd sol;
+                       if (!solve(A, b, cols, &sol)) return false;
+                       *v = sol(k);
+                       return true;
+                     }});
   }
-  const Eigen::MatrixXd V = bread * meat * bread;
+  // (ii) The tilts' disagreement: each reflection scan's pairs alone refit (n, d[, r]); the
+  // difference of scan s's refit from the first scan's, per component (the normal's two tangent
+  // components at the final n, in rad; d, r in m). One capture's tilts share the mirror and
+  // the tilt unit: a model that fits gives them one plane within the noise.
+  for (int s = 1; s < S; ++s)
+    for (int c = 0; c < k; ++c) {
+      static const char* const kComp[] = {"normal_a", "normal_b", "offset", "radius"};
+      static const char* const kUnit[] = {"deg", "deg", "mm", "mm"};
+      static const double kTo[] = {kRadToDeg, kRadToDeg, 1e3, 1e3};
+      std::ostringstream name;
+      name << "tilts_" << scans[0] << "_" << scans[s] << "_" << kComp[c];
+      stats.push_back({name.str(), kUnit[c], kTo[c],
+                       [=](const std::vector<Block>& bl, double* v) {
+                         Eigen::VectorXd x0, xs;
+                         if (!solve(bl[0].A, bl[0].b, base, &x0) ||
+                             !solve(bl[s].A, bl[s].b, base, &xs))
+                           return false;
+                         *v = xs(c) - x0(c);
+                         return true;
+                       }});
+    }
 
-  std::vector<int> flagged_cols;
-  for (int i = 0; i < nu; ++i) {
-    const int c = used[i];
-    if (c < k) continue;
-    const TermInfo& info = kInfo[c - k];
+  std::vector<Block> leave(S);
+  for (const Stat& st_ : stats) {
+    double full = 0.0;
+    if (!st_.f(total, &full)) continue;
+    std::vector<double> jack;
+    jack.reserve(G);
+    for (int gi = 0; gi < G; ++gi) {
+      for (int s = 0; s < S; ++s)
+        leave[s].A = total[s].A - blocks[gi][s].A, leave[s].b = total[s].b - blocks[gi][s].b;
+      double v = 0.0;
+      if (st_.f(leave, &v)) jack.push_back(v);
+    }
+    if (static_cast<int>(jack.size()) < G - 1 || jack.size() < 2) continue;
+    double mean = 0.0;
+    for (double v : jack) mean += v;
+    mean /= jack.size();
+    double ss = 0.0;
+    for (double v : jack) ss += (v - mean) * (v - mean);
+    const double J = static_cast<double>(jack.size());
     MisfitTerm term;
-    term.name = info.name;
-    term.unit = info.unit;
-    term.value = x(i) * info.to_unit;
-    term.std = std::sqrt(std::max(0.0, V(i, i))) * info.to_unit;
+    term.name = st_.name;
+    term.unit = st_.unit;
+    term.value = full * st_.to_unit;
+    term.std = std::sqrt((J - 1.0) / J * ss) * st_.to_unit;
+    term.tested = std::find(mo.tested.begin(), mo.tested.end(), TestedFamily(term.name)) !=
+                  mo.tested.end();
     const double z = std::abs(term.z());
-    if (z > out.max_abs_z) {
+    if (term.tested && z > out.max_abs_z) {
       out.max_abs_z = z;
       out.worst = term.name;
     }
-    if (z > mo.z_limit) flagged_cols.push_back(c);
     out.terms.push_back(term);
   }
-  out.significant = !flagged_cols.empty();
-  if (out.significant) {
-    std::vector<int> cols;
-    for (int c = 0; c < k; ++c) cols.push_back(c);
-    cols.insert(cols.end(), flagged_cols.begin(), flagged_cols.end());
-    Eigen::VectorXd xf;
-    if (solve_with(cols, &xf, nullptr)) {
-      out.normal_shift_rad = xf.head<2>().norm();
-      out.offset_shift_m = xf(2);
+  {
+    MisfitTerm term;
+    if (FloorTiltAboutY(problem, mo.floor_blocks, &term)) {
+      term.tested = std::find(mo.tested.begin(), mo.tested.end(), term.name) != mo.tested.end();
+      if (term.tested && std::abs(term.z()) > out.max_abs_z) {
+        out.max_abs_z = std::abs(term.z());
+        out.worst = term.name;
+      }
+      out.terms.push_back(term);
     }
   }
+  out.groups = G;
+  out.significant = out.max_abs_z > mo.z_limit;
+  out.flagged = out.significant;
   out.computed = true;
   return out;
 }

@@ -186,6 +186,9 @@ std::string GateOptions::Validate() const {
 std::string MisfitOptions::Validate() const {
   Checker c;
   c.Positive(z_limit, "z_limit");
+  c.AtLeast(tile_bins, 1, "tile_bins");
+  c.AtLeast(min_groups, 2, "min_groups");
+  c.AtLeast(floor_blocks, 2, "floor_blocks");
   c.AtLeast(glass_refractive_index, 1.0, "glass_refractive_index");
   c.AtLeast(glass_group_index, 1.0, "glass_group_index");
   return c.error();

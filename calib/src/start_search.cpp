@@ -188,7 +188,26 @@ class StartSearch {
       if (probe_score <= best_score_) break;
       const int before = best_score_;
       TryStart(probe_best, "probe");
-      if (best_score_ <= before) break;
+      if (best_score_ > before) continue;
+      // The polish slid away from a probe the structure supports better: its cost on the coarse,
+      // floor-dominated samples has a minimum the structure rejects. A floor seen through a
+      // near-vertical mirror pins d only through the mirror's small tip (the reflected floor
+      // moves 2 delta n_z), so an in-plane displacement of the virtual floor, which no plane
+      // explains (the refraction of a second-surface mirror shifts it by millimetres), is
+      // fitted by sliding d by centimetres (4 mm glass, 3.4 deg tip: -53 mm, support 18 -> the
+      // probe's 71). The structure support is the search's criterion: keep the probe's plane,
+      // and let the joint refinement, which weights the structure, polish it.
+      if (probe_score > best_score_) {
+        std::ostringstream os;
+        os << "ICP polish of the probe lost structure support (" << best_score_ << " < "
+           << probe_score << "): keeping the probe's plane (n " << probe_best.n.transpose()
+           << ", d " << probe_best.d << ")";
+        Log(LogLevel::kDebug, os.str());
+        best_.plane = probe_best.Canonical();
+        best_score_ = probe_score;
+        continue;
+      }
+      break;
     }
   }
 

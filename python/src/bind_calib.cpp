@@ -162,6 +162,8 @@ void BindCalib(py::module_& m) {
   OptionsClass<MisfitOptions>(m, "MisfitOptions", "The model check (experimental, off)")
       .field("enabled", &MisfitOptions::enabled, "")
       .field("z_limit", &MisfitOptions::z_limit, "")
+      .field("tile_bins", &MisfitOptions::tile_bins, "")
+      .field("min_groups", &MisfitOptions::min_groups, "")
       .field("glass_refractive_index", &MisfitOptions::glass_refractive_index, "")
       .field("glass_group_index", &MisfitOptions::glass_group_index, "")
       .validate().finish();
@@ -306,6 +308,7 @@ void BindCalib(py::module_& m) {
       .def_readonly("unit", &MisfitTerm::unit)
       .def_readonly("value", &MisfitTerm::value)
       .def_readonly("std", &MisfitTerm::std)
+      .def_readonly("tested", &MisfitTerm::tested)
       .def_property_readonly("z", &MisfitTerm::z);
   py::class_<ModelMisfit>(m, "ModelMisfit")
       .def_readonly("computed", &ModelMisfit::computed)
@@ -314,8 +317,7 @@ void BindCalib(py::module_& m) {
       .def_readonly("worst", &ModelMisfit::worst)
       .def_readonly("significant", &ModelMisfit::significant)
       .def_readonly("flagged", &ModelMisfit::flagged)
-      .def_readonly("normal_shift_rad", &ModelMisfit::normal_shift_rad)
-      .def_readonly("offset_shift_m", &ModelMisfit::offset_shift_m);
+      .def_readonly("groups", &ModelMisfit::groups);
 
   using S = CalibrationSummary;
   py::class_<S>(m, "CalibrationSummary",

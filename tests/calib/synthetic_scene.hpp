@@ -115,12 +115,19 @@ inline double NoiseAlongRay(std::mt19937_64& rng, double sigma) {
   return sigma > 0 ? std::normal_distribution<double>(0.0, sigma)(rng) : 0.0;
 }
 
+// A departure from the estimator's model for the model-check tests: the true tilt axis turned
+// about x_B from -y_B (TiltConfig::True's convention).
+struct ModelDeparture {
+  double axis_about_x_rad = 0.0;
+};
+
 // The scans: a direct one at tilt 0 and one per tilt angle; each tilted scan returns points
 // seen through the true mirror (as virtual points) and points seen directly.
 inline calib::CalibrationProblem MakeProblem(const SyntheticCell& cell,
                                              const std::vector<double>& tilts_rad,
                                              double sigma_m, std::uint64_t seed,
-                                             double sigma_direct_m = -1.0) {
+                                             double sigma_direct_m = -1.0,
+                                             const ModelDeparture& departure = {}) {
   if (sigma_direct_m < 0.0) sigma_direct_m = sigma_m;
   std::mt19937_64 rng(seed);
   calib::CalibrationProblem pb;
@@ -141,7 +148,12 @@ inline calib::CalibrationProblem MakeProblem(const SyntheticCell& cell,
 
   const geometry::Plane mirror = cell.true_mirror.plane();
   for (double theta : tilts_rad) {
-    const Mat4 T_base_tilted = geometry::TiltTransform(theta, cell.true_r);
+    geometry::TiltUnitModel true_unit = geometry::TiltUnitModel::Paper(cell.true_r);
+    true_unit.axis_direction =
+        Eigen::AngleAxisd(departure.axis_about_x_rad, Vec3::UnitX()) * (-Vec3::UnitY());
+    const Mat4 T_base_tilted = departure.axis_about_x_rad == 0.0
+                                   ? geometry::TiltTransform(theta, cell.true_r)
+                                   : true_unit.TBaseTilted(theta);
     const Mat4 T_tilted_base = InverseOrthogonal(T_base_tilted);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
     const Vec3 axis = T_base_tilted.topLeftCorner<3, 3>() * Vec3::UnitZ();

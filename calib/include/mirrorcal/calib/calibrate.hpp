@@ -105,37 +105,37 @@ struct PointCounts {
   int dense_tilted_direct = 0;
 };
 
-/// One departure from the estimator's model, tested on the dense pairs (ModelMisfit).
+/// One statistic of the model check (ModelMisfit): zero in expectation when the model fits.
 struct MisfitTerm {
-  std::string name;    ///< range_bias, range_scale, tilt_axis_x, tilt_axis_z, encoder_offset,
-                       ///< mirror_bow_height, mirror_bow_width, mirror_glass
+  /// tilts_<i>_<j>_{normal_a,normal_b,offset,radius}: scan j's own refit of the mirror (normal
+  /// tangent components, d) and r minus scan i's; or one effect at a time, its size with the
+  /// mirror and r free: range_bias, range_scale, tilt_axis_x, tilt_axis_z, encoder_offset,
+  /// mirror_bow_height, mirror_bow_width, mirror_glass.
+  std::string name;
   std::string unit;    ///< of value and std: mm, ppm, deg
-  double value = 0.0;  ///< its least-squares size with the mirror, r and every other term free
-  double std = 0.0;    ///< cluster-robust standard deviation (same clusters as stage 7)
+  double value = 0.0;
+  double std = 0.0;    ///< delete-one-tile jackknife standard deviation
+  bool tested = false; ///< enters the verdict (MisfitOptions::tested)
   double z() const { return std > 0.0 ? value / std : 0.0; }
 };
 
-/// EXPERIMENTAL (MisfitOptions::enabled, off by default: it does not yet tell captures that fit
-/// from captures that do not). Does the model the estimator assumes (a flat first-surface
-/// mirror, a range-exact sensor, the paper's tilt unit) explain the data? Each term is an effect a real cell shows and the model
-/// leaves out; the final dense pairs are solved again with the mirror, r and all the terms free,
-/// and a term whose size is many standard deviations from zero is structure the residuals hold
-/// that the model cannot explain (docs/accuracy.md, "Model misfit"). Then the estimate is not
-/// to be trusted to its reported standard deviation, however small its residuals: the mirror
-/// may have absorbed the effect. normal_shift / offset_shift say how far the mirror moves when
-/// the flagged terms are freed: an order of magnitude of the error the misfit may have caused.
+/// The model check (MisfitOptions; docs/accuracy.md, "Model misfit"). Does the model the
+/// estimator assumes (a flat first-surface mirror, a range-exact sensor, the paper's tilt unit)
+/// explain the data? Statistics of the final dense pairs that are zero when it does, each
+/// against its own noise (a jackknife over tiles of the direct image). The main one: every
+/// reflection scan refits the mirror and r alone; a tilt axis off y, an encoder offset, a bowed
+/// mirror or refracting glass make the tilts' planes disagree, since each tilt sees the mirror
+/// at its own angles and places. When flagged, the estimate is not to be trusted to its
+/// reported standard deviations, however small its residuals.
 struct ModelMisfit {
-  bool computed = false;        ///< false: no dense refinement, or MisfitOptions::enabled off
+  bool computed = false;        ///< false: no dense refinement, MisfitOptions::enabled off, or too few groups
   std::vector<MisfitTerm> terms;
-  double max_abs_z = 0.0;       ///< the largest |value / std| over the terms
-  std::string worst;            ///< the name of that term
-  /// Some term is beyond MisfitOptions::z_limit standard deviations: the data show it.
+  int groups = 0;               ///< jackknife groups (tiles)
+  double max_abs_z = 0.0;       ///< the largest |z| over the tested statistics
+  std::string worst;            ///< the name of that statistic
+  /// Some tested statistic is beyond MisfitOptions::z_limit: the model does not fit.
   bool significant = false;
-  /// Significant and material: freeing the significant terms moves the mirror by more than its
-  /// reported standard deviation (normal or offset), so that std understates the error.
-  bool flagged = false;
-  double normal_shift_rad = 0.0;  ///< the mirror normal's turn when the significant terms are freed
-  double offset_shift_m = 0.0;    ///< the change of d then
+  bool flagged = false;         ///< = significant (the verdict: misfit)
 };
 
 struct CalibrationSummary {

@@ -225,8 +225,26 @@ struct DenseOptions {
 /// differently from none (docs/accuracy.md, "Model misfit").
 struct MisfitOptions {
   bool enabled = false;
-  /// A term is significant when |value / std| exceeds this.
-  double z_limit = 10.0;
+  /// The verdict: misfit when a tested statistic's |value / std| exceeds this. Clean captures
+  /// with noise reach |z| <= 4.3 over the tested statistics (docs/accuracy.md).
+  double z_limit = 6.0;
+  /// Jackknife groups: tiles of tile_bins x tile_bins bins of the direct image's projective
+  /// index (stage 7's bins); each deletes one tile's pairs.
+  int tile_bins = 64;
+  /// Fewer groups: the check is not computed (a jackknife over few groups is no std).
+  int min_groups = 8;
+  /// The floor-tilt statistic's jackknife: runs of consecutive direct points (image rows).
+  int floor_blocks = 64;
+  /// The statistics that enter the verdict, by family: "tilts" (the reflection scans' own
+  /// refits of (n, d, r) against each other), and the one-effect-at-a-time terms range_bias,
+  /// range_scale, tilt_axis_x, tilt_axis_z, encoder_offset, mirror_bow_height,
+  /// mirror_bow_width, mirror_glass, and floor_tilt_about_y (the direct scan's floor leaning
+  /// about the tilt axis: an encoder zero offset). The others are reported, not judged:
+  /// encoder_offset's column is nearly a turn of the mirror (|z| ~ 10 on clean captures),
+  /// range_scale's nearly the offset's.
+  std::vector<std::string> tested = {"tilts", "tilt_axis_x", "tilt_axis_z", "range_bias",
+                                     "mirror_bow_height", "mirror_bow_width", "mirror_glass",
+                                     "floor_tilt_about_y"};
   /// The glass term's shape: a sheet of this phase and group index (soda-lime glass 1.5).
   double glass_refractive_index = 1.5;
   double glass_group_index = 1.5;

@@ -37,6 +37,28 @@ bool PathWithin(const std::string& inner, const std::string& outer) {
   return true;
 }
 
+void CheckOutputNotInput(const std::string& out, const std::string& flag,
+                         const std::vector<NamedInput>& inputs, OutputKind kind) {
+  if (out.empty()) throw InputError("<cli>", flag, "must not be empty");
+  std::error_code ec;
+  for (const NamedInput& in : inputs) {
+    if (in.path.empty() || in.path == "<built-in default>" || !fs::exists(in.path, ec)) continue;
+    const std::string what = "the input " + in.flag + " '" + in.path + "'";
+    std::error_code e2;
+    if (fs::exists(out, e2) && fs::equivalent(out, in.path, e2) && !e2)
+      throw InputError("<cli>", flag, "'" + out + "' is " + what + "; refusing to overwrite it");
+    if (fs::is_directory(in.path, e2) && PathWithin(out, in.path))
+      throw InputError("<cli>", flag,
+                       "'" + out + "' lies inside " + what +
+                           " (inputs are never modified); write the output elsewhere");
+    if (kind == OutputKind::kDirectory && PathWithin(in.path, out))
+      throw InputError("<cli>", flag,
+                       "'" + out + "' holds " + what +
+                           " (the output directory is written into; inputs are never modified); "
+                           "write the output elsewhere");
+  }
+}
+
 // Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and the
 // calibrated plane lies near that mirror's nominal one (a calibration of another cell does not).
 void CheckCalibrationMatchesCell(const calib::LoadedCalibration& c, const std::string& path,

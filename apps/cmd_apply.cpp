@@ -91,15 +91,10 @@ Request Resolve(const ApplyFlags& f) {
   if (!fs::is_directory(parent, ec))
     throw InputError(kCli, "--out", "directory '" + parent.string() + "' does not exist");
   if (fs::is_directory(f.out, ec)) throw InputError(kCli, "--out", f.out + " is a directory");
-  if (PathWithin(f.out, f.capture))
-    throw InputError(kCli, "--out",
-                     f.out + " lies inside the capture " + f.capture +
-                         " (an input, never written to); choose another path");
-  for (const auto& [flag, path] : {std::pair<std::string, std::string>{"--calibration", f.calibration},
-                                   {"--cell", r.cell_path}}) {
-    if (path != kBuiltInCell && fs::exists(f.out, ec) && fs::equivalent(f.out, path, ec))
-      throw InputError(kCli, "--out", f.out + " is the input " + flag + "; choose another path");
-  }
+  CheckOutputNotInput(f.out, "--out",
+                      {{"--capture", f.capture}, {"--calibration", f.calibration},
+                       {"--cell", r.cell_path == kBuiltInCell ? std::string() : r.cell_path}},
+                      OutputKind::kFile);
   if (!f.force && fs::exists(f.out, ec))
     throw InputError(kCli, "--out", f.out + " exists (pass --force to replace it)");
   return r;

@@ -111,9 +111,10 @@ int RunCalibrate(const CalibrateArgs& a) {
   if (!(a.max_residual_mm > 0.0)) throw InputError("<cli>", "--max-residual-mm", "must be > 0");
   if (a.threads < 1 || a.threads > kMaxThreads)
     throw InputError("<cli>", "--threads", "must be in [1, " + std::to_string(kMaxThreads) + "]");
-  std::vector<std::string> inputs = a.captures;
-  inputs.push_back(a.cell);
-  datasets::CheckOutputIsNotInput(a.out, "--out", inputs);
+  std::vector<NamedInput> inputs;
+  for (const std::string& c : a.captures) inputs.push_back({"--capture", c});
+  inputs.push_back({"--cell", a.cell});
+  CheckOutputNotInput(a.out, "--out", inputs, OutputKind::kFile);
   const datasets::CellConfig cell = datasets::LoadCell(a.cell);
   calib::CalibrationProvenance prov;
   prov.mirrorcal_version = MIRRORCAL_VERSION;

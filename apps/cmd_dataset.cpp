@@ -33,6 +33,7 @@ void RegisterDataset(CLI::App& app, int& exit_code) {
   eval->add_flag("--force,--overwrite", o.overwrite, "Replace an existing eval set directory");
   eval->callback([&exit_code] {
     o.noise = !no_noise;
+    CheckOutputNotInput(out, "--out", {{"--cell", cell_path}}, OutputKind::kDirectory);
     const datasets::CellConfig cell =
         cell_path.empty() ? datasets::DefaultCell() : datasets::LoadCell(cell_path);
     const auto t0 = std::chrono::steady_clock::now();

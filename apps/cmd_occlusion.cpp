@@ -126,18 +126,15 @@ Request Resolve(const OcclusionFlags& f) {
     throw InputError(kCli, "--out", f.out + " exists and is not a directory");
   std::vector<std::pair<std::string, std::string>> inputs = {{"--cell", f.cell}};
   for (const std::string& c : f.calibrations) inputs.push_back({"--calibration", c});
-  for (const auto& [flag, path] : inputs) {
+  for (const auto& [flag, path] : inputs)
     if (!fs::is_regular_file(path, ec)) throw InputError(path, "<file>", "cannot be read (" + flag + ")");
-    if (PathWithin(path, out))
-      throw InputError(kCli, "--out", f.out + " holds the input " + path + " (" + flag +
-                                          "); choose another output directory");
-  }
-  if (!f.capture.empty()) {
-    if (!fs::is_directory(f.capture, ec))
-      throw InputError(f.capture, "<dir>", "capture directory cannot be read (--capture)");
-    if (PathWithin(out, f.capture) || PathWithin(f.capture, out))
-      throw InputError(kCli, "--out", f.out + " and the capture " + f.capture +
-                                          " overlap; choose another output directory");
+  if (!f.capture.empty() && !fs::is_directory(f.capture, ec))
+    throw InputError(f.capture, "<dir>", "capture directory cannot be read (--capture)");
+  {
+    std::vector<NamedInput> named;
+    for (const auto& [flag, path] : inputs) named.push_back({flag, path});
+    named.push_back({"--capture", f.capture});
+    CheckOutputNotInput(f.out, "--out", named, OutputKind::kDirectory);
   }
   if (!f.overwrite)
     for (const char* name : {kFusedName, kJsonName, kBevName, kDetectionsName, kBoxesPngName})

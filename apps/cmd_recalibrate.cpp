@@ -70,6 +70,25 @@ std::string Summary(const calib::RecalibrateResult& r, const std::string& backen
   os << "  " << r.reason << "\n";
   os << "  backend: " << backend << "\n";
   if (r.drift_checked) PrintScore(os, "drift check (current calibration)", r.drift);
+  if (r.pose.measured || r.pose.searched) {
+    os << "  pose: " << r.pose.source;
+    for (const datasets::RobotJoints& rj : r.pose.used) {
+      os << " " << rj.robot_id << " [";
+      for (std::size_t k = 0; k < rj.joints_rad.size(); ++k)
+        os << (k ? ", " : "") << std::fixed << std::setprecision(2) << rj.joints_rad[k] * kRadToDeg;
+      os << "] deg" << std::defaultfloat << std::setprecision(3);
+    }
+    if (r.pose.measured)
+      os << "; at the stored pose " << r.pose.stored_points.reflect << " robot points via the mirror / "
+         << r.pose.stored_points.direct << " direct (ratio " << r.pose.stored_ratio << ")";
+    if (r.pose.searched)
+      os << "; pose search " << r.pose.search_termination << ", " << r.pose.search_evaluations
+         << " evaluations, " << r.pose.search_seconds << " s";
+    if (r.pose.checked)
+      os << "; at the new pose " << r.pose.used_points.reflect << " / " << r.pose.used_points.direct
+         << " (ratio " << r.pose.used_ratio << ")";
+    os << "\n";
+  }
   if (r.calibrated) {
     const calib::CalibrationSummary& s = r.calibration;
     if (s.success) {
@@ -149,6 +168,10 @@ int RunRecalibrate(const RecalibrateArgs& a) {
   std::error_code ec;
   if (!fs::is_directory(a.state_dir, ec))
     throw InputError(a.state_dir, "--state-dir", "is not a directory (create it first)");
+  // The job writes into the state directory: it must not hold (or lie inside) an input.
+  CheckOutputNotInput(a.state_dir, "--state-dir",
+                      {{"--cell", a.cell}, {"--backend recorded", recorded ? a.backend[1] : ""}},
+                      OutputKind::kDirectory);
   const datasets::CellConfig cell = datasets::LoadCell(a.cell);
 
   std::unique_ptr<calib::CaptureBackend> backend;
@@ -330,7 +353,8 @@ void RegisterRecalibrate(CLI::App& app, int& exit_code) {
   cmd->add_option("--simulate-seed", args.seed, "Simulated backend: seed of the drift direction and noise");
   cmd->add_option("--simulate-fault", args.fault,
                   "Simulated backend: none, mirror-covered, robot-moved, robot-moved-silent, "
-                  "empty-scan, nan-scan, dropout-50, millimetres, robot-absent, encoder-offset (0.3 deg)");
+                  "empty-scan, nan-scan, dropout-50, millimetres, robot-absent, encoder-offset (0.3 deg), "
+                  "mirror-view-blocked");
   cmd->add_option("--simulate-fault-on", args.fault_on,
                   "Only this capture gets the fault: drift-check, calibration, verification");
   cmd->add_option("--decimation", args.decimation, "Simulated backend: render every n-th pixel");

@@ -56,11 +56,6 @@ std::string ReportScriptPath() {
   return (exe.parent_path().parent_path() / MIRRORCAL_DATADIR_REL / "plot_report.py").string();
 }
 
-bool SamePath(const fs::path& a, const fs::path& b) {
-  std::error_code ec;
-  return fs::weakly_canonical(a, ec) == fs::weakly_canonical(b, ec);
-}
-
 // The output rules, checked before anything is loaded: DIR is a directory or can be created,
 // is not the capture, holds none of the inputs under a report file name, and, unless --force,
 // holds none of the report's files yet.
@@ -70,12 +65,13 @@ void CheckOutputDir(const ReportRequest& r) {
   std::error_code ec;
   if (fs::exists(out, ec) && !fs::is_directory(out, ec))
     throw InputError(r.out_dir, "--out", "exists and is not a directory");
-  if (SamePath(out, r.capture_dir))
-    throw InputError(r.out_dir, "--out", "is the capture directory: write the report elsewhere");
+  // The report writes its own file names into DIR (nothing else there is touched): DIR must not
+  // be the capture or inside it, and no report file may be an input.
+  CheckOutputNotInput(r.out_dir, "--out", {{"--capture", r.capture_dir}}, OutputKind::kFile);
   for (const char* name : kReportFiles) {
     const fs::path f = out / name;
-    if (SamePath(f, r.calibration) || (!r.cell.empty() && SamePath(f, r.cell)))
-      throw InputError(f.string(), "--out", "would overwrite an input");
+    CheckOutputNotInput(f.string(), "--out", {{"--calibration", r.calibration}, {"--cell", r.cell}},
+                        OutputKind::kFile);
     if (!r.force && fs::exists(f, ec))
       throw InputError(f.string(), "--out",
                        "a report is already there (use --force to overwrite its files)");

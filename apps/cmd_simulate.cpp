@@ -61,6 +61,8 @@ void AddSimulateOptions(CLI::App& cmd, SimulateFlags& f) {
 SimulateRequest Resolve(const SimulateFlags& f) {
   SimulateRequest r;
   if (f.out.empty()) throw InputError(kCli, "--out", "required");
+  // --overwrite replaces the directory: it must not hold the cell file.
+  CheckOutputNotInput(f.out, "--out", {{"--cell", f.cell}}, OutputKind::kDirectory);
   r.out_dir = f.out;
   r.cell_source = f.cell.empty() ? "<built-in default>" : f.cell;
   r.cell = f.cell.empty() ? datasets::DefaultCell() : datasets::LoadCell(f.cell);

@@ -242,6 +242,7 @@ StudyRequest ResolveTable1(CLI::App& sub, const StudyFlags& f, const Table1Flags
   r.python = f.python;
   r.progress = !f.no_progress;
   r.verbose = f.verbose;
+  CheckOutputNotInput(f.out, "--out", {{"--cell", f.cell}}, OutputKind::kDirectory);
   r.out_dir = f.out;
   auto given = [&sub](const char* flag) { return sub.count(flag) > 0; };
   studies::Table1Options& o = r.table1_options;
@@ -286,6 +287,11 @@ StudyRequest Resolve(const std::string& action, CLI::App& sub, const StudyFlags&
   r.python = f.python;
   r.progress = !f.no_progress;
   r.verbose = f.verbose;
+  {
+    std::vector<NamedInput> inputs = {{"--cell", f.cell}};
+    for (const std::string& d : f.shard_dirs) inputs.push_back({"SHARD_DIR", d});
+    CheckOutputNotInput(f.out, "--out", inputs, OutputKind::kDirectory);
+  }
   r.out_dir = f.out;
   if (action == "merge") {
     r.action = StudyRequest::Action::kMerge;

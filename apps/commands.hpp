@@ -113,6 +113,26 @@ void ParseSubcommandArgs(CLI::App& app, const std::vector<std::string>& args);
 
 /// `inner` is `outer` or lies below it (both resolved with std::filesystem::weakly_canonical).
 bool PathWithin(const std::string& inner, const std::string& outer);
+/// An input of a command, by the flag that named it (for the message).
+struct NamedInput {
+  std::string flag;   ///< "--cell", "--capture", ...
+  std::string path;   ///< "" or "<built-in default>": none (skipped)
+};
+/// What a command writes at an output path.
+enum class OutputKind {
+  kFile,       ///< one file (calibrate, apply): refused when it is an input (the same file,
+               ///< through any symlink or hard link) or lies inside an input directory
+  kDirectory,  ///< a directory written into or replaced (simulate, occlusion, study, dataset
+               ///< eval, the nightly state directory): also refused when an input lies inside
+               ///< it or it lies inside an input directory
+};
+/// The one check of every command that writes next to its inputs (issue 12: `--out` naming an
+/// input was overwritten): called before anything is loaded or computed. Inputs that do not
+/// exist are skipped (their loaders report them). Throws InputError("<cli>", flag, "'OUT' is
+/// / holds / lies inside the input FLAG 'PATH' ...") naming both; main.cpp exits 2.
+void CheckOutputNotInput(const std::string& out, const std::string& flag,
+                         const std::vector<NamedInput>& inputs, OutputKind kind);
+
 /// Checks that a calibration belongs to this cell: its mirror exists, the sensor matches, and
 /// the calibrated plane lies within 10 deg and 250 mm of that mirror's nominal plane (a
 /// calibration of another cell does not). Throws InputError(path, field) otherwise.

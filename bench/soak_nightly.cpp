@@ -63,11 +63,15 @@ int main(int argc, char** argv) {
       calib::SimulatedFault::kMirrorCovered, calib::SimulatedFault::kRobotMoved,
       calib::SimulatedFault::kRobotMovedSilent, calib::SimulatedFault::kEmptyScan,
       calib::SimulatedFault::kNanScan, calib::SimulatedFault::kDropout50,
-      calib::SimulatedFault::kMillimetres, calib::SimulatedFault::kRobotAbsent};
+      calib::SimulatedFault::kMillimetres, calib::SimulatedFault::kRobotAbsent,
+      calib::SimulatedFault::kEncoderOffset, calib::SimulatedFault::kMirrorViewBlocked};
+  constexpr int kFaults = static_cast<int>(sizeof(faults) / sizeof(faults[0]));
   datasets::CellConfig world = nominal;  // the true cell, drifting
   int installs = 0, rejections = 0, unchanged = 0, other = 0, false_accepts = 0, far_installs = 0,
       false_rejects = 0, missed = 0;
-  double max_installed_mm = 0.0, max_after_mm = 0.0;
+  double max_installed_mm = 0.0, max_after_mm = 0.0, total_s = 0.0;
+  int by_gate[7] = {0, 0, 0, 0, 0, 0, 0};
+  int capture_failed = 0, calibration_failed = 0, searched = 0, searched_installed = 0;
   bool accept_next = false;
   std::printf("night drift          fault               outcome             exit  before_deg before_mm  after_deg  after_mm   s\n");
   for (int night = 0; night < nights; ++night) {
@@ -79,7 +83,7 @@ int main(int argc, char** argv) {
       else if (u >= 0.6) drift = "small", step_deg = 0.1 + 0.3 * uni(rng), step_mm = 3.0 * uni(rng);
     }
     calib::SimulatedFault fault = calib::SimulatedFault::kNone;
-    if (night > 0 && uni(rng) < 0.2) fault = faults[static_cast<int>(uni(rng) * 8) % 8];
+    if (night > 0 && uni(rng) < 0.2) fault = faults[static_cast<int>(uni(rng) * kFaults) % kFaults];
     // Drift the world: the backend applies (step_deg, step_mm) in a seeded random direction on
     // top of the world's displacement; keep what it rendered as the new world.
     calib::SimulatedBackendOptions so;
@@ -123,23 +127,42 @@ int main(int argc, char** argv) {
         break;
       case calib::Outcome::kRejected:
         ++rejections;
+        if (r.gate >= 1 && r.gate <= 6) ++by_gate[r.gate];
+        break;
+      case calib::Outcome::kCaptureFailed:
+        ++other;
+        ++capture_failed;
+        break;
+      case calib::Outcome::kCalibrationFailed:
+        ++other;
+        ++calibration_failed;
         break;
       default:
         ++other;
+    }
+    total_s += secs;
+    if (r.pose.searched) {
+      ++searched;
+      searched_installed += r.outcome == calib::Outcome::kInstalled;
     }
     const bool needed = night > 0 && fault == calib::SimulatedFault::kNone && before_mm > 8.0 &&
                         (before_deg < 1.0 || o.accept_large_change);
     if (needed && r.outcome != calib::Outcome::kInstalled) ++false_rejects;
     char d[32];
     std::snprintf(d, sizeof d, "%s %.2f/%.1f", drift.c_str(), step_deg, step_mm);
-    std::printf("%5d %-14s %-19s %-19s %4d %10.4f %9.2f %10.4f %9.2f %5.1f\n", night, d,
+    std::printf("%5d %-14s %-19s %-19s %4d %10.4f %9.2f %10.4f %9.2f %5.1f%s\n", night, d,
                 calib::ToString(fault), calib::ToString(r.outcome), calib::ExitCode(r.outcome, r.gate),
-                before_deg, before_mm, after_deg, after_mm, secs);
+                before_deg, before_mm, after_deg, after_mm, secs, r.pose.searched ? " (pose searched)" : "");
     std::fflush(stdout);
   }
   std::printf("\n%d nights (seed %llu, decimation %d): %d installed, %d unchanged, %d rejected, %d other "
               "(capture/calibration failures)\n",
               nights, static_cast<unsigned long long>(seed), decimation, installs, unchanged, rejections, other);
+  std::printf("rejected by gate 1..6: %d %d %d %d %d %d; capture failed %d, calibration failed %d\n",
+              by_gate[1], by_gate[2], by_gate[3], by_gate[4], by_gate[5], by_gate[6], capture_failed,
+              calibration_failed);
+  std::printf("pose searches: %d (%d installed)\n", searched, searched_installed);
+  std::printf("time: %.1f s, %.2f s per night\n", total_s, total_s / nights);
   std::printf("false accepts (install left the calibration worse by > 0.5 mm): %d\n", false_accepts);
   std::printf("installs farther than 5 mm from the truth: %d (worst installed %.2f mm)\n", far_installs, max_installed_mm);
   std::printf("false rejects (fault-free night needing a recalibration, not installed): %d\n", false_rejects);

@@ -44,6 +44,16 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
     c["hash"] = i < p.capture_hashes.size() ? p.capture_hashes[i] : std::string();
     captures.Append(std::move(c));
   }
+  if (!p.robot_joints.empty()) {
+    Document& robots = inputs["robot_joints"] = Document::Array();
+    for (const datasets::RobotJoints& rj : p.robot_joints) {
+      Document r = Document::Object();
+      r["robot_id"] = rj.robot_id;
+      Document& q = r["joints_rad"] = Document::Array();
+      for (double v : rj.joints_rad) q.Append(Document(v));
+      robots.Append(std::move(r));
+    }
+  }
   doc["method"] = calib::ToString(s.method);
   doc["point_selection"] = calib::ToString(s.selection);
 
@@ -195,6 +205,27 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
     if (const YAML::Node cell = inputs["cell"]) {
       if (!cell.IsScalar()) throw InputError(path, "inputs.cell", "must be a string");
       out.cell = cell.as<std::string>();
+    }
+    if (const YAML::Node robots = inputs["robot_joints"]) {
+      if (!robots.IsSequence()) throw InputError(path, "inputs.robot_joints", "must be a list");
+      for (std::size_t i = 0; i < robots.size(); ++i) {
+        const std::string f = "inputs.robot_joints[" + std::to_string(i) + "]";
+        const YAML::Node r = robots[i];
+        if (!r.IsMap() || !r["robot_id"] || !r["robot_id"].IsScalar())
+          throw InputError(path, f + ".robot_id", "missing or not a string");
+        const YAML::Node q = r["joints_rad"];
+        if (!q || !q.IsSequence() || q.size() < 1 || q.size() > 32)
+          throw InputError(path, f + ".joints_rad", "must be a list of 1..32 numbers");
+        datasets::RobotJoints rj;
+        rj.robot_id = r["robot_id"].as<std::string>();
+        for (std::size_t k = 0; k < q.size(); ++k) {
+          const double v = FiniteNumber(q[k], path, f + ".joints_rad[" + std::to_string(k) + "]");
+          if (std::abs(v) > 2.0 * M_PI)
+            throw InputError(path, f + ".joints_rad[" + std::to_string(k) + "]", "must be within +-2 pi");
+          rj.joints_rad.push_back(v);
+        }
+        out.robot_joints.push_back(std::move(rj));
+      }
     }
   }
   // YAML has no end marker: a file cut at a line boundary is still a valid document. The last

@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "mirrorcal/calib/capture_problem.hpp"
+#include "mirrorcal/calib/sensing_backend.hpp"
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
@@ -119,6 +120,36 @@ void AddChange(Doc d, const CalibrationChange& c) {
   d.Number("working_area_rms_mm", c.working_area_rms_m * 1e3);
 }
 
+void AddJoints(Doc d, const std::vector<datasets::RobotJoints>& robots) {
+  for (const datasets::RobotJoints& rj : robots) {
+    datasets::Document& q = (*d.node)[rj.robot_id] = datasets::Document::Array();
+    for (double v : rj.joints_rad) q.Append(datasets::Document(std::stod(Num(v * kRadToDeg, 8))));
+  }
+}
+
+void AddPose(Doc d, const PoseChoice& p) {
+  d.Str("source", p.source);
+  AddJoints(d.Child("stored_joints_deg"), p.stored);
+  AddJoints(d.Child("joints_deg"), p.used);
+  if (p.measured) {
+    Doc m = d.Child("stored_pose_mirror_view");
+    m.Int("robot_points_direct", p.stored_points.direct);
+    m.Int("robot_points_via_mirror", p.stored_points.reflect);
+    m.Number("ratio", p.stored_ratio);
+  }
+  if (p.searched) {
+    Doc s = d.Child("search");
+    s.Str("termination", p.search_termination).Number("objective", p.search_objective);
+    s.Int("evaluations", p.search_evaluations).Number("seconds", p.search_seconds, 4);
+  }
+  if (p.checked) {
+    Doc m = d.Child("calibration_pose_mirror_view");
+    m.Int("robot_points_direct", p.used_points.direct);
+    m.Int("robot_points_via_mirror", p.used_points.reflect);
+    m.Number("ratio", p.used_ratio);
+  }
+}
+
 datasets::Document ResultDoc(const RecalibrateResult& r) {
   datasets::Document doc = datasets::Document::Object();
   Doc d{&doc};
@@ -127,6 +158,7 @@ datasets::Document ResultDoc(const RecalibrateResult& r) {
   d.Int("exit_code", ExitCode(r.outcome, r.gate)).Str("reason", r.reason);
   d.Str("current_hash_before", r.current_hash_before).Str("current_hash_after", r.current_hash_after);
   d.Str("installed", r.installed_path);
+  if (!r.pose.source.empty()) AddPose(d.Child("pose"), r.pose);
   if (r.drift_checked) AddScore(d.Child("drift_check"), r.drift);
   if (r.calibrated) {
     Doc c = d.Child("calibration");
@@ -237,6 +269,33 @@ std::string CheckCapture(const datasets::Capture& c, const datasets::CellConfig&
   return "";
 }
 
+// The cell as the pose search models it: the current calibration as mirror 0 (the nominal
+// rectangle moved onto its plane), no displacement of any mirror, the robots at `pose`.
+datasets::CellConfig ModelCell(const datasets::CellConfig& cell, const geometry::Plane& plane,
+                               const datasets::SceneState& pose) {
+  datasets::CellConfig m = cell;
+  const geometry::MirrorRectangle rect = RectangleOnPlane(datasets::NominalMirror(cell, 0), plane);
+  m.mirrors[0].center_m = rect.center;
+  m.mirrors[0].normal = rect.normal;
+  m.mirrors[0].width_axis = rect.u;
+  for (datasets::MirrorConfig& mc : m.mirrors) mc.displacement = datasets::MirrorDisplacement{};
+  for (std::size_t i = 0; i < m.robots.size() && i < pose.robots.size(); ++i)
+    std::copy(pose.robots[i].joints_rad.begin(), pose.robots[i].joints_rad.end(), m.robots[i].joints_rad.begin());
+  return m;
+}
+
+// The direct scan and the first reflection scan of a capture as the pose search's ScanPair.
+ScanPair PairOf(const datasets::Capture& c, const std::vector<double>& joints) {
+  ScanPair p;
+  p.joints_rad = joints;
+  bool direct = false, reflection = false;
+  for (const datasets::Scan& s : c.scans) {
+    if (s.tilt_rad == 0.0 && !direct) p.direct = s, direct = true;
+    else if (s.tilt_rad != 0.0 && !reflection) p.reflection = s, reflection = true;
+  }
+  return p;
+}
+
 struct Clock {
   std::chrono::steady_clock::time_point t0 = std::chrono::steady_clock::now();
   double Lap() {
@@ -307,6 +366,7 @@ const char* ToString(SimulatedFault f) {
     case SimulatedFault::kMillimetres: return "millimetres";
     case SimulatedFault::kRobotAbsent: return "robot-absent";
     case SimulatedFault::kEncoderOffset: return "encoder-offset";
+    case SimulatedFault::kMirrorViewBlocked: return "mirror-view-blocked";
   }
   return "?";
 }
@@ -316,12 +376,13 @@ SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& fiel
        {SimulatedFault::kNone, SimulatedFault::kMirrorCovered, SimulatedFault::kRobotMoved,
         SimulatedFault::kRobotMovedSilent, SimulatedFault::kEmptyScan, SimulatedFault::kNanScan,
         SimulatedFault::kDropout50, SimulatedFault::kMillimetres, SimulatedFault::kRobotAbsent,
-        SimulatedFault::kEncoderOffset})
+        SimulatedFault::kEncoderOffset, SimulatedFault::kMirrorViewBlocked})
     if (s == ToString(f)) return f;
   throw InputError("<cli>", field,
                    "unknown fault '" + s +
                        "' (none, mirror-covered, robot-moved, robot-moved-silent, empty-scan, "
-                       "nan-scan, dropout-50, millimetres, robot-absent, encoder-offset)");
+                       "nan-scan, dropout-50, millimetres, robot-absent, encoder-offset, "
+                       "mirror-view-blocked)");
 }
 
 std::string SimulatedBackendOptions::Validate() const {
@@ -332,6 +393,8 @@ std::string SimulatedBackendOptions::Validate() const {
     return "robot_moved_deg: must be finite, |x| <= 90";
   if (!std::isfinite(encoder_offset_deg) || std::abs(encoder_offset_deg) > 28.0)
     return "encoder_offset_deg: must be finite, |x| <= 28";
+  if (!std::isfinite(blocked_margin_m) || blocked_margin_m < 0.0 || blocked_margin_m > 1.0)
+    return "blocked_margin_m: must be in [0, 1]";
   return "";
 }
 
@@ -366,9 +429,19 @@ std::optional<geometry::Plane> SimulatedCaptureBackend::TruePlane() const {
 }
 
 datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
+                                                   const std::vector<datasets::RobotJoints>& robots,
                                                    const std::vector<double>& tilts_rad) {
-  const int index = captures_++;
   datasets::CellConfig cell = true_cell_;
+  for (const datasets::RobotJoints& rj : robots) {
+    const auto it = std::find_if(cell.robots.begin(), cell.robots.end(),
+                                 [&](const datasets::RobotConfig& c) { return c.id == rj.robot_id; });
+    if (it == cell.robots.end())
+      throw InputError("<simulated backend>", "robots", "the cell has no robot '" + rj.robot_id + "'");
+    if (const std::string e = datasets::JointsWithinLimits(rj.joints_rad); !e.empty())
+      throw InputError("<simulated backend>", "robots." + rj.robot_id, e);
+    std::copy(rj.joints_rad.begin(), rj.joints_rad.end(), it->joints_rad.begin());
+  }
+  const int index = captures_++;
   cell.sensor.seed = options_.seed * 1000003ULL + static_cast<std::uint64_t>(index) * 7919ULL + 1;
   datasets::RenderOptions render;
   render.decimation = options_.decimation;
@@ -399,6 +472,31 @@ datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
     datasets::RenderedScan rs = (use_moved ? *sim_moved : sim).Render(all[k], render);
     if (use_moved && fault == SimulatedFault::kRobotMovedSilent) rs.scan.robots = state.robots;
     Points3& P = rs.scan.points;
+    if (fault == SimulatedFault::kMirrorViewBlocked && !true_cell_.robots.empty()) {
+      // The blocked volume: robot 0's link capsules at the cell file's joints (the stored
+      // pose), inflated. A return via the mirror whose real surface point lies inside is lost.
+      const datasets::RobotConfig& robot = true_cell_.robots[0];
+      const datasets::RobotFrames f =
+          datasets::ForwardKinematics(robot, {robot.joints_rad.begin(), robot.joints_rad.end()},
+                                      true_cell_.T_world_base().inverse());
+      std::vector<geometry::Plane> planes;
+      for (int m = 0; m < static_cast<int>(cell.mirrors.size()); ++m)
+        planes.push_back(datasets::TrueMirror(cell, m).plane());
+      const Points3 X = datasets::PointsToBase(rs.scan, rs.truth, cell.tilt.True(), planes);
+      for (Eigen::Index i = 0; i < P.cols(); ++i) {
+        if (!rs.truth.via_mirror[i] || !X.col(i).allFinite()) continue;
+        for (int link = 1; link <= datasets::kRobotJoints; ++link) {
+          const Vec3 a = f.T_base_link[link].block<3, 1>(0, 3);
+          const Vec3 b = f.T_base_link[link + 1].block<3, 1>(0, 3);
+          const Vec3 ab = b - a;
+          const double t = std::clamp((X.col(i) - a).dot(ab) / std::max(ab.squaredNorm(), 1e-12), 0.0, 1.0);
+          if ((X.col(i) - (a + t * ab)).norm() <= robot.link_radii_m[link - 1] + options_.blocked_margin_m) {
+            P.col(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+            break;
+          }
+        }
+      }
+    }
     switch (fault) {
       case SimulatedFault::kMirrorCovered:
         for (Eigen::Index i = 0; i < P.cols(); ++i)
@@ -433,11 +531,73 @@ datasets::Capture SimulatedCaptureBackend::Capture(CapturePurpose purpose,
   return out;  // no truth: the job must not see it
 }
 
-RecordedCaptureBackend::RecordedCaptureBackend(std::string dir) : dir_(std::move(dir)) {}
+RecordedCaptureBackend::RecordedCaptureBackend(std::string dir, double pose_tolerance_deg)
+    : dir_(std::move(dir)), pose_tolerance_deg_(pose_tolerance_deg) {
+  if (!(std::isfinite(pose_tolerance_deg_) && pose_tolerance_deg_ > 0.0))
+    throw InputError("<options>", "pose_tolerance_deg", "must be finite and > 0");
+}
 std::string RecordedCaptureBackend::name() const { return "recorded " + dir_; }
+
+namespace {
+std::string JointsDeg(const std::vector<double>& q) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(2) << "[";
+  for (std::size_t k = 0; k < q.size(); ++k) os << (k ? ", " : "") << q[k] * kRadToDeg;
+  os << "] deg";
+  return os.str();
+}
+}  // namespace
+
 datasets::Capture RecordedCaptureBackend::Capture(CapturePurpose purpose,
+                                                  const std::vector<datasets::RobotJoints>& robots,
                                                   const std::vector<double>&) {
-  return datasets::LoadCapture((fs::path(dir_) / ToString(purpose)).string());
+  const std::string base = ToString(purpose);
+  std::vector<fs::path> candidates;
+  std::error_code ec;
+  const fs::path main_dir = fs::path(dir_) / base;
+  if (fs::exists(main_dir, ec)) candidates.push_back(main_dir);
+  std::vector<fs::path> others;
+  for (const auto& e : fs::directory_iterator(dir_, ec)) {
+    const std::string name = e.path().filename().string();
+    if (e.is_directory(ec) && name.rfind(base + "-", 0) == 0) others.push_back(e.path());
+  }
+  std::sort(others.begin(), others.end());
+  candidates.insert(candidates.end(), others.begin(), others.end());
+  // A missing <purpose>/ with nothing else: the loader's own error names the directory.
+  if (candidates.empty()) return datasets::LoadCapture(main_dir.string());
+  const double tol = pose_tolerance_deg_ * kDegToRad;
+  std::string seen;
+  for (const fs::path& dir : candidates) {
+    datasets::Capture c = datasets::LoadCapture(dir.string());
+    if (c.scans.empty()) return c;  // the job's checks name what is missing
+    const datasets::Scan& direct = c.scans.front();
+    if (direct.robots.empty()) return c;  // no readbacks: the recording says nothing of the pose
+    bool match = true;
+    for (const datasets::RobotJoints& want : robots) {
+      const auto it = std::find_if(direct.robots.begin(), direct.robots.end(),
+                                   [&](const datasets::RobotJoints& x) { return x.robot_id == want.robot_id; });
+      if (it == direct.robots.end() || it->joints_rad.size() != want.joints_rad.size()) {
+        match = false;
+        break;
+      }
+      for (std::size_t k = 0; k < want.joints_rad.size() && match; ++k)
+        match = std::abs(it->joints_rad[k] - want.joints_rad[k]) <= tol;
+      if (!match) {
+        seen += (seen.empty() ? "" : "; ") + dir.filename().string() + "/ has " + want.robot_id +
+                " at " + JointsDeg(it->joints_rad);
+        break;
+      }
+    }
+    if (match) return c;
+  }
+  std::string want;
+  for (const datasets::RobotJoints& rj : robots)
+    want += (want.empty() ? "" : ", ") + rj.robot_id + " " + JointsDeg(rj.joints_rad);
+  throw InputError(main_dir.string(), "robots",
+                   "no recorded capture at the requested pose (" + want + ", tolerance " +
+                       Num(pose_tolerance_deg_, 3) + " deg): " + seen +
+                       "; a recorded backend can only serve the poses it has on disk (record one "
+                       "as " + base + "-<name>/)");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -619,6 +779,12 @@ std::string RecalibrateOptions::Validate() const {
     return "max_encoder_offset_change_deg: must be finite (<= 0 disables the check)";
   if (min_valid_points < 1) return "min_valid_points: must be >= 1";
   if (min_robot_points < 0) return "min_robot_points: must be >= 0";
+  if (!(std::isfinite(min_mirror_robot_ratio) && min_mirror_robot_ratio >= 0.0 &&
+        min_mirror_robot_ratio <= 100.0))
+    return "min_mirror_robot_ratio: must be in [0, 100] (0 disables the pose search)";
+  if (const std::string e = pose_search.Validate(); !e.empty()) return NestedError("pose_search", e);
+  if (pose_search_decimation < 1 || pose_search_decimation > 64)
+    return "pose_search_decimation: must be in [1, 64]";
   if (!pos(max_residual_mm)) return "max_residual_mm: must be finite and > 0";
   if (!ratio(min_inlier_ratio)) return "min_inlier_ratio: must be in [0, 1]";
   if (!pos(max_normal_std_deg)) return "max_normal_std_deg: must be finite and > 0";
@@ -738,17 +904,49 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   }
   lap("load");
 
-  const datasets::SceneState pose = datasets::SceneState::FromCell(cell);
-  std::vector<double> tilts;
-  try {
-    tilts = datasets::AutoReflectionTilts(cell, pose, 3);
-  } catch (const InputError& e) {
-    r.outcome = Outcome::kBadInput;
-    r.reason = e.what();
-    return;
+  // The stored calibration pose: the joints current.yaml recorded (inputs.robot_joints), else
+  // the cell file's.
+  datasets::SceneState pose = datasets::SceneState::FromCell(cell);
+  r.pose.source = "cell";
+  if (current && !current->robot_joints.empty()) {
+    for (std::size_t i = 0; i < current->robot_joints.size(); ++i) {
+      const datasets::RobotJoints& rj = current->robot_joints[i];
+      const std::string field = "inputs.robot_joints[" + std::to_string(i) + "]";
+      const auto it = std::find_if(pose.robots.begin(), pose.robots.end(),
+                                   [&](const datasets::RobotJoints& x) { return x.robot_id == rj.robot_id; });
+      std::string why;
+      if (it == pose.robots.end()) why = "robot '" + rj.robot_id + "' is not in the cell";
+      else if (rj.joints_rad.size() != it->joints_rad.size()) why = "wrong number of joints";
+      else why = datasets::JointsWithinLimits(rj.joints_rad);
+      if (!why.empty()) {
+        r.outcome = Outcome::kBadInput;
+        r.reason = InputError(state.current_path(), field, why + " (the stored calibration pose)").what();
+        return;
+      }
+      it->joints_rad = rj.joints_rad;
+    }
+    r.pose.source = "stored";
   }
-  if (tilts.size() < 3 || tilts[2] == tilts[1] || tilts[2] == tilts[0])
-    tilts.resize(2), tilts.push_back(0.5 * (tilts[0] + tilts[1]));
+  r.pose.stored = r.pose.used = pose.robots;
+  std::vector<double> tilts;
+  auto tilts_at = [&](const datasets::SceneState& at) -> bool {
+    try {
+      tilts = datasets::AutoReflectionTilts(cell, at, 3);
+    } catch (const InputError& e) {
+      r.outcome = Outcome::kBadInput;
+      r.reason = e.what();
+      return false;
+    }
+    if (tilts.size() < 2) {
+      r.outcome = Outcome::kBadInput;
+      r.reason = "the cell gives fewer than two reflection tilts at the calibration pose";
+      return false;
+    }
+    if (tilts.size() < 3 || tilts[2] == tilts[1] || tilts[2] == tilts[0])
+      tilts.resize(2), tilts.push_back(0.5 * (tilts[0] + tilts[1]));
+    return true;
+  };
+  if (!tilts_at(pose)) return;
   const Points3 area = WorkingAreaPoints(cell);
   const double max_joint_rad = o.max_joint_disagreement_deg * kDegToRad;
   std::vector<const datasets::Scan*> night_scans;
@@ -756,7 +954,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   auto capture = [&](CapturePurpose purpose, const std::vector<double>& t,
                      datasets::Capture* out) -> bool {
     try {
-      *out = backend.Capture(purpose, t);
+      *out = backend.Capture(purpose, pose.robots, t);
     } catch (const InputError& e) {
       r.outcome = Outcome::kCaptureFailed;
       r.reason = std::string(ToString(purpose)) + " capture: " + e.what();
@@ -833,10 +1031,84 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     Log(LogLevel::kInfo, "recalibrate: " + os.str() + ": beyond tolerance, recalibrating");
   }
 
+  // The pose (issue 12, step 3): the stored one, unless the drift-check capture shows too
+  // little of the robot through the mirror (the current calibration as the mirror); then the
+  // pose search on the cell model picks new joints.
+  const bool view_checked = !cell.robots.empty() && o.min_mirror_robot_ratio > 0.0;
+  const datasets::CellConfig model =
+      view_checked ? ModelCell(cell, current ? current->plane : datasets::NominalMirror(cell, 0).plane(), pose)
+                   : cell;
+  auto mirror_view = [&](const datasets::Capture& c, const std::vector<double>& joints,
+                         PointCount* n) -> double {
+    *n = CountRobotPoints(PairOf(c, joints), model, o.pose_search.counting);
+    return n->direct > 0 ? static_cast<double>(n->reflect) / n->direct : 0.0;
+  };
+  const int ri = o.pose_search.robot_index;
+  const bool robot_ok = ri >= 0 && ri < static_cast<int>(pose.robots.size());
+  if (current && view_checked && robot_ok) {
+    r.pose.measured = true;
+    r.pose.stored_ratio = mirror_view(drift_capture, pose.robots[ri].joints_rad, &r.pose.stored_points);
+    if (r.pose.stored_ratio < o.min_mirror_robot_ratio && o.search_pose) {
+      std::ostringstream why;
+      why << std::setprecision(3) << "the stored pose shows " << r.pose.stored_points.reflect
+          << " robot points through the mirror against " << r.pose.stored_points.direct
+          << " direct (ratio " << r.pose.stored_ratio << ", min " << o.min_mirror_robot_ratio << ")";
+      Log(LogLevel::kInfo, "recalibrate: " + why.str() + ": searching a new pose");
+      PoseSearchResult found;
+      try {
+        SimulatorBackendOptions mo;
+        mo.decimation = o.pose_search_decimation;
+        mo.keep_truth = false;
+        mo.robot_index = ri;
+        mo.num_threads = std::clamp(o.calibration.threads, 1, 64);
+        SimulatorBackend model_backend(model, mo);
+        found = RunModelSearch(model_backend, model, pose.robots[ri].joints_rad, o.pose_search);
+      } catch (const InputError& e) {
+        found.success = false;
+        found.termination = e.what();
+      }
+      lap("pose search");
+      r.pose.searched = true;
+      r.pose.search_termination = found.termination;
+      r.pose.search_objective = found.objective;
+      r.pose.search_evaluations = found.objective_evaluations;
+      r.pose.search_seconds = found.seconds;
+      if (!found.success || found.joints_rad.size() != pose.robots[ri].joints_rad.size()) {
+        r.outcome = Outcome::kCaptureFailed;
+        r.reason = why.str() + ", and the pose search found no pose (" + found.termination + ")";
+        return;
+      }
+      pose.robots[ri].joints_rad = found.joints_rad;
+      r.pose.source = "searched";
+      r.pose.used = pose.robots;
+      if (!tilts_at(pose)) return;
+    }
+  }
+
   // Calibration.
   datasets::Capture cal_capture;
   if (!capture(CapturePurpose::kCalibration, {tilts[0], tilts[1]}, &cal_capture)) return;
   lap("calibration capture");
+  // Whatever the pose, the calibration capture must show the robot through the mirror: without
+  // it only the floor and the box tops constrain the plane, and the estimate can be confidently
+  // wrong (measured with the mirror-view-blocked fault and the check off: 0.45 deg / 34 mm off
+  // the truth through every gate).
+  if (view_checked && robot_ok) {
+    r.pose.checked = true;
+    r.pose.used_ratio = mirror_view(cal_capture, pose.robots[ri].joints_rad, &r.pose.used_points);
+    if (r.pose.used_ratio < o.min_mirror_robot_ratio) {
+      std::ostringstream os;
+      os << std::setprecision(3) << "calibration capture: at the " << r.pose.source
+         << " pose the robot is seen through the mirror too little: " << r.pose.used_points.reflect
+         << " points against " << r.pose.used_points.direct << " direct (ratio "
+         << r.pose.used_ratio << ", min " << o.min_mirror_robot_ratio
+         << "): the mirror's view of the robot is blocked"
+         << (o.search_pose ? "" : " (the pose search is off)");
+      r.outcome = Outcome::kCaptureFailed;
+      r.reason = os.str();
+      return;
+    }
+  }
   for (const auto& s : cal_capture.scans) night_scans.push_back(&s);
   {
     std::string worst;
@@ -958,6 +1230,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   prov.cell = cell_source;
   prov.captures = {backend.name() + ": calibration capture"};
   prov.capture_hashes = {""};
+  prov.robot_joints = pose.robots;  // becomes the stored calibration pose
   const std::string yaml = CalibrationToYaml(s, prov);
   try {
     r.installed_path = state.Install(yaml, current ? "recalibrated" : "initial", r.utc);

@@ -133,7 +133,12 @@ TEST_F(Nightly, SmallDriftIsInstalledAndCloseToTruth) {
   EXPECT_EQ(ExitCode(r.outcome), 10);
   ASSERT_TRUE(r.truth_known);
   std::cout << "0.3 deg / 2 mm drift installed: " << r.current_vs_truth.normal_angle_rad * kRadToDeg
-            << " deg, " << r.current_vs_truth.working_area_max_m * 1e3 << " mm from truth\n";
+            << " deg, " << r.current_vs_truth.working_area_max_m * 1e3 << " mm from truth; robot via the mirror "
+            << r.pose.stored_points.reflect << " / " << r.pose.stored_points.direct << " direct (ratio "
+            << r.pose.stored_ratio << ")\n";
+  EXPECT_EQ(r.pose.source, "stored");
+  EXPECT_FALSE(r.pose.searched);
+  EXPECT_GE(r.pose.stored_ratio, RecalibrateOptions{}.min_mirror_robot_ratio);
   // Before the night the current calibration was ~0.3 deg / ~25 mm off the drifted truth.
   EXPECT_LT(r.current_vs_truth.normal_angle_rad * kRadToDeg, 0.05);
   EXPECT_LT(r.current_vs_truth.working_area_max_m, 0.005);
@@ -184,6 +189,69 @@ TEST_F(Nightly, RobotMovedSilentlyIsRefusedByVerification) {
   EXPECT_EQ(r.gate, 6);
   ASSERT_TRUE(r.calibrated);
   EXPECT_TRUE(r.calibration.success);  // Calibrate's own gates passed it
+  ExpectStateUnchanged();
+}
+
+// Issue 12, step 3: the stored pose no longer sees the robot through the mirror (something
+// stands in the mirror's view of it) on a night the mirror drifted. The job measures the view
+// at the stored pose, searches a new pose on the cell model with the current calibration as the
+// mirror, calibrates there and installs; the new joints are the stored pose from then on (the
+// next night checks there and finds nothing to do).
+TEST_F(Nightly, BlockedMirrorViewSearchesANewPoseAndInstalls) {
+  const SimulatedBackendOptions sim = Simulated(0.3, 2.0, SimulatedFault::kMirrorViewBlocked);
+  const RecalibrateResult r = Night(sim);
+  ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
+  ASSERT_TRUE(r.pose.measured);
+  std::cout << "stored pose through the mirror: " << r.pose.stored_points.reflect << " / "
+            << r.pose.stored_points.direct << " (ratio " << r.pose.stored_ratio << "); searched pose: "
+            << r.pose.used_points.reflect << " / " << r.pose.used_points.direct << " (ratio "
+            << r.pose.used_ratio << "), search " << r.pose.search_seconds << " s\n";
+  EXPECT_LT(r.pose.stored_ratio, RecalibrateOptions{}.min_mirror_robot_ratio);
+  EXPECT_TRUE(r.pose.searched);
+  EXPECT_EQ(r.pose.source, "searched");
+  ASSERT_TRUE(r.pose.checked);
+  EXPECT_GE(r.pose.used_ratio, RecalibrateOptions{}.min_mirror_robot_ratio);
+  ASSERT_EQ(r.pose.used.size(), 1u);
+  const std::vector<double>& q_new = r.pose.used[0].joints_rad;
+  const auto& q_cell = datasets::DefaultCell().robots[0].joints_rad;
+  double moved = 0.0;
+  for (int k = 0; k < 6; ++k) moved = std::max(moved, std::abs(q_new[k] - q_cell[k]));
+  EXPECT_GT(moved * kRadToDeg, 5.0) << "the search returned the stored pose";
+  // Against the simulator's truth (before the night ~0.3 deg / ~25 mm off).
+  ASSERT_TRUE(r.truth_known);
+  std::cout << "installed from the searched pose: " << r.current_vs_truth.normal_angle_rad * kRadToDeg
+            << " deg, " << r.current_vs_truth.working_area_max_m * 1e3 << " mm from truth\n";
+  EXPECT_LT(r.current_vs_truth.normal_angle_rad * kRadToDeg, 0.05);
+  EXPECT_LT(r.current_vs_truth.working_area_max_m, 0.005);
+  // The new joints are recorded: in the installed calibration (the stored pose) and the journal.
+  StateDirectory state(dir_.string());
+  const LoadedCalibration now = state.LoadCurrent();
+  ASSERT_EQ(now.robot_joints.size(), 1u);
+  ASSERT_EQ(now.robot_joints[0].joints_rad.size(), 6u);
+  for (int k = 0; k < 6; ++k) EXPECT_NEAR(now.robot_joints[0].joints_rad[k], q_new[k], 1e-9);
+  const std::string journal = Read(r.journal_path);
+  EXPECT_NE(journal.find("source: searched"), std::string::npos) << journal;
+  EXPECT_NE(journal.find("stored_pose_mirror_view"), std::string::npos) << journal;
+  // The next night (same world, the obstacle still there) checks at the stored, new pose.
+  const RecalibrateResult next = Night(sim);
+  EXPECT_EQ(next.outcome, Outcome::kUnchanged) << next.reason;
+  EXPECT_EQ(next.pose.source, "stored");
+  ASSERT_EQ(next.pose.stored.size(), 1u);
+  for (int k = 0; k < 6; ++k) EXPECT_NEAR(next.pose.stored[0].joints_rad[k], q_new[k], 1e-9);
+}
+
+// The search off: the same night calibrates at the stored pose, whose capture shows the robot
+// through the mirror too little: a capture failure, nothing installed. (With the check off as
+// well, min_mirror_robot_ratio 0, this night installed a calibration 0.45 deg / 34 mm off the
+// truth through every gate: the blind spot the check closes.)
+TEST_F(Nightly, BlockedMirrorViewWithoutTheSearchIsACaptureFailure) {
+  RecalibrateOptions o;
+  o.search_pose = false;
+  const RecalibrateResult r = Night(Simulated(0.3, 2.0, SimulatedFault::kMirrorViewBlocked), o);
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 4);
+  EXPECT_FALSE(r.pose.searched);
+  EXPECT_NE(r.reason.find("through the mirror too little"), std::string::npos) << r.reason;
   ExpectStateUnchanged();
 }
 
@@ -364,9 +432,10 @@ class RecordedNight : public Nightly {
     fs::create_directories(rec);
     datasets::SaveOptions save;
     save.precision = datasets::PcdPrecision::kFloat64;
-    datasets::SaveCapture(sim.Capture(CapturePurpose::kDriftCheck, {t[0]}), (rec / "drift-check").string(), save);
-    datasets::SaveCapture(sim.Capture(CapturePurpose::kCalibration, {t[0], t[1]}), (rec / "calibration").string(), save);
-    datasets::SaveCapture(sim.Capture(CapturePurpose::kVerification, {t[2]}), (rec / "verification").string(), save);
+    const auto robots = datasets::SceneState::FromCell(cell).robots;
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kDriftCheck, robots, {t[0]}), (rec / "drift-check").string(), save);
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kCalibration, robots, {t[0], t[1]}), (rec / "calibration").string(), save);
+    datasets::SaveCapture(sim.Capture(CapturePurpose::kVerification, robots, {t[2]}), (rec / "verification").string(), save);
   }
 };
 
@@ -442,6 +511,54 @@ TEST_F(RecordedNight, CorruptPlyIsACaptureFailure) {
   EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
   EXPECT_NE(r.reason.find("scan_000.ply"), std::string::npos) << r.reason;
   ExpectStateUnchanged();
+}
+
+// The recorded backend can only serve the poses it has on disk: a night whose stored pose is
+// blocked asks for a capture at the searched pose, and the recording has none. A capture failure
+// (exit 4) saying so, state byte-identical.
+TEST_F(RecordedNight, SearchedPoseWithoutARecordingIsACaptureFailure) {
+  SimulatedCaptureBackend sim(datasets::DefaultCell(),
+                              Simulated(0.3, 2.0, SimulatedFault::kMirrorViewBlocked));
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  RecordedCaptureBackend backend(rec.string());
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
+  EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome), 4);
+  EXPECT_TRUE(r.pose.searched);
+  EXPECT_NE(r.reason.find("no recorded capture at the requested pose"), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("calibration"), std::string::npos) << r.reason;
+  ExpectStateUnchanged();
+}
+
+// The backend itself: the recorded pose is served, another pose is refused naming the field,
+// and a recording at that pose (`<purpose>-<name>/`) is found.
+TEST_F(RecordedNight, RecordedBackendServesOnlyRecordedPoses) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  SimulatedCaptureBackend sim(cell, Simulated());
+  const fs::path rec = dir_.string() + "_recorded";
+  fs::remove_all(rec);
+  Record(sim, rec);
+  auto robots = datasets::SceneState::FromCell(cell).robots;
+  const std::vector<double> t = {datasets::AutoReflectionTilts(cell, datasets::SceneState::FromCell(cell), 1)[0]};
+  RecordedCaptureBackend backend(rec.string());
+  EXPECT_NO_THROW(backend.Capture(CapturePurpose::kCalibration, robots, t));
+  auto other = robots;
+  other[0].joints_rad[1] += 10.0 * kDegToRad;
+  try {
+    backend.Capture(CapturePurpose::kCalibration, other, t);
+    ADD_FAILURE() << "a pose that was never recorded was served";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "robots");
+    EXPECT_NE(std::string(e.what()).find("no recorded capture at the requested pose"), std::string::npos) << e.what();
+  }
+  datasets::SaveCapture(sim.Capture(CapturePurpose::kCalibration, other, t), (rec / "calibration-pose2").string());
+  const datasets::Capture c = backend.Capture(CapturePurpose::kCalibration, other, t);
+  ASSERT_FALSE(c.scans.empty());
+  ASSERT_FALSE(c.scans[0].robots.empty());
+  EXPECT_NEAR(c.scans[0].robots[0].joints_rad[1], other[0].joints_rad[1], 1e-6);
 }
 
 TEST_F(Nightly, InitRefusesAnExistingCalibration) {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/calibrate.hpp"
+#include "mirrorcal/datasets/capture.hpp"
 #include "mirrorcal/datasets/document.hpp"
 
 namespace mirrorcal::calib {
@@ -25,6 +26,9 @@ struct CalibrationProvenance {
   std::vector<std::string> capture_hashes; ///< datasets::HashCapture of each, same order
   int mirror_index = 0;
   std::string sensor_id = "main";
+  /// The robot joints of the calibration capture (inputs.robot_joints; empty: not recorded).
+  /// The nightly job writes them: they are its stored calibration pose (docs/nightly.md).
+  std::vector<datasets::RobotJoints> robot_joints;
 };
 
 /// The current UTC time as ISO-8601 with a Z suffix.
@@ -60,6 +64,8 @@ struct LoadedCalibration {
   /// inputs.cell: the cell file given to `calibrate`, as it was given (relative paths are
   /// relative to where calibrate ran; "<built-in default>" for the default cell; "" when absent).
   std::string cell;
+  /// inputs.robot_joints: the calibration pose, per robot (empty when the file has none).
+  std::vector<datasets::RobotJoints> robot_joints;
 };
 
 /// Reads and validates a calibration file: schema and version, finite values, a unit normal,

@@ -6,11 +6,15 @@
 /// A night, in order (RunRecalibration):
 ///  1. lock the state directory (flock on DIR/lock, non-blocking: a second job returns kLocked);
 ///  2. load DIR/current.yaml and probe that DIR is writable, before anything is sensed;
-///  3. drift check: a capture at the calibration pose (direct + one reflection scan), the
-///     current calibration scored on it (score.hpp); within tolerance the night ends kUnchanged;
-///  4. otherwise a calibration capture (direct + two reflection tilts, so that r is observable)
-///     and Calibrate with the current calibration as the prior start (its plane and r replace
-///     the cell's nominal mirror and tilt radius);
+///  3. drift check: a capture at the stored calibration pose (direct + one reflection scan),
+///     the current calibration scored on it (score.hpp); within tolerance the night ends
+///     kUnchanged;
+///  4. otherwise the pose: the stored one, or, when the drift-check capture shows too little of
+///     the robot through the mirror (RecalibrateOptions::min_mirror_robot_ratio), a new one from
+///     the pose search (pose_search.hpp, RunModelSearch) on the cell model with the current
+///     calibration as the mirror; then a calibration capture there (direct + two reflection
+///     tilts, so that r is observable) and Calibrate with the current calibration as the prior
+///     start (its plane and r replace the cell's nominal mirror and tilt radius);
 ///  5. the gates, in order, each with its number (the exit code is 20 + N):
 ///       1 capture consistency: every scan of the night reports the same joint readbacks,
 ///       2 residual and inlier ratio, 3 covariance (std of n, d and, when estimated, r),
@@ -28,7 +32,8 @@
 ///
 /// State directory layout:
 ///   DIR/lock                          advisory lock (empty)
-///   DIR/current.yaml                  the installed calibration (calibration_file.hpp format)
+///   DIR/current.yaml                  the installed calibration (calibration_file.hpp format);
+///                                     its inputs.robot_joints are the stored calibration pose
 ///   DIR/history/NNNNNN-<utc>-<reason>.yaml   every calibration ever installed, in install
 ///                                     order; reason initial | recalibrated | rollback-to-NNNNNN
 ///   DIR/journal/NNNNNN-<utc>-<outcome>.yaml  one record per run with its figures
@@ -44,6 +49,7 @@
 
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/calib/calibration_file.hpp"
+#include "mirrorcal/calib/pose_search.hpp"
 #include "mirrorcal/calib/score.hpp"
 #include "mirrorcal/datasets/capture.hpp"
 #include "mirrorcal/datasets/cell.hpp"
@@ -78,14 +84,17 @@ CalibrationChange CompareCalibrations(const geometry::Plane& a, double radius_a_
 enum class CapturePurpose { kDriftCheck, kCalibration, kVerification };
 const char* ToString(CapturePurpose p);
 
-/// Source of the night's captures, all at the calibration pose. Capture() returns a direct scan
-/// (tilt 0) first, then one reflection scan per requested tilt (a recorded backend returns what
-/// it recorded). Throws InputError when nothing can be captured; the job turns that into
-/// kCaptureFailed.
+/// Source of the night's captures. Capture() moves the robots to `robots` (the joints of each
+/// robot of the cell, by robot_id; the stored calibration pose, or the pose search's choice)
+/// and returns a direct scan (tilt 0) first, then one reflection scan per requested tilt (a
+/// recorded backend returns what it recorded). Throws InputError when nothing can be captured
+/// (also: no capture at the requested pose); the job turns that into kCaptureFailed.
 class CaptureBackend {
  public:
   virtual ~CaptureBackend() = default;
-  virtual datasets::Capture Capture(CapturePurpose purpose, const std::vector<double>& tilts_rad) = 0;
+  virtual datasets::Capture Capture(CapturePurpose purpose,
+                                    const std::vector<datasets::RobotJoints>& robots,
+                                    const std::vector<double>& tilts_rad) = 0;
   virtual std::string name() const = 0;
   /// The truth the simulated backend renders with (nullopt for real or recorded data): tests
   /// and the report compare the installed calibration with it.
@@ -107,10 +116,15 @@ enum class SimulatedFault {
   kRobotAbsent,        ///< the robot is not in the cell (removed for service); no readbacks
   kEncoderOffset,      ///< the tilt unit's encoder zero moved (re-homed): physical = commanded
                        ///< + encoder_offset_deg for every scan, the direct one included
+  kMirrorViewBlocked,  ///< something stands between the mirror and the robot's stored pose:
+                       ///< every return via the mirror from within blocked_margin_m of the
+                       ///< links of robot 0 at the cell file's joints is lost (the direct view
+                       ///< is not affected; a robot moved elsewhere is seen again)
 };
 const char* ToString(SimulatedFault f);
 /// Parses "none", "mirror-covered", "robot-moved", "robot-moved-silent", "empty-scan",
-/// "nan-scan", "dropout-50", "millimetres", "robot-absent", "encoder-offset"; InputError naming
+/// "nan-scan", "dropout-50", "millimetres", "robot-absent", "encoder-offset",
+/// "mirror-view-blocked"; InputError naming
 /// `field` otherwise.
 SimulatedFault ParseSimulatedFault(const std::string& s, const std::string& field = "fault");
 
@@ -127,6 +141,9 @@ struct SimulatedBackendOptions {
   std::optional<CapturePurpose> fault_purpose;
   double robot_moved_deg = 15.0;      ///< joint 1 turn of the robot-moved faults (degrees)
   double encoder_offset_deg = 0.3;    ///< the encoder-offset fault's zero shift (degrees)
+  /// The mirror-view-blocked fault: the blocked volume is the capsules of robot 0's links at
+  /// the cell file's joints, each inflated by this (m).
+  double blocked_margin_m = 0.08;
   std::string Validate() const;
 };
 
@@ -134,7 +151,10 @@ struct SimulatedBackendOptions {
 class SimulatedCaptureBackend final : public CaptureBackend {
  public:
   SimulatedCaptureBackend(datasets::CellConfig cell, SimulatedBackendOptions options);
-  datasets::Capture Capture(CapturePurpose purpose, const std::vector<double>& tilts_rad) override;
+  /// Renders the robots at `robots` (robots of the cell not named keep the cell file's joints;
+  /// InputError for an unknown robot id or joints outside the limits).
+  datasets::Capture Capture(CapturePurpose purpose, const std::vector<datasets::RobotJoints>& robots,
+                            const std::vector<double>& tilts_rad) override;
   std::string name() const override;
   std::optional<geometry::Plane> TruePlane() const override;
   /// The cell as rendered (mirror 0 with the drifted displacement).
@@ -147,16 +167,25 @@ class SimulatedCaptureBackend final : public CaptureBackend {
 };
 
 /// Recorded nights: a directory with one capture directory per purpose, `drift-check/`,
-/// `calibration/` and `verification/` (capture_io.hpp format). A missing one throws InputError
-/// (the job: kCaptureFailed). The requested tilts are ignored.
+/// `calibration/` and `verification/` (capture_io.hpp format), and optionally more captures of
+/// a purpose at other poses, `<purpose>-<anything>/` (e.g. `calibration-pose2/`). A capture
+/// serves a request when the joint readbacks of its direct scan agree with the requested
+/// joints within pose_tolerance_deg for every requested robot (a capture without readbacks
+/// serves any pose: it says nothing about where the robot was). The first that serves, in the
+/// order `<purpose>/` then the others by name, is returned; none: InputError naming the
+/// directory and field "robots" ("no recorded capture at the requested pose"), the job's
+/// kCaptureFailed. A missing `<purpose>/` with no alternative throws InputError too. The
+/// requested tilts are ignored.
 class RecordedCaptureBackend final : public CaptureBackend {
  public:
-  explicit RecordedCaptureBackend(std::string dir);
-  datasets::Capture Capture(CapturePurpose purpose, const std::vector<double>& tilts_rad) override;
+  explicit RecordedCaptureBackend(std::string dir, double pose_tolerance_deg = 0.1);
+  datasets::Capture Capture(CapturePurpose purpose, const std::vector<datasets::RobotJoints>& robots,
+                            const std::vector<double>& tilts_rad) override;
   std::string name() const override;
 
  private:
   std::string dir_;
+  double pose_tolerance_deg_;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -281,6 +310,26 @@ struct RecalibrateOptions {
   /// Direct-scan points above the cell's robot height threshold needed (cells with robots): the
   /// robot must be seen, or only horizontal surfaces constrain the mirror (recalibrate.cpp).
   int min_robot_points = 100;
+  // The pose (step 3 of the issue): the robot seen through the mirror, N_reflect / N_direct of
+  // pose_search.hpp's CountRobotPoints with the current calibration as the mirror (the nominal
+  // one with init); a ratio, so that it does not depend on the resolution. Default cell,
+  // decimation 4: 0.19 (46 / 247) at the cell file's pose, 0 with the mirror-view-blocked fault,
+  // 0.11 (46 / 428) at the pose the search then picks (its lower links still partly blocked).
+  /// After a drift check beyond tolerance, a stored pose below this no longer sees enough of
+  /// the robot through the mirror and a new pose is searched (search_pose). Every calibration
+  /// capture must reach it (else kCaptureFailed): without the robot seen through the mirror
+  /// only horizontal surfaces constrain the plane and the estimate can be confidently wrong.
+  /// 0 disables both the search and the check.
+  double min_mirror_robot_ratio = 0.05;
+  bool search_pose = true;                ///< false: no search, the check alone
+  /// The search: RunModelSearch on the cell model (its mirror the current calibration), from
+  /// the stored pose. Fewer evaluations than `mirrorcal pose-search`'s default: ~3 s here.
+  ModelSearchOptions pose_search = [] {
+    ModelSearchOptions m;
+    m.max_evaluations = 80;
+    return m;
+  }();
+  int pose_search_decimation = 4;         ///< rendering of the model during the search (>= 1)
   // Gate 2.
   /// The residuals of virtual points (3-4 m of optical path) carry 2-4x the 1 mm noise the
   /// default sensor has at 2 m: rms ~2 mm on a good calibration of the default cell.
@@ -334,6 +383,26 @@ enum class Outcome {
 const char* ToString(Outcome o);
 int ExitCode(Outcome o, int gate = 0);
 
+/// Which pose the night's calibration capture used, and why.
+struct PoseChoice {
+  /// "stored" (current.yaml's inputs.robot_joints), "cell" (the cell file's joints: --init, or
+  /// a calibration that recorded none) or "searched".
+  std::string source;
+  std::vector<datasets::RobotJoints> stored;   ///< the stored pose
+  std::vector<datasets::RobotJoints> used;     ///< the calibration and verification captures'
+  bool measured = false;                       ///< the mirror view at the stored pose was counted
+  PointCount stored_points;                    ///< on the drift-check capture (current mirror)
+  double stored_ratio = 0.0;                   ///< stored_points.reflect / .direct
+  bool searched = false;
+  std::string search_termination;
+  double search_objective = 0.0;               ///< N_points predicted at the chosen pose (model)
+  int search_evaluations = 0;
+  double search_seconds = 0.0;
+  bool checked = false;                        ///< the mirror view of the calibration capture counted
+  PointCount used_points;                      ///< on the calibration capture (at `used`)
+  double used_ratio = 0.0;
+};
+
 /// Wall time of one stage of the night (seconds).
 struct StageTime {
   std::string stage;
@@ -345,6 +414,7 @@ struct RecalibrateResult {
   int gate = 0;                       ///< kRejected: 1..6
   std::string reason;                 ///< one line: what happened and why
   std::string utc;                    ///< when the run started (the clock's word)
+  PoseChoice pose;                    ///< the pose of the night's captures
   bool drift_checked = false;
   CalibrationScore drift;             ///< current calibration on the drift-check capture
   bool calibrated = false;

@@ -196,6 +196,13 @@ if(TARGET mirrorcal)
             ${CMAKE_CURRENT_BINARY_DIR}/tmp ${PROJECT_SOURCE_DIR})
   set_tests_properties(cli.cell PROPERTIES LABELS unit)
 endif()
+# Every writing command refuses an output that names an input (exit 2, input byte-identical).
+if(TARGET mirrorcal)
+  add_test(NAME cli.out_is_input
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/apps/cli/out_is_input_cli_test.sh $<TARGET_FILE:mirrorcal>
+            ${CMAKE_CURRENT_BINARY_DIR}/tmp)
+  set_tests_properties(cli.out_is_input PROPERTIES LABELS unit)
+endif()
 if(NOT TARGET mirrorcal_cli OR NOT MIRRORCAL_TEST_HEAVY)
   return()
 endif()

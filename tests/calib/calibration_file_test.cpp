@@ -66,6 +66,33 @@ TEST(CalibrationFile, RoundTripsExactly) {
   EXPECT_EQ(c2.sensor_id, "left");
 }
 
+// The nightly job's stored calibration pose: inputs.robot_joints round-trips bit-exactly, is
+// absent unless written, and a bad value is refused naming its field.
+TEST(CalibrationFile, RobotJointsRoundTripAndAreChecked) {
+  const fs::path path = Tmp("joints.yaml");
+  datasets::WriteFileAtomically(path.string(), CalibrationToYaml(Example(), Prov()));
+  EXPECT_TRUE(LoadCalibrationFile(path.string()).robot_joints.empty());
+  CalibrationProvenance p = Prov();
+  p.robot_joints = {{"robot0", {0.0, 0.0731, 0.98452, 0.0, 1.0471975511965976, -0.1}}};
+  const std::string yaml = CalibrationToYaml(Example(), p);
+  datasets::WriteFileAtomically(path.string(), yaml);
+  const LoadedCalibration c = LoadCalibrationFile(path.string());
+  ASSERT_EQ(c.robot_joints.size(), 1u);
+  EXPECT_EQ(c.robot_joints[0].robot_id, "robot0");
+  EXPECT_EQ(c.robot_joints[0].joints_rad, p.robot_joints[0].joints_rad);
+  const std::size_t at = yaml.find("1.0471975511965976");
+  ASSERT_NE(at, std::string::npos) << yaml;
+  std::string bad = yaml;
+  bad.replace(at, 18, ".nan");
+  datasets::WriteFileAtomically(path.string(), bad);
+  try {
+    LoadCalibrationFile(path.string());
+    ADD_FAILURE() << "a NaN joint was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "inputs.robot_joints[0].joints_rad[4]");
+  }
+}
+
 TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
   const std::string good = CalibrationToYaml(Example(), Prov());
   struct Bad {

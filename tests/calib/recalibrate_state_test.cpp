@@ -2,6 +2,8 @@
 // directory (ordering by sequence, not by the clock; lock; missing calibration), options.
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -147,6 +149,27 @@ TEST(Recalibrate, OptionsNameTheFieldOutOfRange) {
   EXPECT_EQ(s.Validate().rfind("decimation:", 0), 0u);
   EXPECT_THROW(ParseSimulatedFault("bogus"), InputError);
   EXPECT_EQ(ParseSimulatedFault("robot-moved-silent"), SimulatedFault::kRobotMovedSilent);
+}
+
+TEST(Recalibrate, PoseOptionsNameTheFieldOutOfRange) {
+  RecalibrateOptions o;
+  for (double bad : {-0.1, std::nan(""), 1e9}) {
+    o.min_mirror_robot_ratio = bad;
+    EXPECT_EQ(o.Validate().rfind("min_mirror_robot_ratio:", 0), 0u) << bad;
+  }
+  o = {};
+  o.min_mirror_robot_ratio = 0.0;  // disables the search and the check: valid
+  EXPECT_EQ(o.Validate(), "");
+  o.pose_search_decimation = 0;
+  EXPECT_EQ(o.Validate().rfind("pose_search_decimation:", 0), 0u);
+  o = {};
+  o.pose_search.max_evaluations = 1;
+  EXPECT_EQ(o.Validate().rfind("pose_search.max_evaluations", 0), 0u) << o.Validate();
+  SimulatedBackendOptions s;
+  s.blocked_margin_m = -1.0;
+  EXPECT_EQ(s.Validate().rfind("blocked_margin_m:", 0), 0u);
+  EXPECT_EQ(ParseSimulatedFault("mirror-view-blocked"), SimulatedFault::kMirrorViewBlocked);
+  EXPECT_STREQ(ToString(SimulatedFault::kMirrorViewBlocked), "mirror-view-blocked");
 }
 
 TEST(Recalibrate, ExitCodesAreDistinct) {

@@ -1031,30 +1031,82 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     Log(LogLevel::kInfo, "recalibrate: " + os.str() + ": beyond tolerance, recalibrating");
   }
 
-  // The pose (issue 12, step 3): the stored one, unless the drift-check capture shows too
-  // little of the robot through the mirror (the current calibration as the mirror); then the
-  // pose search on the cell model picks new joints.
-  const bool view_checked = !cell.robots.empty() && o.min_mirror_robot_ratio > 0.0;
-  const datasets::CellConfig model =
-      view_checked ? ModelCell(cell, current ? current->plane : datasets::NominalMirror(cell, 0).plane(), pose)
-                   : cell;
-  auto mirror_view = [&](const datasets::Capture& c, const std::vector<double>& joints,
-                         PointCount* n) -> double {
-    *n = CountRobotPoints(PairOf(c, joints), model, o.pose_search.counting);
-    return n->direct > 0 ? static_cast<double>(n->reflect) / n->direct : 0.0;
+  // Calibration capture and Calibrate at `pose` (the stored one first).
+  datasets::Capture cal_capture;
+  CalibrationProblem problem;
+  geometry::Plane nominal_plane;
+  double nominal_r = 0.0;
+  auto calibrate_at_pose = [&]() -> bool {
+    night_scans.clear();
+    if (!capture(CapturePurpose::kCalibration, {tilts[0], tilts[1]}, &cal_capture)) return false;
+    lap("calibration capture");
+    for (const auto& sc : cal_capture.scans) night_scans.push_back(&sc);
+    std::string worst;
+    if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
+      reject(1, "calibration capture: " + worst + " (the robot moved during the capture)");
+      return false;
+    }
+    if (!encoder_ok(cal_capture, "calibration")) return false;
+    problem = problem_of(cal_capture, "calibration");
+    nominal_plane = problem.nominal_mirror.plane().Canonical();
+    nominal_r = problem.nominal_tilt.radius();
+    if (current) {
+      problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
+      problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
+    }
+    r.calibrated = true;
+    r.calibration = Calibrate(problem, o.calibration);
+    lap("calibration");
+    return true;
   };
+  if (!calibrate_at_pose()) return;
+
+  // The pose (issue 12, step 3): the calibration capture must show the robot through the
+  // mirror, N_reflect / N_direct (CountRobotPoints) with the night's new calibration as the
+  // mirror (the current one, or the nominal one, when Calibrate failed). Counted with the
+  // current calibration instead, a mirror that moved 5 deg pre-reflects the robot's points
+  // 0.35 m away and the count says "blocked" for a view that is fine (the first soak run with
+  // the check did so, nights 93-99). Without the robot seen through the mirror only the floor
+  // and the box tops constrain the plane and the estimate can be confidently wrong (measured
+  // with the mirror-view-blocked fault and the check off: 0.45 deg / 34 mm off the truth
+  // through every gate). Too little at the stored pose: the pose search picks new joints on
+  // the cell model with that calibration as the mirror, and the night starts over there.
+  const bool view_checked = !cell.robots.empty() && o.min_mirror_robot_ratio > 0.0;
   const int ri = o.pose_search.robot_index;
   const bool robot_ok = ri >= 0 && ri < static_cast<int>(pose.robots.size());
-  if (current && view_checked && robot_ok) {
-    r.pose.measured = true;
-    r.pose.stored_ratio = mirror_view(drift_capture, pose.robots[ri].joints_rad, &r.pose.stored_points);
-    if (r.pose.stored_ratio < o.min_mirror_robot_ratio && o.search_pose) {
-      std::ostringstream why;
-      why << std::setprecision(3) << "the stored pose shows " << r.pose.stored_points.reflect
-          << " robot points through the mirror against " << r.pose.stored_points.direct
-          << " direct (ratio " << r.pose.stored_ratio << ", min " << o.min_mirror_robot_ratio << ")";
-      Log(LogLevel::kInfo, "recalibrate: " + why.str() + ": searching a new pose");
+  auto count_view = [&](PointCount* n) -> double {
+    const geometry::Plane plane = r.calibration.success ? r.calibration.plane
+                                  : current               ? current->plane
+                                                          : nominal_plane;
+    *n = CountRobotPoints(PairOf(cal_capture, pose.robots[ri].joints_rad),
+                          ModelCell(cell, plane, pose), o.pose_search.counting);
+    return n->direct > 0 ? static_cast<double>(n->reflect) / n->direct : 0.0;
+  };
+  auto too_little = [&](const PointCount& n, double ratio) {
+    std::ostringstream os;
+    os << std::setprecision(3) << "calibration capture: at the " << r.pose.source
+       << " pose the robot is seen through the mirror too little: " << n.reflect
+       << " points against " << n.direct << " direct (ratio " << ratio << ", min "
+       << o.min_mirror_robot_ratio << "): the mirror's view of the robot is blocked";
+    return os.str();
+  };
+  if (view_checked && robot_ok) {
+    r.pose.measured = r.pose.checked = true;
+    r.pose.stored_ratio = r.pose.used_ratio = count_view(&r.pose.stored_points);
+    r.pose.used_points = r.pose.stored_points;
+    if (r.pose.stored_ratio < o.min_mirror_robot_ratio) {
+      const std::string why = too_little(r.pose.stored_points, r.pose.stored_ratio);
+      if (!o.search_pose) {
+        r.outcome = Outcome::kCaptureFailed;
+        r.reason = why + " (the pose search is off)";
+        return;
+      }
+      Log(LogLevel::kInfo, "recalibrate: " + why + ": searching a new pose");
       PoseSearchResult found;
+      const geometry::Plane plane = r.calibration.success ? r.calibration.plane
+                                    : current               ? current->plane
+                                                            : nominal_plane;
+      const datasets::CellConfig model = ModelCell(cell, plane, pose);
       try {
         SimulatorBackendOptions mo;
         mo.decimation = o.pose_search_decimation;
@@ -1075,59 +1127,22 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       r.pose.search_seconds = found.seconds;
       if (!found.success || found.joints_rad.size() != pose.robots[ri].joints_rad.size()) {
         r.outcome = Outcome::kCaptureFailed;
-        r.reason = why.str() + ", and the pose search found no pose (" + found.termination + ")";
+        r.reason = why + ", and the pose search found no pose (" + found.termination + ")";
         return;
       }
       pose.robots[ri].joints_rad = found.joints_rad;
       r.pose.source = "searched";
       r.pose.used = pose.robots;
       if (!tilts_at(pose)) return;
+      if (!calibrate_at_pose()) return;
+      r.pose.used_ratio = count_view(&r.pose.used_points);
+      if (r.pose.used_ratio < o.min_mirror_robot_ratio) {
+        r.outcome = Outcome::kCaptureFailed;
+        r.reason = too_little(r.pose.used_points, r.pose.used_ratio);
+        return;
+      }
     }
   }
-
-  // Calibration.
-  datasets::Capture cal_capture;
-  if (!capture(CapturePurpose::kCalibration, {tilts[0], tilts[1]}, &cal_capture)) return;
-  lap("calibration capture");
-  // Whatever the pose, the calibration capture must show the robot through the mirror: without
-  // it only the floor and the box tops constrain the plane, and the estimate can be confidently
-  // wrong (measured with the mirror-view-blocked fault and the check off: 0.45 deg / 34 mm off
-  // the truth through every gate).
-  if (view_checked && robot_ok) {
-    r.pose.checked = true;
-    r.pose.used_ratio = mirror_view(cal_capture, pose.robots[ri].joints_rad, &r.pose.used_points);
-    if (r.pose.used_ratio < o.min_mirror_robot_ratio) {
-      std::ostringstream os;
-      os << std::setprecision(3) << "calibration capture: at the " << r.pose.source
-         << " pose the robot is seen through the mirror too little: " << r.pose.used_points.reflect
-         << " points against " << r.pose.used_points.direct << " direct (ratio "
-         << r.pose.used_ratio << ", min " << o.min_mirror_robot_ratio
-         << "): the mirror's view of the robot is blocked"
-         << (o.search_pose ? "" : " (the pose search is off)");
-      r.outcome = Outcome::kCaptureFailed;
-      r.reason = os.str();
-      return;
-    }
-  }
-  for (const auto& s : cal_capture.scans) night_scans.push_back(&s);
-  {
-    std::string worst;
-    if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
-      reject(1, "calibration capture: " + worst + " (the robot moved during the capture)");
-      return;
-    }
-  }
-  if (!encoder_ok(cal_capture, "calibration")) return;
-  CalibrationProblem problem = problem_of(cal_capture, "calibration");
-  const geometry::Plane nominal_plane = problem.nominal_mirror.plane().Canonical();
-  const double nominal_r = problem.nominal_tilt.radius();
-  if (current) {
-    problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
-    problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
-  }
-  r.calibrated = true;
-  r.calibration = Calibrate(problem, o.calibration);
-  lap("calibration");
   const CalibrationSummary& s = r.calibration;
   r.change = current ? CompareCalibrations(current->plane, current->tilt_radius_m, s.plane,
                                            s.tilt_radius_m, area)

@@ -9,12 +9,13 @@
 ///  3. drift check: a capture at the stored calibration pose (direct + one reflection scan),
 ///     the current calibration scored on it (score.hpp); within tolerance the night ends
 ///     kUnchanged;
-///  4. otherwise the pose: the stored one, or, when the drift-check capture shows too little of
-///     the robot through the mirror (RecalibrateOptions::min_mirror_robot_ratio), a new one from
-///     the pose search (pose_search.hpp, RunModelSearch) on the cell model with the current
-///     calibration as the mirror; then a calibration capture there (direct + two reflection
-///     tilts, so that r is observable) and Calibrate with the current calibration as the prior
-///     start (its plane and r replace the cell's nominal mirror and tilt radius);
+///  4. otherwise a calibration capture at the stored pose (direct + two reflection tilts, so
+///     that r is observable) and Calibrate with the current calibration as the prior start (its
+///     plane and r replace the cell's nominal mirror and tilt radius); when that capture shows
+///     too little of the robot through the mirror (RecalibrateOptions::min_mirror_robot_ratio,
+///     counted with the new calibration as the mirror), a new pose from the pose search
+///     (pose_search.hpp, RunModelSearch) on the cell model with that calibration as the
+///     mirror, and the capture and Calibrate again there;
 ///  5. the gates, in order, each with its number (the exit code is 20 + N):
 ///       1 capture consistency: every scan of the night reports the same joint readbacks,
 ///       2 residual and inlier ratio, 3 covariance (std of n, d and, when estimated, r),
@@ -310,16 +311,16 @@ struct RecalibrateOptions {
   /// Direct-scan points above the cell's robot height threshold needed (cells with robots): the
   /// robot must be seen, or only horizontal surfaces constrain the mirror (recalibrate.cpp).
   int min_robot_points = 100;
-  // The pose (step 3 of the issue): the robot seen through the mirror, N_reflect / N_direct of
-  // pose_search.hpp's CountRobotPoints with the current calibration as the mirror (the nominal
-  // one with init); a ratio, so that it does not depend on the resolution. Default cell,
+  // The pose (step 3 of the issue): the robot seen through the mirror in the calibration
+  // capture, N_reflect / N_direct of pose_search.hpp's CountRobotPoints with the night's new
+  // calibration as the mirror (a ratio, so that it does not depend on the resolution). Default cell,
   // decimation 4: 0.19 (46 / 247) at the cell file's pose, 0 with the mirror-view-blocked fault,
   // 0.11 (46 / 428) at the pose the search then picks (its lower links still partly blocked).
-  /// After a drift check beyond tolerance, a stored pose below this no longer sees enough of
-  /// the robot through the mirror and a new pose is searched (search_pose). Every calibration
-  /// capture must reach it (else kCaptureFailed): without the robot seen through the mirror
-  /// only horizontal surfaces constrain the plane and the estimate can be confidently wrong.
-  /// 0 disables both the search and the check.
+  /// A stored pose below this no longer sees enough of the robot through the mirror and a new
+  /// pose is searched (search_pose); the capture at the searched pose must reach it too (else
+  /// kCaptureFailed): without the robot seen through the mirror only horizontal surfaces
+  /// constrain the plane and the estimate can be confidently wrong. 0 disables both the search
+  /// and the check.
   double min_mirror_robot_ratio = 0.05;
   bool search_pose = true;                ///< false: no search, the check alone
   /// The search: RunModelSearch on the cell model (its mirror the current calibration), from
@@ -391,7 +392,8 @@ struct PoseChoice {
   std::vector<datasets::RobotJoints> stored;   ///< the stored pose
   std::vector<datasets::RobotJoints> used;     ///< the calibration and verification captures'
   bool measured = false;                       ///< the mirror view at the stored pose was counted
-  PointCount stored_points;                    ///< on the drift-check capture (current mirror)
+  /// On the calibration capture at the stored pose, with the new calibration as the mirror.
+  PointCount stored_points;
   double stored_ratio = 0.0;                   ///< stored_points.reflect / .direct
   bool searched = false;
   std::string search_termination;
@@ -399,7 +401,7 @@ struct PoseChoice {
   int search_evaluations = 0;
   double search_seconds = 0.0;
   bool checked = false;                        ///< the mirror view of the calibration capture counted
-  PointCount used_points;                      ///< on the calibration capture (at `used`)
+  PointCount used_points;                      ///< the same at `used` (stored_points unless searched)
   double used_ratio = 0.0;
 };
 

@@ -314,8 +314,9 @@ struct RecalibrateOptions {
   // The pose (step 3 of the issue): the robot seen through the mirror in the calibration
   // capture, N_reflect / N_direct of pose_search.hpp's CountRobotPoints with the night's new
   // calibration as the mirror (a ratio, so that it does not depend on the resolution). Default cell,
-  // decimation 4: 0.19 (46 / 247) at the cell file's pose, 0 with the mirror-view-blocked fault,
-  // 0.11 (46 / 428) at the pose the search then picks (its lower links still partly blocked).
+  // decimation 4: 0.15 (37 / 247) at the cell file's pose, 0 with the mirror-view-blocked
+  // fault, 0.097 (40 / 411) at the pose the search then picks (its lower links still partly
+  // blocked).
   /// A stored pose below this no longer sees enough of the robot through the mirror and a new
   /// pose is searched (search_pose); the capture at the searched pose must reach it too (else
   /// kCaptureFailed): without the robot seen through the mirror only horizontal surfaces

@@ -291,6 +291,11 @@ int RunShow(const CalibrationArgs& a) {
      << c.plane.n.z() << "), d = " << c.plane.d << " m\n"
      << "  tilt radius " << c.tilt_radius_m * 1e3 << " mm, encoder zero offset "
      << c.encoder_zero_offset_rad * kRadToDeg << " deg\n";
+  for (const datasets::RobotJoints& rj : c.robot_joints) {
+    os << "  calibration pose: " << rj.robot_id << " [" << std::fixed << std::setprecision(3);
+    for (std::size_t k = 0; k < rj.joints_rad.size(); ++k) os << (k ? ", " : "") << rj.joints_rad[k] * kRadToDeg;
+    os << "] deg\n" << std::defaultfloat << std::setprecision(9);
+  }
   std::cout << os.str();
   return 0;
 }

@@ -247,14 +247,14 @@ TEST_F(ReportCli, BadInputsAreNamedAndTheOutputDirectoryRulesHold) {
                    "bad.yaml", "schema");
   // --out: not the capture, not a file, never over an input, an earlier report only with --force.
   ExpectInputError([&] { run({"--calibration", good, "--capture", cap, "--out", cap}); }, "--out",
-                   "capture directory");
+                   "is the input --capture");
   ExpectInputError([&] { run({"--calibration", good, "--capture", cap, "--out", good}); }, "--out",
                    "not a directory");
   fs::create_directories(out);
   fs::copy_file(good, out / "report.json", fs::copy_options::overwrite_existing);
   ExpectInputError([&] { run({"--calibration", (out / "report.json").string(), "--capture", cap,
                               "--out", out.string(), "--force"}); },
-                   "report.json", "would overwrite an input");
+                   "report.json", "is the input --calibration");
   fs::remove(out / "report.json");
   std::ofstream(out / "notes.txt") << "the user's own file\n";
   EXPECT_EQ(run({"--calibration", good, "--capture", cap, "--out", out.string(), "--no-figures"}), 0);

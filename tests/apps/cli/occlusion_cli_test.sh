@@ -120,7 +120,7 @@ PY
 expect_refused far "another cell" --cell "$work/cap/cell.yaml" \
   --calibration "$work/calib_far.yaml" --capture "$work/cap" --out "$work/bad2"
 ls "$work/cap" > "$work/cap_before.txt"
-expect_refused overlap "choose another output directory" --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \
+expect_refused overlap "write the output elsewhere" --cell "$work/cap/cell.yaml" --calibration "$work/calib.yaml" \
   --capture "$work/cap" --out "$work/cap"
 ls "$work/cap" | cmp - "$work/cap_before.txt"
 cp "$work/out1/occlusions.json" "$work/before.json"

@@ -1081,7 +1081,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
         lap("re-aimed calibration capture");
         night_scans.resize(night_scans.size() - first_scans);
         for (const auto& s : cal_capture.scans) night_scans.push_back(&s);
-        std::string worst;
+        worst.clear();
         if (JointDisagreement(night_scans, &worst) > max_joint_rad) {
           reject(1, "re-aimed calibration capture: " + worst + " (the robot moved during the capture)");
           return false;

@@ -1037,6 +1037,22 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   CalibrationProblem problem;
   geometry::Plane nominal_plane;
   double nominal_r = 0.0;
+  // The night's calibration of cal_capture: the encoder check, the problem, and the current
+  // calibration as the prior start (its plane carries the nominal rectangle, its r the axis).
+  auto solve = [&](const char* what) -> bool {
+    if (!encoder_ok(cal_capture, what)) return false;
+    problem = problem_of(cal_capture, what);
+    nominal_plane = problem.nominal_mirror.plane().Canonical();
+    nominal_r = problem.nominal_tilt.radius();
+    if (current) {
+      problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
+      problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
+    }
+    r.calibrated = true;
+    r.calibration = Calibrate(problem, o.calibration);
+    lap(what);
+    return true;
+  };
   auto calibrate_at_pose = [&]() -> bool {
     night_scans.clear();
     if (!capture(CapturePurpose::kCalibration, {tilts[0], tilts[1]}, &cal_capture)) return false;
@@ -1047,17 +1063,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       reject(1, "calibration capture: " + worst + " (the robot moved during the capture)");
       return false;
     }
-    if (!encoder_ok(cal_capture, "calibration")) return false;
-    problem = problem_of(cal_capture, "calibration");
-    nominal_plane = problem.nominal_mirror.plane().Canonical();
-    nominal_r = problem.nominal_tilt.radius();
-    if (current) {
-      problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
-      problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
-    }
-    r.calibrated = true;
-    r.calibration = Calibrate(problem, o.calibration);
-    lap("calibration");
+    if (!solve("calibration")) return false;
     if (!r.calibration.success && o.reaim.enabled &&
         r.calibration.termination == geometry::Termination::kNoOverlap) {
       // The tilts missed the cell: aim them through a coarse mirror from this capture, take the
@@ -1086,15 +1092,8 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
           reject(1, "re-aimed calibration capture: " + worst + " (the robot moved during the capture)");
           return false;
         }
-        if (!encoder_ok(cal_capture, "re-aimed calibration")) return false;
-        problem = problem_of(cal_capture, "re-aimed calibration");
-        if (current) {
-          problem.nominal_mirror = RectangleOnPlane(problem.nominal_mirror, current->plane);
-          problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -current->tilt_radius_m);
-        }
         r.reaimed = true;
-        r.calibration = Calibrate(problem, o.calibration);
-        lap("re-aimed calibration");
+        if (!solve("re-aimed calibration")) return false;
       }
     }
     return true;

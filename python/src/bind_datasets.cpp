@@ -307,7 +307,11 @@ void BindDatasets(py::module_& m) {
       py::arg("render") = datasets::RenderOptions{}, py::call_guard<py::gil_scoped_release>(),
       "A direct and reflection scans of the cell with mirror 0 displaced; empty tilts_rad = the "
       "'auto' tilts aimed at the occluded target.");
-  m.def("auto_reflection_tilts", &datasets::AutoReflectionTilts, py::arg("cell"), py::arg("state"),
+  // The overload aimed through the nominal mirror (the other aims through a given plane).
+  using AutoTilts = std::vector<double> (*)(const datasets::CellConfig&, const datasets::SceneState&,
+                                            int, double, int);
+  m.def("auto_reflection_tilts", static_cast<AutoTilts>(&datasets::AutoReflectionTilts),
+        py::arg("cell"), py::arg("state"),
         py::arg("count") = 2, py::arg("spacing_rad") = 6.0 * kDegToRad, py::arg("mirror_index") = 0);
   m.def(
       "points_to_base",

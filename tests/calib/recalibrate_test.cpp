@@ -437,14 +437,18 @@ class RecordedNight : public Nightly {
     datasets::SaveCapture(sim.Capture(CapturePurpose::kCalibration, robots, {t[0], t[1]}), (rec / "calibration").string(), save);
     datasets::SaveCapture(sim.Capture(CapturePurpose::kVerification, robots, {t[2]}), (rec / "verification").string(), save);
   }
+  // A fresh recording of `sim`'s captures beside the state directory; its path.
+  fs::path RecordBeside(SimulatedCaptureBackend& sim) {
+    const fs::path rec = dir_.string() + "_recorded";
+    fs::remove_all(rec);
+    Record(sim, rec);
+    return rec;
+  }
 };
 
 TEST_F(RecordedNight, DriftIsRecalibratedFromRecordedCaptures) {
   SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
-  RecordedCaptureBackend backend(rec.string());
+  RecordedCaptureBackend backend(RecordBeside(sim).string());
   const RecalibrateResult r =
       RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
   ASSERT_EQ(r.outcome, Outcome::kInstalled) << r.reason;
@@ -457,9 +461,7 @@ TEST_F(RecordedNight, DriftIsRecalibratedFromRecordedCaptures) {
 
 TEST_F(RecordedNight, TruncatedCloudIsACaptureFailure) {
   SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
+  const fs::path rec = RecordBeside(sim);
   for (const auto& e : fs::directory_iterator(rec / "drift-check"))
     if (e.path().extension() == ".pcd" && e.path().string().find("truth") == std::string::npos)
       fs::resize_file(e.path(), fs::file_size(e.path()) / 2);
@@ -475,9 +477,7 @@ TEST_F(RecordedNight, TruncatedCloudIsACaptureFailure) {
 // file, state byte-identical.
 TEST_F(RecordedNight, CorruptManifestIsACaptureFailure) {
   SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
+  const fs::path rec = RecordBeside(sim);
   std::string manifest = Read(rec / "calibration" / "capture.yaml");
   manifest = manifest.substr(0, manifest.size() / 3) + "\n  - cloud: [unclosed\n\t: :\n";
   datasets::WriteFileAtomically((rec / "calibration" / "capture.yaml").string(), manifest);
@@ -491,9 +491,7 @@ TEST_F(RecordedNight, CorruptManifestIsACaptureFailure) {
 
 TEST_F(RecordedNight, CorruptPlyIsACaptureFailure) {
   SimulatedCaptureBackend sim(datasets::DefaultCell(), Simulated(0.3, 2.0));
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
+  const fs::path rec = RecordBeside(sim);
   const fs::path dc = rec / "drift-check";
   std::string manifest = Read(dc / "capture.yaml");
   const std::size_t at = manifest.find("scan_000.pcd");
@@ -519,10 +517,7 @@ TEST_F(RecordedNight, CorruptPlyIsACaptureFailure) {
 TEST_F(RecordedNight, SearchedPoseWithoutARecordingIsACaptureFailure) {
   SimulatedCaptureBackend sim(datasets::DefaultCell(),
                               Simulated(0.3, 2.0, SimulatedFault::kMirrorViewBlocked));
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
-  RecordedCaptureBackend backend(rec.string());
+  RecordedCaptureBackend backend(RecordBeside(sim).string());
   const RecalibrateResult r =
       RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend);
   EXPECT_EQ(r.outcome, Outcome::kCaptureFailed) << r.reason;
@@ -538,9 +533,7 @@ TEST_F(RecordedNight, SearchedPoseWithoutARecordingIsACaptureFailure) {
 TEST_F(RecordedNight, RecordedBackendServesOnlyRecordedPoses) {
   const datasets::CellConfig cell = datasets::DefaultCell();
   SimulatedCaptureBackend sim(cell, Simulated());
-  const fs::path rec = dir_.string() + "_recorded";
-  fs::remove_all(rec);
-  Record(sim, rec);
+  const fs::path rec = RecordBeside(sim);
   auto robots = datasets::SceneState::FromCell(cell).robots;
   const std::vector<double> t = {datasets::AutoReflectionTilts(cell, datasets::SceneState::FromCell(cell), 1)[0]};
   RecordedCaptureBackend backend(rec.string());

@@ -84,7 +84,7 @@ std::string Summary(const calib::RecalibrateResult& r, const std::string& backen
     if (r.pose.searched)
       os << "; pose search " << r.pose.search_termination << ", " << r.pose.search_evaluations
          << " evaluations, " << r.pose.search_seconds << " s";
-    if (r.pose.checked)
+    if (r.pose.checked && r.pose.searched)
       os << "; at the new pose " << r.pose.used_points.reflect << " / " << r.pose.used_points.direct
          << " (ratio " << r.pose.used_ratio << ")";
     os << "\n";

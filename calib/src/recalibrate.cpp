@@ -862,7 +862,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     std::ostringstream os;
     os << "recalibrate: " << stage << " " << std::fixed << std::setprecision(3)
        << r.timings.back().seconds << " s";
-    Log(LogLevel::kInfo, os.str());
+    Log(LogLevel::kDebug, os.str());  // the CLI prints all of them in one line at the end
   };
   auto reject = [&](int gate, const std::string& why) {
     r.outcome = Outcome::kRejected;

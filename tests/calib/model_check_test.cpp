@@ -4,7 +4,9 @@
 // small a part of its height for a bow to show).
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <string>
 
 #include "calibrate_cases.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
@@ -61,9 +63,18 @@ TEST(ModelCheck, FlagsATiltAxisOffY) {
   ASSERT_TRUE(s.success) << Describe(s);
   ASSERT_TRUE(s.misfit.computed);
   EXPECT_TRUE(s.misfit.flagged) << s.misfit.worst << " z " << s.misfit.max_abs_z;
-  const MisfitTerm* t = Find(s.misfit, "tilt_axis_x");
-  ASSERT_NE(t, nullptr);
-  EXPECT_GT(std::abs(t->z()), MisfitOptions().z_limit) << t->value << " +- " << t->std;
+  ASSERT_NE(Find(s.misfit, "tilt_axis_x"), nullptr);
+  // The tilt-unit statistics say why: the axis terms or the tilts' own refits (which of them
+  // crosses the limit depends on how far stage 7 absorbs the turn into the plane; after its
+  // Jacobian fix the per-tilt refits carry it: tilt_axis_x alone read z 2.1 here).
+  std::string all;
+  double tilt_z = 0.0;
+  for (const MisfitTerm& t : s.misfit.terms) {
+    all += t.name + " z " + std::to_string(t.z()) + "; ";
+    if (t.tested && (t.name.rfind("tilt_axis_", 0) == 0 || t.name.rfind("tilts_", 0) == 0))
+      tilt_z = std::max(tilt_z, std::abs(t.z()));
+  }
+  EXPECT_GT(tilt_z, MisfitOptions().z_limit) << all;
 }
 
 TEST(ModelCheck, OptionsValidateNamesTheField) {

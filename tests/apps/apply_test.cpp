@@ -27,19 +27,14 @@
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 #include "mirrorcal/pipeline/fusion.hpp"
+#include "../test_dirs.hpp"
 
 namespace mirrorcal::apps {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path TmpDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "apply" / info->name();
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path TmpDir() { return test::CurrentTestDir("apply"); }
 
 std::string ReadBytes(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);

@@ -23,6 +23,7 @@
 
 #include "mirrorcal/datasets/simulator.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "../test_dirs.hpp"
 
 namespace mirrorcal::datasets {
 namespace {
@@ -33,14 +34,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // A fresh, empty directory per test under the build tree (never the working directory).
-fs::path TestDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "capture_io" /
-                     (std::string(info->test_suite_name()) + "." + info->name());
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path TestDir() { return test::CurrentTestDir("capture_io"); }
 
 void WriteText(const fs::path& p, const std::string& s) {
   std::ofstream out(p, std::ios::binary);

@@ -23,6 +23,7 @@
 
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "../test_dirs.hpp"
 
 namespace mirrorcal::datasets {
 namespace {
@@ -30,14 +31,7 @@ namespace {
 namespace fs = std::filesystem;
 constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
 
-fs::path TestDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  const fs::path d = fs::path(MIRRORCAL_TEST_TMP_DIR) / "cloud_formats" /
-                     (std::string(info->test_suite_name()) + "." + info->name());
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path TestDir() { return test::CurrentTestDir("cloud_formats"); }
 
 std::string ReadBytes(const fs::path& p) {
   std::ifstream in(p, std::ios::binary);

@@ -8,6 +8,7 @@
 #include <sstream>
 #include <string>
 
+#include "../test_dirs.hpp"
 #include "mirrorcal/studies/study.hpp"
 
 namespace mirrorcal::studies::test {
@@ -20,13 +21,7 @@ inline std::string Slurp(const std::filesystem::path& p) {
   return os.str();
 }
 
-/// An empty directory <test tmp>/<group>/<name>.
-inline std::filesystem::path TmpDir(const std::string& group, const std::string& name) {
-  const std::filesystem::path d = std::filesystem::path(MIRRORCAL_TEST_TMP_DIR) / group / name;
-  std::filesystem::remove_all(d);
-  std::filesystem::create_directories(d);
-  return d;
-}
+using mirrorcal::test::TmpDir;  // an empty directory <test tmp>/<group>/<name>
 
 // One random pose, two angles, two repetitions, one method, coarse renders.
 inline StudyOptions TinyMirrorAngle() {

@@ -31,19 +31,18 @@ if [ -z "${TMPDIR:-}" ] && [ -w /dev/shm ]; then export TMPDIR=/dev/shm; fi
 # Inputs per target in the deterministic mode: about 30 s each on one core of the CI machine
 # (the targets differ 20x in speed: the YAML ones parse through yaml-cpp, the clouds do not).
 declare -A CI_RUNS=([pcd]=150000 [ply]=150000 [manifest]=15000 [cell]=8000 [calibration]=16000)
+# run_one TARGET [RUNS]: with RUNS, that many inputs from seed 1; without, SECONDS_PER_TARGET.
 run_one() {
   local t=$1
   local limit=(-max_total_time="$SECONDS_PER_TARGET")
-  if [ "${FUZZ_RUNS:-}" = ci ]; then
-    limit=(-runs="$(echo "$CI_RUNS_LIST" | tr ' ' '\n' | sed -n "s/^$t=//p")" -seed=1)
-  fi
+  if [ -n "${2:-}" ]; then limit=(-runs="$2" -seed=1); fi
   mkdir -p "$out/corpus/$t" "$out/artifacts/$t"
   if "$out/fuzz/fuzz_$t" "${limit[@]}" -rss_limit_mb="$RSS_MB" \
       -malloc_limit_mb="$MALLOC_MB" -timeout=10 -print_final_stats=1 \
       -artifact_prefix="$out/artifacts/$t/" "$out/corpus/$t" "fuzz/corpus/$t" \
       > "$out/logs/$t.log" 2>&1; then
     echo "fuzz_$t: ok, $(grep -m1 -o 'stat::number_of_executed_units: *[0-9]*' "$out/logs/$t.log" | grep -o '[0-9]*$') runs"\
-"$([ "${FUZZ_RUNS:-}" = ci ] && echo " (seed 1)" || echo " in ${SECONDS_PER_TARGET} s")"
+"$([ -n "${2:-}" ] && echo " (seed 1)" || echo " in ${SECONDS_PER_TARGET} s")"
   else
     echo "fuzz_$t: FAILED (log $out/logs/$t.log, input in $out/artifacts/$t/):"
     grep -m3 -E "ERROR|SUMMARY|terminate|what\(\)" "$out/logs/$t.log" | sed 's/^/  /'
@@ -51,11 +50,12 @@ run_one() {
   fi
 }
 export -f run_one
-CI_RUNS_LIST=$(for t in "${!CI_RUNS[@]}"; do printf '%s=%s ' "$t" "${CI_RUNS[$t]}"; done)
-export out SECONDS_PER_TARGET RSS_MB MALLOC_MB CI_RUNS_LIST FUZZ_RUNS
+export out SECONDS_PER_TARGET RSS_MB MALLOC_MB
 start=$(date +%s)
 status=0
-printf '%s\n' "${TARGETS[@]}" | xargs -P "$JOBS" -I{} bash -c 'run_one {}' || status=1
+for t in "${TARGETS[@]}"; do
+  if [ "${FUZZ_RUNS:-}" = ci ]; then echo "$t ${CI_RUNS[$t]}"; else echo "$t"; fi
+done | xargs -P "$JOBS" -I{} bash -c 'run_one {}' || status=1
 if [ "${FUZZ_RUNS:-}" = ci ]; then what="fixed inputs from seed 1"; else what="${SECONDS_PER_TARGET} s"; fi
 echo "fuzz: ${#TARGETS[@]} targets x $what, $JOBS at a time: $(( $(date +%s) - start )) s"
 exit $status

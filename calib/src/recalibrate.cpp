@@ -1113,10 +1113,12 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
   const bool view_checked = !cell.robots.empty() && o.min_mirror_robot_ratio > 0.0;
   const int ri = o.pose_search.robot_index;
   const bool robot_ok = ri >= 0 && ri < static_cast<int>(pose.robots.size());
+  // The night's best mirror: the new calibration, else the current one, else the nominal.
+  auto night_plane = [&]() -> geometry::Plane {
+    return r.calibration.success ? r.calibration.plane : current ? current->plane : nominal_plane;
+  };
   auto count_view = [&](PointCount* n) -> double {
-    const geometry::Plane plane = r.calibration.success ? r.calibration.plane
-                                  : current               ? current->plane
-                                                          : nominal_plane;
+    const geometry::Plane plane = night_plane();
     *n = CountRobotPoints(PairOf(cal_capture, pose.robots[ri].joints_rad),
                           ModelCell(cell, plane, pose), o.pose_search.counting);
     return n->direct > 0 ? static_cast<double>(n->reflect) / n->direct : 0.0;
@@ -1142,9 +1144,7 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       }
       Log(LogLevel::kInfo, "recalibrate: " + why + ": searching a new pose");
       PoseSearchResult found;
-      const geometry::Plane plane = r.calibration.success ? r.calibration.plane
-                                    : current               ? current->plane
-                                                            : nominal_plane;
+      const geometry::Plane plane = night_plane();
       const datasets::CellConfig model = ModelCell(cell, plane, pose);
       try {
         SimulatorBackendOptions mo;

@@ -20,7 +20,10 @@
 // Usage: bench_scene_grid [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick]
 //                         [--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE]
 //                         [--realism PRESET] [--rounds-only] [--no-tangential-gate]
-//                         [--anchor point|mean|quadric] [--misfit-terms]
+//                         [--anchor point|mean|quadric] [--misfit-terms] [--seeds K]
+//   --seeds K     K noise seeds per scene (the first is the grid's own, the bound computed once
+//                 per scene): the error over the bound per scene as the RMS over its seeds, the
+//                 estimator's efficiency scene by scene (one draw's ratio is mostly the draw)
 //   --anchor A    stage 7's tangent-plane anchor (calib::SurfaceAnchor; default quadric)
 //   --surface-fit pca|inverse-depth  stage 7's tangent-plane fit (calib::SurfaceFit)
 //   --jacobian-bins H  dense.jacobian_half_bins (0: the residual's own normal, as before)
@@ -42,7 +45,9 @@
 // the outcome (a benchmark: the PASS/FAIL lines are its verdict).
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
+#include <random>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -88,6 +93,7 @@ struct Flags {
   int jacobian_bins = -1;  // --jacobian-bins H: dense.jacobian_half_bins
   std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
   int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
+  int seeds = 1;  // --seeds K: K noise seeds per scene (the first is the grid's own)
 };
 
 using bench::ApplyRealism;
@@ -140,6 +146,9 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
       if (f.surface_fit != "pca" && f.surface_fit != "inverse-depth") return false;
     } else if (a == "--oracle-pca" && i + 1 < argc) {
       f.oracle_pca = std::atoi(argv[++i]);
+    } else if (a == "--seeds") {
+      if (!number(i, 1, 1000, &v)) return false;
+      f.seeds = static_cast<int>(v);
     } else if (a == "--oracle-calibrate") {
       f.oracle_calibrate = true;
     } else if (a == "--noise-free") {
@@ -171,11 +180,16 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
   }
   if (f.scenes < 0) f.scenes = f.quick ? 20 : 100;
   if (f.noise_free) f.bound = false;
+  if (f.noise_free && f.seeds > 1) {
+    std::fprintf(stderr, "--seeds: noise seeds mean nothing with --noise-free\n");
+    return false;
+  }
   return true;
 }
 
 struct Result {
   datasets::SceneSample scene;
+  int seed_index = 0;  // --seeds: which of the scene's noise seeds (0: the grid's own)
   calib::CalibrationSummary summary;
   geometry::MirrorError error;
   double offset_error_m = 0.0, radius_error_m = 0.0;
@@ -190,6 +204,57 @@ void PrintPercentiles(const char* name, const std::vector<double>& z, const char
               "expected %s\n",
               name, z.size(), Quantile(z, 0.5), Quantile(z, 0.9), Quantile(z, 0.95), Max(z),
               Rms(z), PassFail(Rms(z) >= 0.5 && Rms(z) <= 2.0), expected);
+}
+
+// --seeds K: the estimator's efficiency scene by scene. For each scene, the RMS over its K noise
+// seeds of the rotational error of H_m over the scene's bound. An efficient, unbiased estimator
+// has per-draw error^2 / bound^2 ~ chi2_2 / 2 (the error of a 2-D normal, isotropic in the
+// bound's metric), so the per-scene RMS over K draws is distributed as sqrt(chi2_2K / 2K); its
+// quantiles are printed beside the observed ones (Monte Carlo, 200 000 draws). A scene whose RMS
+// is far above that distribution is one where the estimator leaves information unused or is
+// biased; a single draw's ratio mostly measures the draw.
+void PrintPerSceneEfficiency(const std::vector<Result>& results, int seeds) {
+  std::vector<double> per_scene;
+  std::printf("\nerror over the bound per scene, RMS over its %d noise seeds (converged runs; a "
+              "scene with a failed seed is left out)\n  scene:ratio", seeds);
+  for (std::size_t i = 0; i + static_cast<std::size_t>(seeds) <= results.size();
+       i += static_cast<std::size_t>(seeds)) {
+    double sum = 0.0;
+    bool ok = true;
+    for (int k = 0; k < seeds; ++k) {
+      const Result& r = results[i + static_cast<std::size_t>(k)];
+      if (!r.summary.success || !r.bound.ok) {
+        ok = false;
+        break;
+      }
+      const double e = r.error.rotation_rad / r.bound.rotation_std_rad;
+      sum += e * e;
+    }
+    if (!ok) continue;
+    per_scene.push_back(std::sqrt(sum / seeds));
+    std::printf(" %d:%.2f", results[i].scene.index, per_scene.back());
+  }
+  std::printf("\n");
+  std::mt19937_64 rng(12345);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<double> expected(200000);
+  for (double& x : expected) {
+    double c = 0.0;
+    for (int k = 0; k < 2 * seeds; ++k) {
+      const double z = g(rng);
+      c += z * z;
+    }
+    x = std::sqrt(c / (2.0 * seeds));
+  }
+  const double p_above_2 =
+      static_cast<double>(std::count_if(expected.begin(), expected.end(),
+                                        [](double x) { return x > 2.0; })) /
+      static_cast<double>(expected.size());
+  std::printf("  %s  median %.2f (goal <= 1.25)   p90 %.2f   %s  worst %.2f (goal <= 2)   n %zu\n",
+              PassFail(Median(per_scene) <= 1.25), Median(per_scene), Quantile(per_scene, 0.9),
+              PassFail(Max(per_scene) <= 2.0), Max(per_scene), per_scene.size());
+  std::printf("  (efficient: sqrt(chi2_%d / %d): median %.2f, p90 %.2f, P(> 2) = %.2g)\n",
+              2 * seeds, 2 * seeds, Quantile(expected, 0.5), Quantile(expected, 0.9), p_above_2);
 }
 
 // --oracle N: a check of the bound. Per scene, N noise seeds; each rendering is split into three
@@ -307,7 +372,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr,
                  "usage: %s [--scenes N] [--first K] [--grid-seed S] [--noise-free] [--quick] "
                  "[--tip-max-deg X] [--yaw-max-deg Y] [--no-bound] [--csv FILE] "
-                 "[--realism PRESET] [--rounds-only] [--no-tangential-gate] [--anchor point|mean|quadric] [--misfit-terms]\n",
+                 "[--realism PRESET] [--rounds-only] [--no-tangential-gate] [--anchor point|mean|quadric] [--misfit-terms] [--seeds K]\n",
                  argv[0]);
     return 0;
   }
@@ -363,6 +428,8 @@ int main(int argc, char** argv) {
               grid.joint_spread_rad[0] * kRadToDeg, grid.joint_spread_rad[1] * kRadToDeg,
               grid.joint_spread_rad[2] * kRadToDeg, grid.joint_spread_rad[3] * kRadToDeg,
               grid.joint_spread_rad[4] * kRadToDeg, grid.joint_spread_rad[5] * kRadToDeg);
+  std::printf("  noise seeds       %d per scene%s\n", flags.seeds,
+              flags.seeds > 1 ? " (the grid's own, then others; the bound once per scene)" : "");
   std::printf("  realism           %s (--realism: %s)\n", flags.realism.c_str(), kRealismPresets);
   std::printf("  calibration       defaults (threads %d)%s%s; time = wall time of Calibrate\n",
               options.threads, flags.rounds_only ? ", stage 7 off (--rounds-only)" : "",
@@ -379,7 +446,7 @@ int main(int argc, char** argv) {
            "normal_err_deg,offset_err_mm,r_err_mm,normal_std_deg,offset_std_mm,r_std_mm,"
            "radius_estimated,inliers,seconds,bound_rot_deg,bound_offset_mm,bound_r_mm,"
            "bound_points,misfit_max_z,misfit_worst,misfit_flagged,eff_rot_err_deg,eff_trans_err_mm,"
-           "eff_offset_err_mm\n";
+           "eff_offset_err_mm,seed_index,noise_seed\n";
   }
 
   std::printf("%6s %7s %7s %7s %5s | %4s %9s %8s | %6s %6s %6s | %8s %6s | %s\n", "scene",
@@ -389,9 +456,21 @@ int main(int argc, char** argv) {
   const auto t_start = std::chrono::steady_clock::now();
   const std::vector<datasets::SceneSample> scenes =
       datasets::DrawScenes(cell, grid, flags.scenes, flags.first);
-  for (const datasets::SceneSample& scene : scenes) {
+  // --seeds K: each scene K times, with the grid's noise seed and K - 1 others.
+  std::vector<datasets::SceneSample> draws;
+  for (const datasets::SceneSample& scene : scenes)
+    for (int k = 0; k < flags.seeds; ++k) {
+      datasets::SceneSample d = scene;
+      d.noise_seed = scene.noise_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(k);
+      draws.push_back(d);
+    }
+  bench::InformationBound scene_bound;  // computed with a scene's first seed, kept for the rest
+  for (std::size_t draw = 0; draw < draws.size(); ++draw) {
+    const datasets::SceneSample& scene = draws[draw];
+    const int seed_index = static_cast<int>(draw % static_cast<std::size_t>(flags.seeds));
     Result res;
     res.scene = scene;
+    res.seed_index = seed_index;
     const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, render);
     const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
     const auto t0 = std::chrono::steady_clock::now();
@@ -403,9 +482,11 @@ int main(int argc, char** argv) {
     res.effective = bench::GlassEffectivePlane(sim);
     if (res.effective.ok)
       res.eff_error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), res.effective.plane);
-    if (flags.bound)
-      res.bound = bench::ComputeInformationBound(
+    // The bound depends on the scene, not on the noise draw: once per scene.
+    if (flags.bound && seed_index == 0)
+      scene_bound = bench::ComputeInformationBound(
           flags.noise_free ? sim : datasets::SimulateScene(cell, scene, clean));
+    if (flags.bound) res.bound = scene_bound;
     const auto& s = res.summary;
     const double tip = scene.displacement.rot_horizontal_rad * kRadToDeg;
     const double yaw = scene.displacement.rot_vertical_rad * kRadToDeg;
@@ -418,8 +499,11 @@ int main(int argc, char** argv) {
                            : NAN;
     const double err_bound = res.bound.ok ? res.error.rotation_rad / res.bound.rotation_std_rad : NAN;
     std::printf(
-        "%6d %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f | %6.1f %s%s\n",
-        scene.index, tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
+        "%6s %+7.2f %+7.2f %+7.1f %5d | %4s %9.5f %8.4f | %6.2f %6.2f %6.2f | %8.2f %6.2f | %6.1f %s%s\n",
+        (std::to_string(scene.index) +
+         (flags.seeds > 1 ? "." + std::to_string(seed_index) : std::string()))
+            .c_str(),
+        tip, yaw, shift, scene.box_count, s.success ? "yes" : "NO",
         res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r, err_bound,
         res.seconds, s.misfit.computed ? s.misfit.max_abs_z : NAN,
         s.misfit.computed ? s.misfit.worst.c_str() : "(off)",
@@ -441,7 +525,7 @@ int main(int argc, char** argv) {
       char buf[1024];
       std::snprintf(buf, sizeof(buf),
                     "%d,%.4f,%.4f,%.3f,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%d,%d,"
-                    "%.4f,%.9g,%.9g,%.9g,%d,%.4g,%s,%d,%.9g,%.9g,%.9g\n",
+                    "%.4f,%.9g,%.9g,%.9g,%d,%.4g,%s,%d,%.9g,%.9g,%.9g,%d,%llu\n",
                     scene.index, tip, yaw, shift, scene.box_count, s.success ? 1 : 0,
                     geometry::ToString(s.termination), res.error.rotation_rad * kRadToDeg,
                     res.error.translation_m * 1e3, res.error.normal_angle_rad * kRadToDeg,
@@ -453,7 +537,8 @@ int main(int argc, char** argv) {
                     s.misfit.worst.c_str(), s.misfit.flagged ? 1 : 0,
                     res.effective.ok ? res.eff_error.rotation_rad * kRadToDeg : NAN,
                     res.effective.ok ? res.eff_error.translation_m * 1e3 : NAN,
-                    res.effective.ok ? (res.summary.plane.Canonical().d - res.effective.plane.d) * 1e3 : NAN);
+                    res.effective.ok ? (res.summary.plane.Canonical().d - res.effective.plane.d) * 1e3 : NAN,
+                    seed_index, static_cast<unsigned long long>(scene.noise_seed));
       csv << buf;
       csv.flush();
     }
@@ -462,7 +547,7 @@ int main(int argc, char** argv) {
     if (progress) {
       const double el =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-      std::fprintf(stderr, "\r[%zu/%zu] %.0f s elapsed   ", results.size(), scenes.size(), el);
+      std::fprintf(stderr, "\r[%zu/%zu] %.0f s elapsed   ", results.size(), draws.size(), el);
     }
   }
   if (progress) std::fprintf(stderr, "\n");
@@ -490,7 +575,9 @@ int main(int argc, char** argv) {
     }
   }
   const int n = static_cast<int>(results.size());
-  std::printf("\nsummary over %d scenes (error statistics over converged runs)\n", n);
+  std::printf("\nsummary over %d runs (%d scenes x %d noise seeds; error statistics over "
+              "converged runs)\n",
+              n, flags.scenes, flags.seeds);
   std::printf("  converged                 %d/%d\n", converged, n);
   std::printf("  rotational error [deg]    median %.5f  worst %.5f\n", Median(rot), Max(rot));
   std::printf("  translational error [mm]  median %.4f  worst %.4f\n", Median(trans), Max(trans));
@@ -528,5 +615,6 @@ int main(int argc, char** argv) {
     std::printf("  (an efficient estimator has err/bound distributed as sqrt(chi2_2 / 2): "
                 "median 0.83, p90 1.52, P(> 2) = 1.8 %%)\n");
   }
+  if (flags.seeds > 1 && !eb.empty()) PrintPerSceneEfficiency(results, flags.seeds);
   return 0;
 }

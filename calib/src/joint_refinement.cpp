@@ -139,6 +139,22 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
       Log(LogLevel::kDebug, os.str());
     }
     if (!use_dense) return true;
+    // r's std from stage 7. Stage 6's covariance covers stage 7's error in the normal and the
+    // offset (over 30 grid scenes RMS z 0.91 and 1.23, where stage 7's own sandwich gives 1.8
+    // and 2.6), but not its r: r is pinned by the points seen directly in the tilted views,
+    // which stage 6 subsamples (~5 k) and stage 7 uses every fourth of (~150 k), and stage 6's r
+    // std came out ~4x stage 7's and 2.5-3x the observed r error (RMS z 0.32), stage 7's
+    // sandwich 1.42 (docs/accuracy.md, "Honest uncertainty"). So r's row and column of stage
+    // 6's covariance are scaled to stage 7's r variance: the correlations are kept and the
+    // matrix stays positive semi-definite (D C D, D diagonal and positive).
+    if (with_r && cov.ok && dense.covariance.ok && cov.tangent(3, 3) > 0.0 &&
+        dense.covariance.tangent(3, 3) > 0.0) {
+      const double scale = std::sqrt(dense.covariance.tangent(3, 3) / cov.tangent(3, 3));
+      cov.tangent.row(3) *= scale;
+      cov.tangent.col(3) *= scale;
+      cov.ambient.row(4) *= scale;
+      cov.ambient.col(4) *= scale;
+    }
     state = dense.state;
     st = dense.stats;
     inliers = dense.virtual_pairs + dense.tilted_direct_pairs;

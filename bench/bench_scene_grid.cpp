@@ -377,8 +377,12 @@ int main(int argc, char** argv) {
     return 0;
   }
   const bool progress = isatty(STDERR_FILENO) != 0;
-  SetLogSink([](LogLevel level, const std::string& msg) {
-    if (level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  // Warnings and errors to stderr; MIRRORCAL_LOG=debug (as for the CLI) prints every message,
+  // the per-stage laps of each calibration included.
+  const char* log_env = std::getenv("MIRRORCAL_LOG");
+  const bool log_all = log_env != nullptr && std::string(log_env) == "debug";
+  SetLogSink([log_all](LogLevel level, const std::string& msg) {
+    if (log_all || level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
   datasets::CellConfig cell = datasets::DefaultCell();
   ApplyRealism(flags.realism, &cell);

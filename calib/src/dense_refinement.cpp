@@ -27,11 +27,169 @@ struct Candidate {
 
 Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback);
 
+// Per task: a window's points and the per-point terms of the inverse-depth fits (reused
+// from one direct point to the next).
+struct SurfaceScratch {
+  std::vector<double> x, y, z;
+  std::vector<signed char> ring;  // max(|da|, |db|): the bin ring of the point in the window
+  Eigen::ArrayXd range, depth, a, b, inv_depth, a_z, b_z;
+  void Clear() { x.clear(), y.clear(), z.clear(), ring.clear(); }
+};
+
+// SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the
+// +-normal_half_bins window, z the depth along q's ray and (a, b) the exact direction
+// coordinates of each point (the direct sensor is at the origin of its frame,
+// ProjectiveIndex). Directions in milliradians for conditioning (a window spans a few).
+// After the step test (+-step_half_bins), one pass over the wider window serves this fit and
+// the Jacobian's (JacobianNormal, +-jacobian_half_bins): each point's z, a, b are computed once
+// and every sum is accumulated in the window's bin order, as separate passes over the smaller
+// windows would, so the result is the same to the bit as the separate loops'.
+void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
+                                SurfaceScratch* scratch) {
+  constexpr double kScale = 1e3;
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
+  // Runtime-sized (3 or 6 terms) without a heap allocation per direct point.
+  using MatUpTo6 = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
+  using VecUpTo6 = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 6, 1>;
+  const int slot = t.slot[j];
+  const Points3& P = t.index.points();
+  const Vec3 q = P.col(j);
+  const double range = q.norm();
+  const double lo = std::max(0.0, range - o.step_jump_m), hi = range + o.step_jump_m;
+  const double lo2 = lo * lo, hi2 = hi * hi;
+  const int inner = o.normal_half_bins, jac = o.jacobian_half_bins;
+  const int outer = std::max({o.step_half_bins, inner, jac});
+  const Vec3 d = q / range;
+  const Vec3 t1 = d.unitOrthogonal(), t2 = d.cross(t1);
+  // The step test first (squared ranges only): most windows that fail it are left at that.
+  bool step = false;
+  t.index.ForEachInWindow(j, o.step_half_bins, [&](int k, int, int) {
+    const double r2 = P.col(k).squaredNorm();
+    if (r2 < lo2 || r2 > hi2) step = true;
+  });
+  if (step) {
+    t.usable[slot] = 0;
+    return;
+  }
+  // The window's points in bin order, then each point's range, depth and direction
+  // coordinates for all of them at once (Eigen's packet sqrt and division are IEEE-exact, and
+  // the dot products are summed left to right as Vec3::dot sums them), then the sums.
+  SurfaceScratch& w_ = *scratch;
+  w_.Clear();
+  t.index.ForEachInWindow(j, outer, [&](int k, int da, int db) {
+    w_.x.push_back(P(0, k)), w_.y.push_back(P(1, k)), w_.z.push_back(P(2, k));
+    w_.ring.push_back(static_cast<signed char>(std::max(std::abs(da), std::abs(db))));
+  });
+  const Eigen::Index n_window = static_cast<Eigen::Index>(w_.x.size());
+  using Map = Eigen::Map<const Eigen::ArrayXd>;
+  const Map X(w_.x.data(), n_window), Y(w_.y.data(), n_window), Z(w_.z.data(), n_window);
+  w_.range = ((X * X + Y * Y) + Z * Z).sqrt();
+  w_.depth = (X * d.x() + Y * d.y()) + Z * d.z();
+  w_.a = (kScale * ((X * t1.x() + Y * t1.y()) + Z * t1.z())) / w_.depth;
+  w_.b = (kScale * ((X * t2.x() + Y * t2.y()) + Z * t2.z())) / w_.depth;
+  w_.inv_depth = 1.0 / w_.depth;
+  w_.a_z = w_.a / w_.depth;
+  w_.b_z = w_.b / w_.depth;
+  // The sums in plain scalars (Eigen's small temporaries here cost store-forwarding stalls):
+  // the upper triangles of row row^T, element (i, k) the sum of row_i row_k in window order as
+  // `A += row * row.transpose()` accumulates it, and the lower ones equal (products commute).
+  int count = 0, jac_count = 0;
+  double sx = 0.0, sy = 0.0, sz = 0.0;
+  double up[21] = {};  // 6 x 6, row-major upper triangle
+  double rhs[6] = {};
+  double up_jac[6] = {};  // 3 x 3: 00 01 02 11 12 22
+  double rhs_jac[3] = {};
+  for (Eigen::Index i = 0; i < n_window; ++i) {
+    const int ring = w_.ring[static_cast<std::size_t>(i)];
+    const bool in_inner = ring <= inner;
+    // The Jacobian's window leaves out points across a range step.
+    const bool in_jac =
+        jac > 0 && ring <= jac && !(std::abs(w_.range(i) - range) > o.step_jump_m);
+    if (in_inner) {
+      sx += X(i) - q.x(), sy += Y(i) - q.y(), sz += Z(i) - q.z();  // centred on q
+      ++count;
+    }
+    if (!in_inner && !in_jac) continue;
+    const double z = w_.depth(i);
+    if (!(z > 0.0)) continue;
+    const double a = w_.a(i), b = w_.b(i);
+    const double iz = w_.inv_depth(i), az = w_.a_z(i), bz = w_.b_z(i);
+    if (in_jac) {
+      up_jac[0] += 1.0, up_jac[1] += a, up_jac[2] += b;  // 1 x = x exactly
+      up_jac[3] += a * a, up_jac[4] += a * b, up_jac[5] += b * b;
+      rhs_jac[0] += iz, rhs_jac[1] += az, rhs_jac[2] += bz;
+      ++jac_count;
+    }
+    if (in_inner) {
+      // row = (1, a, b, aa, ab, bb); products with the leading 1 are the factors themselves.
+      const double aa = a * a, ab = a * b, bb = b * b;
+      up[0] += 1.0, up[1] += a, up[2] += b, up[3] += aa, up[4] += ab, up[5] += bb;
+      up[6] += aa, up[7] += a * b, up[8] += a * aa, up[9] += a * ab, up[10] += a * bb;
+      up[11] += bb, up[12] += b * aa, up[13] += b * ab, up[14] += b * bb;
+      up[15] += aa * aa, up[16] += aa * ab, up[17] += aa * bb;
+      up[18] += ab * ab, up[19] += ab * bb;
+      up[20] += bb * bb;
+      rhs[0] += iz, rhs[1] += az, rhs[2] += bz;
+      rhs[3] += aa / z, rhs[4] += ab / z, rhs[5] += bb / z;
+    }
+  }
+  const Vec3 sum(sx, sy, sz);
+  Eigen::Matrix<double, 6, 6> A;
+  {
+    int e = 0;
+    for (int r = 0; r < 6; ++r)
+      for (int c = r; c < 6; ++c) A(r, c) = A(c, r) = up[e++];
+  }
+  const Eigen::Map<const Vec6> rhs_v(rhs);
+  Mat3 A_jac;
+  A_jac << up_jac[0], up_jac[1], up_jac[2],  //
+      up_jac[1], up_jac[3], up_jac[4],       //
+      up_jac[2], up_jac[4], up_jac[5];
+  const Vec3 rhs_jac_v(rhs_jac[0], rhs_jac[1], rhs_jac[2]);
+  if (count < o.min_normal_points) {
+    t.usable[slot] = 0;
+    return;
+  }
+  const Vec3 mean = sum / count;
+  const bool curved = count >= 9;
+  const int n_terms = curved ? 6 : 3;
+  const Eigen::LDLT<MatUpTo6> ldlt(A.topLeftCorner(n_terms, n_terms));
+  const VecUpTo6 c = ldlt.solve(rhs_v.head(n_terms));
+  const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() ||
+      !(c(0) > 0.0) || !(w.norm() > 0.0)) {
+    t.usable[slot] = 0;
+    return;
+  }
+  const Vec3 n = -w.normalized();  // w . q > 0: -w points toward the sensor
+  // The Jacobian's normal (JacobianNormal's fit), else the residual's own.
+  Vec3 n_jac = n;
+  if (jac > 0 && jac_count >= o.min_normal_points) {
+    const Eigen::LDLT<Mat3> ldlt_jac(A_jac);
+    const Vec3 cj = ldlt_jac.solve(rhs_jac_v);
+    if (ldlt_jac.info() == Eigen::Success && ldlt_jac.isPositive() && cj.allFinite() &&
+        cj(0) > 0.0)
+      n_jac = -(cj(0) * d + kScale * (cj(1) * t1 + cj(2) * t2)).normalized();
+  }
+  t.normal[slot] = n.cast<float>();
+  t.jacobian_normal[slot] = n_jac.cast<float>();
+  t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
+  double offset = n.dot(q);
+  if (o.anchor == SurfaceAnchor::kMean) offset = n.dot(q + mean);
+  else if (o.anchor == SurfaceAnchor::kQuadric && curved) offset = -1.0 / w.norm();
+  t.plane_offset[slot] = offset;
+  t.usable[slot] = 1;
+}
+
 // The tangent plane of direct point j from its neighbourhood, or not usable (a range step
 // within +-step_half_bins bins, fewer than min_normal_points within +-normal_half_bins). One pass
 // over the larger window: the step test on squared ranges, the PCA sums on the inner one; then
 // the fit of DenseOptions::surface_fit.
-void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
+void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o, SurfaceScratch* scratch) {
+  if (o.surface_fit == SurfaceFit::kInverseDepth) {
+    ComputeSurfaceInverseDepth(t, j, o, scratch);
+    return;
+  }
   const int slot = t.slot[j];
   const Points3& P = t.index.points();
   const Vec3 q = P.col(j);
@@ -61,47 +219,6 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o) {
     return;
   }
   const Vec3 mean = sum / count;
-  if (o.surface_fit == SurfaceFit::kInverseDepth) {
-    // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the
-    // window, z the depth along q's ray and (a, b) the exact direction coordinates of each
-    // point (the direct sensor is at the origin of its frame, ProjectiveIndex). Directions in
-    // milliradians for conditioning (a window spans a few).
-    constexpr double kScale = 1e3;
-    const Vec3 d = q / range;
-    const Vec3 t1 = d.unitOrthogonal(), t2 = d.cross(t1);
-    const bool curved = count >= 9;
-    const int n_terms = curved ? 6 : 3;
-    Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 1> rhs = Eigen::Matrix<double, 6, 1>::Zero();
-    t.index.ForEachInWindow(j, inner, [&](int k, int, int) {
-      const Vec3 p = P.col(k);
-      const double z = p.dot(d);
-      if (!(z > 0.0)) return;
-      const double a = kScale * p.dot(t1) / z, b = kScale * p.dot(t2) / z;
-      Eigen::Matrix<double, 6, 1> row;
-      row << 1.0, a, b, a * a, a * b, b * b;
-      A.noalias() += row * row.transpose();
-      rhs.noalias() += row / z;
-    });
-    const Eigen::LDLT<Eigen::MatrixXd> ldlt(A.topLeftCorner(n_terms, n_terms));
-    const Eigen::VectorXd c = ldlt.solve(rhs.head(n_terms));
-    const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() ||
-        !(c(0) > 0.0) || !(w.norm() > 0.0)) {
-      t.usable[slot] = 0;
-      return;
-    }
-    const Vec3 n = -w.normalized();  // w . q > 0: -w points toward the sensor
-    t.normal[slot] = n.cast<float>();
-    t.jacobian_normal[slot] = JacobianNormal(t, j, o, n).cast<float>();
-    t.spacing[slot] = static_cast<float>(t.index.Spacing(j));
-    double offset = n.dot(q);
-    if (o.anchor == SurfaceAnchor::kMean) offset = n.dot(q + mean);
-    else if (o.anchor == SurfaceAnchor::kQuadric && curved) offset = -1.0 / w.norm();
-    t.plane_offset[slot] = offset;
-    t.usable[slot] = 1;
-    return;
-  }
   const Mat3 C = sum2 / count - mean * mean.transpose();
   Eigen::SelfAdjointEigenSolver<Mat3> eig;
   eig.computeDirect(C);
@@ -296,10 +413,19 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
     target.spacing.resize(first_slot + todo.size());
     target.plane_offset.resize(first_slot + todo.size());
     target.usable.resize(first_slot + todo.size());
-    ParallelFor(static_cast<Eigen::Index>(todo.size()), o.threads,
-                [&](Eigen::Index begin, Eigen::Index end) {
-                  for (Eigen::Index i = begin; i < end; ++i) ComputeSurface(target, todo[i], dense);
-                });
+    // Tasks of kSurfaceChunk planes handed out as threads come free: the cost per plane varies
+    // with the window's fill, and two fixed halves leave one thread idle.
+    {
+      StageTimer planes_timer("dense: tangent planes");
+      constexpr int kSurfaceChunk = 2048;
+      const int n_todo = static_cast<int>(todo.size());
+      ParallelTasks((n_todo + kSurfaceChunk - 1) / kSurfaceChunk, o.threads, [&](int chunk) {
+        const int end = std::min(n_todo, (chunk + 1) * kSurfaceChunk);
+        SurfaceScratch scratch;
+        for (int i = chunk * kSurfaceChunk; i < end; ++i)
+          ComputeSurface(target, todo[i], dense, &scratch);
+      });
+    }
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
       const SplitScan& s = scene.scans[task.scan];

@@ -82,7 +82,7 @@ mirrorcal_add_gtest(eval_set_test
 find_package(Ceres REQUIRED)
 mirrorcal_add_gtest(calib_test
   SOURCES calib/calibrate_test.cpp calib/cost_test.cpp calib/stages_test.cpp
-          calib/capture_problem_test.cpp calib/model_check_test.cpp
+          calib/capture_problem_test.cpp calib/model_check_test.cpp calib/dense_planes_test.cpp
   DEPS mirrorcal::calib Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 

@@ -8,6 +8,7 @@
 
 #include "model_misfit.hpp"
 
+#include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/geometry/parallel.hpp"
 
@@ -344,6 +345,30 @@ double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std
 DenseTarget::DenseTarget(const Points3& direct_points_base, int threads)
     : index(direct_points_base, 0.0, threads), slot(direct_points_base.cols(), kNotComputed) {}
 
+void ComputeTangentPlanes(DenseTarget& target, const std::vector<int>& points,
+                          const DenseOptions& o, int threads) {
+  const std::size_t first_slot = target.normal.size();
+  for (std::size_t i = 0; i < points.size(); ++i)
+    MIRRORCAL_CHECK(target.slot[static_cast<std::size_t>(points[i])] ==
+                        static_cast<int>(first_slot + i),
+                    "direct point " << points[i] << " is not at slot " << first_slot + i);
+  const std::size_t n_slots = first_slot + points.size();
+  target.normal.resize(n_slots);
+  target.jacobian_normal.resize(n_slots);
+  target.spacing.resize(n_slots);
+  target.plane_offset.resize(n_slots);
+  target.usable.resize(n_slots);
+  // Tasks of kPlaneChunk planes handed out as threads come free (the cost of a plane varies with
+  // its window's fill); each slot is written by one task, so the thread count changes nothing.
+  constexpr int kPlaneChunk = 2048;
+  const int n = static_cast<int>(points.size());
+  ParallelTasks((n + kPlaneChunk - 1) / kPlaneChunk, threads, [&](int chunk) {
+    const int end = std::min(n, (chunk + 1) * kPlaneChunk);
+    SurfaceScratch scratch;
+    for (int i = chunk * kPlaneChunk; i < end; ++i) ComputeSurface(target, points[i], o, &scratch);
+  });
+}
+
 DenseResult RefineDense(const Scene& scene, DenseTarget& target, const CalibrationProblem& problem,
                         const State& start, double gate_m, bool estimate_radius,
                         const CalibrationOptions& o) {
@@ -396,7 +421,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
       }
     });
     // Tangent planes of the direct points reached for the first time: slots in index order,
-    // then computed in parallel (each slot written by one task).
+    // then computed in parallel (ComputeTangentPlanes).
     const std::size_t first_slot = target.normal.size();
     constexpr int kQueued = -2;
     for (const auto& c : candidates)
@@ -408,23 +433,9 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
         target.slot[j] = static_cast<int>(first_slot + todo.size());
         todo.push_back(static_cast<int>(j));
       }
-    target.normal.resize(first_slot + todo.size());
-    target.jacobian_normal.resize(first_slot + todo.size());
-    target.spacing.resize(first_slot + todo.size());
-    target.plane_offset.resize(first_slot + todo.size());
-    target.usable.resize(first_slot + todo.size());
-    // Tasks of kSurfaceChunk planes handed out as threads come free: the cost per plane varies
-    // with the window's fill, and two fixed halves leave one thread idle.
     {
       StageTimer planes_timer("dense: tangent planes");
-      constexpr int kSurfaceChunk = 2048;
-      const int n_todo = static_cast<int>(todo.size());
-      ParallelTasks((n_todo + kSurfaceChunk - 1) / kSurfaceChunk, o.threads, [&](int chunk) {
-        const int end = std::min(n_todo, (chunk + 1) * kSurfaceChunk);
-        SurfaceScratch scratch;
-        for (int i = chunk * kSurfaceChunk; i < end; ++i)
-          ComputeSurface(target, todo[i], dense, &scratch);
-      });
+      ComputeTangentPlanes(target, todo, dense, o.threads);
     }
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];

@@ -45,6 +45,12 @@ struct DenseTarget {
   std::vector<signed char> usable;      ///< per slot: 1 usable, 0 not (a step nearby, ...)
 };
 
+// The tangent planes (DenseOptions::surface_fit, anchor, jacobian_half_bins) of direct points
+// `points`, whose slots must be the next ones (target.slot[points[i]] == normal.size() + i):
+// the per-slot vectors grow to hold them. The result does not depend on `threads`.
+void ComputeTangentPlanes(DenseTarget& target, const std::vector<int>& points,
+                          const DenseOptions& o, int threads);
+
 // A pair, packed for the solver's passes (no scattered reads): the point in its tilted frame,
 // the tangent plane's normal m and m . q (q the direct point).
 struct DensePair {

@@ -64,3 +64,8 @@ mirrorcal_add_bench(bench_occlusion SOURCES bench_occlusion.cpp DEPS mirrorcal::
 # The nightly job's soak run: N simulated nights with random drift and faults (docs/nightly.md).
 add_executable(soak_nightly soak_nightly.cpp)
 target_link_libraries(soak_nightly PRIVATE mirrorcal::calib)
+
+# Stage 7's tangent planes: the one-pass fit against the separate loops it replaced (same run;
+# calib internals).
+mirrorcal_add_bench(bench_dense_planes SOURCES bench_dense_planes.cpp DEPS mirrorcal::calib)
+target_include_directories(bench_dense_planes PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)

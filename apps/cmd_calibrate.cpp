@@ -1,7 +1,9 @@
 // `mirrorcal calibrate`: estimates the mirror plane and the tilt radius from captures.
 // Results go to stdout (a one-screen summary, or JSON with --json), logs to stderr. A failed
 // calibration exits 1 with the reason and never creates or touches the output file; bad input
-// exits 2 (main.cpp) naming the file and the field.
+// exits 2 (main.cpp) naming the file and the field. A calibration the model check
+// (calib::ModelMisfit, on by default) flags as a misfit is written, with model_check.verdict
+// misfit, and exits 3: the estimate is not to be installed as if it fitted.
 #include <cmath>
 #include <iomanip>
 #include <iostream>
@@ -35,7 +37,7 @@ struct CalibrateArgs {
   std::uint64_t seed = 1;
   double max_residual_mm = 10.0;
   bool estimate_encoder_offset = false;
-  bool model_check = false;
+  bool model_check = true;      // --model-check (the default) / --no-model-check
 };
 
 void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProvenance& p,
@@ -83,17 +85,36 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
      << s.structure_support * 100 << "%\n";
   if (s.misfit.computed) {
     const calib::ModelMisfit& m = s.misfit;
-    os << std::setprecision(1) << "  model check: largest tested statistic " << m.worst << " at "
-       << m.max_abs_z << " std (jackknife over " << m.groups << " tiles)";
-    if (m.flagged) {
-      os << ": THE MODEL DOES NOT FIT (";
+    auto term_of = [&](const std::string& name) -> const calib::MisfitTerm* {
       for (const calib::MisfitTerm& t : m.terms)
-        if (t.name == m.worst)
-          os << std::setprecision(3) << t.name << " " << t.value << " +- " << t.std << " "
-             << t.unit;
-      os << "); the stds above do not hold (docs/accuracy.md, \"Model misfit\")\n";
+        if (t.name == name) return &t;
+      return nullptr;
+    };
+    auto shift = [&](const calib::MisfitTerm& t) {
+      std::ostringstream ss;
+      ss << std::setprecision(3) << t.shift_rotation_deg << " deg / " << t.shift_translation_mm
+         << " mm" << (t.shift_radius_mm > 0.0 ? " / r " : "");
+      if (t.shift_radius_mm > 0.0) ss << t.shift_radius_mm << " mm";
+      return ss.str();
+    };
+    if (m.flagged) {
+      const calib::MisfitTerm* t = term_of(m.flagged_term);
+      os << std::setprecision(3) << "  model check: THE MODEL DOES NOT FIT: " << m.flagged_term;
+      if (t)
+        os << " " << t->value << " +- " << t->std << " " << t->unit << " (z "
+           << std::setprecision(1) << t->z() << "), which moves the calibration by "
+           << shift(*t);
+      os << std::setprecision(3) << " (limits: |z| > " << m.z_limit << " and more than "
+         << m.min_rotation_deg << " deg / " << m.min_translation_mm << " mm / r "
+         << m.min_radius_mm << " mm); the plane and its stds above do not hold "
+         << "(docs/accuracy.md, \"Model misfit\")\n";
     } else {
-      os << " (fits)\n";
+      const calib::MisfitTerm* t = term_of(m.worst);
+      os << std::setprecision(1) << "  model check: fits (largest tested statistic " << m.worst
+         << " at " << m.max_abs_z << " std";
+      if (t && m.significant)
+        os << ", significant but it moves the calibration by only " << shift(*t);
+      os << "; jackknife over " << m.groups << " tiles)\n";
     }
   }
   os << std::setprecision(1) << "  iterations: ICP " << s.icp_iterations << ", joint solves " << s.outer_iterations
@@ -166,6 +187,13 @@ int RunCalibrate(const CalibrateArgs& a) {
               << "\n";
     return 1;
   }
+  if (s.misfit.flagged) {
+    // Written (to inspect, with model_check.verdict misfit) but not a success: a script that
+    // installs on exit 0 must not install a calibration the model check says does not fit.
+    std::cerr << "mirrorcal calibrate: the model does not fit (" << s.misfit.flagged_term
+              << "): " << a.out << " written with model_check.verdict misfit; exit 3\n";
+    return 3;
+  }
   return 0;
 }
 
@@ -191,10 +219,11 @@ void RegisterCalibrate(CLI::App& app, int& exit_code) {
                   "Fail when the residual RMS exceeds this (mm)");
   cmd->add_flag("--estimate-encoder-offset", args.estimate_encoder_offset,
                 "Also estimate the tilt encoder's zero offset (from the floor in the direct scan)");
-  cmd->add_flag("--model-check", args.model_check,
+  cmd->add_flag("--model-check,!--no-model-check", args.model_check,
                 "Test the data for what the model leaves out (tilt axis, range bias, bow, glass, "
-                "encoder offset; docs/accuracy.md, \"Model misfit\"): a model_check block in "
-                "the file and the JSON, a warning when the model does not fit");
+                "encoder offset; docs/accuracy.md, \"Model misfit\"), on by default: a "
+                "model_check block in the file and the JSON; when the model does not fit, a "
+                "warning and exit 3 (the file is written). --no-model-check skips it");
   cmd->callback([&exit_code] { exit_code = RunCalibrate(args); });
 }
 

@@ -423,7 +423,8 @@ int main(int argc, char** argv) {
         res.error.rotation_rad * kRadToDeg, res.error.translation_m * 1e3, z_n, z_d, z_r, err_bound,
         res.seconds, s.misfit.computed ? s.misfit.max_abs_z : NAN,
         s.misfit.computed ? s.misfit.worst.c_str() : "(off)",
-        s.misfit.flagged ? " FLAGGED" : (s.misfit.significant ? " (significant)" : ""));
+        s.misfit.flagged ? (" FLAGGED by " + s.misfit.flagged_term).c_str()
+                         : (s.misfit.significant ? " (significant, below the minimum effect)" : ""));
     if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
     if (res.effective.ok)
       std::printf("       against the glass's effective plane (moved back %.2f mm): rot %.5f deg, "
@@ -433,9 +434,12 @@ int main(int argc, char** argv) {
     if (flags.misfit_terms && s.misfit.computed) {
       std::printf("       misfit:");
       for (const calib::MisfitTerm& term : s.misfit.terms)
-        std::printf(" %s %.4g+-%.2g %s (z %.1f);", term.name.c_str(), term.value, term.std,
-                    term.unit.c_str(), term.z());
-      std::printf(" (%d groups)\n", s.misfit.groups);
+        std::printf(" %s %.4g+-%.2g %s (z %.1f; shift %.2g deg %.2g mm r %.2g mm%s);",
+                    term.name.c_str(), term.value, term.std, term.unit.c_str(), term.z(),
+                    term.shift_rotation_deg, term.shift_translation_mm, term.shift_radius_mm,
+                    term.matters ? ", matters" : "");
+      std::printf(" (%d groups; check %.0f ms = %.1f%% of the calibration)\n", s.misfit.groups,
+                  s.misfit.seconds * 1e3, 100.0 * s.misfit.seconds / res.seconds);
     }
     if (csv) {
       char buf[1024];
@@ -467,14 +471,20 @@ int main(int argc, char** argv) {
   }
   if (progress) std::fprintf(stderr, "\n");
 
-  std::vector<double> rot, trans, rerr, t, zn, zd, zr, eb, std_over_bound, bound_points, misfit_z;
-  int converged = 0, flagged = 0;
+  std::vector<double> rot, trans, rerr, t, zn, zd, zr, eb, std_over_bound, bound_points, misfit_z,
+      misfit_ms, misfit_share;
+  int converged = 0, flagged = 0, significant = 0;
   for (const Result& r : results) {
     t.push_back(r.seconds);
     if (!r.summary.success) continue;
     ++converged;
     if (r.summary.misfit.computed) misfit_z.push_back(r.summary.misfit.max_abs_z);
     if (r.summary.misfit.flagged) ++flagged;
+    if (r.summary.misfit.significant) ++significant;
+    if (r.summary.misfit.computed) {
+      misfit_ms.push_back(r.summary.misfit.seconds * 1e3);
+      misfit_share.push_back(100.0 * r.summary.misfit.seconds / r.seconds);
+    }
     rot.push_back(r.error.rotation_rad * kRadToDeg);
     trans.push_back(r.error.translation_m * 1e3);
     rerr.push_back(std::abs(r.radius_error_m) * 1e3);
@@ -497,8 +507,16 @@ int main(int argc, char** argv) {
   std::printf("  |r error| [mm]            median %.4f  max %.4f\n", Median(rerr), Max(rerr));
   std::printf("  time [s]                  median %.3f  max %.3f\n", Median(t), Max(t));
   if (options.misfit.enabled)
-    std::printf("  model misfit max |z|      median %.1f  max %.1f; flagged %d/%d (limit %.1f)\n",
-                Median(misfit_z), Max(misfit_z), flagged, converged, options.misfit.z_limit);
+  {
+    std::printf("  model misfit max |z|      median %.1f  max %.1f; significant %d/%d (|z| > %.1f), "
+                "flagged %d/%d (significant and a shift > %.3g deg / %.3g mm / r %.3g mm)\n",
+                Median(misfit_z), Max(misfit_z), significant, converged, options.misfit.z_limit,
+                flagged, converged, options.misfit.min_rotation_deg,
+                options.misfit.min_translation_mm, options.misfit.min_radius_mm);
+    std::printf("  model check time [ms]     median %.0f  max %.0f; share of the calibration's "
+                "time median %.1f%%  max %.1f%%\n",
+                Median(misfit_ms), Max(misfit_ms), Median(misfit_share), Max(misfit_share));
+  }
   std::printf("\ntargets\n");
   std::printf("  %s  convergence 100%%             %d/%d\n", PassFail(converged == n), converged, n);
   if (flags.noise_free) {

@@ -103,9 +103,19 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
     const calib::ModelMisfit& m = s.misfit;
     Document& mm = doc["model_check"];
     mm["verdict"] = m.flagged ? "misfit" : "fits";
+    if (m.flagged) {
+      mm["flagged_by"] = m.flagged_term;
+      mm["flagged_z"] = m.flagged_z;
+    }
     mm["worst"] = m.worst;
     mm["max_abs_z"] = m.max_abs_z;
+    mm["significant"] = m.significant;
+    mm["z_limit"] = m.z_limit;
+    mm["min_rotation_deg"] = m.min_rotation_deg;
+    mm["min_translation_mm"] = m.min_translation_mm;
+    mm["min_radius_mm"] = m.min_radius_mm;
     mm["groups"] = m.groups;
+    mm["seconds"] = m.seconds;
     Document& terms = mm["statistics"] = Document::Object();
     for (const calib::MisfitTerm& t : m.terms) {
       Document& term = terms[t.name];
@@ -114,6 +124,10 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
       term["z"] = t.z();
       term["unit"] = t.unit;
       term["tested"] = t.tested;
+      term["shift_rotation_deg"] = t.shift_rotation_deg;
+      term["shift_translation_mm"] = t.shift_translation_mm;
+      term["shift_radius_mm"] = t.shift_radius_mm;
+      term["matters"] = t.matters;
     }
   }
 

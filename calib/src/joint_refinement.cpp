@@ -190,10 +190,11 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   const ModelMisfit& misfit = out->misfit;
   if (misfit.flagged) {
     std::ostringstream os;
-    os << "model misfit: " << misfit.worst << " at " << misfit.max_abs_z
+    os << "model misfit: " << misfit.flagged_term << " at " << std::abs(misfit.flagged_z)
        << " standard deviations (jackknife over " << misfit.groups
-       << " tiles): the data hold structure the model does not explain, the reported "
-          "standard deviations do not hold";
+       << " tiles), large enough to move the calibration beyond the minimum effect: the data "
+          "hold structure the model does not explain, the estimate and its reported standard "
+          "deviations do not hold";
     Log(LogLevel::kWarning, os.str());
   }
   out->residual_rms_m = st.rms;

@@ -46,12 +46,15 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <functional>
 #include <sstream>
 #include <unordered_map>
 #include <cmath>
 
 #include "mirrorcal/geometry/manifold.hpp"
+#include "mirrorcal/geometry/metrics.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
 namespace mirrorcal::calib::internal {
@@ -173,6 +176,7 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
                              const Model& model, const std::vector<std::vector<DensePair>>& pairs,
                              const DenseTarget& target, int k, double huber_m,
                              const CalibrationOptions& o) {
+  const auto t0 = std::chrono::steady_clock::now();
   ModelMisfit out;
   const MisfitOptions& mo = o.misfit;
   const int columns = k + kTerms;
@@ -242,7 +246,10 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
   };
 
   // Normal equations per (scan, group): the groups are tiles of the direct image
-  // (MisfitOptions::tile_bins), the unit the jackknife deletes.
+  // (MisfitOptions::tile_bins), the unit the jackknife deletes. Groups and scan slots are
+  // assigned in pair order first (cheap); then the rows, the expensive part, are accumulated in
+  // parallel over groups, each group's pairs in pair order, so every sum is the same for any
+  // number of threads.
   std::vector<int> scan_slot(scene.scans.size(), -1);
   std::vector<int> scans;  // scene.scans indices that hold pairs
   std::unordered_map<int, int> group_of_tile;
@@ -250,30 +257,52 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     Square A = Square::Zero();
     Column b = Column::Zero();
   };
-  std::vector<std::vector<Block>> blocks;  // [group][slot]
-  Row g;
+  struct Ref {
+    int task, index, group;
+  };
+  std::vector<Ref> refs;
   std::size_t n_pairs = 0;
-  for (const auto& task : pairs)
-    for (const DensePair& p : task) {
+  for (const auto& task : pairs) n_pairs += task.size();
+  refs.reserve(n_pairs);
+  for (std::size_t ti = 0; ti < pairs.size(); ++ti)
+    for (std::size_t pi = 0; pi < pairs[ti].size(); ++pi) {
+      const DensePair& p = pairs[ti][pi];
       if (scan_slot[p.scan] < 0) {
         scan_slot[p.scan] = static_cast<int>(scans.size());
         scans.push_back(p.scan);
-        for (auto& gr : blocks) gr.resize(scans.size());
       }
       const int tile = target.index.Tile(p.target, mo.tile_bins);
       auto it = group_of_tile.find(tile);
-      if (it == group_of_tile.end()) {
-        it = group_of_tile.emplace(tile, static_cast<int>(blocks.size())).first;
-        blocks.emplace_back(scans.size());
-      }
-      const double e = row(p, &g);
-      const double w = HuberWeight(e, huber_m);
-      Block& blk = blocks[it->second][scan_slot[p.scan]];
-      blk.A.noalias() += w * g.transpose() * g;
-      blk.b.noalias() += (w * e) * g.transpose();
-      ++n_pairs;
+      if (it == group_of_tile.end())
+        it = group_of_tile.emplace(tile, static_cast<int>(group_of_tile.size())).first;
+      refs.push_back({static_cast<int>(ti), static_cast<int>(pi), it->second});
     }
-  const int G = static_cast<int>(blocks.size());
+  const int n_groups = static_cast<int>(group_of_tile.size());
+  // Pairs by group, stably (pair order within a group): a counting sort.
+  std::vector<int> group_start(n_groups + 1, 0);
+  for (const Ref& r : refs) ++group_start[r.group + 1];
+  for (int gi = 0; gi < n_groups; ++gi) group_start[gi + 1] += group_start[gi];
+  std::vector<int> order(refs.size());
+  {
+    std::vector<int> fill(group_start.begin(), group_start.end() - 1);
+    for (std::size_t i = 0; i < refs.size(); ++i) order[fill[refs[i].group]++] = static_cast<int>(i);
+  }
+  std::vector<std::vector<Block>> blocks(n_groups, std::vector<Block>(scans.size()));  // [group][slot]
+  const int T = std::max(1, std::min(o.threads, n_groups));
+  ParallelTasks(T, T, [&](int t) {
+    Row g;
+    for (int gi = t * n_groups / T; gi < (t + 1) * n_groups / T; ++gi)
+      for (int i = group_start[gi]; i < group_start[gi + 1]; ++i) {
+        const Ref& r = refs[order[i]];
+        const DensePair& p = pairs[r.task][r.index];
+        const double e = row(p, &g);
+        const double w = HuberWeight(e, huber_m);
+        Block& blk = blocks[gi][scan_slot[p.scan]];
+        blk.A.noalias() += w * g.transpose() * g;
+        blk.b.noalias() += (w * e) * g.transpose();
+      }
+  });
+  const int G = n_groups;
   const int S = static_cast<int>(scans.size());
   if (n_pairs < static_cast<std::size_t>(4 * columns) || G < mo.min_groups) return out;
   std::vector<Block> total(S);  // per scan, over every group
@@ -306,10 +335,19 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
   // delete-one-group jackknife std: var = (G - 1) / G sum_g (f_(-g) - mean f_(-g))^2 (Efron &
   // Stein 1981; with tiles as groups it holds for residuals correlated within a tile, which the
   // per-pair sandwich does not).
+  //
+  // Each statistic also gives its shift: the change of the base unknowns (dn1, dn2, dd[, dr])
+  // the departure it measures implies at its estimated size, to first order. For one effect t
+  // freed with the base: dx_t = (the base part of the joint step) - (the base-only step), the
+  // omitted-variable bias -A_bb^-1 A_bt t_hat of the unmodelled term; for the tilts' refits
+  // half the difference of the two scans' planes (the worse of the two is at least that far
+  // from the truth, whatever the truth). The verdict needs the statistic significant AND its
+  // shift beyond the minimum effect (MisfitOptions::min_*, Matters below).
+  using Shift = Eigen::Vector4d;
   struct Stat {
     std::string name, unit;
     double to_unit;
-    std::function<bool(const std::vector<Block>&, double*)> f;
+    std::function<bool(const std::vector<Block>&, double*, Shift*)> f;
   };
   std::vector<Stat> stats;
   std::vector<int> base(k);
@@ -320,13 +358,19 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     std::vector<int> cols = base;
     cols.push_back(c);
     stats.push_back({kInfo[t].name, kInfo[t].unit, kInfo[t].to_unit,
-                     [=](const std::vector<Block>& bl, double* v) {
+                     [=](const std::vector<Block>& bl, double* v, Shift* shift) {
                        Square A = Square::Zero();
                        Column b = Column::Zero();
                        for (const Block& x : bl) A += x.A, b += x.b;
                        Eigen::VectorXd sol;
                        if (!solve(A, b, cols, &sol)) return false;
                        *v = sol(k);
+                       if (shift) {
+                         Eigen::VectorXd x0;
+                         if (!solve(A, b, base, &x0)) return false;
+                         shift->setZero();
+                         shift->head(k) = sol.head(k) - x0;
+                       }
                        return true;
                      }});
   }
@@ -342,64 +386,92 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
       std::ostringstream name;
       name << "tilts_" << scans[0] << "_" << scans[s] << "_" << kComp[c];
       stats.push_back({name.str(), kUnit[c], kTo[c],
-                       [=](const std::vector<Block>& bl, double* v) {
+                       [=](const std::vector<Block>& bl, double* v, Shift* shift) {
                          Eigen::VectorXd x0, xs;
                          if (!solve(bl[0].A, bl[0].b, base, &x0) ||
                              !solve(bl[s].A, bl[s].b, base, &xs))
                            return false;
                          *v = xs(c) - x0(c);
+                         if (shift) {
+                           shift->setZero();
+                           shift->head(k) = 0.5 * (xs - x0);
+                         }
                          return true;
                        }});
     }
 
-  std::vector<Block> leave(S);
-  for (const Stat& st_ : stats) {
+  // The jackknife, statistics in parallel (each its own deletion buffer; the results land in
+  // their statistic's slot, so the order of the terms does not depend on the threads).
+  std::vector<MisfitTerm> computed(stats.size());
+  std::vector<char> ok(stats.size(), 0);
+  ParallelTasks(static_cast<int>(stats.size()), o.threads, [&](int si) {
+    const Stat& st_ = stats[si];
     double full = 0.0;
-    if (!st_.f(total, &full)) continue;
+    Shift shift;
+    if (!st_.f(total, &full, &shift)) return;
+    std::vector<Block> leave(S);
     std::vector<double> jack;
     jack.reserve(G);
     for (int gi = 0; gi < G; ++gi) {
       for (int s = 0; s < S; ++s)
         leave[s].A = total[s].A - blocks[gi][s].A, leave[s].b = total[s].b - blocks[gi][s].b;
       double v = 0.0;
-      if (st_.f(leave, &v)) jack.push_back(v);
+      if (st_.f(leave, &v, nullptr)) jack.push_back(v);
     }
-    if (static_cast<int>(jack.size()) < G - 1 || jack.size() < 2) continue;
+    if (static_cast<int>(jack.size()) < G - 1 || jack.size() < 2) return;
     double mean = 0.0;
     for (double v : jack) mean += v;
     mean /= jack.size();
     double ss = 0.0;
     for (double v : jack) ss += (v - mean) * (v - mean);
     const double J = static_cast<double>(jack.size());
-    MisfitTerm term;
+    MisfitTerm& term = computed[si];
     term.name = st_.name;
     term.unit = st_.unit;
     term.value = full * st_.to_unit;
     term.std = std::sqrt((J - 1.0) / J * ss) * st_.to_unit;
     term.tested = std::find(mo.tested.begin(), mo.tested.end(), TestedFamily(term.name)) !=
                   mo.tested.end();
-    const double z = std::abs(term.z());
-    if (term.tested && z > out.max_abs_z) {
-      out.max_abs_z = z;
-      out.worst = term.name;
-    }
-    out.terms.push_back(term);
-  }
+    const geometry::MirrorError moved =
+        geometry::ComputeMirrorError(geometry::PlanePlus(model.plane, shift.head<3>()), model.plane);
+    term.shift_rotation_deg = moved.rotation_rad * kRadToDeg;
+    term.shift_translation_mm = moved.translation_m * 1e3;
+    term.shift_radius_mm = std::abs(shift(3)) * 1e3;
+    ok[si] = 1;
+  });
+  for (std::size_t si = 0; si < stats.size(); ++si)
+    if (ok[si]) out.terms.push_back(computed[si]);
   {
     MisfitTerm term;
     if (FloorTiltAboutY(problem, mo.floor_blocks, &term)) {
       term.tested = std::find(mo.tested.begin(), mo.tested.end(), term.name) != mo.tested.end();
-      if (term.tested && std::abs(term.z()) > out.max_abs_z) {
-        out.max_abs_z = std::abs(term.z());
-        out.worst = term.name;
-      }
+      // An encoder zero offset delta turns every view by delta about the tilt axis and the
+      // reflection doubles a turn: the calibration's rotation moves by ~2 delta (measured: a
+      // 0.1 deg offset, 0.1998 deg rotational error; docs/accuracy.md, the realism table).
+      term.shift_rotation_deg = 2.0 * std::abs(term.value);
       out.terms.push_back(term);
     }
   }
+  // The verdict: significant and large enough to matter.
+  for (MisfitTerm& term : out.terms) {
+    term.matters = term.shift_rotation_deg > mo.min_rotation_deg ||
+                   term.shift_translation_mm > mo.min_translation_mm ||
+                   term.shift_radius_mm > mo.min_radius_mm;
+    if (!term.tested) continue;
+    const double z = std::abs(term.z());
+    if (z > out.max_abs_z) out.max_abs_z = z, out.worst = term.name;
+    if (term.flagged(mo.z_limit) && z > std::abs(out.flagged_z))
+      out.flagged_term = term.name, out.flagged_z = term.z();
+  }
   out.groups = G;
+  out.z_limit = mo.z_limit;
+  out.min_rotation_deg = mo.min_rotation_deg;
+  out.min_translation_mm = mo.min_translation_mm;
+  out.min_radius_mm = mo.min_radius_mm;
   out.significant = out.max_abs_z > mo.z_limit;
-  out.flagged = out.significant;
+  out.flagged = !out.flagged_term.empty();
   out.computed = true;
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return out;
 }
 

@@ -187,6 +187,9 @@ std::string GateOptions::Validate() const {
 std::string MisfitOptions::Validate() const {
   Checker c;
   c.Positive(z_limit, "z_limit");
+  c.AtLeast(min_rotation_deg, 0.0, "min_rotation_deg");
+  c.AtLeast(min_translation_mm, 0.0, "min_translation_mm");
+  c.AtLeast(min_radius_mm, 0.0, "min_radius_mm");
   c.AtLeast(tile_bins, 1, "tile_bins");
   c.AtLeast(min_groups, 2, "min_groups");
   c.AtLeast(floor_blocks, 2, "floor_blocks");

@@ -1210,6 +1210,16 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
        << s.radius_std_m * 1e3 << " mm (max " << o.max_radius_std_mm << ")";
     return reject(3, os.str());
   }
+  if (o.reject_model_misfit && s.misfit.flagged) {
+    os << "model check: the model does not fit (" << s.misfit.flagged_term << " at "
+       << std::abs(s.misfit.flagged_z) << " std";
+    for (const MisfitTerm& t : s.misfit.terms)
+      if (t.name == s.misfit.flagged_term)
+        os << ", " << t.value << " " << t.unit << ", moving the calibration by "
+           << t.shift_rotation_deg << " deg / " << t.shift_translation_mm << " mm";
+    os << "): the estimate and its stds do not hold";
+    return reject(3, os.str());
+  }
   if (s.structure_support < o.min_structure_support) {
     os << "structure support " << s.structure_support << " (min " << o.min_structure_support << ")";
     return reject(4, os.str());

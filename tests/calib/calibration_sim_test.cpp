@@ -93,6 +93,17 @@ TEST(CalibrationOnSimulator, NoiseFreeScenesCalibrateWithoutBias) {
     EXPECT_LT(e.rotation_rad, 0.002 * kDegToRad) << datasets::Describe(scene);
     EXPECT_LT(e.translation_m, 0.0001) << datasets::Describe(scene);
     EXPECT_LT(std::abs(s.tilt_radius_m - sim.true_radius_m), 0.00002) << datasets::Describe(scene);
+    // The model check (on by default) does not call a clean noise-free capture a misfit: its
+    // jackknife stds shrink with the noise and scene 0 reads a bow term at z ~10, but what it
+    // would move the calibration by is below the minimum effect (MisfitOptions::min_*).
+    ASSERT_TRUE(s.misfit.computed) << datasets::Describe(scene);
+    EXPECT_FALSE(s.misfit.flagged) << s.misfit.flagged_term << " z " << s.misfit.flagged_z << " "
+                                   << datasets::Describe(scene);
+    for (const calib::MisfitTerm& t : s.misfit.terms)
+      if (t.tested) {
+        EXPECT_LT(t.shift_rotation_deg, calib::MisfitOptions().min_rotation_deg) << t.name;
+        EXPECT_LT(t.shift_translation_mm, calib::MisfitOptions().min_translation_mm) << t.name;
+      }
   }
 }
 
@@ -211,6 +222,14 @@ TEST(CalibrationOnSimulator, SameResultWithOneOrTwoThreads) {
   EXPECT_EQ(a.plane.n, b.plane.n);
   EXPECT_EQ(a.plane.d, b.plane.d);
   EXPECT_EQ(a.tilt_radius_m, b.tilt_radius_m);
+  // The model check's sums are per tile in pair order whatever the threads: the same figures.
+  ASSERT_TRUE(a.misfit.computed && b.misfit.computed);
+  ASSERT_EQ(a.misfit.terms.size(), b.misfit.terms.size());
+  for (std::size_t i = 0; i < a.misfit.terms.size(); ++i) {
+    EXPECT_EQ(a.misfit.terms[i].name, b.misfit.terms[i].name);
+    EXPECT_EQ(a.misfit.terms[i].value, b.misfit.terms[i].value) << a.misfit.terms[i].name;
+    EXPECT_EQ(a.misfit.terms[i].std, b.misfit.terms[i].std) << a.misfit.terms[i].name;
+  }
 }
 
 TEST(CalibrationOnSimulator, CoveredMirrorFailsWithReason) {

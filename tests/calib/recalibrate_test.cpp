@@ -308,6 +308,45 @@ TEST_F(Nightly, TiltEncoderOffsetIsRefusedByGate1) {
   ExpectStateUnchanged();
 }
 
+// A tilt unit whose axis is off y (0.3 deg about x, 0.2 deg about z; the simulator's tilt:
+// true-unit keys): the estimate the model allows is off by ~1 deg with small stds, which gate 3
+// alone would pass. The model check (on by default) says the model does not fit, and gate 3
+// refuses it: nothing is installed.
+TEST_F(Nightly, TiltAxisOffYIsRefusedByTheModelCheck) {
+  datasets::CellConfig truth = datasets::DefaultCell();
+  truth.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
+  truth.tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
+  SimulatedCaptureBackend backend(truth, Simulated(0.3, 2.0));
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend, {});
+  std::cout << "tilt axis off y: " << ToString(r.outcome) << " (" << r.reason << "); the refused "
+            << "estimate " << (r.calibrated && r.calibration.success ? "was computed" : "failed")
+            << "\n";
+  EXPECT_EQ(r.outcome, Outcome::kRejected) << r.reason;
+  EXPECT_EQ(r.gate, 3) << r.reason;
+  EXPECT_EQ(ExitCode(r.outcome, r.gate), 23);
+  EXPECT_NE(r.reason.find("model check"), std::string::npos) << r.reason;
+  ASSERT_TRUE(r.calibration.misfit.computed);
+  EXPECT_TRUE(r.calibration.misfit.flagged);
+  ExpectStateUnchanged();
+}
+
+// The same night with the gate's model check off (RecalibrateOptions::reject_model_misfit):
+// the verdict is still computed, and gate 3 no longer refuses on it.
+TEST_F(Nightly, TiltAxisOffYPassesGate3WithoutTheModelCheckGate) {
+  datasets::CellConfig truth = datasets::DefaultCell();
+  truth.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
+  truth.tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
+  SimulatedCaptureBackend backend(truth, Simulated(0.3, 2.0));
+  RecalibrateOptions o;
+  o.reject_model_misfit = false;
+  const RecalibrateResult r =
+      RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend, o);
+  std::cout << "tilt axis off y, no misfit gate: " << ToString(r.outcome) << " (" << r.reason
+            << ")\n";
+  EXPECT_FALSE(r.outcome == Outcome::kRejected && r.gate == 3) << r.reason;
+}
+
 // Beyond the start search's range (+-20 deg): no install without the flag.
 TEST_F(Nightly, MirrorDisplaced30DegIsNotInstalled) {
   const RecalibrateResult r = Night(Simulated(30.0, 0.0));

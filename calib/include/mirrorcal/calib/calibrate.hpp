@@ -32,6 +32,7 @@
 /// pre-reflected cloud, projected back to a pure reflection, and its own acceptance gates
 /// (RigidOptions). bench/bench_paper_baseline checks it against an Open3D implementation.
 
+#include <cmath>
 #include <limits>
 #include <string>
 #include <vector>
@@ -116,7 +117,19 @@ struct MisfitTerm {
   double value = 0.0;
   double std = 0.0;    ///< delete-one-tile jackknife standard deviation
   bool tested = false; ///< enters the verdict (MisfitOptions::tested)
+  /// The statistic's size in the calibration's own units: what the departure it measures, at
+  /// its estimated size, moves the calibration by (to first order; model_misfit.cpp). The
+  /// rotation and translation of the mirror's reflection H_m (as geometry::ComputeMirrorError
+  /// measures the accuracy targets), and the tilt radius.
+  double shift_rotation_deg = 0.0;
+  double shift_translation_mm = 0.0;
+  double shift_radius_mm = 0.0;
+  /// The shift exceeds a minimum effect (MisfitOptions::min_rotation_deg, min_translation_mm,
+  /// min_radius_mm): large enough to matter to the accuracy targets.
+  bool matters = false;
   double z() const { return std > 0.0 ? value / std : 0.0; }
+  /// Significant (|z| > z_limit) and large enough to matter: the model does not fit.
+  bool flagged(double z_limit) const { return tested && matters && std::abs(z()) > z_limit; }
 };
 
 /// The model check (MisfitOptions; docs/accuracy.md, "Model misfit"). Does the model the
@@ -133,9 +146,19 @@ struct ModelMisfit {
   int groups = 0;               ///< jackknife groups (tiles)
   double max_abs_z = 0.0;       ///< the largest |z| over the tested statistics
   std::string worst;            ///< the name of that statistic
-  /// Some tested statistic is beyond MisfitOptions::z_limit: the model does not fit.
+  /// Some tested statistic is beyond MisfitOptions::z_limit (significant, whatever its size).
   bool significant = false;
-  bool flagged = false;         ///< = significant (the verdict: misfit)
+  /// The verdict, misfit: some tested statistic is significant AND its shift of the
+  /// calibration exceeds the minimum effect (MisfitTerm::flagged). A significant statistic too
+  /// small to matter (a noise-free capture's discretisation structure, a 0.2 mm range bias) is
+  /// not a misfit.
+  bool flagged = false;
+  /// When flagged: the flagged statistic with the largest |z|, its z and its shift.
+  std::string flagged_term;
+  double flagged_z = 0.0;
+  double seconds = 0.0;         ///< wall time of the check (part of CalibrationSummary::seconds)
+  /// The limits the verdict used (MisfitOptions), carried into the calibration file.
+  double z_limit = 0.0, min_rotation_deg = 0.0, min_translation_mm = 0.0, min_radius_mm = 0.0;
 };
 
 struct CalibrationSummary {

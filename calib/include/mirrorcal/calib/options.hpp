@@ -250,17 +250,27 @@ struct DenseOptions {
   std::string Validate() const;
 };
 
-/// The model check after stage 7 (ModelMisfit in calibrate.hpp). EXPERIMENTAL, off by default:
-/// on captures that fit the model it still reports terms 10-40 standard deviations from zero
-/// (the terms are nearly collinear with the mirror and with each other: an encoder offset turns
-/// every view as a mirror turn does, a range scale moves the virtual view as the offset does;
-/// and stage 7's sandwich is optimistic), and a range error of 1 mm + 0.1 % reads no
-/// differently from none (docs/accuracy.md, "Model misfit").
+/// The model check after stage 7 (ModelMisfit in calibrate.hpp; docs/accuracy.md, "Model
+/// misfit"), on by default. A statistic flags a misfit when it is significant (|z| > z_limit
+/// against its jackknife std) AND large enough to matter: the calibration's first-order shift
+/// it implies exceeds a minimum effect (below). Significance alone flags noise-free captures,
+/// whose jackknife std shrinks with the noise while the estimator's discretisation structure
+/// does not; size alone flags noise.
 struct MisfitOptions {
-  bool enabled = false;
-  /// The verdict: misfit when a tested statistic's |value / std| exceeds this. Clean captures
-  /// with noise reach |z| <= 4.3 over the tested statistics (docs/accuracy.md).
+  bool enabled = true;
+  /// Significance: a tested statistic's |value / std| beyond this. Clean captures with noise
+  /// reach |z| ~6 over the tested statistics (docs/accuracy.md).
   double z_limit = 6.0;
+  /// Size: the minimum effect, the shift of the calibration (MisfitTerm::shift_*) below which a
+  /// significant statistic is not a misfit. Half the accuracy targets (docs/accuracy.md: median
+  /// rotational error 0.03 deg, median translational error 1 mm, |r error| 0.5 mm): a
+  /// departure that moves the calibration by less leaves the other half of the error budget
+  /// to the noise (clean captures: worst 0.021 deg / 0.49 mm) and the calibration within
+  /// target; one that moves it by more, unmodelled, spends the budget on a bias the reported
+  /// std does not contain. 0 turns the size test off (significance alone).
+  double min_rotation_deg = 0.015;
+  double min_translation_mm = 0.5;
+  double min_radius_mm = 0.25;
   /// Jackknife groups: tiles of tile_bins x tile_bins bins of the direct image's projective
   /// index (stage 7's bins); each deletes one tile's pairs.
   int tile_bins = 64;

@@ -18,7 +18,8 @@
 ///     mirror, and the capture and Calibrate again there;
 ///  5. the gates, in order, each with its number (the exit code is 20 + N):
 ///       1 capture consistency: every scan of the night reports the same joint readbacks,
-///       2 residual and inlier ratio, 3 covariance (std of n, d and, when estimated, r),
+///       2 residual and inlier ratio, 3 covariance (std of n, d and, when estimated, r; and
+///       the model check's verdict, without which the stds do not hold),
 ///       4 structure support, 5 plausibility of the change against the current calibration
 ///       (large changes need accept_large_change), 6 verification on an independent capture
 ///       (its own direct scan and a reflection scan at a third tilt): the new calibration must
@@ -342,6 +343,12 @@ struct RecalibrateOptions {
   double max_normal_std_deg = 0.05;
   double max_offset_std_mm = 0.5;
   double max_radius_std_mm = 0.15;        ///< when r was estimated (else it was held)
+  /// Gate 3 too: the stds hold only when the model fits. A calibration the model check flags
+  /// (calibration.misfit, on by default; CalibrationSummary::misfit.flagged: a tilt axis off y,
+  /// a bowed mirror, glass, a range bias large enough to move the plane beyond half the
+  /// accuracy targets) is refused, whatever its stds: the nightly must not install a
+  /// calibration the check says does not fit. false: the verdict is journalled, not gated.
+  bool reject_model_misfit = true;
   // Gate 4.
   double min_structure_support = 0.2;
   // Gate 5: larger changes need accept_large_change. A turn of the mirror by theta moves a

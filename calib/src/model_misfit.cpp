@@ -40,6 +40,14 @@
 //      g = m . ((2 n_g / cos_t) d' - (2 eta / cos_t) (d + cos_i n)),  eta = 1 / n_phase
 // Constant parts of these columns (a bow's or the glass's offset at normal incidence) lie in
 // the span of J and are absorbed by d; only the structure beyond J is tested.
+//
+// The verdict is a test of significance AND size (docs/accuracy.md, "Model misfit"): a
+// statistic flags a misfit when |z| > z_limit against its jackknife std and the calibration
+// shift it implies (MisfitTerm::shift_*, below at the statistics) exceeds the minimum effect,
+// half the accuracy targets (MisfitOptions::min_*). Significance alone flags noise-free
+// captures (the std shrinks with the noise, the estimator's discretisation structure does not:
+// shifts of 1e-5 deg / 0.004 mm at z 10) and 0.2 mm range biases with noise (z 6-7, shifts
+// < 0.1 mm); neither moves the calibration by anything that matters.
 #include "model_misfit.hpp"
 
 #include <Eigen/Cholesky>

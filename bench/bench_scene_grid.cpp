@@ -29,8 +29,8 @@
 //                 scans only / both, the oracle estimator against its predicted std;
 //                 --oracle-calibrate runs the calibration on the same captures, --oracle-pca H
 //                 adds the oracle with the normals of the noisy (2H+1)^2 window
-//   --misfit-terms  run the model check (calib::ModelMisfit, experimental, off by default) and
-//                 print every term per scene
+//   --misfit-terms  print every statistic of the model check (calib::ModelMisfit, on by default)
+//                 per scene, with its shift of the calibration and the check's time
 //   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential
 //                 gate of the rounds (both: the estimator before the bias was found)
 //   --quick       20 scenes (unless --scenes is given)

@@ -159,9 +159,13 @@ void BindCalib(py::module_& m) {
       .field("tilted_direct_stride", &DenseOptions::tilted_direct_stride, "")
       .field("cluster_tile_bins", &DenseOptions::cluster_tile_bins, "")
       .validate().finish();
-  OptionsClass<MisfitOptions>(m, "MisfitOptions", "The model check (experimental, off)")
+  OptionsClass<MisfitOptions>(m, "MisfitOptions",
+                              "The model check (on by default): significance and size")
       .field("enabled", &MisfitOptions::enabled, "")
       .field("z_limit", &MisfitOptions::z_limit, "")
+      .field("min_rotation_deg", &MisfitOptions::min_rotation_deg, "")
+      .field("min_translation_mm", &MisfitOptions::min_translation_mm, "")
+      .field("min_radius_mm", &MisfitOptions::min_radius_mm, "")
       .field("tile_bins", &MisfitOptions::tile_bins, "")
       .field("min_groups", &MisfitOptions::min_groups, "")
       .field("glass_refractive_index", &MisfitOptions::glass_refractive_index, "")
@@ -309,6 +313,10 @@ void BindCalib(py::module_& m) {
       .def_readonly("value", &MisfitTerm::value)
       .def_readonly("std", &MisfitTerm::std)
       .def_readonly("tested", &MisfitTerm::tested)
+      .def_readonly("shift_rotation_deg", &MisfitTerm::shift_rotation_deg)
+      .def_readonly("shift_translation_mm", &MisfitTerm::shift_translation_mm)
+      .def_readonly("shift_radius_mm", &MisfitTerm::shift_radius_mm)
+      .def_readonly("matters", &MisfitTerm::matters)
       .def_property_readonly("z", &MisfitTerm::z);
   py::class_<ModelMisfit>(m, "ModelMisfit")
       .def_readonly("computed", &ModelMisfit::computed)
@@ -317,6 +325,9 @@ void BindCalib(py::module_& m) {
       .def_readonly("worst", &ModelMisfit::worst)
       .def_readonly("significant", &ModelMisfit::significant)
       .def_readonly("flagged", &ModelMisfit::flagged)
+      .def_readonly("flagged_term", &ModelMisfit::flagged_term)
+      .def_readonly("flagged_z", &ModelMisfit::flagged_z)
+      .def_readonly("seconds", &ModelMisfit::seconds)
       .def_readonly("groups", &ModelMisfit::groups);
 
   using S = CalibrationSummary;

@@ -7,7 +7,10 @@
 #  3. a missing capture is an input error (exit 2) naming the file, output untouched;
 #  4. the output contract: with --json a bad input prints an error object on stdout naming the
 #     file and the field; an unknown flag exits 2 (not CLI11's own codes); the YAML file and the
-#     JSON carry the same keys, and the numbers are in their shortest round-trip form.
+#     JSON carry the same keys, and the numbers are in their shortest round-trip form;
+#  5. the model check (on by default): the good capture's file says it fits; a capture whose
+#     tilt axis is off y (0.3 deg about x, 0.2 deg about z) is written with verdict misfit and
+#     exits 3; --no-model-check exits 0 with no model_check block.
 # Usage: calibrate_cli_test.sh MIRRORCAL_BINARY WORK_DIR
 set -euo pipefail
 bin=$1
@@ -120,4 +123,23 @@ for num in re.findall(r"-?\d+\.\d+(?:e[-+]?\d+)?", text):
     assert repr(float(num)) == num or repr(float(num)).replace("e-0", "e-") == num.replace("e-0", "e-"), num
 print(f"contract: {len(y)} keys in both, numbers shortest")
 PY
+# 5. The model check.
+grep -q '^  verdict: fits' "$work/calib.yaml"
+sed 's/^  encoder_zero_offset_deg: .*/  encoder_zero_offset_deg: 0.0\n  true_axis_about_x_deg: 0.3\n  true_axis_about_z_deg: 0.2/' \
+  "$work/good/cell.yaml" > "$work/axis_cell.yaml"
+grep -q 'true_axis_about_x_deg: 0.3' "$work/axis_cell.yaml"
+"$bin" simulate --cell "$work/axis_cell.yaml" --out "$work/axis" --seed 3 --decimation 2 > /dev/null
+set +e
+"$bin" calibrate --cell "$work/good/cell.yaml" --capture "$work/axis" --out "$work/axis.yaml" \
+  > "$work/axis.out" 2> "$work/axis.err"
+rc=$?
+set -e
+[ "$rc" -eq 3 ] || { echo "tilt axis off y: expected exit 3, got $rc"; cat "$work/axis.err"; exit 1; }
+grep -q '^  verdict: misfit' "$work/axis.yaml"
+grep -q 'THE MODEL DOES NOT FIT' "$work/axis.out"
+grep -q 'the model does not fit' "$work/axis.err"
+"$bin" calibrate --cell "$work/good/cell.yaml" --capture "$work/axis" --out "$work/axis_off.yaml" \
+  --no-model-check > /dev/null
+if grep -q '^model_check:' "$work/axis_off.yaml"; then echo "--no-model-check wrote a model_check block"; exit 1; fi
+
 echo "calibrate CLI checks passed"

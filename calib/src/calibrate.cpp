@@ -1,6 +1,7 @@
 #include "mirrorcal/calib/calibrate.hpp"
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -10,6 +11,7 @@
 #include "joint_refinement.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
+#include "mirrorcal/solvers/projective_index.hpp"
 #include "start_search.hpp"
 
 namespace mirrorcal::calib {
@@ -235,6 +237,34 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       return finish(internal::Fail(out, gate->termination, gate->reason));
     // Stages 5-6: the joint refinement.
     internal::RefineJoint(scene, problem, start.plane, o, &out);
+    if (out.success) {
+      // The free-space gate on the estimate: every k-th virtual point (about 20 k in all)
+      // mapped to real space, judged along the direct rays.
+      StageTimer timer("free-space gate");
+      Eigen::Index total = 0;
+      for (const internal::SplitScan& sc : scene.scans) total += sc.virtual_points.cols();
+      const Eigen::Index stride = std::max<Eigen::Index>(1, total / 20000);
+      std::vector<Vec3> xs;
+      const Mat4 H = geometry::ReflectionMatrix(out.plane);
+      for (const internal::SplitScan& sc : scene.scans) {
+        const Mat4 T = H * geometry::TiltTransform(sc.tilt_rad, out.tilt_radius_m);
+        for (Eigen::Index i = 0; i < sc.virtual_points.cols(); i += stride)
+          xs.push_back(Apply(T, Vec3(sc.virtual_points.col(i))));
+      }
+      Points3 X(3, static_cast<Eigen::Index>(xs.size()));
+      for (std::size_t i = 0; i < xs.size(); ++i) X.col(static_cast<Eigen::Index>(i)) = xs[i];
+      const solvers::ProjectiveIndex direct(problem.direct_points_base, 0.0, o.threads);
+      const internal::FreeSpaceCounts fs =
+          internal::CountFreeSpace(direct, X, o.gates.free_space_gate_m);
+      out.free_space_contradiction = fs.contradiction();
+      out.free_space_judged = fs.consistent + fs.in_front;
+      std::ostringstream os;
+      os << "free space: " << fs.consistent << " consistent, " << fs.in_front << " in front, "
+         << fs.behind << " behind of " << X.cols() << " virtual points";
+      Log(LogLevel::kDebug, os.str());
+      if (const auto gate = internal::CheckFreeSpace(fs, o.gates))
+        out = internal::Fail(out, gate->termination, gate->reason);
+    }
   }
   // The same acceptance gates for both methods.
   return finish(internal::ApplyResultGates(std::move(out), o.gates));

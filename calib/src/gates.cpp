@@ -1,6 +1,8 @@
 // The acceptance gates (gates.hpp).
 #include "gates.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <sstream>
 
 namespace mirrorcal::calib::internal {
@@ -40,6 +42,46 @@ std::optional<GateFailure> CheckRigidProjection(const geometry::ReflectionProjec
      << rig.max_projection_rotation_rad * kRadToDeg << ") and a translation of "
      << p.translation_residual * 1e3 << " mm (limit " << rig.max_projection_translation_m * 1e3
      << "): the registration locked onto a wrong alignment of the robot";
+  return GateFailure{Termination::kNoConvergence, os.str()};
+}
+
+FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Points3& X_base,
+                               double gate_m) {
+  FreeSpaceCounts c;
+  const double max_dir = 2.0 * direct.bin_size();
+  for (Eigen::Index i = 0; i < X_base.cols(); ++i) {
+    const Vec3 x = X_base.col(i);
+    if (!x.allFinite() || !(x.z() > 0.0)) continue;
+    const int j = direct.NearestInDirection(x);
+    if (j < 0) continue;
+    const Vec3 q = direct.points().col(j);
+    // Compared on the image plane z = 1, as the index bins.
+    if ((x.head<2>() / x.z() - q.head<2>() / q.z()).norm() > max_dir) continue;
+    // In front only of every direct return in the 3 x 3 bins about q: at a depth step (a box's
+    // edge) the nearest ray may have passed the edge that x lies on.
+    const double rx = x.norm(), rq = q.norm();
+    double nearest_range = rq;
+    direct.ForEachInWindow(j, 1, [&](int k, int, int) {
+      nearest_range = std::min(nearest_range, Vec3(direct.points().col(k)).norm());
+    });
+    if (std::abs(rq - rx) <= gate_m) ++c.consistent;
+    else if (rx < nearest_range - gate_m) ++c.in_front;
+    else if (rx > rq) ++c.behind;
+  }
+  return c;
+}
+
+std::optional<GateFailure> CheckFreeSpace(const FreeSpaceCounts& counts,
+                                          const GateOptions& gates) {
+  if (counts.consistent + counts.in_front < gates.min_overlap_points ||
+      counts.contradiction() <= gates.max_free_space_contradiction)
+    return std::nullopt;
+  std::ostringstream os;
+  os << counts.in_front << " of the " << counts.consistent + counts.in_front
+     << " virtual points the direct view can judge (" << 100.0 * counts.contradiction()
+     << "%, limit " << 100.0 * gates.max_free_space_contradiction
+     << "%) lie in space the direct scan saw empty, in front of its surface by more than "
+     << gates.free_space_gate_m * 1e3 << " mm: the plane is wrong";
   return GateFailure{Termination::kNoConvergence, os.str()};
 }
 

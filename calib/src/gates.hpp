@@ -23,6 +23,7 @@
 
 #include "mirrorcal/calib/calibrate.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
+#include "mirrorcal/solvers/projective_index.hpp"
 
 namespace mirrorcal::calib::internal {
 
@@ -48,6 +49,35 @@ std::optional<GateFailure> CheckStructureSupport(int support, int structure,
 /// kNoConvergence naming both.
 std::optional<GateFailure> CheckRigidProjection(const geometry::ReflectionProjection& projection,
                                                 const RigidOptions& rig);
+
+/// The free-space test of virtual points mapped to real space against the direct scan (the
+/// sensor at the origin of B). Along the direct ray nearest in direction to a point x (within
+/// two bins of the index), the direct scan returned the surface at range |q|: x is
+///  - consistent when | |q| - |x| | <= gate_m (on the surface the direct view sees);
+///  - in front when |x| is less than the nearest direct range in the 3 x 3 bins about q by more
+///    than gate_m: x lies in space the direct rays crossed without a return, which no real
+///    surface can (the plane that put it there is wrong); the window keeps a point on a depth
+///    step's near edge from counting against the far side's ray;
+///  - behind when |x| > |q| + gate_m: occluded from the direct view (a robot's side), neither
+///    for nor against. (In front of q but not of its whole window: not counted.)
+/// Points outside the direct image or without a direct return nearby are not counted.
+struct FreeSpaceCounts {
+  int consistent = 0;
+  int in_front = 0;
+  int behind = 0;
+  /// in_front / (consistent + in_front): the share of the points the direct view can judge that
+  /// contradict it (0 when none can be judged).
+  double contradiction() const {
+    return consistent + in_front > 0 ? double(in_front) / (consistent + in_front) : 0.0;
+  }
+};
+FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Points3& X_base,
+                               double gate_m);
+
+/// The free-space gate: fails (kNoConvergence) when more than gates.max_free_space_contradiction
+/// of the judged points lie in front of the direct surface (checked when at least
+/// gates.min_overlap_points points are judged).
+std::optional<GateFailure> CheckFreeSpace(const FreeSpaceCounts& counts, const GateOptions& gates);
 
 /// The result gates, in order overlap, residual, inlier ratio, on a successful summary; the
 /// first that fails marks it failed. A failed summary is returned unchanged.

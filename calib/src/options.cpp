@@ -181,6 +181,8 @@ std::string GateOptions::Validate() const {
   c.Positive(max_residual_rms_m, "max_residual_rms_m");
   c.InHalfOpenUnit(min_inlier_ratio, "min_inlier_ratio");
   c.InHalfOpenUnit(min_structure_support, "min_structure_support");
+  c.InHalfOpenUnit(max_free_space_contradiction, "max_free_space_contradiction");
+  c.Positive(free_space_gate_m, "free_space_gate_m");
   return c.error();
 }
 

@@ -189,6 +189,8 @@ void BindCalib(py::module_& m) {
       .field("max_residual_rms_m", &GateOptions::max_residual_rms_m, "(m)")
       .field("min_inlier_ratio", &GateOptions::min_inlier_ratio, "")
       .field("min_structure_support", &GateOptions::min_structure_support, "")
+      .field("max_free_space_contradiction", &GateOptions::max_free_space_contradiction, "")
+      .field("free_space_gate_m", &GateOptions::free_space_gate_m, "(m)")
       .validate().finish();
   OptionsClass<CalibrationOptions>(
       m, "CalibrationOptions",

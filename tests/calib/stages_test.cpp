@@ -5,6 +5,7 @@
 #include <array>
 #include <cmath>
 #include <map>
+#include <random>
 
 #include "gates.hpp"
 #include "internal.hpp"
@@ -362,6 +363,84 @@ TEST(Gates, EachGateFailsWithItsTermination) {
   const CalibrationSummary f = internal::ApplyResultGates(failed, g);
   EXPECT_EQ(f.termination, Termination::kNoConvergence);
   EXPECT_EQ(f.failure_reason, "x");
+}
+
+// The free-space gate against ground truth. The direct sensor at the origin looks along +z at a
+// floor 2 m away with a box whose top is at 1.5 m (|x/z|, |y/z| < 0.1). Through a vertical
+// mirror at x = 1.5 m the reflection scans see a little of the floor the direct view sees (400
+// points), much of the box's underside region hidden below its top (3000 points at z = 1.8 m,
+// occluded from the zenith), and floor beyond the direct image (3000 points). The virtual
+// points are those real points reflected in the true mirror; an estimate maps them back with
+// its own plane.
+TEST(Gates, FreeSpaceAcceptsARightPlaneWithLittleOverlapAndRejectsWrongOnes) {
+  Points3 direct(3, 201 * 201);
+  for (int j = 0; j <= 200; ++j)
+    for (int i = 0; i <= 200; ++i) {
+      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;  // image-plane coordinates
+      const double z = std::abs(a) < 0.1 && std::abs(b) < 0.1 ? 1.5 : 2.0;
+      direct.col(j * 201 + i) = Vec3(a * z, b * z, z);
+    }
+  const solvers::ProjectiveIndex index(direct);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.001);
+  std::vector<Vec3> real;
+  for (int k = 0; k < 400; ++k)  // floor the direct view sees
+    real.emplace_back(2.0 * (0.25 + 0.2 * U(rng)), 2.0 * (-0.4 + 0.8 * U(rng)), 2.0 + noise(rng));
+  for (int k = 0; k < 3000; ++k)  // hidden below the box top
+    real.emplace_back(1.8 * (-0.09 + 0.18 * U(rng)), 1.8 * (-0.09 + 0.18 * U(rng)), 1.8);
+  for (int k = 0; k < 3000; ++k)  // floor beyond the direct image
+    real.emplace_back(1.1 + 0.3 * U(rng), 2.0 * (-0.4 + 0.8 * U(rng)), 2.0);
+  const geometry::Plane truth{Vec3(-1.0, 0.0, 0.0), 1.5};
+  const Mat4 H_true = geometry::ReflectionMatrix(truth);
+  auto mapped = [&](const geometry::Plane& estimate) {
+    const Mat4 T = geometry::ReflectionMatrix(estimate) * H_true;
+    Points3 X(3, static_cast<Eigen::Index>(real.size()));
+    for (std::size_t k = 0; k < real.size(); ++k)
+      X.col(static_cast<Eigen::Index>(k)) = Apply(T, real[k]);  // H_estimate (H_true real)
+    return X;
+  };
+  const GateOptions g;
+  const internal::FreeSpaceCounts right =
+      internal::CountFreeSpace(index, mapped(truth), g.free_space_gate_m);
+  // Only 400 of 6400 points (6 %) match the direct view: the inlier share would reject it.
+  EXPECT_NEAR(right.consistent, 400, 5);
+  EXPECT_LT(double(right.consistent) / real.size(), g.min_inlier_ratio);
+  EXPECT_EQ(right.in_front, 0);
+  EXPECT_GT(right.behind, 2900);
+  EXPECT_FALSE(internal::CheckFreeSpace(right, g)) << right.contradiction();
+  // Wrong planes: tipped by 2-5 deg about the horizontal, turned about the vertical, or shifted
+  // along the normal (which keeps the floor on the floor: only the hidden points judge it).
+  auto turned = [&](const Vec3& axis, double deg, double shift) {
+    const Vec3 n = Eigen::AngleAxisd(deg * kDegToRad, axis) * truth.n;
+    return geometry::Plane{n, -n.dot(Vec3(1.5, 0.0, 1.8)) + shift};
+  };
+  // A plane that pushes every point behind the surfaces leaves nothing to judge: the overlap
+  // count (min_overlap_points consistent points) rejects it, as it does now.
+  for (const geometry::Plane& wrong : {turned(Vec3::UnitY(), 2.0, 0.0)}) {
+    const internal::FreeSpaceCounts c =
+        internal::CountFreeSpace(index, mapped(wrong), g.free_space_gate_m);
+    EXPECT_LT(c.consistent, g.min_overlap_points) << c.in_front << " in front";
+  }
+  // The others put points where the direct scan saw empty space.
+  for (const geometry::Plane& wrong :
+       {turned(Vec3::UnitY(), -2.0, 0.0), turned(Vec3::UnitY(), -5.0, 0.0),
+        turned(Vec3::UnitZ(), 5.0, 0.0), turned(Vec3::UnitZ(), -2.0, 0.0),
+        turned(Vec3::UnitY(), 0.0, 0.2), turned(Vec3::UnitY(), 0.0, -0.2)}) {
+    const internal::FreeSpaceCounts c =
+        internal::CountFreeSpace(index, mapped(wrong), g.free_space_gate_m);
+    const auto gate = internal::CheckFreeSpace(c, g);
+    const bool too_few = c.consistent < g.min_overlap_points;
+    ASSERT_TRUE(gate.has_value() || too_few)
+        << wrong.n.transpose() << " " << wrong.d << ": " << c.consistent << " consistent, "
+        << c.in_front << " in front, " << c.behind << " behind";
+    if (gate) {
+      EXPECT_EQ(gate->termination, Termination::kNoConvergence);
+      EXPECT_NE(gate->reason.find("saw empty"), std::string::npos);
+    }
+  }
+  // Too few judged points: not checked.
+  EXPECT_FALSE(internal::CheckFreeSpace(internal::FreeSpaceCounts{10, 100, 0}, g));
 }
 
 TEST(Gates, StructureSupport) {

@@ -172,6 +172,11 @@ struct CalibrationSummary {
   /// Fraction of the (coarse) virtual points above the floor within 1 cm of the direct surface
   /// after the start search (StartSearchOptions::support_radius_m): what separates the right plane from the minima the floor cannot tell apart.
   double structure_support = 0.0;
+  /// The free-space gate's share (GateOptions::max_free_space_contradiction): of the virtual
+  /// points the direct view can judge under the estimate, those in front of the direct surface
+  /// (constrained method; 0 when not checked).
+  double free_space_contradiction = 0.0;
+  int free_space_judged = 0;            ///< the points it judged (consistent + in front)
   PointCounts points;
 
   // Solver bookkeeping

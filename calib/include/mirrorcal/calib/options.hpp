@@ -336,6 +336,15 @@ struct GateOptions {
   /// the default cell have 3-100 % (a mirror tipped up sees mostly the sides of the robot and
   /// boxes that the direct view cannot).
   double min_structure_support = 0.02;
+  /// The free-space gate (constrained method, after the refinement): the virtual points mapped
+  /// to real space by the estimate, along the direct rays nearest to them, are consistent with
+  /// the direct surface (within free_space_gate_m), behind it (occluded: not counted) or in
+  /// front of it, in space the direct scan saw empty. More than this share of in-front points
+  /// among the consistent and in-front ones: fail (a wrong plane). Checked when at least
+  /// min_overlap_points points are judged. See docs/accuracy.md, "The basin's corners", for the
+  /// shares measured on right and wrong planes.
+  double max_free_space_contradiction = 0.4;
+  double free_space_gate_m = 0.03;      ///< consistent within this of the direct range (m)
 
   std::string Validate() const;
 };

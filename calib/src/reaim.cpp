@@ -2,13 +2,17 @@
 // at the tilts aimed through it (reaim.hpp explains why).
 #include "mirrorcal/calib/reaim.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <memory>
 #include <iomanip>
 #include <sstream>
 
 #include "internal.hpp"
 #include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/datasets/simulator.hpp"
+#include "mirrorcal/solvers/kdtree.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
@@ -31,6 +35,33 @@ constexpr double kFloorBandM = 0.03;
 // The tilt scan of ReaimedTilts: every 0.5 deg, rays of a 40 x 32 grid of the image.
 constexpr double kScanStepRad = 0.5 * M_PI / 180.0;
 constexpr int kPredictCols = 40, kPredictRows = 32;
+// The overlap scan of ReaimedTilts: every kPlanStepRad, over mirrors turned by +-kPlanYawRad
+// about the vertical and shifted by +-kPlanShiftM about the coarse one (its uncertainty), at the
+// tilts whose image holds at least kPlanMinMirrorShare of the coarse mirror.
+constexpr double kPlanStepRad = 1.0 * M_PI / 180.0;
+constexpr double kPlanYawRad = 5.0 * M_PI / 180.0;
+constexpr double kPlanShiftM = 0.05;
+constexpr double kPlanMinMirrorShare = 0.05;
+
+// Share of a kPredictCols x kPredictRows grid of the image at `tilt_cmd_rad` whose rays meet
+// `mirror`.
+double PredictedMirrorPixels(const datasets::CellConfig& cell,
+                             const geometry::MirrorRectangle& mirror, double tilt_cmd_rad) {
+  const datasets::SensorConfig& sensor = cell.sensor;
+  const Mat4 T = cell.tilt.Nominal().TBaseTilted(tilt_cmd_rad);
+  const Vec3 C = T.topRightCorner<3, 1>();
+  const Mat3 R = T.topLeftCorner<3, 3>();
+  const double w = sensor.width_px, h = sensor.height_px;
+  int hit = 0;
+  for (int j = 0; j < kPredictRows; ++j)
+    for (int i = 0; i < kPredictCols; ++i) {
+      const double u = (i + 0.5) * w / kPredictCols, v = (j + 0.5) * h / kPredictRows;
+      const Vec3 dir =
+          (R * Vec3((u - 0.5 * w) / sensor.fx(), (v - 0.5 * h) / sensor.fy(), 1.0)).normalized();
+      hit += mirror.IntersectRay(C, dir).has_value();
+    }
+  return double(hit) / (kPredictCols * kPredictRows);
+}
 
 }  // namespace
 
@@ -95,7 +126,8 @@ CoarseMirror EstimateMirrorCoarsely(const CalibrationProblem& problem,
       if (score > best || (score == best && std::abs(t) + std::abs(k) < std::abs(best_t) + std::abs(best_k)))
         best = score, best_t = t, best_k = k;
     }
-  out.plane = plane_at(best_t, best_k).Canonical();
+  const geometry::Plane coarse = plane_at(best_t, best_k);
+  out.plane = coarse.Canonical();
   out.support = best;
   out.structure = static_cast<int>(V.size());
   const double share = double(best) / V.size();
@@ -147,25 +179,152 @@ double PredictedFloorReturns(const datasets::CellConfig& cell,
   return double(seen) / rays;
 }
 
+datasets::MirrorDisplacement DisplacementOntoPlane(const datasets::CellConfig& cell,
+                                                   int mirror_index,
+                                                   const geometry::Plane& plane) {
+  const geometry::MirrorRectangle nominal = datasets::NominalMirror(cell, mirror_index);
+  geometry::Plane target = plane;
+  if (target.n.dot(nominal.normal) < 0.0) target.n = -target.n, target.d = -target.d;
+  const Vec3 u = nominal.u, v = nominal.v(), n0 = nominal.normal;
+  // DisplacedMirror turns the normal by R = R_v(beta) R_u(alpha); two Gauss-Newton unknowns,
+  // started at the normal's components along v and u.
+  auto turned = [&](double a, double b) {
+    return Vec3(Eigen::AngleAxisd(b, v) * (Eigen::AngleAxisd(a, u) * n0));
+  };
+  double a = std::asin(std::clamp(-target.n.dot(v), -1.0, 1.0));
+  double b = std::asin(std::clamp(target.n.dot(u), -1.0, 1.0));
+  for (int it = 0; it < 20; ++it) {
+    const Vec3 r = turned(a, b) - target.n;
+    constexpr double h = 1e-7;
+    Eigen::Matrix<double, 3, 2> J;
+    J.col(0) = (turned(a + h, b) - turned(a, b)) / h;
+    J.col(1) = (turned(a, b + h) - turned(a, b)) / h;
+    const Eigen::Vector2d step = (J.transpose() * J).ldlt().solve(-J.transpose() * r);
+    a += step(0), b += step(1);
+    if (step.norm() < 1e-12) break;
+  }
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = a;
+  d.rot_vertical_rad = b;
+  // The centre moved along the turned normal onto the plane.
+  const Vec3 n = turned(a, b);
+  d.translation_m = -(target.n.dot(nominal.center) + target.d) / target.n.dot(n) * n;
+  return d;
+}
+
+namespace {
+
+// The predicted overlap's renderings: every kOverlapDecimation-th pixel, noise-free (the
+// grazing and range dropouts on: they are what the +15 deg corners lose), and a reflected point
+// counts as seen directly when a point of the direct rendering lies within kOverlapRadiusM
+// (about the rendering's sample spacing at 2.5 m).
+constexpr int kOverlapDecimation = 8;
+constexpr double kOverlapRadiusM = 0.03;
+
+// One hypothesis of the mirror: the simulator of the cell's scene with the mirror on it and the
+// direct rendering's tree.
+struct OverlapModel {
+  std::unique_ptr<datasets::Simulator> sim;
+  std::unique_ptr<solvers::KdTree> direct;
+  geometry::Plane plane;
+};
+
+datasets::RenderOptions OverlapRender() {
+  datasets::RenderOptions r;
+  r.decimation = kOverlapDecimation;
+  r.noise = false;
+  r.num_threads = 2;
+  return r;
+}
+
+OverlapModel MakeOverlapModel(const datasets::CellConfig& cell, const datasets::SceneState& state,
+                              const geometry::Plane& plane, int mirror_index) {
+  OverlapModel m;
+  datasets::SceneState s = state;
+  s.mirror_displacements.at(static_cast<std::size_t>(mirror_index)) =
+      DisplacementOntoPlane(cell, mirror_index, plane);
+  m.sim = std::make_unique<datasets::Simulator>(cell, s);
+  m.plane = m.sim->true_mirrors().at(static_cast<std::size_t>(mirror_index)).plane();
+  const datasets::RenderedScan d = m.sim->Render(0.0, OverlapRender());
+  std::vector<geometry::Plane> planes;
+  for (const auto& rect : m.sim->true_mirrors()) planes.push_back(rect.plane());
+  Points3 D = datasets::PointsToBase(d.scan, d.truth, cell.tilt.Nominal(), planes);
+  for (Eigen::Index i = 0; i < D.cols(); ++i)  // the direct view only
+    if (d.truth.via_mirror[static_cast<std::size_t>(i)]) D.col(i).setConstant(NAN);
+  m.direct = std::make_unique<solvers::KdTree>(D);
+  return m;
+}
+
+// Reflected pixels of the rendering at `tilt_cmd_rad` whose surface point the direct rendering
+// sees too (within kOverlapRadiusM).
+int PredictedOverlapPixels(const datasets::CellConfig& cell, const OverlapModel& m,
+                           int mirror_index, double tilt_cmd_rad) {
+  const datasets::RenderedScan r = m.sim->Render(tilt_cmd_rad, OverlapRender());
+  std::vector<geometry::Plane> planes;
+  for (const auto& rect : m.sim->true_mirrors()) planes.push_back(rect.plane());
+  const Points3 X = datasets::PointsToBase(r.scan, r.truth, cell.tilt.Nominal(), planes);
+  int seen = 0;
+  for (Eigen::Index i = 0; i < X.cols(); ++i) {
+    const std::size_t p = static_cast<std::size_t>(i);
+    if (!r.truth.via_mirror[p] || r.truth.mirror_index[p] != mirror_index) continue;
+    if (!X.col(i).allFinite()) continue;
+    seen += m.direct->NearestWithin(Vec3(X.col(i)), kOverlapRadiusM, nullptr) >= 0;
+  }
+  return seen;
+}
+
+}  // namespace
+
+double PredictedOverlap(const datasets::CellConfig& cell, const datasets::SceneState& state,
+                        const geometry::Plane& plane, double tilt_cmd_rad, int mirror_index) {
+  const OverlapModel m = MakeOverlapModel(cell, state, plane, mirror_index);
+  const datasets::RenderOptions r = OverlapRender();
+  const double pixels = double(cell.sensor.width_px / r.decimation) *
+                        double(cell.sensor.height_px / r.decimation);
+  return PredictedOverlapPixels(cell, m, mirror_index, tilt_cmd_rad) / pixels;
+}
+
 std::vector<double> ReaimedTilts(const datasets::CellConfig& cell,
                                  const datasets::SceneState& state, const geometry::Plane& plane,
                                  const ReaimOptions& reaim, int mirror_index) {
   ThrowIfInvalid(reaim.Validate(), "<options>");
-  (void)state;
-  const geometry::MirrorRectangle mirror = datasets::MirrorOnPlane(cell, mirror_index, plane);
   const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
-  // The tilt range in steps of kScanStepRad, each tilt scored by the predicted share of its
-  // pixels that see, through `mirror`, floor the direct scan sees too (PredictedFloorReturns):
-  // the best, then further tilts `tilt_spacing_rad` apart toward the better side.
-  auto score = [&](double t) { return PredictedFloorReturns(cell, mirror, tilt.Quantize(t)); };
+  // The tilt range in steps of kPlanStepRad, each tilt scored by the pixels of a rendering of
+  // the cell's scene (its robot in `state`, its boxes) that see, through the mirror on `plane`,
+  // a surface the direct rendering sees too: the overlap the calibration needs. The floor alone
+  // (PredictedFloorReturns) does not see it: with the mirror tipped up by 15 deg, no tilt sees
+  // floor the direct scan sees (0 % of the pixels, at the true mirror of the +15/+5 corner) and
+  // what overlaps is the robot's and the boxes' sides. The coarse plane's yaw is unknown (the
+  // floor does not show it) and its shift is off by up to 10 cm: the score is summed over
+  // mirrors turned by -kPlanYawRad, 0, +kPlanYawRad about the vertical and shifted by
+  // -kPlanShiftM, 0, +kPlanShiftM, so that the tilts chosen see the overlap under all of them.
+  std::vector<OverlapModel> models;
+  const geometry::MirrorRectangle on_plane = datasets::MirrorOnPlane(cell, mirror_index, plane);
+  for (const double yaw : {-kPlanYawRad, 0.0, kPlanYawRad})
+    for (const double shift : {-kPlanShiftM, 0.0, kPlanShiftM}) {
+      const Vec3 n = Eigen::AngleAxisd(yaw, on_plane.v()) * on_plane.normal;
+      models.push_back(MakeOverlapModel(
+          cell, state, geometry::Plane{n, -n.dot(on_plane.center) + shift}, mirror_index));
+    }
+  auto score = [&](double t) {
+    double sum = 0.0;
+    for (const OverlapModel& m : models)
+      sum += PredictedOverlapPixels(cell, m, mirror_index, tilt.Quantize(t));
+    return sum;
+  };
+  // Only tilts that see the mirror at all (its rectangle in a coarse ray grid) are rendered.
+  auto sees_mirror = [&](double t) {
+    return PredictedMirrorPixels(cell, on_plane, tilt.Quantize(t)) >= kPlanMinMirrorShare;
+  };
   double best_t = 0.0, best = -1.0;
-  for (double t = tilt.min_angle_rad; t <= tilt.max_angle_rad; t += kScanStepRad) {
+  for (double t = tilt.min_angle_rad; t <= tilt.max_angle_rad; t += kPlanStepRad) {
+    if (!sees_mirror(t)) continue;
     const double sc = score(t);
     if (sc > best) best = sc, best_t = t;
   }
   if (!(best > 0.0))
     throw InputError("<calibration>", "mirror",
-                     "no tilt sees, through the coarse mirror, floor that the direct scan sees");
+                     "no tilt sees, through the coarse mirror, anything the direct scan sees");
   auto inside = [&](double t) { return t >= tilt.min_angle_rad && t <= tilt.max_angle_rad; };
   const double up = best_t + reaim.tilt_spacing_rad, down = best_t - reaim.tilt_spacing_rad;
   const double dir = !inside(down) || (inside(up) && score(up) >= score(down)) ? 1.0 : -1.0;
@@ -179,7 +338,9 @@ std::vector<double> ReaimedTilts(const datasets::CellConfig& cell,
   }
   std::ostringstream os;
   os << std::setprecision(3) << "re-aim: tilt " << best_t * kRadToDeg << " deg sees "
-     << best * 100 << " % of its pixels on floor the direct scan sees, through the coarse mirror";
+     << best / models.size() << " pixels (of a 1/" << kOverlapDecimation
+     << " rendering, mean over " << models.size()
+     << " mirrors about the coarse one) that the direct view sees too";
   Log(LogLevel::kDebug, os.str());
   return out;
 }

@@ -104,5 +104,29 @@ TEST(AutoReflectionTilts, ThroughTheNominalPlaneEqualsTheNominalTilts) {
                InputError);
 }
 
+// The displacement that puts the mirror on a plane, against the displacement the plane came
+// from, over the initialisation range and beyond.
+TEST(DisplacementOntoPlane, RecoversTheDisplacementOfThePlane) {
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  const Vec3 n0 = datasets::NominalMirror(cell, 0).normal;
+  for (const double h : {-20.0, -15.0, 0.0, 7.5, 15.0})
+    for (const double v : {-5.0, 0.0, 5.0})
+      for (const double s : {-0.1, 0.0, 0.05}) {
+        datasets::MirrorDisplacement d;
+        d.rot_horizontal_rad = h * kDegToRad;
+        d.rot_vertical_rad = v * kDegToRad;
+        d.translation_m = s * n0;
+        const geometry::Plane plane = datasets::DisplacedMirror(cell.mirrors[0], d).plane();
+        const datasets::MirrorDisplacement e = DisplacementOntoPlane(cell, 0, plane);
+        EXPECT_NEAR(e.rot_horizontal_rad, d.rot_horizontal_rad, 1e-9) << h << " " << v << " " << s;
+        EXPECT_NEAR(e.rot_vertical_rad, d.rot_vertical_rad, 1e-9) << h << " " << v << " " << s;
+        // The translation may differ by a glide along the plane; the plane may not.
+        const geometry::Plane back = datasets::DisplacedMirror(cell.mirrors[0], e).plane();
+        const geometry::Plane a = plane.Canonical(), b = back.Canonical();
+        EXPECT_LT((a.n - b.n).norm(), 1e-9);
+        EXPECT_NEAR(a.d, b.d, 1e-9);
+      }
+}
+
 }  // namespace
 }  // namespace mirrorcal::calib

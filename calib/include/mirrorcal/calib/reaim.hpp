@@ -39,8 +39,9 @@ struct ReaimOptions {
   /// ... and at least this share of the sampled points, in [0, 1] (the +15 deg corners: 26 %;
   /// the rest is the robot, the boxes and what lies beyond the cell).
   double coarse_min_support = 0.1;
-  /// Reflection tilts of the second capture (datasets::AutoReflectionTilts count), in [1, 20].
-  int tilt_count = 2;
+  /// Reflection tilts of the second capture, in [1, 20]. Three: on the +15 deg corners two
+  /// re-aimed tilts left 6 of 12 failed, three 3 of 12 (docs/accuracy.md, "The basin's corners").
+  int tilt_count = 3;
   /// Their spacing (radians), in [0, 0.5].
   double tilt_spacing_rad = 6.0 * M_PI / 180.0;
 
@@ -75,14 +76,29 @@ CoarseMirror EstimateMirrorCoarsely(const CalibrationProblem& problem,
 double PredictedFloorReturns(const datasets::CellConfig& cell,
                              const geometry::MirrorRectangle& mirror, double tilt_cmd_rad);
 
+/// The displacement of mirror `mirror_index` (datasets::DisplacedMirror's turn about the
+/// nominal u, then about v, and a translation along the turned normal) that puts it on `plane`.
+datasets::MirrorDisplacement DisplacementOntoPlane(const datasets::CellConfig& cell,
+                                                   int mirror_index,
+                                                   const geometry::Plane& plane);
+
+/// Predicted share (0..1) of the pixels of a reflection scan at `tilt_cmd_rad` that see, through
+/// the mirror moved onto `plane`, a surface the direct scan sees too (within 3 cm): a noise-free
+/// rendering of the cell's scene in `state` (robot, boxes, floor) at 1/8 resolution in each
+/// direction, with the sensor's range and grazing dropouts.
+double PredictedOverlap(const datasets::CellConfig& cell, const datasets::SceneState& state,
+                        const geometry::Plane& plane, double tilt_cmd_rad, int mirror_index = 0);
+
 /// The reflection tilts (commanded, quantised, within the limits) to capture again with the
-/// mirror on `plane` (a coarse estimate): a scan of the tilt range every 0.5 deg for the tilt
-/// with the highest PredictedFloorReturns, then reaim.tilt_count - 1 more reaim.tilt_spacing_rad
-/// apart toward the better side. Not the aim at the occluded target (AutoReflectionTilts):
-/// with a mirror tipped up the reflected rays reach the floor far from it, and most of them
-/// beyond the sensor's range or at grazing angles, whatever the aim; the scan finds the tilt
-/// whose rays come back. `state` is not used (the floor, not the robot, is what is seen).
-/// Throws InputError when no tilt sees any such floor.
+/// mirror on `plane` (a coarse estimate): a scan of the tilt range every 1 deg (the tilts whose
+/// image holds at least 5 % of that mirror) for the tilt with the highest predicted overlap
+/// (PredictedOverlap's pixels, summed over 9 mirrors about `plane`: turned by -5, 0, +5 deg about
+/// the vertical, which the coarse estimate does not see, and shifted by -5, 0, +5 cm, its
+/// uncertainty), then reaim.tilt_count - 1 more reaim.tilt_spacing_rad apart toward the better
+/// side. Not the floor alone (PredictedFloorReturns): with the mirror tipped up by 15 deg no
+/// tilt sees floor the direct scan sees, and the overlap is the robot's and the boxes' sides
+/// (`state`: the robot's joints and the boxes the rendering holds). Throws InputError when no
+/// tilt is predicted to see anything the direct scan sees.
 std::vector<double> ReaimedTilts(const datasets::CellConfig& cell,
                                  const datasets::SceneState& state, const geometry::Plane& plane,
                                  const ReaimOptions& reaim = {}, int mirror_index = 0);

@@ -19,8 +19,10 @@
 // of the mirror from that capture and a second capture is calibrated (calib/reaim.hpp): what a
 // job with a live backend does. --no-reaim reports the first capture's result alone.
 //
-// Usage: bench_init_range [--seeds N] [--corners] [--no-reaim] [--tip DEG]   (default 3 seeds;
-//        --corners: only the tip x yaw corners; --tip: only the cases with that tip)
+// Usage: bench_init_range [--seeds N] [--corners] [--no-reaim] [--tip DEG] [--yaw DEG]
+//        [--shift MM] [--seed K] [--log debug|info]   (default 3 seeds; --corners: only the
+//        tip x yaw corners; --tip/--yaw/--shift: only the cases with that tip/yaw/shift; --seed:
+//        only noise seed K of the N; --log: the library's messages from that level on stderr)
 // Results go to stdout; the exit code is 0 whatever the outcome (it is a benchmark).
 
 #include <unistd.h>
@@ -88,7 +90,11 @@ int main(int argc, char** argv) {
   int seeds = 3;
   bool corners_only = false;
   bool reaim = true;
-  double only_tip = NAN;  // --tip DEG: only the cases with that tip
+  double only_tip = NAN;    // --tip DEG: only the cases with that tip
+  double only_yaw = NAN;    // --yaw DEG: only the cases with that yaw
+  double only_shift = NAN;  // --shift MM: only the cases with that shift
+  int only_seed = 0;        // --seed K: only noise seed K
+  LogLevel log_level = LogLevel::kError;  // --log debug|info: the library's log on stderr
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--corners") {
@@ -97,6 +103,15 @@ int main(int argc, char** argv) {
       reaim = false;
     } else if (a == "--tip" && i + 1 < argc) {
       only_tip = std::strtod(argv[++i], nullptr);
+    } else if (a == "--yaw" && i + 1 < argc) {
+      only_yaw = std::strtod(argv[++i], nullptr);
+    } else if (a == "--shift" && i + 1 < argc) {
+      only_shift = std::strtod(argv[++i], nullptr);
+    } else if (a == "--seed" && i + 1 < argc) {
+      only_seed = std::atoi(argv[++i]);
+    } else if (a == "--log" && i + 1 < argc) {
+      const std::string l = argv[++i];
+      log_level = l == "debug" ? LogLevel::kDebug : l == "info" ? LogLevel::kInfo : LogLevel::kError;
     } else if (a == "--seeds" && i + 1 < argc) {
       char* end = nullptr;
       const long v = std::strtol(argv[++i], &end, 10);
@@ -106,12 +121,13 @@ int main(int argc, char** argv) {
       }
       seeds = static_cast<int>(v);
     } else {
-      std::printf("usage: %s [--seeds N] [--corners] [--no-reaim] [--tip DEG]\n", argv[0]);
+      std::printf("usage: %s [--seeds N] [--corners] [--no-reaim] [--tip DEG] [--yaw DEG] "
+                  "[--shift MM] [--seed K] [--log debug|info]\n", argv[0]);
       return 0;
     }
   }
-  SetLogSink([](LogLevel level, const std::string& msg) {
-    if (level >= LogLevel::kError) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
+  SetLogSink([log_level](LogLevel level, const std::string& msg) {
+    if (level >= log_level) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
   const datasets::CellConfig cell = datasets::DefaultCell();
   const Vec3 nominal_normal = datasets::NominalMirror(cell, 0).plane().Canonical().n;
@@ -123,6 +139,14 @@ int main(int argc, char** argv) {
   if (std::isfinite(only_tip))
     cases.erase(std::remove_if(cases.begin(), cases.end(),
                                [&](const Case& c) { return c.h_deg != only_tip; }),
+                cases.end());
+  if (std::isfinite(only_yaw))
+    cases.erase(std::remove_if(cases.begin(), cases.end(),
+                               [&](const Case& c) { return c.v_deg != only_yaw; }),
+                cases.end());
+  if (std::isfinite(only_shift))
+    cases.erase(std::remove_if(cases.begin(), cases.end(),
+                               [&](const Case& c) { return c.shift_mm != only_shift; }),
                 cases.end());
   const datasets::RenderOptions render;  // full resolution, noise and dropouts on
   const calib::CalibrationOptions options;
@@ -155,6 +179,7 @@ int main(int argc, char** argv) {
     d.rot_vertical_rad = c.v_deg * kDegToRad;
     d.translation_m = (c.shift_mm * 1e-3) * nominal_normal;
     for (int k = 1; k <= seeds; ++k) {
+      if (only_seed > 0 && k != only_seed) continue;
       datasets::SimulatedCalibration sim;
       double render_secs = 0.0;  // the renders are not the calibration's time
       auto capture = [&](const std::vector<double>& tilts) {
@@ -206,6 +231,21 @@ int main(int argc, char** argv) {
         ++reasons[geometry::ToString(s.termination)];
       }
       std::string reason = s.success ? "" : std::string(geometry::ToString(s.termination)) + ": " + s.failure_reason;
+      if (log_level < LogLevel::kError) {  // the full reason, the gate figures, the errors
+        const geometry::MirrorError ef = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+        const geometry::Plane tp = sim.true_plane.Canonical();
+        std::fprintf(stderr, "  -> true plane %.5f %.5f %.5f %.5f\n", tp.n.x(), tp.n.y(), tp.n.z(), tp.d);
+        std::fprintf(stderr, "  -> estimate off by %.4f deg, %.2f mm", ef.rotation_rad * kRadToDeg,
+                     ef.translation_m * 1e3);
+        if (rc.coarse.ok) {
+          const geometry::MirrorError ec = geometry::ComputeMirrorError(rc.coarse.plane, sim.true_plane);
+          std::fprintf(stderr, "; coarse off by %.3f deg, %.1f mm", ec.rotation_rad * kRadToDeg,
+                       ec.translation_m * 1e3);
+        }
+        std::fprintf(stderr, "\n  -> %s | inliers %d, inlier ratio %.4f, overlap %.4f, free-space contradiction %.4f of %d, "
+                     "normal std %.4f deg | coarse: %s\n", reason.c_str(), s.inliers, s.inlier_ratio,
+                     s.overlap, s.free_space_contradiction, s.free_space_judged, s.normal_std_rad * kRadToDeg, rc.coarse.message.c_str());
+      }
       if (reason.size() > 110) reason = reason.substr(0, 107) + "...";
       std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %2s | %7.2f | %s\n",
                   c.h_deg, c.v_deg, c.shift_mm, k, via, outcome, rot, trans, s.structure_support,

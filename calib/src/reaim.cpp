@@ -425,7 +425,7 @@ std::string ReaimAdvice(const datasets::CellConfig& cell, const datasets::SceneS
   std::ostringstream os;
   os << std::setprecision(9) << "the mirror is far from its nominal pose (a coarse estimate: "
      << coarse.message << "): re-take the reflection scans at " << Degrees(tilts)
-     << " deg (the tilts that see the most floor through that mirror; `mirrorcal plan-tilts "
+     << " deg (the tilts predicted to overlap the direct view most through that mirror; `mirrorcal plan-tilts "
      << "--cell " << cell_path << " --mirror-index " << mirror_index << " --mirror-plane "
      << coarse.plane.n.x() << "," << coarse.plane.n.y() << "," << coarse.plane.n.z() << ","
      << coarse.plane.d << "` aims at the target through it) and calibrate those";

@@ -45,21 +45,17 @@ TEST(Reaim, TippedUpAndTurnedMirrorIsReaimedAndNeverWrong) {
   EXPECT_LT(std::acos(std::min(1.0, rc.coarse.plane.n.dot(sim.true_plane.n))), 6.0 * kDegToRad);
   ASSERT_TRUE(rc.reaimed);
   EXPECT_EQ(captures, 2);
-  ASSERT_EQ(rc.reaimed_tilts_rad.size(), nominal_tilts.size());
+  ASSERT_EQ(rc.reaimed_tilts_rad.size(), static_cast<std::size_t>(ReaimOptions{}.tilt_count));
   EXPECT_GT(std::abs(rc.reaimed_tilts_rad[0] - nominal_tilts[0]), 5.0 * kDegToRad);
-  // NOT YET: the goal is a success within 0.1 deg / 2 mm. The re-aimed capture returns ~32 k
-  // points through the mirror and under 1 % of them overlap the direct view (the sensor's
-  // 4.5 m range and grazing limit, docs/accuracy.md "The basin's corners"), so the calibration
-  // still fails. What must hold meanwhile: the failure is explicit, never a wrong mirror.
-  if (rc.summary.success) {
-    const geometry::MirrorError e = geometry::ComputeMirrorError(rc.summary.plane, sim.true_plane);
-    EXPECT_LT(e.rotation_rad, 0.1 * kDegToRad);
-    EXPECT_LT(e.translation_m, 0.002);
-    EXPECT_NEAR(rc.summary.tilt_radius_m, sim.true_radius_m, 0.0005);
-  } else {
-    EXPECT_NE(rc.summary.failure_reason.find("after a re-aim"), std::string::npos)
-        << rc.summary.failure_reason;
-  }
+  // With three tilts chosen by predicted overlap this corner (noise seed 1) calibrates right
+  // (bench_init_range: 0.015 deg, 0.42 mm; docs/accuracy.md "The basin's corners"); 3 of the 24
+  // corners still fail, explicitly.
+  ASSERT_TRUE(rc.summary.success) << rc.summary.failure_reason;
+  const geometry::MirrorError e = geometry::ComputeMirrorError(rc.summary.plane, sim.true_plane);
+  EXPECT_LT(e.rotation_rad, 0.1 * kDegToRad);
+  EXPECT_LT(e.translation_m, 0.002);
+  EXPECT_NEAR(rc.summary.tilt_radius_m, sim.true_radius_m, 0.0005);
+  EXPECT_LE(rc.summary.free_space_contradiction, GateOptions{}.max_free_space_contradiction);
 }
 
 TEST(Reaim, SuccessOnTheFirstCaptureTakesNoSecond) {

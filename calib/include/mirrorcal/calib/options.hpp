@@ -343,7 +343,7 @@ struct GateOptions {
   /// among the consistent and in-front ones: fail (a wrong plane). Checked when at least
   /// min_overlap_points points are judged. See docs/accuracy.md, "The basin's corners", for the
   /// shares measured on right and wrong planes.
-  double max_free_space_contradiction = 0.4;
+  double max_free_space_contradiction = 0.35;
   double free_space_gate_m = 0.03;      ///< consistent within this of the direct range (m)
 
   std::string Validate() const;

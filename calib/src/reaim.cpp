@@ -182,6 +182,11 @@ double PredictedFloorReturns(const datasets::CellConfig& cell,
 datasets::MirrorDisplacement DisplacementOntoPlane(const datasets::CellConfig& cell,
                                                    int mirror_index,
                                                    const geometry::Plane& plane) {
+  if (mirror_index < 0 || mirror_index >= static_cast<int>(cell.mirrors.size()))
+    throw InputError("<calibration>", "mirror_index",
+                     "out of range (" + std::to_string(mirror_index) + ")");
+  if (!(plane.n.allFinite() && std::isfinite(plane.d) && std::abs(plane.n.norm() - 1.0) < 1e-6))
+    throw InputError("<calibration>", "mirror plane", "must be finite with a unit normal");
   const geometry::MirrorRectangle nominal = datasets::NominalMirror(cell, mirror_index);
   geometry::Plane target = plane;
   if (target.n.dot(nominal.normal) < 0.0) target.n = -target.n, target.d = -target.d;

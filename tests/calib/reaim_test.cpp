@@ -122,6 +122,11 @@ TEST(DisplacementOntoPlane, RecoversTheDisplacementOfThePlane) {
         EXPECT_LT((a.n - b.n).norm(), 1e-9);
         EXPECT_NEAR(a.d, b.d, 1e-9);
       }
+  EXPECT_THROW(DisplacementOntoPlane(cell, static_cast<int>(cell.mirrors.size()),
+                                     datasets::NominalMirror(cell, 0).plane()),
+               InputError);
+  EXPECT_THROW(DisplacementOntoPlane(cell, 0, geometry::Plane{Vec3(NAN, 0, 0), 1.0}), InputError);
+  EXPECT_THROW(DisplacementOntoPlane(cell, 0, geometry::Plane{Vec3(2, 0, 0), 1.0}), InputError);
 }
 
 }  // namespace

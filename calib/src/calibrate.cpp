@@ -253,7 +253,8 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       }
       Points3 X(3, static_cast<Eigen::Index>(xs.size()));
       for (std::size_t i = 0; i < xs.size(); ++i) X.col(static_cast<Eigen::Index>(i)) = xs[i];
-      const solvers::ProjectiveIndex direct(problem.direct_points_base, 0.0, o.threads);
+      // Stage 7's index of the full direct scan (built here when stage 7 is off).
+      const solvers::ProjectiveIndex& direct = *internal::DirectIndex(scene, problem, o.threads);
       const internal::FreeSpaceCounts fs =
           internal::CountFreeSpace(direct, X, o.gates.free_space_gate_m);
       out.free_space_contradiction = fs.contradiction();

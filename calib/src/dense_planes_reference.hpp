@@ -19,37 +19,6 @@ struct Plane {
   double offset = 0.0;
 };
 
-inline Vec3 ReferenceJacobianNormal(const DenseTarget& t, int j, const DenseOptions& o,
-                                    const Vec3& fallback) {
-  if (o.jacobian_half_bins <= 0) return fallback;
-  constexpr double kScale = 1e3;
-  const Points3& P = t.index.points();
-  const Vec3 q = P.col(j);
-  const double range = q.norm();
-  const Vec3 d = q / range;
-  const Vec3 t1 = d.unitOrthogonal(), t2 = d.cross(t1);
-  Mat3 A = Mat3::Zero();
-  Vec3 rhs = Vec3::Zero();
-  int count = 0;
-  t.index.ForEachInWindow(j, o.jacobian_half_bins, [&](int k, int, int) {
-    const Vec3 p = P.col(k);
-    if (std::abs(p.norm() - range) > o.step_jump_m) return;
-    const double z = p.dot(d);
-    if (!(z > 0.0)) return;
-    const Vec3 row(1.0, kScale * p.dot(t1) / z, kScale * p.dot(t2) / z);
-    A.noalias() += row * row.transpose();
-    rhs += row / z;
-    ++count;
-  });
-  if (count < o.min_normal_points) return fallback;
-  const Eigen::LDLT<Mat3> ldlt(A);
-  const Vec3 c = ldlt.solve(rhs);
-  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() || !(c(0) > 0.0))
-    return fallback;
-  const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
-  return -w.normalized();
-}
-
 inline Plane ReferencePlane(const DenseTarget& t, int j, const DenseOptions& o) {
   Plane out;
   const Points3& P = t.index.points();
@@ -99,7 +68,7 @@ inline Plane ReferencePlane(const DenseTarget& t, int j, const DenseOptions& o) 
     return out;
   const Vec3 n = -w.normalized();
   out.normal = n.cast<float>();
-  out.jacobian_normal = ReferenceJacobianNormal(t, j, o, n).cast<float>();
+  out.jacobian_normal = JacobianNormal(t, j, o, n).cast<float>();
   out.spacing = static_cast<float>(t.index.Spacing(j));
   out.offset = n.dot(q);
   if (o.anchor == SurfaceAnchor::kMean) out.offset = n.dot(q + mean);

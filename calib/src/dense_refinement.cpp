@@ -26,8 +26,6 @@ struct Candidate {
 };
 
 
-Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback);
-
 // Per task: a window's points and the per-point terms of the inverse-depth fits (reused
 // from one direct point to the next).
 struct SurfaceScratch {
@@ -259,6 +257,9 @@ void ComputeSurface(DenseTarget& t, int j, const DenseOptions& o, SurfaceScratch
   t.usable[slot] = 1;
 }
 
+
+}  // namespace
+
 // The Jacobian's normal of direct point j (DenseOptions::jacobian_half_bins): the plane
 // 1 / z = c0 + c1 a + c2 b fitted over the wider window (SurfaceFit::kInverseDepth), points with
 // a range more than step_jump_m from q's left out. Falls back to `fallback`.
@@ -291,8 +292,6 @@ Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Ve
   const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
   return -w.normalized();
 }
-
-}  // namespace
 
 Model MakeModel(const Scene& scene, const State& state) {
   Model m;
@@ -342,8 +341,24 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
 
 double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
 
+const std::shared_ptr<const solvers::ProjectiveIndex>& DirectIndex(
+    Scene& scene, const CalibrationProblem& problem, int threads) {
+  if (!scene.direct_index) {
+    StageTimer timer("dense: index");
+    scene.direct_index =
+        std::make_shared<const solvers::ProjectiveIndex>(problem.direct_points_base, 0.0, threads);
+  }
+  return scene.direct_index;
+}
+
 DenseTarget::DenseTarget(const Points3& direct_points_base, int threads)
-    : index(direct_points_base, 0.0, threads), slot(direct_points_base.cols(), kNotComputed) {}
+    : DenseTarget(std::make_shared<const solvers::ProjectiveIndex>(direct_points_base, 0.0,
+                                                                   threads)) {}
+
+DenseTarget::DenseTarget(std::shared_ptr<const solvers::ProjectiveIndex> shared_index)
+    : index_owner(std::move(shared_index)),
+      index(*index_owner),
+      slot(static_cast<std::size_t>(index_owner->points().cols()), kNotComputed) {}
 
 void ComputeTangentPlanes(DenseTarget& target, const std::vector<int>& points,
                           const DenseOptions& o, int threads) {

@@ -31,7 +31,10 @@ namespace mirrorcal::calib::internal {
 struct DenseTarget {
   /// `threads` build the index (the result does not depend on it).
   explicit DenseTarget(const Points3& direct_points_base, int threads = 1);
-  solvers::ProjectiveIndex index;
+  /// On an index already built of the full direct scan (Scene::direct_index), shared.
+  explicit DenseTarget(std::shared_ptr<const solvers::ProjectiveIndex> shared_index);
+  std::shared_ptr<const solvers::ProjectiveIndex> index_owner;
+  const solvers::ProjectiveIndex& index;
   /// Per direct point: kNotComputed, or the slot of its tangent plane below.
   std::vector<int> slot;
   static constexpr int kNotComputed = -1;
@@ -83,6 +86,12 @@ Model MakeModel(const Scene& scene, const State& state);
 /// Residual e = m . (X - q) of a pair and its Jacobian over (dn1, dn2, dd, dr): X = Y - 2 (n.Y + d) n
 /// with Y = H_S v (a virtual point) or X = Y (a point seen directly in the tilted view).
 double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1, 4>* J);
+
+/// The Gauss-Newton Jacobian's normal of direct point j (DenseOptions::jacobian_half_bins):
+/// the inverse-depth plane over the wider window, points across a range step left out;
+/// `fallback` when it cannot be fitted. Used by the PCA surface fit and as the reference of the
+/// one-pass fit (dense_planes_reference.hpp).
+Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback);
 
 /// Huber's weight of residual e with threshold k (1 inside, k / |e| outside).
 double HuberWeight(double e, double k);

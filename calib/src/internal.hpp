@@ -11,6 +11,7 @@
 #include "cost.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/solvers/kdtree.hpp"
+#include "mirrorcal/solvers/projective_index.hpp"
 
 namespace mirrorcal::calib::internal {
 
@@ -79,7 +80,14 @@ struct Scene {
   Eigen::Index target_floor_budget = 0, target_structure_budget = 0;
   /// Target samples per selection ([0] static surfaces, [1] robot only), filled on first use.
   std::shared_ptr<const TargetSamples> target[2];
+  /// The full direct scan's projective index, built on first use (stage 7, the free-space gate)
+  /// and shared between them: DirectIndex().
+  std::shared_ptr<const solvers::ProjectiveIndex> direct_index;
 };
+
+/// The scene's direct_index, built (with `threads`, the same index for any count) if not yet.
+const std::shared_ptr<const solvers::ProjectiveIndex>& DirectIndex(
+    Scene& scene, const CalibrationProblem& problem, int threads);
 
 /// Stage 1: the split and the reference clouds (select.cpp).
 Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& options);

@@ -105,10 +105,8 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     cov = ComputeCovariance(prep, pairs, state, with_r, nls_o);
     if (!o.dense.enabled) return true;
     StageTimer timer("dense refinement");
-    if (!dense_target) {
-      StageTimer t("dense: index");
-      dense_target = std::make_unique<DenseTarget>(problem.direct_points_base, o.threads);
-    }
+    if (!dense_target)
+      dense_target = std::make_unique<DenseTarget>(DirectIndex(scene, problem, o.threads));
     const double dense_gate = std::max(
         o.dense.min_gate_m, o.dense.gate_residual_factor * kMadToSigma * st.median);
     const DenseResult dense =

@@ -43,23 +43,30 @@ constexpr double kPlanYawRad = 5.0 * M_PI / 180.0;
 constexpr double kPlanShiftM = 0.05;
 constexpr double kPlanMinMirrorShare = 0.05;
 
-// Share of a kPredictCols x kPredictRows grid of the image at `tilt_cmd_rad` whose rays meet
-// `mirror`.
-double PredictedMirrorPixels(const datasets::CellConfig& cell,
-                             const geometry::MirrorRectangle& mirror, double tilt_cmd_rad) {
+// Calls ray(C, dir) for the rays of a kPredictCols x kPredictRows grid of the image at
+// `tilt_cmd_rad` (nominal tilt unit; C the optical centre, dir unit, frame B).
+template <typename Ray>
+void ForEachPredictRay(const datasets::CellConfig& cell, double tilt_cmd_rad, Ray&& ray) {
   const datasets::SensorConfig& sensor = cell.sensor;
   const Mat4 T = cell.tilt.Nominal().TBaseTilted(tilt_cmd_rad);
   const Vec3 C = T.topRightCorner<3, 1>();
   const Mat3 R = T.topLeftCorner<3, 3>();
+  const double fx = sensor.fx(), fy = sensor.fy();
   const double w = sensor.width_px, h = sensor.height_px;
-  int hit = 0;
   for (int j = 0; j < kPredictRows; ++j)
     for (int i = 0; i < kPredictCols; ++i) {
       const double u = (i + 0.5) * w / kPredictCols, v = (j + 0.5) * h / kPredictRows;
-      const Vec3 dir =
-          (R * Vec3((u - 0.5 * w) / sensor.fx(), (v - 0.5 * h) / sensor.fy(), 1.0)).normalized();
-      hit += mirror.IntersectRay(C, dir).has_value();
+      ray(C, Vec3((R * Vec3((u - 0.5 * w) / fx, (v - 0.5 * h) / fy, 1.0)).normalized()));
     }
+}
+
+// Share of the grid's rays at `tilt_cmd_rad` that meet `mirror`.
+double PredictedMirrorPixels(const datasets::CellConfig& cell,
+                             const geometry::MirrorRectangle& mirror, double tilt_cmd_rad) {
+  int hit = 0;
+  ForEachPredictRay(cell, tilt_cmd_rad, [&](const Vec3& C, const Vec3& dir) {
+    hit += mirror.IntersectRay(C, dir).has_value();
+  });
   return double(hit) / (kPredictCols * kPredictRows);
 }
 
@@ -145,38 +152,30 @@ CoarseMirror EstimateMirrorCoarsely(const CalibrationProblem& problem,
 double PredictedFloorReturns(const datasets::CellConfig& cell,
                              const geometry::MirrorRectangle& mirror, double tilt_cmd_rad) {
   const datasets::SensorConfig& sensor = cell.sensor;
-  const geometry::TiltUnitModel tilt = cell.tilt.Nominal();
   const geometry::Plane floor = cell.FloorPlane();
-  const Mat4 T = tilt.TBaseTilted(tilt_cmd_rad);
-  const Vec3 C = T.topRightCorner<3, 1>();
-  const Mat3 R = T.topLeftCorner<3, 3>();
   const double fx = sensor.fx(), fy = sensor.fy();
   const double w = sensor.width_px, h = sensor.height_px;
   const double sin_grazing = std::sin(sensor.min_grazing_rad);
-  int seen = 0, rays = 0;
-  for (int j = 0; j < kPredictRows; ++j)
-    for (int i = 0; i < kPredictCols; ++i) {
-      ++rays;
-      const double u = (i + 0.5) * w / kPredictCols, v = (j + 0.5) * h / kPredictRows;
-      const Vec3 dir = (R * Vec3((u - 0.5 * w) / fx, (v - 0.5 * h) / fy, 1.0)).normalized();
-      const auto s1 = mirror.IntersectRay(C, dir);
-      if (!s1) continue;
-      const Vec3 M = C + *s1 * dir;
-      const Vec3 n = mirror.normal;
-      const Vec3 out = dir - 2.0 * dir.dot(n) * n;  // the reflected ray
-      const double along = floor.n.dot(out);
-      if (!(along < 0.0)) continue;                 // away from the floor
-      const double s2 = -(floor.n.dot(M) + floor.d) / along;
-      if (!(s2 > 0.0) || *s1 + s2 > sensor.max_range_m) continue;
-      if (-along < sin_grazing) continue;           // grazing: no return
-      // The floor point must be where the direct scan (tilt 0, frame B) sees it too.
-      const Vec3 X = M + s2 * out;
-      if (!(X.z() > 0.0) || X.norm() > sensor.max_range_m || X.norm() < sensor.min_range_m) continue;
-      if (std::abs(X.x() / X.z() * fx) > 0.5 * w || std::abs(X.y() / X.z() * fy) > 0.5 * h) continue;
-      if (std::abs(floor.n.dot(X.normalized())) < sin_grazing) continue;
-      ++seen;
-    }
-  return double(seen) / rays;
+  int seen = 0;
+  ForEachPredictRay(cell, tilt_cmd_rad, [&](const Vec3& C, const Vec3& dir) {
+    const auto s1 = mirror.IntersectRay(C, dir);
+    if (!s1) return;
+    const Vec3 M = C + *s1 * dir;
+    const Vec3 n = mirror.normal;
+    const Vec3 out = dir - 2.0 * dir.dot(n) * n;  // the reflected ray
+    const double along = floor.n.dot(out);
+    if (!(along < 0.0)) return;                   // away from the floor
+    const double s2 = -(floor.n.dot(M) + floor.d) / along;
+    if (!(s2 > 0.0) || *s1 + s2 > sensor.max_range_m) return;
+    if (-along < sin_grazing) return;             // grazing: no return
+    // The floor point must be where the direct scan (tilt 0, frame B) sees it too.
+    const Vec3 X = M + s2 * out;
+    if (!(X.z() > 0.0) || X.norm() > sensor.max_range_m || X.norm() < sensor.min_range_m) return;
+    if (std::abs(X.x() / X.z() * fx) > 0.5 * w || std::abs(X.y() / X.z() * fy) > 0.5 * h) return;
+    if (std::abs(floor.n.dot(X.normalized())) < sin_grazing) return;
+    ++seen;
+  });
+  return double(seen) / (kPredictCols * kPredictRows);
 }
 
 datasets::MirrorDisplacement DisplacementOntoPlane(const datasets::CellConfig& cell,
@@ -232,6 +231,7 @@ struct OverlapModel {
   std::unique_ptr<datasets::Simulator> sim;
   std::unique_ptr<solvers::KdTree> direct;
   geometry::Plane plane;
+  std::vector<geometry::Plane> mirror_planes;  // of every mirror of the scene, for PointsToBase
 };
 
 datasets::RenderOptions OverlapRender() {
@@ -250,10 +250,9 @@ OverlapModel MakeOverlapModel(const datasets::CellConfig& cell, const datasets::
       DisplacementOntoPlane(cell, mirror_index, plane);
   m.sim = std::make_unique<datasets::Simulator>(cell, s);
   m.plane = m.sim->true_mirrors().at(static_cast<std::size_t>(mirror_index)).plane();
+  for (const auto& rect : m.sim->true_mirrors()) m.mirror_planes.push_back(rect.plane());
   const datasets::RenderedScan d = m.sim->Render(0.0, OverlapRender());
-  std::vector<geometry::Plane> planes;
-  for (const auto& rect : m.sim->true_mirrors()) planes.push_back(rect.plane());
-  Points3 D = datasets::PointsToBase(d.scan, d.truth, cell.tilt.Nominal(), planes);
+  Points3 D = datasets::PointsToBase(d.scan, d.truth, cell.tilt.Nominal(), m.mirror_planes);
   for (Eigen::Index i = 0; i < D.cols(); ++i)  // the direct view only
     if (d.truth.via_mirror[static_cast<std::size_t>(i)]) D.col(i).setConstant(NAN);
   m.direct = std::make_unique<solvers::KdTree>(D);
@@ -265,9 +264,7 @@ OverlapModel MakeOverlapModel(const datasets::CellConfig& cell, const datasets::
 int PredictedOverlapPixels(const datasets::CellConfig& cell, const OverlapModel& m,
                            int mirror_index, double tilt_cmd_rad) {
   const datasets::RenderedScan r = m.sim->Render(tilt_cmd_rad, OverlapRender());
-  std::vector<geometry::Plane> planes;
-  for (const auto& rect : m.sim->true_mirrors()) planes.push_back(rect.plane());
-  const Points3 X = datasets::PointsToBase(r.scan, r.truth, cell.tilt.Nominal(), planes);
+  const Points3 X = datasets::PointsToBase(r.scan, r.truth, cell.tilt.Nominal(), m.mirror_planes);
   int seen = 0;
   for (Eigen::Index i = 0; i < X.cols(); ++i) {
     const std::size_t p = static_cast<std::size_t>(i);

@@ -308,15 +308,20 @@ TEST_F(Nightly, TiltEncoderOffsetIsRefusedByGate1) {
   ExpectStateUnchanged();
 }
 
+// The default cell with its true tilt axis off y (0.3 deg about x, 0.2 deg about z).
+datasets::CellConfig TiltAxisOffY() {
+  datasets::CellConfig truth = datasets::DefaultCell();
+  truth.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
+  truth.tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
+  return truth;
+}
+
 // A tilt unit whose axis is off y (0.3 deg about x, 0.2 deg about z; the simulator's tilt:
 // true-unit keys): the estimate the model allows is off by ~1 deg with small stds, which gate 3
 // alone would pass. The model check (on by default) says the model does not fit, and gate 3
 // refuses it: nothing is installed.
 TEST_F(Nightly, TiltAxisOffYIsRefusedByTheModelCheck) {
-  datasets::CellConfig truth = datasets::DefaultCell();
-  truth.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
-  truth.tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
-  SimulatedCaptureBackend backend(truth, Simulated(0.3, 2.0));
+  SimulatedCaptureBackend backend(TiltAxisOffY(), Simulated(0.3, 2.0));
   const RecalibrateResult r =
       RunRecalibration(datasets::DefaultCell(), "<default>", dir_.string(), backend, {});
   std::cout << "tilt axis off y: " << ToString(r.outcome) << " (" << r.reason << "); the refused "
@@ -334,10 +339,7 @@ TEST_F(Nightly, TiltAxisOffYIsRefusedByTheModelCheck) {
 // The same night with the gate's model check off (RecalibrateOptions::reject_model_misfit):
 // the verdict is still computed, and gate 3 no longer refuses on it.
 TEST_F(Nightly, TiltAxisOffYPassesGate3WithoutTheModelCheckGate) {
-  datasets::CellConfig truth = datasets::DefaultCell();
-  truth.tilt.true_axis_about_x_rad = 0.3 * kDegToRad;
-  truth.tilt.true_axis_about_z_rad = 0.2 * kDegToRad;
-  SimulatedCaptureBackend backend(truth, Simulated(0.3, 2.0));
+  SimulatedCaptureBackend backend(TiltAxisOffY(), Simulated(0.3, 2.0));
   RecalibrateOptions o;
   o.reject_model_misfit = false;
   const RecalibrateResult r =

@@ -10,7 +10,12 @@
 // Residuals at the truth are summarised per source kind (floor / structure of the virtual and
 // tilted-direct clouds): their mean is the bias each group pulls with.
 //
-// Usage: bench_bias [--scenes N] [--first K] [--seed S] [--noise]
+// --stage7 K: per scene, on its first K noise seeds as bench_scene_grid --seeds draws them, stage 7
+// (RefineDense) alone from two starts, the rounds' estimate and the truth, with 2, 8 and 30
+// rounds: where the two starts meet is stage 7's fixed point, how fast they get there its
+// convergence (docs/accuracy.md, "Stage 7 converged: the fixed point, not the search").
+//
+// Usage: bench_bias [--scenes N] [--first K] [--seed S] [--noise] [--stage7 K] ...
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -20,6 +25,7 @@
 
 #include "internal.hpp"
 #include "realism.hpp"
+#include "dense_refinement.hpp"
 #include "joint_refinement.hpp"
 #include "start_search.hpp"
 #include "mirrorcal/calib/calibrate.hpp"
@@ -55,6 +61,7 @@ int main(int argc, char** argv) {
   std::uint64_t seed = 1;
   bool noise = false;
   int spread = 0;
+  int stage7 = 0;
   bool verbose = false;
   bool support_profile = false;
   std::string realism = "none";
@@ -82,12 +89,14 @@ int main(int argc, char** argv) {
       o.dense.surface_fit = std::string(argv[++i]) == "pca" ? calib::SurfaceFit::kPca
                                                             : calib::SurfaceFit::kInverseDepth;
     else if (a == "--spread" && i + 1 < argc) spread = std::atoi(argv[++i]);
+    else if (a == "--huber-mm" && i + 1 < argc) o.nls.huber_m = 1e-3 * std::atof(argv[++i]);
+    else if (a == "--stage7" && i + 1 < argc) stage7 = std::atoi(argv[++i]);
     else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
     else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);
     else if (a == "--normal-radius-mm" && i + 1 < argc) o.select.normal_radius_m = 1e-3 * std::atof(argv[++i]);
     else if (a == "--max-spread-mm" && i + 1 < argc) o.select.max_normal_spread_m = 1e-3 * std::atof(argv[++i]);
     else {
-      std::fprintf(stderr, "usage: %s [--scenes N] [--first K] [--seed S] [--noise]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--scenes N] [--first K] [--seed S] [--noise] [--stage7 K] ...\n", argv[0]);
       return 2;
     }
   }
@@ -107,6 +116,45 @@ int main(int argc, char** argv) {
   std::printf("# bench_bias: %d scenes from %d, grid seed %llu, noise %s\n", scenes, first,
               static_cast<unsigned long long>(seed), noise ? "on" : "off");
   for (datasets::SceneSample s : datasets::DrawScenes(cell, grid, scenes, first)) {
+    if (stage7 > 0) {
+      // Stage 7 from two starts (the rounds' estimate and the truth) with more and more rounds,
+      // on the scene's noise seeds as bench_scene_grid --seeds draws them.
+      std::printf("%s\n", datasets::Describe(s).c_str());
+      const std::uint64_t base_seed = s.noise_seed;
+      for (int k = 0; k < stage7; ++k) {
+        s.noise_seed = base_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(k);
+        datasets::RenderOptions ro = render;
+        ro.noise = true;
+        const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, ro);
+        const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+        std::printf(" seed index %d\n", k);
+        const calib::CalibrationSummary full = calib::Calibrate(problem, o);
+        Print("calibrate", full.plane, sim.true_plane, full.tilt_radius_m, sim.true_radius_m);
+        calib::CalibrationOptions no_dense = o;
+        no_dense.dense.enabled = false;
+        const calib::CalibrationSummary rounds = calib::Calibrate(problem, no_dense);
+        Print("rounds", rounds.plane, sim.true_plane, rounds.tilt_radius_m, sim.true_radius_m);
+        calib::internal::Scene scene = calib::internal::SplitScans(problem, o);
+        calib::internal::DenseTarget target(calib::internal::DirectIndex(scene, problem, o.threads));
+        const calib::internal::State starts[2] = {{rounds.plane, rounds.tilt_radius_m},
+                                                  {sim.true_plane, sim.true_radius_m}};
+        const char* names[2] = {"from rounds", "from truth"};
+        for (int st = 0; st < 2; ++st)
+          for (const int R : {2, 8, 30}) {
+            calib::CalibrationOptions oo = o;
+            oo.dense.rounds = R;
+            oo.misfit.enabled = false;
+                // The gate: stage 7's floor, 4 x 1.4826 x a 1.5 mm median of the rounds' residuals.
+            const calib::internal::DenseResult d = calib::internal::RefineDense(
+                scene, target, problem, starts[st], 0.009, true, oo);
+            char label[64];
+            std::snprintf(label, sizeof(label), "%s, %d rounds", names[st], R);
+            Print(label, d.state.plane, sim.true_plane, d.state.r, sim.true_radius_m);
+          }
+        std::fflush(stdout);
+      }
+      continue;
+    }
     if (spread > 0) {
       // The spread over noise seeds of one scene against the reported std.
       std::printf("%s\n", datasets::Describe(s).c_str());

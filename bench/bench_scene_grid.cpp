@@ -27,6 +27,7 @@
 //   --anchor A    stage 7's tangent-plane anchor (calib::SurfaceAnchor; default quadric)
 //   --surface-fit pca|inverse-depth  stage 7's tangent-plane fit (calib::SurfaceFit)
 //   --jacobian-bins H  dense.jacobian_half_bins (0: the residual's own normal, as before)
+//   --dense-rounds N   dense.rounds (stage 7's associations, each followed by one step)
 //   --oracle N    the bound's check instead of the grid run (RunOracle): N noise seeds per scene
 //                 (3 scenes unless --scenes), noise on the direct scan only / the reflection
 //                 scans only / both, the oracle estimator against its predicted std;
@@ -91,6 +92,7 @@ struct Flags {
   int oracle_seeds = 0;  // --oracle N: the bound's check over N noise seeds per scene
   bool oracle_calibrate = false;  // --oracle-calibrate: the calibration on the same captures too
   int jacobian_bins = -1;  // --jacobian-bins H: dense.jacobian_half_bins
+  int dense_rounds = -1;   // --dense-rounds N: dense.rounds
   std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
   int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
   int seeds = 1;  // --seeds K: K noise seeds per scene (the first is the grid's own)
@@ -139,6 +141,9 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
     } else if (a == "--oracle" && i + 1 < argc) {
       f.oracle_seeds = std::atoi(argv[++i]);
       if (f.oracle_seeds < 1) return false;
+    } else if (a == "--dense-rounds" && i + 1 < argc) {
+      if (!number(i, 1, 1000, &v)) return false;
+      f.dense_rounds = static_cast<int>(v);
     } else if (a == "--jacobian-bins" && i + 1 < argc) {
       f.jacobian_bins = std::atoi(argv[++i]);
     } else if (a == "--surface-fit" && i + 1 < argc) {
@@ -402,6 +407,7 @@ int main(int argc, char** argv) {
   if (flags.anchor == "mean") options.dense.anchor = calib::SurfaceAnchor::kMean;
   if (flags.anchor == "quadric") options.dense.anchor = calib::SurfaceAnchor::kQuadric;
   if (flags.jacobian_bins >= 0) options.dense.jacobian_half_bins = flags.jacobian_bins;
+  if (flags.dense_rounds >= 0) options.dense.rounds = flags.dense_rounds;
   if (flags.surface_fit == "pca") options.dense.surface_fit = calib::SurfaceFit::kPca;
   if (flags.surface_fit == "inverse-depth")
     options.dense.surface_fit = calib::SurfaceFit::kInverseDepth;

@@ -235,8 +235,8 @@ int main(int argc, char** argv) {
         const geometry::MirrorError ef = geometry::ComputeMirrorError(s.plane, sim.true_plane);
         const geometry::Plane tp = sim.true_plane.Canonical();
         std::fprintf(stderr, "  -> true plane %.5f %.5f %.5f %.5f\n", tp.n.x(), tp.n.y(), tp.n.z(), tp.d);
-        std::fprintf(stderr, "  -> estimate off by %.4f deg, %.2f mm", ef.rotation_rad * kRadToDeg,
-                     ef.translation_m * 1e3);
+        std::fprintf(stderr, "  -> estimate off by %.4f deg, %.2f mm, r off by %.2f mm", ef.rotation_rad * kRadToDeg,
+                     ef.translation_m * 1e3, (s.tilt_radius_m - sim.true_radius_m) * 1e3);
         if (rc.coarse.ok) {
           const geometry::MirrorError ec = geometry::ComputeMirrorError(rc.coarse.plane, sim.true_plane);
           std::fprintf(stderr, "; coarse off by %.3f deg, %.1f mm", ec.rotation_rad * kRadToDeg,

@@ -53,27 +53,55 @@ class StartSearch {
     TryStart(ransac_plane, "RANSAC");
     if (o_.start.nominal_start && geometry::PlaneMinus(nominal, ransac_plane).norm() > 1e-9)
       TryStart(nominal, "nominal");
-    if (best_score_ < 0 && P_.cols() >= o_.gates.min_overlap_points) TipScan(nominal);
+    if (best_.support < 0 && P_.cols() >= o_.gates.min_overlap_points) TipScan(nominal);
     ProbeRounds();
     StartSearchResult out;
     out.icp_iterations = icp_iterations_;
-    if (best_score_ < 0) {
+    if (best_.support < 0) {
       out.termination = Termination::kNoOverlap;
       out.message = last_message_;
       return out;
     }
     out.ok = true;
-    out.termination = best_.termination;
-    out.plane = best_.plane;
-    out.support = best_score_;
-    out.structure = static_cast<int>(StructureOf(best_.plane).size());
+    out.termination = best_icp_.termination;
+    out.plane = best_icp_.plane;
+    out.support = best_.support;
+    out.structure = best_.structure;
     return out;
   }
 
  private:
-  int Support(const geometry::Plane& plane) const {
-    return StructureSupport(coarse_, problem_, o_, P_, N_, plane, o_.start.support_radius_m,
-                            o_.threads);
+  // A candidate's structure support and the structure it is counted on.
+  struct Score {
+    int support = -1;   // -1: no candidate
+    int structure = 0;  // virtual points the plane maps above the floor
+  };
+
+  Score ScoreOf(const geometry::Plane& plane) const {
+    return Score{StructureSupport(coarse_, problem_, o_, P_, N_, plane,
+                                  o_.start.support_radius_m, o_.threads),
+                 static_cast<int>(StructureOf(plane).size())};
+  }
+
+  // Whether the structure gate's share (GateOptions::min_structure_support) holds for s, without
+  // the gate's exemption of a small structure: the plane explains what it lifts off the floor.
+  bool Explains(const Score& s) const {
+    return s.support > 0 && s.support >= o_.gates.min_structure_support * s.structure;
+  }
+
+  // The search's order: a plane that explains its structure beats one that does not, then the
+  // larger support. The support alone ranked planes counted on different structure: a plane
+  // with the wrong tip tilts the reflected floor by twice the error and lifts it all off the
+  // floor, so the whole floor counts as its "structure", where chance matches add up (scene 15
+  // of the grid, seed 1: the nominal start's ICP, tip -0.04 deg, 33 of 7459 points, 0.4 %,
+  // beat the RANSAC start's ICP, tip 3.1 deg and 1.4 deg off in yaw, 6 of 139, 4.3 %, whose
+  // probes reach the truth; the turn/shift scan about the vertical keeps the tip it starts
+  // from, and every plane it scanned lifted the same 7459 points).
+  bool Better(const Score& a, const Score& b) const {
+    if (a.support < 0) return false;
+    if (b.support < 0) return true;
+    if (Explains(a) != Explains(b)) return Explains(a);
+    return a.support > b.support;
   }
 
   // Columns of P that `plane` maps above the floor: the structure the support is counted on.
@@ -111,29 +139,58 @@ class StartSearch {
     return cell(best_cell / ns, best_cell % ns);
   }
 
-  // ICP from `start`; its result replaces the best when it has more structure support.
-  void TryStart(const geometry::Plane& start, const char* name) {
+  // ICP from `start`; its result replaces the best when the search's order (Better) ranks it
+  // higher. A start with no pair within the ICP's first gate is first tried shifted along its
+  // normal by each of probe_shifts_m (when shift_starts), then, while no start has succeeded,
+  // retried with a wider gate. The shifts come first because the normal is what RANSAC's floor
+  // inliers pin least (start_search.hpp), and a wider gate admits pairs of the floor with the
+  // wrong floor, which can pull the plane into a wrong tip: +15 deg tip, -5 deg yaw, seed 2,
+  // second capture: RANSAC 0.5 deg and 72 mm off (15 pairs within the 6 cm gate), its ICP at a
+  // wider gate 3.7 deg off in tip (660 of 7289 points), the ICP from it shifted by +4, +6 or +8
+  // cm on the truth (1863 of 29597).
+  void TryStart(const geometry::Plane& start, const char* name, bool shift_starts = true) {
     solvers::ReflectionIcpSummary icp;
     solvers::ReflectionIcpOptions wide = icp_;
-    const int attempts = best_score_ < 0 ? o_.start.gate_attempts : 1;
+    const int attempts = best_.support < 0 ? o_.start.gate_attempts : 1;
     for (int attempt = 0; attempt < attempts;
          ++attempt, wide.initial_gate_m *= o_.start.gate_widening_factor) {
       icp = solvers::ReflectionIcp(P_, N_, coarse_.tree(), coarse_.target_normals(), start, wide);
       icp_iterations_ += icp.iterations;
-      if (icp.termination != Termination::kTooFewCorrespondences || icp.iterations > 1) break;
+      const bool out_of_gate =
+          icp.termination == Termination::kTooFewCorrespondences && icp.iterations <= 1;
+      if (!out_of_gate) break;
+      if (attempt == 0 && shift_starts) {
+        for (const double shift : o_.start.probe_shifts_m) {
+          const solvers::ReflectionIcpSummary shifted = solvers::ReflectionIcp(
+              P_, N_, coarse_.tree(), coarse_.target_normals(),
+              geometry::Plane{start.n, start.d + shift}, icp_);
+          icp_iterations_ += shifted.iterations;
+          std::ostringstream os;
+          os << name << " shifted by " << shift * 1e2 << " cm";
+          Consider(shifted, os.str());
+        }
+        // A shifted start reached the surface: the wider gates are for a start that none did.
+        if (best_.support >= 0) break;
+      }
     }
+    Consider(icp, name);
+  }
+
+  // An ICP result: logged, and the best when Better ranks it above the best so far.
+  void Consider(const solvers::ReflectionIcpSummary& icp, const std::string& name) {
     if (icp.termination == Termination::kTooFewCorrespondences ||
         icp.termination == Termination::kNumericalFailure) {
       last_message_ = icp.message;
       return;
     }
-    const int score = Support(icp.plane);
+    const Score score = ScoreOf(icp.plane);
     std::ostringstream os;
-    os << "ICP start " << name << ": " << score << " structure points within "
-       << o_.start.support_radius_m * 1e2 << " cm (n " << icp.plane.n.transpose() << ", d "
-       << icp.plane.d << "), " << icp.iterations << " iterations, " << icp.message;
+    os << "ICP start " << name << ": " << score.support << " of " << score.structure
+       << " structure points within " << o_.start.support_radius_m * 1e2 << " cm (n "
+       << icp.plane.n.transpose() << ", d " << icp.plane.d << "), " << icp.iterations
+       << " iterations, " << icp.message;
     Log(LogLevel::kDebug, os.str());
-    if (score > best_score_) best_score_ = score, best_ = icp;
+    if (Better(score, best_)) best_ = score, best_icp_ = icp;
   }
 
   void TipScan(const geometry::Plane& nominal) {
@@ -152,43 +209,47 @@ class StartSearch {
 
   void ProbeRounds() {
     const StartSearchOptions& s = o_.start;
-    for (int round = 0; round < s.probe_rounds && best_score_ >= 0; ++round) {
-      geometry::Plane probe_best = best_.plane;
-      int probe_score = best_score_;
-      const Vec3 centre = best_.plane.Project(problem_.nominal_mirror.center);
+    for (int round = 0; round < s.probe_rounds && best_.support >= 0; ++round) {
+      geometry::Plane probe_best = best_icp_.plane;
+      Score probe_score = best_;
       const Vec3 vertical = problem_.nominal_mirror.v().normalized();
       auto probe = [&](const geometry::Plane& p) {
-        const int score = Support(p);
-        if (score > probe_score) probe_score = score, probe_best = p;
+        const Score score = ScoreOf(p);
+        if (Better(score, probe_score)) probe_score = score, probe_best = p;
       };
-      for (const double shift : s.probe_shifts_m)
-        probe(geometry::Plane{best_.plane.n, best_.plane.d + shift});
-      for (const double deg : s.probe_turns_deg) {
-        const Vec3 n = Eigen::AngleAxisd(deg * M_PI / 180.0, vertical) * best_.plane.n;
-        probe(geometry::Plane{n, -n.dot(centre)});
-      }
-      const std::vector<int> idx = StructureOf(best_.plane);
+      // Shifts along the normal and turns about the vertical through the mirror centre.
+      auto probe_around = [&](const geometry::Plane& around) {
+        const Vec3 centre = around.Project(problem_.nominal_mirror.center);
+        for (const double shift : s.probe_shifts_m)
+          probe(geometry::Plane{around.n, around.d + shift});
+        for (const double deg : s.probe_turns_deg) {
+          const Vec3 n = Eigen::AngleAxisd(deg * M_PI / 180.0, vertical) * around.n;
+          probe(geometry::Plane{n, -n.dot(centre)});
+        }
+      };
+      probe_around(best_icp_.plane);
+      const std::vector<int> idx = StructureOf(best_icp_.plane);
       if (idx.size() >= static_cast<std::size_t>(s.turn_scan_min_structure) &&
-          best_score_ < s.turn_scan_below_support * idx.size()) {
+          best_.support < s.turn_scan_below_support * idx.size()) {
         Points3 Ps, Ns;
         Subsample(P_, N_, &idx, s.turn_scan_samples, &Ps, &Ns);
         Vec3 centroid = Vec3::Zero();
         for (Eigen::Index j = 0; j < Ps.cols(); ++j) centroid += Ps.col(j);
-        const Vec3 pivot = best_.plane.Project(centroid / Ps.cols());
+        const Vec3 pivot = best_icp_.plane.Project(centroid / Ps.cols());
         const geometry::Plane coarse_plane =
-            GridScan(Ps, Ns, pivot, vertical, best_.plane, s.coarse_grid, true);
+            GridScan(Ps, Ns, pivot, vertical, best_icp_.plane, s.coarse_grid, true);
         const geometry::Plane fine_plane =
             GridScan(Ps, Ns, pivot, vertical, coarse_plane, s.fine_grid, true);
         std::ostringstream os;
-        os << "turn/shift scan (support " << best_score_ << " of " << idx.size()
+        os << "turn/shift scan (support " << best_.support << " of " << idx.size()
            << " structure points): n " << fine_plane.n.transpose() << ", d " << fine_plane.d;
         Log(LogLevel::kDebug, os.str());
         probe(fine_plane);
       }
-      if (probe_score <= best_score_) break;
-      const int before = best_score_;
-      TryStart(probe_best, "probe");
-      if (best_score_ > before) continue;
+      if (!Better(probe_score, best_)) break;
+      const Score before = best_;
+      TryStart(probe_best, "probe", false);
+      if (Better(best_, before)) continue;
       // The polish slid away from a probe the structure supports better: its cost on the coarse,
       // floor-dominated samples has a minimum the structure rejects. A floor seen through a
       // near-vertical mirror pins d only through the mirror's small tip (the reflected floor
@@ -197,14 +258,15 @@ class StartSearch {
       // fitted by sliding d by centimetres (4 mm glass, 3.4 deg tip: -53 mm, support 18 -> the
       // probe's 71). The structure support is the search's criterion: keep the probe's plane,
       // and let the joint refinement, which weights the structure, polish it.
-      if (probe_score > best_score_) {
+      if (Better(probe_score, best_)) {
         std::ostringstream os;
-        os << "ICP polish of the probe lost structure support (" << best_score_ << " < "
-           << probe_score << "): keeping the probe's plane (n " << probe_best.n.transpose()
+        os << "ICP polish of the probe lost structure support (" << best_.support << " of "
+           << best_.structure << " < " << probe_score.support << " of " << probe_score.structure
+           << "): keeping the probe's plane (n " << probe_best.n.transpose()
            << ", d " << probe_best.d << ")";
         Log(LogLevel::kDebug, os.str());
-        best_.plane = probe_best.Canonical();
-        best_score_ = probe_score;
+        best_icp_.plane = probe_best.Canonical();
+        best_ = probe_score;
         continue;
       }
       break;
@@ -216,8 +278,9 @@ class StartSearch {
   const CalibrationOptions& o_;
   Points3 P_, N_;  // the coarse virtual points of all tilts, frame B (r at its prior)
   solvers::ReflectionIcpOptions icp_;
-  solvers::ReflectionIcpSummary best_;
-  int best_score_ = -1;
+  solvers::ReflectionIcpSummary best_icp_;  // the best candidate's ICP (its plane replaced when a
+                                            // probe's plane is kept)
+  Score best_;                              // its score
   int icp_iterations_ = 0;
   std::string last_message_;
 };

@@ -16,9 +16,14 @@
 // The structure above the floor (robot, boxes) does see the shift and the turn. The search
 // therefore scores every candidate plane by its structure support: the number of virtual points
 // that the plane maps above the floor and within support_radius_m of the direct surface with a
-// compatible normal. The steps, each keeping the best-supported ICP result:
+// compatible normal. A plane that explains its structure (support >= the structure gate's share
+// of the points it maps above the floor) ranks above one that does not, whatever their support:
+// a plane with a wrong tip lifts the reflected floor off the floor and counts it as structure,
+// where chance matches outnumber a right plane's support. The steps, each keeping the best
+// candidate in that order:
 //  1. ICP from the RANSAC plane and from the nominal plane (a start without a pair inside the
-//     first gate is retried with a wider gate while no start has succeeded);
+//     first gate is tried shifted along its normal by each probe shift, then, while no start
+//     has succeeded, retried with a wider gate);
 //  2. if none reached the surface: a tip/shift grid about the mirror's horizontal axis through
 //     the foot of the virtual centroid on the nominal plane, every point counting, coarse then
 //     fine; ICP from the winner;

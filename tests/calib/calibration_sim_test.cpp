@@ -107,6 +107,28 @@ TEST(CalibrationOnSimulator, NoiseFreeScenesCalibrateWithoutBias) {
   }
 }
 
+TEST(CalibrationOnSimulator, StartSearchPrefersThePlaneThatExplainsItsStructure) {
+  // Scene 15 of the grid (0 boxes, tip 3 deg, yaw +4.6 deg) with its second noise seed, as
+  // bench_scene_grid --first 15 --seeds 2 draws it, full resolution: RANSAC's plane is 4.4 deg
+  // off in yaw, its ICP lands 1.4 deg past the truth (6 of 139 structure points supporting),
+  // and the nominal start's ICP loses the tip (33 of 7459 "structure" points: the whole floor,
+  // lifted off the floor). Ranked by the support alone the search kept the latter and failed
+  // the structure gate (0.71 %); ranked first by whether the plane explains its structure it
+  // continues from the RANSAC start and reaches the truth.
+  const datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::SceneSample scene = datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 15)[0];
+  scene.noise_seed += 0x9E3779B97F4A7C15ULL;  // the bench's second seed
+  const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene);
+  const calib::CalibrationSummary s =
+      calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+  ASSERT_TRUE(s.success) << s.failure_reason << " " << datasets::Describe(scene);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+  // Measured 0.0079 deg, 0.20 mm; the wrong minima are degrees and centimetres away.
+  EXPECT_LT(e.rotation_rad, 0.03 * kDegToRad) << datasets::Describe(scene);
+  EXPECT_LT(e.translation_m, 0.001) << datasets::Describe(scene);
+  EXPECT_GT(s.structure_support, 0.2);
+}
+
 TEST(CalibrationOnSimulator, DenseRefinementUsesEveryPointAndRemovesMoreBias) {
   // Stage 7 pairs every virtual point with the full direct scan: > 10x the rounds' points, and
   // on noise-free scenes a fraction of their translational error (measured: scene 0 0.044 ->

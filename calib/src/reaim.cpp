@@ -372,8 +372,14 @@ ReaimedCalibration CalibrateWithReaim(const datasets::CellConfig& cell,
   const CalibrationProblem first = MakeCalibrationProblem(cell, {out.capture});
   out.first = Calibrate(first, options);
   out.summary = out.first;
+  // Re-aimed: a first capture with no overlap, or one whose plane the free-space gate rejected
+  // (a capture aimed through the nominal mirror at a mirror far from it; +15 deg tip, -5 deg
+  // yaw, seed 2: a right plane, 0.021 deg off, judged 35.1 % contradicted, limit 35 %).
+  const bool free_space_rejected =
+      out.first.termination == geometry::Termination::kNoConvergence &&
+      out.first.free_space_contradiction > options.gates.max_free_space_contradiction;
   if (out.first.success || !reaim.enabled ||
-      out.first.termination != geometry::Termination::kNoOverlap)
+      (out.first.termination != geometry::Termination::kNoOverlap && !free_space_rejected))
     return out;
   out.coarse = EstimateMirrorCoarsely(first, options, reaim);
   if (!out.coarse.ok) {

@@ -31,7 +31,8 @@ namespace mirrorcal::calib {
 
 /// Options of the coarse estimate and the re-aim.
 struct ReaimOptions {
-  /// Re-aim when the first calibration fails with no overlap (too few correspondences).
+  /// Re-aim when the first calibration fails with no overlap (too few correspondences) or by
+  /// the free-space gate (GateOptions::max_free_space_contradiction).
   bool enabled = true;
   /// The coarse estimate needs at least this many points seen through the mirror on the floor
   /// (of about 2000 sampled), in [10, 1000].
@@ -114,6 +115,7 @@ struct ReaimedCalibration {
   std::vector<double> first_tilts_rad;
   bool reaimed = false;                ///< a second capture was taken and calibrated
   CoarseMirror coarse;                 ///< when the first calibration failed with no overlap
+                                       ///< or by the free-space gate
   std::vector<double> reaimed_tilts_rad;
   /// The second capture failed with no overlap too and was calibrated again with the coarse
   /// pass on every selected point (SelectionOptions::coarse_budget_divisor = 1).
@@ -121,7 +123,9 @@ struct ReaimedCalibration {
   datasets::Capture capture;           ///< the capture `summary` comes from
 };
 
-/// Captures at `first_tilts_rad`, calibrates, and when that fails with no overlap, estimates
+/// Captures at `first_tilts_rad`, calibrates, and when that fails with no overlap or by the
+/// free-space gate (a capture aimed through the nominal mirror at a mirror far from it),
+/// estimates
 /// the mirror coarsely, re-aims the tilts through it (ReaimedTilts), captures again and
 /// calibrates the second capture from the coarse plane (the problem's nominal_mirror moved onto
 /// it, datasets::MirrorOnPlane). A failed coarse estimate leaves the first result, its reason

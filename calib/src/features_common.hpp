@@ -27,8 +27,8 @@ FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
                               const FeatureCloudOptions& o);
 
 /// Feature matches source -> target, mutual first; every source point's nearest feature when
-/// fewer than `min_mutual` mutual matches survive.
+/// fewer than `min_mutual` mutual matches survive. The same for any number of `threads`.
 solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target,
-                                     int min_mutual);
+                                     int min_mutual, int threads = 1);
 
 }  // namespace mirrorcal::calib::internal

@@ -169,9 +169,10 @@ struct Covariance {
 /// Stage 6: covariance of (n, d, r) at `state`: Ceres' (J^T J)^-1, corrected by a
 /// cluster-robust (sandwich) estimate of the residuals' covariance with one cluster per target
 /// sample (nls.cpp). Tangent coordinates of the normal are in radians. r's rows are zero when
-/// it is held.
+/// it is held. `threads` evaluate the Jacobian's rows (the result does not depend on it).
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius, const NlsOptions& options);
+                             const State& state, bool estimate_radius, const NlsOptions& options,
+                             int threads = 1);
 
 }  // namespace mirrorcal::calib::internal
 

@@ -102,7 +102,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
   // spread (conservatively for r): an honest figure beats a small one.
   std::unique_ptr<DenseTarget> dense_target;
   auto finish_estimate = [&](bool with_r) {
-    cov = ComputeCovariance(prep, pairs, state, with_r, nls_o);
+    cov = ComputeCovariance(prep, pairs, state, with_r, nls_o, o.threads);
     if (!o.dense.enabled) return true;
     StageTimer timer("dense refinement");
     if (!dense_target)

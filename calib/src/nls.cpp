@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 
 #include <cmath>
+#include <memory>
 
 #include "internal.hpp"
 #include "cost.hpp"
@@ -16,27 +17,41 @@ struct Blocks {
   double r[1];
 };
 
+// The cost functions are owned by `costs` rather than by the problem: with TAKE_OWNERSHIP
+// Ceres counts each one in a std::map (one node per residual, allocated on insert and walked
+// on destruction), a fifth of the rounds' problem build and tear-down. The problem is built
+// here and nowhere else, so Ceres' per-block safety checks are off too; neither changes a
+// residual, a Jacobian or their order.
 void BuildProblem(const Prepared& prep, const std::vector<Pair>& pairs, Blocks* b,
                   bool estimate_radius, const NlsOptions& o, ceres::Problem* problem,
+                  std::vector<std::unique_ptr<ceres::CostFunction>>* costs,
                   std::vector<ceres::ResidualBlockId>* ids = nullptr) {
   if (ids) ids->reserve(pairs.size());
+  costs->reserve(costs->size() + pairs.size());
   ceres::LossFunction* loss = new ceres::HuberLoss(o.huber_m);  // shared, owned by problem
   for (const Pair& pr : pairs) {
     const Source& s = prep.sources[pr.source];
+    costs->emplace_back(
+        s.via_mirror ? VirtualPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target))
+                     : TiltedDirectPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target)));
     const ceres::ResidualBlockId id =
-        s.via_mirror
-            ? problem->AddResidualBlock(
-                  VirtualPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target)), loss, b->n,
-                  b->d, b->r)
-            : problem->AddResidualBlock(
-                  TiltedDirectPointCost::Create(pr.p, s.tilt_rad, prep.surface(pr.target)), loss,
-                  b->r);
+        s.via_mirror ? problem->AddResidualBlock(costs->back().get(), loss, b->n, b->d, b->r)
+                     : problem->AddResidualBlock(costs->back().get(), loss, b->r);
     if (ids) ids->push_back(id);
   }
   if (problem->HasParameterBlock(b->n)) {
     problem->SetManifold(b->n, new ceres::SphereManifold<3>());
   }
   if (problem->HasParameterBlock(b->r) && !estimate_radius) problem->SetParameterBlockConstant(b->r);
+}
+
+// Problem options of both solves: see BuildProblem.
+ceres::Problem::Options ProblemOptions() {
+  ceres::Problem::Options popt;
+  popt.loss_function_ownership = ceres::TAKE_OWNERSHIP;
+  popt.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  popt.disable_all_safety_checks = true;
+  return popt;
 }
 
 }  // namespace
@@ -46,10 +61,9 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
   NlsResult out;
   out.state = init;
   Blocks b{{init.plane.n.x(), init.plane.n.y(), init.plane.n.z()}, {init.plane.d}, {init.r}};
-  ceres::Problem::Options popt;
-  popt.loss_function_ownership = ceres::TAKE_OWNERSHIP;
-  ceres::Problem problem(popt);
-  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem);
+  std::vector<std::unique_ptr<ceres::CostFunction>> costs;  // outlives the problem
+  ceres::Problem problem(ProblemOptions());
+  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem, &costs);
   if (!problem.HasParameterBlock(b.n)) {
     out.message = "no virtual point pairs: the mirror is unconstrained";
     return out;
@@ -80,14 +94,14 @@ NlsResult SolveJoint(const Prepared& prep, const std::vector<Pair>& pairs, const
 }
 
 Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pairs,
-                             const State& state, bool estimate_radius, const NlsOptions& o) {
+                             const State& state, bool estimate_radius, const NlsOptions& o,
+                             int threads) {
   Covariance out;
   Blocks b{{state.plane.n.x(), state.plane.n.y(), state.plane.n.z()}, {state.plane.d}, {state.r}};
-  ceres::Problem::Options popt;
-  popt.loss_function_ownership = ceres::TAKE_OWNERSHIP;
-  ceres::Problem problem(popt);
+  std::vector<std::unique_ptr<ceres::CostFunction>> costs;  // outlives the problem
+  ceres::Problem problem(ProblemOptions());
   std::vector<ceres::ResidualBlockId> ids;
-  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem, &ids);
+  BuildProblem(prep, pairs, &b, estimate_radius, o, &problem, &costs, &ids);
   if (!problem.HasParameterBlock(b.n)) return out;
   std::vector<double*> blocks = {b.n, b.d};
   if (estimate_radius) blocks.push_back(b.r);
@@ -98,7 +112,7 @@ Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pair
   ceres::Covariance::Options copt;
   copt.algorithm_type = ceres::DENSE_SVD;
   copt.null_space_rank = -1;
-  copt.num_threads = 1;
+  copt.num_threads = threads;  // the Jacobian's rows; the SVD is serial
   ceres::Covariance cov(copt);
   std::vector<const double*> cblocks(blocks.begin(), blocks.end());
   if (!cov.Compute(cblocks, &problem)) return out;
@@ -116,7 +130,7 @@ Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pair
   eo.parameter_blocks = blocks;
   eo.residual_blocks = ids;
   eo.apply_loss_function = true;
-  eo.num_threads = 1;
+  eo.num_threads = threads;  // per-row residuals and Jacobians: the same for any count
   std::vector<double> e;
   ceres::CRSMatrix J;
   if (!problem.Evaluate(eo, nullptr, &e, nullptr, &J) || J.num_cols != k) return out;

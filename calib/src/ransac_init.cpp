@@ -19,7 +19,8 @@ FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
   fc.points = solvers::VoxelDownsample(points, o.voxel_m);
   if (fc.points.cols() < 3) return fc;
   const solvers::KdTree tree(fc.points);
-  fc.normals = solvers::EstimateNormals(fc.points, tree, o.normal_neighbours, viewpoint);
+  fc.normals =
+      solvers::EstimateNormals(fc.points, tree, o.normal_neighbours, viewpoint, nullptr, o.threads);
   solvers::FpfhOptions fo;
   fo.radius_m = o.fpfh_radius_m;
   fo.threads = o.threads;
@@ -28,10 +29,12 @@ FeatureCloud MakeFeatureCloud(const Points3& points, const Vec3& viewpoint,
 }
 
 solvers::Correspondences MatchClouds(const FeatureCloud& source, const FeatureCloud& target,
-                                     int min_mutual) {
+                                     int min_mutual, int threads) {
   if (source.points.cols() == 0 || target.points.cols() == 0) return {};
-  solvers::Correspondences c = solvers::MatchFeatures(source.features, target.features, true);
-  if (c.size() < static_cast<std::size_t>(min_mutual)) c = solvers::MatchFeatures(source.features, target.features, false);
+  solvers::Correspondences c =
+      solvers::MatchFeatures(source.features, target.features, true, threads);
+  if (c.size() < static_cast<std::size_t>(min_mutual))
+    c = solvers::MatchFeatures(source.features, target.features, false, threads);
   return c;
 }
 
@@ -52,7 +55,7 @@ InitResult RansacInitialise(const Prepared& prep, const CalibrationProblem& prob
                                o.threads};
   FeatureCloud src = MakeFeatureCloud(Apply(H_nominal, v_B), virtual_sensor, fo);
   const FeatureCloud tgt = MakeFeatureCloud(prep.target(), Vec3::Zero(), fo);
-  const solvers::Correspondences matches = MatchClouds(src, tgt, ri.min_mutual_matches);
+  const solvers::Correspondences matches = MatchClouds(src, tgt, ri.min_mutual_matches, o.threads);
   if (matches.size() < 3) {
     std::ostringstream os;
     os << "only " << matches.size() << " feature matches between the virtual and direct clouds";

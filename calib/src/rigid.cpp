@@ -204,7 +204,8 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
   const FeatureCloud& src = source.voxels;
   const FeatureCloud& tgt = target.voxels;
   // Step 3.
-  const solvers::Correspondences matches = MatchClouds(src, tgt, rig.min_mutual_matches);
+  const solvers::Correspondences matches =
+      MatchClouds(src, tgt, rig.min_mutual_matches, o.threads);
   if (matches.size() < 3) {
     fail(Termination::kInitialisationFailed, "rigid RANSAC: too few feature matches");
     return;

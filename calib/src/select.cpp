@@ -120,45 +120,65 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
   // the rectangle's edges are ambiguous under a displaced mirror and dropped. The split uses the
   // nominal radius: r is known to well under the margin.
   const double r0 = problem.nominal_tilt.radius();
-  auto split_scan = [&](std::size_t k) {
-    const auto& scan = problem.reflection_scans[k];
+  // Each scan is cut into chunks of kSplitChunk points; a (scan, chunk) task classifies its
+  // points, then (after all have counted) copies them to its own offset in the scan's clouds,
+  // so that the clouds keep the scan's point order for any thread count. (One task per scan
+  // left a core idle for a third of the split: three scans on two threads.)
+  constexpr Eigen::Index kSplitChunk = 1 << 16;
+  struct Chunk {
+    std::size_t scan = 0;
+    Eigen::Index begin = 0, end = 0;
+    Eigen::Index n_virtual = 0, n_direct = 0, n_ambiguous = 0;
+    Eigen::Index at_virtual = 0, at_direct = 0;  // offsets in the scan's clouds
+  };
+  std::vector<Chunk> chunks;
+  for (std::size_t k = 0; k < problem.reflection_scans.size(); ++k) {
+    const Eigen::Index n = problem.reflection_scans[k].points_tilted.cols();
+    for (Eigen::Index b = 0; b < n; b += kSplitChunk)
+      chunks.push_back(Chunk{k, b, std::min(n, b + kSplitChunk)});
+  }
+  std::vector<std::vector<signed char>> kinds(scene.scans.size());  // 0 dropped, 1 virtual, 2 direct
+  for (std::size_t k = 0; k < kinds.size(); ++k)
+    kinds[k].resize(static_cast<std::size_t>(problem.reflection_scans[k].points_tilted.cols()));
+  auto classify_chunk = [&](Chunk& c) {
+    const auto& scan = problem.reflection_scans[c.scan];
     const Mat4 T_base_tilted = geometry::TiltTransform(scan.tilt_rad, r0);
     const Vec3 C = T_base_tilted.topRightCorner<3, 1>();
     const geometry::RayClassifier classify(problem.nominal_mirror, C, o.select.split_margin_m);
     const Points3& P = scan.points_tilted;
-    std::vector<signed char> kind(P.cols(), 0);  // 0 dropped, 1 virtual, 2 direct
-    Eigen::Index n_virtual = 0, n_direct = 0;
-    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    signed char* kind = kinds[c.scan].data();
+    for (Eigen::Index i = c.begin; i < c.end; ++i) {
+      kind[i] = 0;
       const Vec3 p = P.col(i);
       if (!p.allFinite() || p.norm() > o.select.max_range_m) continue;
       switch (classify(Apply(T_base_tilted, p))) {
         case geometry::RayPath::kDirect:
           kind[i] = 2;
-          ++n_direct;
+          ++c.n_direct;
           break;
         case geometry::RayPath::kViaMirror:
           kind[i] = 1;
-          ++n_virtual;
+          ++c.n_virtual;
           break;
         case geometry::RayPath::kAmbiguous:
-          ++ambiguous[k];
+          ++c.n_ambiguous;
           break;
       }
     }
-    SplitScan& split = scene.scans[k];
-    split.tilt_rad = scan.tilt_rad;
-    split.virtual_points.resize(3, n_virtual);
-    split.direct_points.resize(3, n_direct);
-    n_virtual = n_direct = 0;
-    for (Eigen::Index i = 0; i < P.cols(); ++i) {
-      if (kind[i] == 1) split.virtual_points.col(n_virtual++) = P.col(i);
-      if (kind[i] == 2) split.direct_points.col(n_direct++) = P.col(i);
+  };
+  auto copy_chunk = [&](const Chunk& c) {
+    const Points3& P = problem.reflection_scans[c.scan].points_tilted;
+    SplitScan& split = scene.scans[c.scan];
+    const signed char* kind = kinds[c.scan].data();
+    Eigen::Index v = c.at_virtual, d = c.at_direct;
+    for (Eigen::Index i = c.begin; i < c.end; ++i) {
+      if (kind[i] == 1) split.virtual_points.col(v++) = P.col(i);
+      if (kind[i] == 2) split.direct_points.col(d++) = P.col(i);
     }
   };
   // The reference clouds: the direct scan's, then each scan's direct and virtual ones (largest
   // first, so that the last to start are the short ones). The paper's method samples its own
   // clouds (rigid.cpp) and needs none.
-  const int n_scans = static_cast<int>(scene.scans.size());
   const bool constrained = o.method == Method::kConstrained;
   const bool direct_references = o.use_direct_in_tilted && constrained;
   std::vector<std::function<void()>> references;
@@ -180,7 +200,27 @@ Scene SplitScans(const CalibrationProblem& problem, const CalibrationOptions& o)
   // Every task writes only its own outputs, so the result does not depend on the thread count
   // or on which thread takes which task; the references are handed out as threads come free
   // (their costs differ by a factor of two or more).
-  ParallelTasks(n_scans, o.threads, [&](int task) { split_scan(static_cast<std::size_t>(task)); });
+  const int n_chunks = static_cast<int>(chunks.size());
+  ParallelTasks(n_chunks, o.threads,
+                [&](int task) { classify_chunk(chunks[static_cast<std::size_t>(task)]); });
+  {
+    std::vector<Eigen::Index> n_virtual(scene.scans.size(), 0), n_direct(scene.scans.size(), 0);
+    for (Chunk& c : chunks) {
+      c.at_virtual = n_virtual[c.scan];
+      c.at_direct = n_direct[c.scan];
+      n_virtual[c.scan] += c.n_virtual;
+      n_direct[c.scan] += c.n_direct;
+      ambiguous[c.scan] += static_cast<int>(c.n_ambiguous);
+    }
+    for (std::size_t k = 0; k < scene.scans.size(); ++k) {
+      scene.scans[k].tilt_rad = problem.reflection_scans[k].tilt_rad;
+      scene.scans[k].virtual_points.resize(3, n_virtual[k]);
+      scene.scans[k].direct_points.resize(3, n_direct[k]);
+    }
+  }
+  ParallelTasks(n_chunks, o.threads,
+                [&](int task) { copy_chunk(chunks[static_cast<std::size_t>(task)]); });
+  kinds.clear();
   ParallelTasks(static_cast<int>(references.size()), o.threads,
                 [&](int task) { references[static_cast<std::size_t>(task)](); });
   for (const int a : ambiguous) scene.ambiguous += a;

@@ -11,6 +11,7 @@
 
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/limits.hpp"
+#include "mirrorcal/geometry/parallel.hpp"
 
 namespace mirrorcal::solvers {
 
@@ -118,34 +119,48 @@ FeatureSet NonZeroColumns(const Features& f) {
 }
 
 // For each row of `queries`, the index (into `base.original`) of its exact nearest neighbour.
-std::vector<int> NearestIn(FeatureSet& base, FeatureSet& queries) {
+// Each query is searched on its own (an exact search of a const index), so `threads` chunks of
+// the queries give the same answers as one.
+std::vector<int> NearestIn(FeatureSet& base, FeatureSet& queries, int threads) {
   const std::size_t nq = queries.original.size();
   std::vector<int> result(nq, -1);
   if (base.original.empty() || nq == 0) return result;
   flann::Matrix<float> bm(base.data.data(), base.original.size(), 33);
   flann::Index<flann::L2<float>> index(bm, flann::KDTreeSingleIndexParams(15));
   index.buildIndex();
-  flann::Matrix<float> qm(queries.data.data(), nq, 33);
   std::vector<float> dist(nq);
-  flann::Matrix<int> im(result.data(), nq, 1);
-  flann::Matrix<float> dm(dist.data(), nq, 1);
   flann::SearchParams params(flann::FLANN_CHECKS_UNLIMITED, 0.0f, true);
   params.cores = 1;
-  index.knnSearch(qm, im, dm, 1, params);
+  ParallelFor(static_cast<Eigen::Index>(nq), threads, [&](Eigen::Index begin, Eigen::Index end) {
+    const std::size_t b = static_cast<std::size_t>(begin), n = static_cast<std::size_t>(end - begin);
+    if (n == 0) return;
+    flann::Matrix<float> qm(queries.data.data() + 33 * b, n, 33);
+    flann::Matrix<int> im(result.data() + b, n, 1);
+    flann::Matrix<float> dm(dist.data() + b, n, 1);
+    index.knnSearch(qm, im, dm, 1, params);
+  });
   return result;
 }
 
 }  // namespace
 
 std::vector<std::pair<int, int>> MatchFeatures(const Features& source, const Features& target,
-                                               bool mutual_filter) {
+                                               bool mutual_filter, int threads) {
   FeatureSet s = NonZeroColumns(source);
   FeatureSet t = NonZeroColumns(target);
   std::vector<std::pair<int, int>> matches;
   if (s.original.empty() || t.original.empty()) return matches;
-  const std::vector<int> st = NearestIn(t, s);
-  std::vector<int> ts;
-  if (mutual_filter) ts = NearestIn(s, t);
+  std::vector<int> st, ts;
+  if (mutual_filter && threads > 1) {
+    // The two directions side by side: each builds its own index, which one thread does.
+    ParallelTasks(2, threads, [&](int task) {
+      if (task == 0) st = NearestIn(t, s, 1);
+      else ts = NearestIn(s, t, 1);
+    });
+  } else {
+    st = NearestIn(t, s, threads);
+    if (mutual_filter) ts = NearestIn(s, t, threads);
+  }
   matches.reserve(st.size());
   for (std::size_t i = 0; i < st.size(); ++i) {
     const int j = st[i];

@@ -105,6 +105,38 @@ TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {
   EXPECT_EQ(VoxelDownsample(Points3(3, 0), voxel).cols(), 0);
 }
 
+TEST(VoxelDownsample, BitForBitTheOrderedCentroidsOfAStableSort) {
+  // The voxels come out in the order of their packed key, which for voxel coordinates within
+  // +-2^20 is the lexicographic order of (floor(x / voxel), floor(y / voxel), floor(z / voxel)),
+  // and each centroid sums its members in input order: so a std::map in that order, summing
+  // in input order, gives every output column to the bit. Spans of 1 to ~4000 voxels per axis
+  // and negative coordinates exercise every radix pass (and the skipped ones).
+  for (const double voxel : {0.001, 0.008, 0.3}) {
+    Points3 P = 2.0 * RandomCloud(20000, 11);
+    P.row(2) *= 0.01;  // a thin slab: few z voxels
+    P.rightCols(5000) = P.leftCols(5000);  // repeated points share voxels
+    P.col(7).setConstant(NAN);
+    std::map<std::array<long, 3>, std::pair<Vec3, int>> cells;
+    for (Eigen::Index i = 0; i < P.cols(); ++i) {
+      if (!P.col(i).allFinite()) continue;
+      const std::array<long, 3> key = {static_cast<long>(std::floor(P(0, i) / voxel)),
+                                       static_cast<long>(std::floor(P(1, i) / voxel)),
+                                       static_cast<long>(std::floor(P(2, i) / voxel))};
+      auto& c = cells.try_emplace(key, Vec3::Zero(), 0).first->second;
+      c.first += P.col(i);
+      ++c.second;
+    }
+    const Points3 V = VoxelDownsample(P, voxel);
+    ASSERT_EQ(V.cols(), static_cast<Eigen::Index>(cells.size())) << voxel;
+    Eigen::Index j = 0;
+    for (const auto& [key, c] : cells) {
+      const Vec3 centroid = c.first / c.second;
+      EXPECT_EQ(V.col(j), centroid) << "voxel " << voxel << ", column " << j;
+      ++j;
+    }
+  }
+}
+
 TEST(StrideSubsample, KeepsBudgetAndOrderAndSkipsNonFinite) {
   Points3 P = RandomCloud(1000, 3);
   P.col(0).setConstant(NAN);

@@ -28,9 +28,9 @@ Points3 StrideSubsample(const Points3& points, Eigen::Index max_points);
 /// eigenvalue of the neighbourhood covariance), oriented toward `viewpoint`. `planarity` (if
 /// given) receives lambda_min / (lambda_0 + lambda_1 + lambda_2), the surface variation of Pauly
 /// et al. 2002: ~0 on planes, 1/3 for isotropic clutter. Columns with fewer than 3 neighbours
-/// get a NaN normal.
+/// get a NaN normal. `threads` share the columns (the result does not depend on it).
 Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
-                        std::vector<double>* planarity = nullptr);
+                        std::vector<double>* planarity = nullptr, int threads = 1);
 
 /// Normals by PCA over the neighbours within `radius_m` (metres) — a fixed metric scale, so
 /// that the result does not depend on the sampling density (k nearest neighbours at full

@@ -53,8 +53,9 @@ Features ComputeFpfh(const Points3& points, const Points3& normals, const FpfhOp
 /// Nearest neighbour in feature space (L2, exact kd-tree search) of every valid (non-zero)
 /// source column among the valid target columns. Returns (source index, target index) pairs
 /// sorted by source index. With `mutual_filter`, a pair is kept only when the source column is
-/// also the nearest neighbour of its target column among the source columns. Deterministic.
+/// also the nearest neighbour of its target column among the source columns. Deterministic,
+/// and the same for any number of `threads` (they share the queries).
 std::vector<std::pair<int, int>> MatchFeatures(const Features& source, const Features& target,
-                                               bool mutual_filter);
+                                               bool mutual_filter, int threads = 1);
 
 }  // namespace mirrorcal::solvers

@@ -69,3 +69,8 @@ target_link_libraries(soak_nightly PRIVATE mirrorcal::calib)
 # calib internals).
 mirrorcal_add_bench(bench_dense_planes SOURCES bench_dense_planes.cpp DEPS mirrorcal::calib)
 target_include_directories(bench_dense_planes PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
+
+# The selection stages' kernels (the rounds' Ceres problem, RANSAC's normals and
+# feature matching) against the paths they replaced, same run (calib internals for cost.hpp).
+mirrorcal_add_bench(bench_select SOURCES bench_select.cpp DEPS mirrorcal::calib mirrorcal::solvers Ceres::ceres)
+target_include_directories(bench_select PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)

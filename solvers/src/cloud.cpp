@@ -33,47 +33,18 @@ std::uint64_t VoxelKey(const Vec3& p, double voxel_m) {
   return (q(p.x()) << 42) | (q(p.y()) << 21) | q(p.z());
 }
 
-// Sorts (key, index) pairs whose indices increase along the vector into (key, index) order,
-// the order std::sort gives them: a stable least-significant-digit radix sort on the keys,
-// 11 bits a pass, skipping the passes whose digit is the same in every key (a scene's voxel
-// coordinates span ~10 of the 21 bits per axis). Several times faster than std::sort here.
-void SortByKey(std::vector<std::pair<std::uint64_t, Eigen::Index>>* keyed) {
-  constexpr int kBits = 11;
-  constexpr std::size_t kBuckets = std::size_t{1} << kBits;
-  std::vector<std::pair<std::uint64_t, Eigen::Index>>& a = *keyed;
-  if (a.size() < 2) return;
-  std::uint64_t all_or = 0, all_and = ~std::uint64_t{0};
-  for (const auto& e : a) all_or |= e.first, all_and &= e.first;
-  const std::uint64_t varying = all_or ^ all_and;  // bits that differ between some keys
-  std::vector<std::pair<std::uint64_t, Eigen::Index>> b(a.size());
-  std::vector<std::size_t> start(kBuckets);
-  for (int shift = 0; shift < 64; shift += kBits) {
-    if (((varying >> shift) & (kBuckets - 1)) == 0) continue;
-    std::fill(start.begin(), start.end(), 0);
-    for (const auto& e : a) ++start[(e.first >> shift) & (kBuckets - 1)];
-    std::size_t sum = 0;
-    for (std::size_t& c : start) {
-      const std::size_t n = c;
-      c = sum;
-      sum += n;
-    }
-    for (const auto& e : a) b[start[(e.first >> shift) & (kBuckets - 1)]++] = e;
-    a.swap(b);
-  }
-}
-
 }  // namespace
 
 Points3 VoxelDownsample(const Points3& points, double voxel_m) {
   MIRRORCAL_CHECK(voxel_m > 0.0, "voxel_m must be positive, got " << voxel_m);
   // Sort (key, index) pairs rather than hashing: one sort of n pairs is several times faster
   // than n hash-map updates, and the output comes out ordered by key (deterministic). Ties keep
-  // the input order, so each voxel's sum is accumulated in input order (SortByKey).
+  // the input order, so each voxel's sum is accumulated in input order.
   std::vector<std::pair<std::uint64_t, Eigen::Index>> keyed;
   keyed.reserve(points.cols());
   for (Eigen::Index i = 0; i < points.cols(); ++i)
     if (points.col(i).allFinite()) keyed.emplace_back(VoxelKey(points.col(i), voxel_m), i);
-  SortByKey(&keyed);
+  std::sort(keyed.begin(), keyed.end());
   Eigen::Index cells = 0;
   for (std::size_t j = 0; j < keyed.size(); ++j)
     cells += j == 0 || keyed[j].first != keyed[j - 1].first;

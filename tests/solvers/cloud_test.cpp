@@ -148,6 +148,24 @@ TEST(StrideSubsample, KeepsBudgetAndOrderAndSkipsNonFinite) {
   EXPECT_EQ(S.col(0), P.col(1));
 }
 
+TEST(EstimateNormals, TheSameNormalsOnAnyNumberOfThreads) {
+  Points3 P = RandomCloud(6000, 9);
+  P.row(2) *= 0.05;  // a noisy slab: normals near +-z
+  P.col(10).setConstant(NAN);
+  const KdTree tree(P);
+  std::vector<double> flat1, flat2;
+  const Points3 N1 = EstimateNormals(P, tree, 12, Vec3(0, 0, 5), &flat1, 1);
+  const Points3 N2 = EstimateNormals(P, tree, 12, Vec3(0, 0, 5), &flat2, 2);
+  EXPECT_TRUE(N1.col(10).hasNaN());
+  // Bit for bit (NaN columns compared by their NaN-ness).
+  for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    if (i == 10) continue;
+    ASSERT_EQ(N1.col(i), N2.col(i)) << i;
+    ASSERT_EQ(flat1[i], flat2[i]) << i;
+  }
+  EXPECT_TRUE(N2.col(10).hasNaN());
+}
+
 TEST(EstimateNormalsRadius, PlaneNormalAndSpreadMatchTheNoise) {
   std::mt19937_64 rng(4);
   std::normal_distribution<double> noise(0.0, 0.001);

@@ -217,5 +217,22 @@ TEST(MatchFeatures, AgreesWithBruteForce) {
   EXPECT_TRUE(MatchFeatures(Features(33, 0), t, true).empty());
 }
 
+TEST(MatchFeatures, TheSameMatchesOnAnyNumberOfThreads) {
+  // Enough columns (1200) for the queries to be split between two threads.
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  Features s(33, 1200), t(33, 1100);
+  for (Eigen::Index i = 0; i < s.size(); ++i) s.data()[i] = u(rng);
+  for (Eigen::Index i = 0; i < t.size(); ++i) t.data()[i] = u(rng);
+  s.col(600).setZero();
+  for (const bool mutual : {false, true}) {
+    const auto one = MatchFeatures(s, t, mutual, 1);
+    ASSERT_FALSE(one.empty());
+    EXPECT_EQ(MatchFeatures(s, t, mutual, 2), one) << mutual;
+    EXPECT_EQ(MatchFeatures(s, t, mutual, 3), one) << mutual;
+  }
+  EXPECT_EQ(MatchFeatures(s, t, false, 2).size(), 1199u);
+}
+
 }  // namespace
 }  // namespace mirrorcal::solvers

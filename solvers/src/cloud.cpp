@@ -105,23 +105,25 @@ void FitNeighbourhood(const KdTree& tree, const std::vector<int>& idx, std::size
 }  // namespace
 
 Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const Vec3& viewpoint,
-                        std::vector<double>* planarity) {
+                        std::vector<double>* planarity, int threads) {
   MIRRORCAL_CHECK(k >= 3, "k must be >= 3");
   Points3 normals =
       Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   if (planarity) planarity->assign(points.cols(), 1.0);
-  std::vector<int> idx;
-  std::vector<double> d2;
-  for (Eigen::Index i = 0; i < points.cols(); ++i) {
-    const Vec3 p = points.col(i);
-    if (!p.allFinite()) continue;
-    tree.KNearest(p, k, &idx, &d2);
-    if (idx.size() < 3) continue;
-    Vec3 n, ev;
-    FitNeighbourhood(tree, idx, idx.size(), p, viewpoint, &n, &ev);
-    normals.col(i) = n;
-    if (planarity) (*planarity)[i] = ev.sum() > 0.0 ? ev(0) / ev.sum() : 1.0;
-  }
+  ParallelFor(points.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
+    std::vector<int> idx;
+    std::vector<double> d2;
+    for (Eigen::Index i = begin; i < end; ++i) {
+      const Vec3 p = points.col(i);
+      if (!p.allFinite()) continue;
+      tree.KNearest(p, k, &idx, &d2);
+      if (idx.size() < 3) continue;
+      Vec3 n, ev;
+      FitNeighbourhood(tree, idx, idx.size(), p, viewpoint, &n, &ev);
+      normals.col(i) = n;
+      if (planarity) (*planarity)[i] = ev.sum() > 0.0 ? ev(0) / ev.sum() : 1.0;
+    }
+  });
   return normals;
 }
 

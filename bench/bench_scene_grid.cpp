@@ -195,7 +195,8 @@ struct Result {
   double offset_error_m = 0.0, radius_error_m = 0.0;
   double seconds = 0.0;
   bench::InformationBound bound;
-  bench::EffectivePlane effective;  // the glass's (realism glass only)
+  bench::EffectivePlane effective;  // the glass's, or the range error's (from `fusion`)
+  bench::FusionCheck fusion;        // range error only
   geometry::MirrorError eff_error;
 };
 
@@ -385,7 +386,10 @@ int main(int argc, char** argv) {
     if (log_all || level >= LogLevel::kWarning) std::fprintf(stderr, "[mirrorcal] %s\n", msg.c_str());
   });
   datasets::CellConfig cell = datasets::DefaultCell();
+  const datasets::CellConfig ideal_cell = cell;
   ApplyRealism(flags.realism, &cell);
+  const bool range_error = cell.simulation.range_error.scale != 0.0 ||
+                           cell.simulation.range_error.bias_m != 0.0;
   if (flags.realism != "none") flags.bound = false;  // the bound assumes the ideal model
   datasets::SceneGridOptions grid;
   grid.seed = flags.grid_seed;
@@ -486,6 +490,19 @@ int main(int argc, char** argv) {
     res.effective = bench::GlassEffectivePlane(sim);
     if (res.effective.ok)
       res.eff_error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), res.effective.plane);
+    // A range error: the plane the sensed data are consistent with (bench::ComputeFusionCheck,
+    // from noise-free renderings of the ideal and the ranged cell), the estimate against it.
+    if (range_error) {
+      const datasets::SimulatedCalibration truth = datasets::SimulateScene(ideal_cell, scene, clean);
+      const datasets::SimulatedCalibration sensed = datasets::SimulateScene(cell, scene, clean);
+      res.fusion = bench::ComputeFusionCheck(truth, sensed, res.summary.plane, res.summary.tilt_radius_m);
+      if (res.fusion.ok) {
+        res.effective.ok = true;
+        res.effective.plane = res.fusion.effective_plane;
+        res.effective.mean_shift_m = res.fusion.effective_plane.d - sim.true_plane.d;
+        res.eff_error = geometry::ComputeMirrorError(res.summary.plane.Canonical(), res.effective.plane);
+      }
+    }
     // The bound depends on the scene, not on the noise draw: once per scene.
     if (flags.bound && seed_index == 0)
       scene_bound = bench::ComputeInformationBound(
@@ -514,7 +531,25 @@ int main(int argc, char** argv) {
         s.misfit.flagged ? (" FLAGGED by " + s.misfit.flagged_term).c_str()
                          : (s.misfit.significant ? " (significant, below the minimum effect)" : ""));
     if (!s.success) std::printf("       failed: %s\n", s.failure_reason.c_str());
-    if (res.effective.ok)
+    if (res.fusion.ok) {
+      const double scale = cell.simulation.range_error.scale;
+      std::printf("       range error: effective plane d %+.3f mm from the true one (scale alone, "
+                  "analytic: s d = %+.3f mm), r %+.3f mm; estimate against it: rot %.5f deg, "
+                  "trans %.4f mm, d %+.3f mm\n",
+                  (res.fusion.effective_plane.d - sim.true_plane.d) * 1e3,
+                  scale * sim.true_plane.d * 1e3,
+                  (res.fusion.effective_radius_m - sim.true_radius_m) * 1e3,
+                  res.eff_error.rotation_rad * kRadToDeg, res.eff_error.translation_m * 1e3,
+                  (res.summary.plane.Canonical().d - res.fusion.effective_plane.d) * 1e3);
+      std::printf("       fused cloud, RMS m.(X - q) over %d virtual points [mm]: vs the sensed "
+                  "direct surface: true plane %.3f, estimate %.3f, effective %.3f; vs the true "
+                  "world: true plane %.3f, estimate %.3f, effective %.3f\n",
+                  res.fusion.virtual_points, res.fusion.rms_vs_direct_true_m * 1e3,
+                  res.fusion.rms_vs_direct_estimate_m * 1e3,
+                  res.fusion.rms_vs_direct_effective_m * 1e3, res.fusion.rms_vs_world_true_m * 1e3,
+                  res.fusion.rms_vs_world_estimate_m * 1e3,
+                  res.fusion.rms_vs_world_effective_m * 1e3);
+    } else if (res.effective.ok)
       std::printf("       against the glass's effective plane (moved back %.2f mm): rot %.5f deg, "
                   "trans %.4f mm\n",
                   res.effective.mean_shift_m * 1e3, res.eff_error.rotation_rad * kRadToDeg,
@@ -526,7 +561,9 @@ int main(int argc, char** argv) {
                     term.name.c_str(), term.value, term.std, term.unit.c_str(), term.z(),
                     term.shift_rotation_deg, term.shift_translation_mm, term.shift_radius_mm,
                     term.matters ? ", matters" : "");
-      std::printf(" (%d groups; check %.0f ms = %.1f%% of the calibration)\n", s.misfit.groups,
+      std::printf(" (%d groups; free-space contradiction %.4f of %d judged, structure support %.3f;"
+                  " check %.0f ms = %.1f%% of the calibration)\n", s.misfit.groups,
+                  s.free_space_contradiction, s.free_space_judged, s.structure_support,
                   s.misfit.seconds * 1e3, 100.0 * s.misfit.seconds / res.seconds);
     }
     if (csv) {

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/pose_search.hpp"
+#include "mirrorcal/geometry/manifold.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 
 namespace mirrorcal::bench {
@@ -296,6 +297,43 @@ OracleError ComputeOracleError(const datasets::SimulatedCalibration& noise_free,
   out.delta = -A_inv * b;
   out.rotation_error_rad = 2.0 * out.delta.head<2>().norm();
   out.ok = out.delta.allFinite();
+  return out;
+}
+
+FusionCheck ComputeFusionCheck(const datasets::SimulatedCalibration& truth,
+                               const datasets::SimulatedCalibration& sensed,
+                               const geometry::Plane& estimate, double estimate_radius_m) {
+  FusionCheck out;
+  const std::vector<Residual> res = CollectResiduals(truth, &sensed);
+  Eigen::Matrix4d A = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d b = Eigen::Vector4d::Zero();
+  for (const Residual& e : res) {
+    A.noalias() += e.J.transpose() * e.J;
+    b.noalias() += (e.e_tilted + e.e_direct) * e.J.transpose();
+  }
+  Eigen::Matrix4d A_inv;
+  if (res.empty() || !Invert(A, &A_inv)) return out;
+  const Eigen::Vector4d x_eff = -A_inv * b;
+  const geometry::Plane front = truth.true_plane.Canonical();
+  out.effective_plane = geometry::PlanePlus(front, x_eff.head<3>()).Canonical();
+  out.effective_radius_m = truth.true_radius_m + x_eff(3);
+  Eigen::Vector4d x_est;
+  x_est.head<3>() = geometry::PlaneMinus(estimate.Canonical(), front);
+  x_est(3) = estimate_radius_m - truth.true_radius_m;
+  double s[6] = {0, 0, 0, 0, 0, 0};
+  for (const Residual& e : res) {
+    if (!e.via) continue;
+    const double direct = e.e_tilted + e.e_direct, world = e.e_tilted;
+    const double je = e.J.dot(x_est), jf = e.J.dot(x_eff);
+    s[0] += direct * direct, s[1] += (direct + je) * (direct + je), s[2] += (direct + jf) * (direct + jf);
+    s[3] += world * world, s[4] += (world + je) * (world + je), s[5] += (world + jf) * (world + jf);
+    ++out.virtual_points;
+  }
+  if (out.virtual_points == 0) return out;
+  for (double& v : s) v = std::sqrt(v / out.virtual_points);
+  out.rms_vs_direct_true_m = s[0], out.rms_vs_direct_estimate_m = s[1], out.rms_vs_direct_effective_m = s[2];
+  out.rms_vs_world_true_m = s[3], out.rms_vs_world_estimate_m = s[4], out.rms_vs_world_effective_m = s[5];
+  out.ok = x_eff.allFinite();
   return out;
 }
 

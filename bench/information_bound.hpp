@@ -31,6 +31,7 @@
 #include <Eigen/Core>
 
 #include "mirrorcal/datasets/simulated_calibration.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
 
 namespace mirrorcal::bench {
 
@@ -87,5 +88,28 @@ struct OracleError {
 OracleError ComputeOracleError(const datasets::SimulatedCalibration& noise_free,
                                const datasets::SimulatedCalibration& noisy, bool direct_noise,
                                bool reflection_noise, int pca_half = 0);
+
+/// The plane a capture whose RANGES depart from the truth (a range error) is consistent with,
+/// and how well a plane fuses it. `truth` is the noise-free rendering of the ideal cell (true
+/// points, true normals), `sensed` the noise-free rendering of the same scene with the range
+/// error (same pixels). The effective plane and r are the oracle step above from the truth on
+/// `sensed`: the (n, d, r) that put the sensed virtual points on the sensed direct surface in
+/// the least-squares sense of stage 7 (true association and normals), to first order. For a
+/// pure scale s it is (n, (1 + s) d) with r (1 + s): the sensed world is the true one scaled
+/// about B's origin, and the reflection about (n, (1 + s) d) maps the scaled virtual cloud onto
+/// the scaled direct one. Consistency: RMS over the virtual points of m . (X - q), X the sensed
+/// virtual point mapped by a plane, q the sensed direct surface ("vs direct") or the true one
+/// ("vs world"), for the true plane, the estimate and the effective plane.
+struct FusionCheck {
+  bool ok = false;
+  geometry::Plane effective_plane;   ///< canonical, B
+  double effective_radius_m = 0.0;
+  int virtual_points = 0;
+  double rms_vs_direct_true_m = 0.0, rms_vs_direct_estimate_m = 0.0, rms_vs_direct_effective_m = 0.0;
+  double rms_vs_world_true_m = 0.0, rms_vs_world_estimate_m = 0.0, rms_vs_world_effective_m = 0.0;
+};
+FusionCheck ComputeFusionCheck(const datasets::SimulatedCalibration& truth,
+                               const datasets::SimulatedCalibration& sensed,
+                               const geometry::Plane& estimate, double estimate_radius_m);
 
 }  // namespace mirrorcal::bench

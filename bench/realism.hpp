@@ -14,7 +14,7 @@ namespace mirrorcal::bench {
 // One departure from the model the estimator assumes, at a size a real cell shows
 // (docs/cell.md, "simulation:" and the tilt's true-unit keys).
 inline const char* const kRealismPresets =
-    "none, grazing, flying-pixels, range-error, glass, bow, tilt-radius, tilt-axis, encoder, "
+    "none, grazing, flying-pixels, range-error, range-bias, range-scale, glass, bow, tilt-radius, tilt-axis, encoder, "
     "unorganised";
 
 inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
@@ -28,6 +28,10 @@ inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
     sim.mixed_pixels.jump_m = 0.05;
   } else if (name == "range-error") {
     sim.range_error.bias_m = 0.001;
+    sim.range_error.scale = 0.001;
+  } else if (name == "range-bias") {  // range-error's two parts, one at a time
+    sim.range_error.bias_m = 0.001;
+  } else if (name == "range-scale") {
     sim.range_error.scale = 0.001;
   } else if (name == "glass") {
     sim.mirror_glass.thickness_m = 0.004;

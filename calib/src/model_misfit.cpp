@@ -98,7 +98,9 @@ struct ScanTerms {
 
 // The family a statistic belongs to, as MisfitOptions::tested names it.
 std::string TestedFamily(const std::string& name) {
-  return name.rfind("tilts_", 0) == 0 ? std::string("tilts") : name;
+  if (name.rfind("tilts_", 0) == 0) return "tilts";
+  if (name.rfind("surfaces_", 0) == 0) return "surfaces";
+  return name;
 }
 
 Mat4 AxisTurned(double theta, double r, double alpha, double beta) {
@@ -295,7 +297,10 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     std::vector<int> fill(group_start.begin(), group_start.end() - 1);
     for (std::size_t i = 0; i < refs.size(); ++i) order[fill[refs[i].group]++] = static_cast<int>(i);
   }
-  std::vector<std::vector<Block>> blocks(n_groups, std::vector<Block>(scans.size()));  // [group][slot]
+  // [group][slot]: slots 0..S-1 the scans; S and S + 1 the surfaces' split (below), every
+  // scan's pairs on the floor and off it, the tilted views' direct pairs (which pin r) in both.
+  const int n_slots = static_cast<int>(scans.size());
+  std::vector<std::vector<Block>> blocks(n_groups, std::vector<Block>(n_slots + 2));
   const int T = std::max(1, std::min(o.threads, n_groups));
   ParallelTasks(T, T, [&](int t) {
     Row g;
@@ -305,17 +310,25 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
         const DensePair& p = pairs[r.task][r.index];
         const double e = row(p, &g);
         const double w = HuberWeight(e, huber_m);
+        const Square A = w * g.transpose() * g;
+        const Column b = (w * e) * g.transpose();
         Block& blk = blocks[gi][scan_slot[p.scan]];
-        blk.A.noalias() += w * g.transpose() * g;
-        blk.b.noalias() += (w * e) * g.transpose();
+        blk.A += A, blk.b += b;
+        const bool on_floor =
+            std::abs(problem.HeightAboveFloor(D.col(p.target))) < mo.floor_band_m;
+        for (int c = 0; c < 2; ++c)
+          if (!p.via || on_floor == (c == 0)) {
+            Block& split = blocks[gi][n_slots + c];
+            split.A += A, split.b += b;
+          }
       }
   });
   const int G = n_groups;
   const int S = static_cast<int>(scans.size());
   if (n_pairs < static_cast<std::size_t>(4 * columns) || G < mo.min_groups) return out;
-  std::vector<Block> total(S);  // per scan, over every group
+  std::vector<Block> total(S + 2);  // per slot, over every group
   for (const auto& gr : blocks)
-    for (int s = 0; s < S; ++s) total[s].A += gr[s].A, total[s].b += gr[s].b;
+    for (int s = 0; s < S + 2; ++s) total[s].A += gr[s].A, total[s].b += gr[s].b;
 
   // Least squares in the columns `cols` of the normal equations (A, b), columns scaled to unit
   // diagonal for conditioning: the Gauss-Newton step from the final state.
@@ -369,7 +382,7 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
                      [=](const std::vector<Block>& bl, double* v, Shift* shift) {
                        Square A = Square::Zero();
                        Column b = Column::Zero();
-                       for (const Block& x : bl) A += x.A, b += x.b;
+                       for (int s = 0; s < S; ++s) A += bl[s].A, b += bl[s].b;
                        Eigen::VectorXd sol;
                        if (!solve(A, b, cols, &sol)) return false;
                        *v = sol(k);
@@ -408,6 +421,34 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
                        }});
     }
 
+  // (iii) The surfaces' disagreement: the virtual points on the floor alone (with the tilted
+  // views' direct pairs, which pin r) refit (n, d[, r]), and those off the floor (the robot,
+  // the boxes) alone; the structure's minus the floor's. A model that fits gives both one
+  // plane. A floor seen in a near-vertical mirror pins d only through the normal's vertical
+  // component (the reflected floor rises by 2 dd n_z, n_z ~ 0.06): a departure that moves the
+  // virtual floor by a millimetre vertically moves d by ~10 mm, and the floor's ~95 % of the
+  // pairs carry the estimate there, while the structure, whose faces see d along their own
+  // normals, disagrees (docs/accuracy.md, "The glass, traced"). Shift: half the difference,
+  // as the tilts'.
+  for (int c = 0; c < 3; ++c) {
+    static const char* const kComp[] = {"normal_a", "normal_b", "offset"};
+    static const char* const kUnit[] = {"deg", "deg", "mm"};
+    static const double kTo[] = {kRadToDeg, kRadToDeg, 1e3};
+    stats.push_back({std::string("surfaces_") + kComp[c], kUnit[c], kTo[c],
+                     [=](const std::vector<Block>& bl, double* v, Shift* shift) {
+                       Eigen::VectorXd xf, xs;
+                       if (!solve(bl[S].A, bl[S].b, base, &xf) ||
+                           !solve(bl[S + 1].A, bl[S + 1].b, base, &xs))
+                         return false;
+                       *v = xs(c) - xf(c);
+                       if (shift) {
+                         shift->setZero();
+                         shift->head(k) = 0.5 * (xs - xf);
+                       }
+                       return true;
+                     }});
+  }
+
   // The jackknife, statistics in parallel (each its own deletion buffer; the results land in
   // their statistic's slot, so the order of the terms does not depend on the threads).
   std::vector<MisfitTerm> computed(stats.size());
@@ -417,11 +458,11 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     double full = 0.0;
     Shift shift;
     if (!st_.f(total, &full, &shift)) return;
-    std::vector<Block> leave(S);
+    std::vector<Block> leave(S + 2);
     std::vector<double> jack;
     jack.reserve(G);
     for (int gi = 0; gi < G; ++gi) {
-      for (int s = 0; s < S; ++s)
+      for (int s = 0; s < S + 2; ++s)
         leave[s].A = total[s].A - blocks[gi][s].A, leave[s].b = total[s].b - blocks[gi][s].b;
       double v = 0.0;
       if (st_.f(leave, &v, nullptr)) jack.push_back(v);

@@ -263,31 +263,19 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       os << "free space: " << fs.consistent << " consistent, " << fs.in_front << " in front, "
          << fs.behind << " behind of " << X.cols() << " virtual points";
       Log(LogLevel::kDebug, os.str());
-      // The model check's free-space test (MisfitOptions::max_free_space_share). The pair
-      // statistics see only the pairs stage 7 kept; a minimum that moved to absorb a departure
-      // (4 mm glass: 54 mm off, docs/accuracy.md "Model misfit") keeps the pairs that agree
-      // with it and drops the structure that does not. Those dropped points are left in
-      // space the direct scan saw empty: the share in front, of the points the direct view
-      // can judge, is 0.4-0.7 % on clean captures and 5 % there.
-      if (out.misfit.computed && o.misfit.max_free_space_share > 0.0 &&
-          out.free_space_judged >= o.gates.min_overlap_points) {
+      // Reported with the model check, not judged: the share of the judged virtual points in
+      // front of the direct surface. The pair statistics see only the pairs stage 7 kept; a
+      // minimum that moved to absorb a departure keeps the pairs that agree with it and drops
+      // the structure that does not, which is left in space the direct scan saw empty (4 mm
+      // glass, grid scenes 5 and 6: 5.1 and 6.1 %, 54 and 62 mm off). Not a test: clean
+      // captures read 0.2-5.7 % (occlusion edges; docs/accuracy.md, "Model misfit").
+      if (out.misfit.computed) {
         MisfitTerm term;
         term.name = "free_space_in_front";
         term.unit = "%";
         term.value = 100.0 * out.free_space_contradiction;
-        term.tested = true;
-        term.matters = out.free_space_contradiction > o.misfit.max_free_space_share;
+        term.tested = false;
         out.misfit.terms.push_back(term);
-        if (term.matters && !out.misfit.flagged) {
-          out.misfit.flagged = true;
-          out.misfit.flagged_term = term.name;
-          out.misfit.flagged_z = 0.0;
-          std::ostringstream warn;
-          warn << "model misfit: " << term.value << " % of the judged virtual points lie in "
-               << "front of the direct surface (limit " << 100.0 * o.misfit.max_free_space_share
-               << " %): the model does not fit this capture";
-          Log(LogLevel::kWarning, warn.str());
-        }
       }
       if (const auto gate = internal::CheckFreeSpace(fs, o.gates))
         out = internal::Fail(out, gate->termination, gate->reason);

@@ -195,7 +195,6 @@ std::string MisfitOptions::Validate() const {
   c.AtLeast(tile_bins, 1, "tile_bins");
   c.AtLeast(min_groups, 2, "min_groups");
   c.AtLeast(floor_blocks, 2, "floor_blocks");
-  c.InHalfOpenUnit(max_free_space_share, "max_free_space_share");
   c.Require(floor_band_m > 0.0 && floor_band_m <= 0.5, "floor_band_m", "must be in (0, 0.5] m");
   c.AtLeast(glass_refractive_index, 1.0, "glass_refractive_index");
   c.AtLeast(glass_group_index, 1.0, "glass_group_index");

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "mirrorcal/geometry/frames.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/datasets/scene_grid.hpp"
 #include "mirrorcal/datasets/simulated_calibration.hpp"
@@ -105,6 +106,68 @@ TEST(CalibrationOnSimulator, NoiseFreeScenesCalibrateWithoutBias) {
         EXPECT_LT(t.shift_translation_mm, calib::MisfitOptions().min_translation_mm) << t.name;
       }
   }
+}
+
+// Issue 10 point 4: under a departure the estimator does not absorb, the result says so. A 4 mm
+// second-surface glass moves grid scene 0's estimate 13 mm, and the check flags it
+// (mirror_glass); the same scene and scene 5 without glass are not flagged. (With glass, scene
+// 5 ends 54 mm off and is NOT flagged: stage 7's minimum keeps only the pairs that agree with
+// it; docs/accuracy.md, "Model misfit". Not asserted: it is the open case.)
+TEST(CalibrationOnSimulator, ModelCheckFlagsSecondSurfaceGlassAndNotTheCleanScene) {
+  datasets::CellConfig glass = datasets::DefaultCell();
+  glass.simulation.mirror_glass.thickness_m = 0.004;
+  struct Case {
+    int index;
+    bool with_glass;
+  };
+  for (const Case c : {Case{0, true}, Case{0, false}, Case{5, false}}) {
+    const datasets::CellConfig cell = c.with_glass ? glass : datasets::DefaultCell();
+    const datasets::SceneSample scene =
+        datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, c.index)[0];
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});
+    const calib::CalibrationSummary s =
+        calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+    ASSERT_TRUE(s.success) << s.failure_reason << " " << datasets::Describe(scene);
+    ASSERT_TRUE(s.misfit.computed) << datasets::Describe(scene);
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+    if (c.with_glass) {
+      EXPECT_GT(e.translation_m, 0.005) << datasets::Describe(scene);  // a wrong figure ...
+      EXPECT_TRUE(s.misfit.flagged)                                     // ... that says so
+          << "glass, " << e.translation_m * 1e3 << " mm off, max |z| " << s.misfit.max_abs_z
+          << " (" << s.misfit.worst << ") " << datasets::Describe(scene);
+    } else {
+      EXPECT_LT(e.translation_m, 0.001) << datasets::Describe(scene);
+      EXPECT_FALSE(s.misfit.flagged) << s.misfit.flagged_term << " z " << s.misfit.flagged_z
+                                     << " " << datasets::Describe(scene);
+    }
+  }
+}
+
+// A range scale s about the sensor is absorbed, in the sensor's own metric: the sensed world is
+// the true one scaled by (1 + s) about B's origin, and the reflection about (n, (1 + s) d) maps
+// the scaled virtual cloud onto the scaled direct one; no mirror calibration can see the
+// sensor's scale without an external length. The estimate is within the accuracy targets of
+// that effective plane (measured, scene 0: 0.0034 deg / 0.24 mm) while 2.7 mm (2 s d) from the
+// true one, and the check does not call it a misfit.
+TEST(CalibrationOnSimulator, RangeScaleIsAbsorbedIntoTheEffectivePlane) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  const double s_range = 0.001;
+  cell.simulation.range_error.scale = s_range;
+  const datasets::SceneSample scene =
+      datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 0)[0];
+  const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});
+  const calib::CalibrationSummary s =
+      calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+  ASSERT_TRUE(s.success) << s.failure_reason;
+  const geometry::Plane truth = sim.true_plane.Canonical();
+  const geometry::Plane effective = geometry::MakePlane(truth.n, (1.0 + s_range) * truth.d);
+  const geometry::MirrorError to_truth = geometry::ComputeMirrorError(s.plane, truth);
+  const geometry::MirrorError to_effective = geometry::ComputeMirrorError(s.plane, effective);
+  EXPECT_GT(to_truth.translation_m, 0.0015);
+  EXPECT_LT(to_effective.translation_m, 0.001);
+  EXPECT_LT(to_effective.rotation_rad, 0.03 * kDegToRad);
+  ASSERT_TRUE(s.misfit.computed);
+  EXPECT_FALSE(s.misfit.flagged) << s.misfit.flagged_term << " z " << s.misfit.flagged_z;
 }
 
 TEST(CalibrationOnSimulator, DenseRefinementUsesEveryPointAndRemovesMoreBias) {

@@ -158,6 +158,9 @@ TEST(ModelCheck, OptionsValidateNamesTheField) {
   o = MisfitOptions();
   o.min_radius_mm = -1.0;
   EXPECT_NE(o.Validate().find("min_radius_mm"), std::string::npos);
+  o = MisfitOptions();
+  o.floor_band_m = 0.0;
+  EXPECT_NE(o.Validate().find("floor_band_m"), std::string::npos);
 }
 
 }  // namespace

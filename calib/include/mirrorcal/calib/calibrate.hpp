@@ -111,7 +111,10 @@ struct MisfitTerm {
   /// tilts_<i>_<j>_{normal_a,normal_b,offset,radius}: scan j's own refit of the mirror (normal
   /// tangent components, d) and r minus scan i's; or one effect at a time, its size with the
   /// mirror and r free: range_bias, range_scale, tilt_axis_x, tilt_axis_z, encoder_offset,
-  /// mirror_bow_height, mirror_bow_width, mirror_glass.
+  /// mirror_bow_height, mirror_bow_width, mirror_glass; surfaces_{normal_a,normal_b,offset}:
+  /// the refit on the virtual points off the floor minus the refit on those on it;
+  /// floor_tilt_about_y; free_space_in_front (reported, not judged, no std: the share of the
+  /// free-space gate's judged virtual points in front of the direct surface, %).
   std::string name;
   std::string unit;    ///< of value and std: mm, ppm, deg
   double value = 0.0;

@@ -279,7 +279,8 @@ struct MisfitOptions {
   /// The floor-tilt statistic's jackknife: runs of consecutive direct points (image rows).
   int floor_blocks = 64;
   /// The statistics that enter the verdict, by family: "tilts" (the reflection scans' own
-  /// refits of (n, d, r) against each other), and the one-effect-at-a-time terms range_bias,
+  /// refits of (n, d, r) against each other), "surfaces" (the virtual points on the floor and
+  /// off it refit (n, d, r) apart, against each other), and the one-effect-at-a-time terms range_bias,
   /// range_scale, tilt_axis_x, tilt_axis_z, encoder_offset, mirror_bow_height,
   /// mirror_bow_width, mirror_glass, and floor_tilt_about_y (the direct scan's floor leaning
   /// about the tilt axis: an encoder zero offset). The others are reported, not judged:
@@ -291,12 +292,6 @@ struct MisfitOptions {
   /// The surfaces' split ("surfaces" family): a virtual point's pair is on the floor when its
   /// direct point lies within this of the cell's floor (m), (0, 0.5].
   double floor_band_m = 0.01;
-  /// The free-space test (not a z-test: a share): more than this share of the virtual points
-  /// the free-space gate judges (GateOptions::free_space_gate_m) in front of the direct
-  /// surface flags a misfit ("free_space_in_front"), whatever the pair statistics say. Clean
-  /// captures: 0.4-0.7 %; a wrong plane the pairs agree with (4 mm glass): 5 %
-  /// (docs/accuracy.md). 0 turns it off; in [0, 1).
-  double max_free_space_share = 0.02;
   /// The glass term's shape: a sheet of this phase and group index (soda-lime glass 1.5).
   double glass_refractive_index = 1.5;
   double glass_group_index = 1.5;

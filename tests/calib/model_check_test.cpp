@@ -54,7 +54,10 @@ TEST(ModelCheck, TestedStatisticsAreZeroWithinTheLimitOnCleanCaptures) {
                                    << s.misfit.max_abs_z;
     int tested = 0;
     for (const MisfitTerm& t : s.misfit.terms) {
-      EXPECT_GT(t.std, 0.0) << t.name;
+      // Every statistic has its jackknife std but the free-space share (reported, no std).
+      if (t.name != "free_space_in_front") {
+        EXPECT_GT(t.std, 0.0) << t.name;
+      }
       if (!t.tested) continue;
       ++tested;
       EXPECT_LT(std::abs(t.z()), defaults.z_limit) << "seed " << seed << ": " << t.name << " "

@@ -268,7 +268,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       // minimum that moved to absorb a departure keeps the pairs that agree with it and drops
       // the structure that does not, which is left in space the direct scan saw empty (4 mm
       // glass, grid scenes 5 and 6: 5.1 and 6.1 %, 54 and 62 mm off). Not a test: clean
-      // captures read 0.2-5.7 % (occlusion edges; docs/accuracy.md, "Model misfit").
+      // captures read 0.17-5.7 % (occlusion edges; docs/accuracy.md, "Model misfit").
       if (out.misfit.computed) {
         MisfitTerm term;
         term.name = "free_space_in_front";

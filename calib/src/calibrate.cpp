@@ -263,6 +263,20 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       os << "free space: " << fs.consistent << " consistent, " << fs.in_front << " in front, "
          << fs.behind << " behind of " << X.cols() << " virtual points";
       Log(LogLevel::kDebug, os.str());
+      // Reported with the model check, not judged: the share of the judged virtual points in
+      // front of the direct surface. The pair statistics see only the pairs stage 7 kept; a
+      // minimum that moved to absorb a departure keeps the pairs that agree with it and drops
+      // the structure that does not, which is left in space the direct scan saw empty (4 mm
+      // glass, grid scenes 5 and 6: 5.1 and 6.1 %, 54 and 62 mm off). Not a test: clean
+      // captures read 0.17-5.7 % (occlusion edges; docs/accuracy.md, "Model misfit").
+      if (out.misfit.computed) {
+        MisfitTerm term;
+        term.name = "free_space_in_front";
+        term.unit = "%";
+        term.value = 100.0 * out.free_space_contradiction;
+        term.tested = false;
+        out.misfit.terms.push_back(term);
+      }
       if (const auto gate = internal::CheckFreeSpace(fs, o.gates))
         out = internal::Fail(out, gate->termination, gate->reason);
     }

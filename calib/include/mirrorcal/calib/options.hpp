@@ -279,15 +279,19 @@ struct MisfitOptions {
   /// The floor-tilt statistic's jackknife: runs of consecutive direct points (image rows).
   int floor_blocks = 64;
   /// The statistics that enter the verdict, by family: "tilts" (the reflection scans' own
-  /// refits of (n, d, r) against each other), and the one-effect-at-a-time terms range_bias,
+  /// refits of (n, d, r) against each other), "surfaces" (the virtual points on the floor and
+  /// off it refit (n, d, r) apart, against each other), and the one-effect-at-a-time terms range_bias,
   /// range_scale, tilt_axis_x, tilt_axis_z, encoder_offset, mirror_bow_height,
   /// mirror_bow_width, mirror_glass, and floor_tilt_about_y (the direct scan's floor leaning
   /// about the tilt axis: an encoder zero offset). The others are reported, not judged:
   /// encoder_offset's column is nearly a turn of the mirror (|z| ~ 10 on clean captures),
   /// range_scale's nearly the offset's.
-  std::vector<std::string> tested = {"tilts", "tilt_axis_x", "tilt_axis_z", "range_bias",
+  std::vector<std::string> tested = {"tilts", "surfaces", "tilt_axis_x", "tilt_axis_z", "range_bias",
                                      "mirror_bow_height", "mirror_bow_width", "mirror_glass",
                                      "floor_tilt_about_y"};
+  /// The surfaces' split ("surfaces" family): a virtual point's pair is on the floor when its
+  /// direct point lies within this of the cell's floor (m), (0, 0.5].
+  double floor_band_m = 0.01;
   /// The glass term's shape: a sheet of this phase and group index (soda-lime glass 1.5).
   double glass_refractive_index = 1.5;
   double glass_group_index = 1.5;

@@ -84,6 +84,20 @@ Points3 StrideSubsample(const Points3& points, Eigen::Index max_points) {
 
 namespace {
 
+// fn(i, p, idx, d2) for every finite column p of `points`, on `threads`; each worker owns the
+// neighbour buffers it passes (the normals' searches), so nothing depends on the thread count.
+template <class Fn>
+void ForEachFinite(const Points3& points, int threads, Fn fn) {
+  ParallelFor(points.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
+    std::vector<int> idx;
+    std::vector<double> d2;
+    for (Eigen::Index i = begin; i < end; ++i) {
+      const Vec3 p = points.col(i);
+      if (p.allFinite()) fn(i, p, idx, d2);
+    }
+  });
+}
+
 // PCA of the first `m` neighbours of a point: the normal (eigenvector of the smallest
 // eigenvalue, oriented toward the viewpoint) and the eigenvalues, ascending.
 void FitNeighbourhood(const KdTree& tree, const std::vector<int>& idx, std::size_t m,
@@ -110,19 +124,14 @@ Points3 EstimateNormals(const Points3& points, const KdTree& tree, int k, const 
   Points3 normals =
       Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   if (planarity) planarity->assign(points.cols(), 1.0);
-  ParallelFor(points.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
-    std::vector<int> idx;
-    std::vector<double> d2;
-    for (Eigen::Index i = begin; i < end; ++i) {
-      const Vec3 p = points.col(i);
-      if (!p.allFinite()) continue;
-      tree.KNearest(p, k, &idx, &d2);
-      if (idx.size() < 3) continue;
-      Vec3 n, ev;
-      FitNeighbourhood(tree, idx, idx.size(), p, viewpoint, &n, &ev);
-      normals.col(i) = n;
-      if (planarity) (*planarity)[i] = ev.sum() > 0.0 ? ev(0) / ev.sum() : 1.0;
-    }
+  ForEachFinite(points, threads, [&](Eigen::Index i, const Vec3& p, std::vector<int>& idx,
+                                      std::vector<double>& d2) {
+    tree.KNearest(p, k, &idx, &d2);
+    if (idx.size() < 3) return;
+    Vec3 n, ev;
+    FitNeighbourhood(tree, idx, idx.size(), p, viewpoint, &n, &ev);
+    normals.col(i) = n;
+    if (planarity) (*planarity)[i] = ev.sum() > 0.0 ? ev(0) / ev.sum() : 1.0;
   });
   return normals;
 }
@@ -134,21 +143,16 @@ Points3 EstimateNormalsRadius(const Points3& points, const KdTree& tree, double 
   Points3 normals =
       Points3::Constant(3, points.cols(), std::numeric_limits<double>::quiet_NaN());
   normal_std->assign(points.cols(), std::numeric_limits<double>::infinity());
-  ParallelFor(points.cols(), threads, [&](Eigen::Index begin, Eigen::Index end) {
-    std::vector<int> idx;
-    std::vector<double> d2;
-    for (Eigen::Index i = begin; i < end; ++i) {
-      const Vec3 p = points.col(i);
-      if (!p.allFinite()) continue;
-      tree.KNearest(p, max_neighbours, &idx, &d2);
-      std::size_t m = 0;
-      while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
-      if (m < 5) continue;
-      Vec3 n, ev;
-      FitNeighbourhood(tree, idx, m, p, viewpoint, &n, &ev);
-      normals.col(i) = n;
-      (*normal_std)[i] = std::sqrt(std::max(0.0, ev(0)) / static_cast<double>(m));
-    }
+  ForEachFinite(points, threads, [&](Eigen::Index i, const Vec3& p, std::vector<int>& idx,
+                                      std::vector<double>& d2) {
+    tree.KNearest(p, max_neighbours, &idx, &d2);
+    std::size_t m = 0;
+    while (m < idx.size() && d2[m] <= radius_m * radius_m) ++m;
+    if (m < 5) return;
+    Vec3 n, ev;
+    FitNeighbourhood(tree, idx, m, p, viewpoint, &n, &ev);
+    normals.col(i) = n;
+    (*normal_std)[i] = std::sqrt(std::max(0.0, ev(0)) / static_cast<double>(m));
   });
   return normals;
 }

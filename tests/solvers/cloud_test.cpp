@@ -24,6 +24,26 @@ Points3 RandomCloud(int n, std::uint64_t seed) {
   return P;
 }
 
+// The integer voxel coordinates of p, and the brute-force grouping the VoxelDownsample tests
+// compare with: per voxel the sum of its finite members in input order and their count.
+using VoxelKey = std::array<long, 3>;
+VoxelKey KeyOf(const Vec3& p, double voxel) {
+  return {static_cast<long>(std::floor(p.x() / voxel)),
+          static_cast<long>(std::floor(p.y() / voxel)),
+          static_cast<long>(std::floor(p.z() / voxel))};
+}
+std::map<VoxelKey, std::pair<Vec3, int>> BruteForceVoxels(const Points3& P, double voxel) {
+  std::map<VoxelKey, std::pair<Vec3, int>> cells;
+  for (Eigen::Index i = 0; i < P.cols(); ++i) {
+    if (!P.col(i).allFinite()) continue;
+    // Vec3::Zero() explicitly: Eigen does not zero a default-constructed vector.
+    auto& c = cells.try_emplace(KeyOf(P.col(i), voxel), Vec3::Zero(), 0).first->second;
+    c.first += P.col(i);
+    ++c.second;
+  }
+  return cells;
+}
+
 TEST(KdTree, MatchesBruteForce) {
   Points3 P = RandomCloud(2000, 1);
   P.col(17).setConstant(NAN);  // skipped, never returned
@@ -76,25 +96,13 @@ TEST(VoxelDownsample, CentroidPerOccupiedVoxelSortedByKeyAgainstBruteForce) {
   Points3 P = RandomCloud(5000, 5);
   P.col(3).setConstant(NAN);
   const double voxel = 0.25;
-  // Brute force: group by the integer voxel coordinates.
-  std::map<std::array<long, 3>, std::pair<Vec3, int>> cells;
-  for (Eigen::Index i = 0; i < P.cols(); ++i) {
-    if (!P.col(i).allFinite()) continue;
-    const std::array<long, 3> key = {static_cast<long>(std::floor(P(0, i) / voxel)),
-                                     static_cast<long>(std::floor(P(1, i) / voxel)),
-                                     static_cast<long>(std::floor(P(2, i) / voxel))};
-    auto& c = cells.try_emplace(key, Vec3::Zero(), 0).first->second;  // Eigen does not zero
-    c.first += P.col(i);
-    ++c.second;
-  }
+  std::map<VoxelKey, std::pair<Vec3, int>> cells = BruteForceVoxels(P, voxel);
   const Points3 V = VoxelDownsample(P, voxel);
   ASSERT_EQ(V.cols(), static_cast<Eigen::Index>(cells.size()));
   // Every output is the centroid of exactly one voxel (the order is by packed key).
-  std::set<std::array<long, 3>> seen;
+  std::set<VoxelKey> seen;
   for (Eigen::Index j = 0; j < V.cols(); ++j) {
-    const std::array<long, 3> key = {static_cast<long>(std::floor(V(0, j) / voxel)),
-                                     static_cast<long>(std::floor(V(1, j) / voxel)),
-                                     static_cast<long>(std::floor(V(2, j) / voxel))};
+    const VoxelKey key = KeyOf(V.col(j), voxel);
     ASSERT_TRUE(cells.count(key)) << j;
     EXPECT_TRUE(seen.insert(key).second) << "voxel emitted twice";
     const auto& c = cells[key];
@@ -116,16 +124,7 @@ TEST(VoxelDownsample, BitForBitTheOrderedCentroidsOfAStableSort) {
     P.row(2) *= 0.01;  // a thin slab: few z voxels
     P.rightCols(5000) = P.leftCols(5000);  // repeated points share voxels
     P.col(7).setConstant(NAN);
-    std::map<std::array<long, 3>, std::pair<Vec3, int>> cells;
-    for (Eigen::Index i = 0; i < P.cols(); ++i) {
-      if (!P.col(i).allFinite()) continue;
-      const std::array<long, 3> key = {static_cast<long>(std::floor(P(0, i) / voxel)),
-                                       static_cast<long>(std::floor(P(1, i) / voxel)),
-                                       static_cast<long>(std::floor(P(2, i) / voxel))};
-      auto& c = cells.try_emplace(key, Vec3::Zero(), 0).first->second;
-      c.first += P.col(i);
-      ++c.second;
-    }
+    const std::map<VoxelKey, std::pair<Vec3, int>> cells = BruteForceVoxels(P, voxel);
     const Points3 V = VoxelDownsample(P, voxel);
     ASSERT_EQ(V.cols(), static_cast<Eigen::Index>(cells.size())) << voxel;
     Eigen::Index j = 0;

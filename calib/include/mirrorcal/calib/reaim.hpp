@@ -125,10 +125,9 @@ struct ReaimedCalibration {
 
 /// Captures at `first_tilts_rad`, calibrates, and when that fails with no overlap or by the
 /// free-space gate (a capture aimed through the nominal mirror at a mirror far from it),
-/// estimates
-/// the mirror coarsely, re-aims the tilts through it (ReaimedTilts), captures again and
-/// calibrates the second capture from the coarse plane (the problem's nominal_mirror moved onto
-/// it, datasets::MirrorOnPlane). A failed coarse estimate leaves the first result, its reason
+/// estimates the mirror coarsely, re-aims the tilts through it (ReaimedTilts), captures again
+/// and calibrates the second capture from the coarse plane (the problem's nominal_mirror moved
+/// onto it, datasets::MirrorOnPlane). A failed coarse estimate leaves the first result, its reason
 /// extended by the coarse estimate's. `make_problem` turns a capture into the problem
 /// (MakeCalibrationProblem with the cell).
 ReaimedCalibration CalibrateWithReaim(

@@ -215,6 +215,33 @@ bool Invert(const Eigen::Matrix4d& F, Eigen::Matrix4d* C) {
   return true;
 }
 
+// The oracle's one Gauss-Newton step from the truth over the residuals `res` (true association
+// and normals): each residual's reflection and direct parts as chosen, or with estimated
+// normals (pca_half > 0) the tilted residual against the noisy direct scan's planes. False when
+// there is no residual or the normal equations are singular.
+bool OracleStep(const std::vector<Residual>& res, bool direct_noise, bool reflection_noise,
+                int pca_half, Eigen::Vector4d* delta) {
+  Eigen::Matrix4d A = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d b = Eigen::Vector4d::Zero();
+  for (const Residual& e : res) {
+    if (pca_half > 0) {
+      // Estimated normals: the direct scan is the noisy one (its noise is in m_hat and q).
+      if (!e.hat_ok) continue;
+      const double r = reflection_noise ? e.e_hat_noisy_tilted : e.e_hat_clean_tilted;
+      A.noalias() += e.J_hat.transpose() * e.J_hat;
+      b.noalias() += r * e.J_hat.transpose();
+      continue;
+    }
+    const double r = (reflection_noise ? e.e_tilted : 0.0) + (direct_noise ? e.e_direct : 0.0);
+    A.noalias() += e.J.transpose() * e.J;
+    b.noalias() += r * e.J.transpose();
+  }
+  Eigen::Matrix4d A_inv;
+  if (res.empty() || !Invert(A, &A_inv)) return false;
+  *delta = -A_inv * b;
+  return true;
+}
+
 }  // namespace
 
 InformationBound ComputeInformationBound(const datasets::SimulatedCalibration& sim) {
@@ -277,24 +304,7 @@ OracleError ComputeOracleError(const datasets::SimulatedCalibration& noise_free,
                                bool reflection_noise, int pca_half) {
   OracleError out;
   const std::vector<Residual> res = CollectResiduals(noise_free, &noisy, pca_half);
-  Eigen::Matrix4d A = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d b = Eigen::Vector4d::Zero();
-  for (const Residual& e : res) {
-    if (pca_half > 0) {
-      // Estimated normals: the direct scan is the noisy one (its noise is in m_hat and q).
-      if (!e.hat_ok) continue;
-      const double r = reflection_noise ? e.e_hat_noisy_tilted : e.e_hat_clean_tilted;
-      A.noalias() += e.J_hat.transpose() * e.J_hat;
-      b.noalias() += r * e.J_hat.transpose();
-      continue;
-    }
-    const double r = (reflection_noise ? e.e_tilted : 0.0) + (direct_noise ? e.e_direct : 0.0);
-    A.noalias() += e.J.transpose() * e.J;
-    b.noalias() += r * e.J.transpose();
-  }
-  Eigen::Matrix4d A_inv;
-  if (res.empty() || !Invert(A, &A_inv)) return out;
-  out.delta = -A_inv * b;
+  if (!OracleStep(res, direct_noise, reflection_noise, pca_half, &out.delta)) return out;
   out.rotation_error_rad = 2.0 * out.delta.head<2>().norm();
   out.ok = out.delta.allFinite();
   return out;
@@ -305,15 +315,8 @@ FusionCheck ComputeFusionCheck(const datasets::SimulatedCalibration& truth,
                                const geometry::Plane& estimate, double estimate_radius_m) {
   FusionCheck out;
   const std::vector<Residual> res = CollectResiduals(truth, &sensed);
-  Eigen::Matrix4d A = Eigen::Matrix4d::Zero();
-  Eigen::Vector4d b = Eigen::Vector4d::Zero();
-  for (const Residual& e : res) {
-    A.noalias() += e.J.transpose() * e.J;
-    b.noalias() += (e.e_tilted + e.e_direct) * e.J.transpose();
-  }
-  Eigen::Matrix4d A_inv;
-  if (res.empty() || !Invert(A, &A_inv)) return out;
-  const Eigen::Vector4d x_eff = -A_inv * b;
+  Eigen::Vector4d x_eff;  // the oracle step from the truth, both scans as sensed
+  if (!OracleStep(res, true, true, 0, &x_eff)) return out;
   const geometry::Plane front = truth.true_plane.Canonical();
   out.effective_plane = geometry::PlanePlus(front, x_eff.head<3>()).Canonical();
   out.effective_radius_m = truth.true_radius_m + x_eff(3);

@@ -105,7 +105,7 @@ std::string Summary(const Request& r, const pipeline::FusedCloud& fused,
   std::ostringstream os;
   const char* frame = pipeline::FusionFrameName(fused.frame);
   if (r.json) {
-    os << "{\"command\": \"apply\", \"calibration\": " << datasets::JsonString(r.calibration_path)
+    os << "{\"command\": \"apply\", \"success\": true, \"calibration\": " << datasets::JsonString(r.calibration_path)
        << ", \"capture\": " << datasets::JsonString(r.capture_dir)
        << ", \"cell\": " << datasets::JsonString(r.cell_path)
        << ", \"out\": " << datasets::JsonString(r.out) << ", \"frame\": \"" << frame

@@ -184,7 +184,7 @@ int RunPlanTilts(const std::string& cell_path, int count, double spacing_deg, bo
       for (std::size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + Num(v[i] * kRadToDeg, 10);
       return s + "]";
     };
-    os << "{\n  \"cell\": " << datasets::JsonString(cell.name) << ",\n"
+    os << "{\n  \"success\": " << (all_ok ? "true" : "false") << ",\n  \"cell\": " << datasets::JsonString(cell.name) << ",\n"
        << "  \"target_world_m\": [" << Num(X_w.x(), 10) << ", " << Num(X_w.y(), 10) << ", "
        << Num(X_w.z(), 10) << "],\n"
        << "  \"tilt_resolution_deg\": " << Num(cell.tilt.resolution_rad * kRadToDeg, 10) << ",\n"

@@ -340,7 +340,7 @@ int Run(const Request& r) {
   pipeline::WriteOcclusionBevPng((out / kBevName).string(), fused.points, det, &plan);
 
   std::ostringstream js;
-  js << "{\"schema\": \"mirrorcal-occlusions\", \"schema_version\": 1"
+  js << "{\"schema\": \"mirrorcal-occlusions\", \"schema_version\": 1, \"success\": true"
      << ", \"mirrorcal_version\": " << datasets::JsonString(MIRRORCAL_VERSION)
      << ", \"cell\": " << datasets::JsonString(r.cell_path) << ", \"calibrations\": [";
   for (std::size_t i = 0; i < r.calibrations.size(); ++i)

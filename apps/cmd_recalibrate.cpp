@@ -242,7 +242,7 @@ int RunHistory(const CalibrationArgs& a) {
   const auto journal = state.Journal();
   if (a.json) {
     std::ostringstream os;
-    os << "{\"installed\": [";
+    os << "{\"success\": true, \"installed\": [";
     for (std::size_t i = 0; i < history.size(); ++i)
       os << (i ? ", " : "") << "{\"seq\": " << history[i].seq << ", \"utc\": "
          << datasets::JsonString(history[i].utc) << ", \"reason\": "

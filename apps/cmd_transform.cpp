@@ -105,7 +105,7 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
   const double n[3] = {t.plane.n.x(), t.plane.n.y(), t.plane.n.z()};
   std::ostringstream os;
   if (json) {
-    os << "{\"command\": \"transform\", \"calibration\": " << datasets::JsonString(path)
+    os << "{\"command\": \"transform\", \"success\": true, \"calibration\": " << datasets::JsonString(path)
        << ", \"mirror_index\": " << t.mirror_index
        << ", \"tilt_deg\": " << Num(t.theta_rad * kRadToDeg)
        << ", \"physical_tilt_rad\": " << Num(t.phi_rad)

@@ -155,6 +155,8 @@ datasets::Document ResultDoc(const RecalibrateResult& r) {
   Doc d{&doc};
   d.Str("schema", "mirrorcal-recalibrate").Int("schema_version", 1);
   d.Str("utc", r.utc).Str("outcome", ToString(r.outcome)).Int("gate", r.gate);
+  // success: the night ended as planned (exit 0: unchanged or installed), as in every --json.
+  d.Bool("success", ExitCode(r.outcome, r.gate) == 0);
   d.Int("exit_code", ExitCode(r.outcome, r.gate)).Str("reason", r.reason);
   d.Str("current_hash_before", r.current_hash_before).Str("current_hash_after", r.current_hash_after);
   d.Str("installed", r.installed_path);

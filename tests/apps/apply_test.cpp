@@ -188,6 +188,7 @@ TEST_F(ApplyTest, TrueCalibrationPutsFloorOnFloorAndRobotOnRobot) {
   ASSERT_EQ(rec.size(), static_cast<std::size_t>(world.points.cols()));
   EXPECT_EQ(doc["points"].as<std::size_t>(), rec.size());
   EXPECT_EQ(doc["frame"].as<std::string>(), "world");
+  EXPECT_TRUE(doc["success"].as<bool>());  // the --json contract of every command
   std::array<std::size_t, 4> counts{};
   double worst = 0.0;
   for (std::size_t i = 0; i < rec.size(); ++i) {
@@ -284,6 +285,7 @@ TEST(Transform, MatrixIsTheLibrarysCompositionWithDeterminantMinusOne) {
                                 "--json"}),
               0);
     const YAML::Node doc = YAML::Load(::testing::internal::GetCapturedStdout());
+    EXPECT_TRUE(doc["success"].as<bool>());
     const Mat4 H_S = geometry::TiltTransform(tilt_deg * kDegToRad, 0.0612);
     const Mat4 expect = geometry::ReflectionMatrix(plane) * H_S;
     Mat4 got, tilted;

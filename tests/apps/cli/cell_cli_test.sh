@@ -31,6 +31,7 @@ import json, sys
 plan = json.load(open(sys.argv[1]))
 n = int(sys.argv[2])
 assert len(plan["mirrors"]) == n, plan
+assert plan["success"] is True, plan
 for m in plan["mirrors"]:
     assert m["ok"], m
     assert len(m["tilts_deg"]) == 2, m

@@ -34,6 +34,7 @@ grep -q "boxes detected: " "$work/out1.txt"
 $py - "$work/out1/occlusions.json" "$work/cap/scan_000.truth.pcd" "$work/out1/detections.json" <<'PY'
 import json, math, struct, sys
 doc = json.load(open(sys.argv[1]))
+assert doc["success"] is True, doc
 assert doc["schema"] == "mirrorcal-occlusions", doc["schema"]
 det = doc["detections"]
 boxes = det["boxes"]

@@ -40,7 +40,7 @@ grep -q '^schema: mirrorcal-calibration' "$state/current.yaml"
 # 2.
 before=$(state_hash)
 expect 0 "$bin" recalibrate --cell "$cell" --state-dir "$state" --json
-/usr/bin/env python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); assert d["outcome"]=="unchanged" and d["exit_code"]==0, d' "$work/out"
+/usr/bin/env python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); assert d["outcome"]=="unchanged" and d["exit_code"]==0 and d["success"] is True, d' "$work/out"
 [ "$(state_hash)" = "$before" ]
 
 # 3. Another job holds the lock (flock(1) from util-linux, in a subshell that holds it for up to
@@ -49,10 +49,12 @@ expect 0 "$bin" recalibrate --cell "$cell" --state-dir "$state" --json
 if command -v flock > /dev/null; then
   ( flock -n 9 && sleep 60 ) 9> "$state/lock" &
   holder=$!
-  for _ in $(seq 50); do  # until the holder has the lock
-    flock -n "$state/lock" true 2> /dev/null || break
+  held=0
+  for _ in $(seq 600); do  # until the holder has the lock (up to 60 s on a loaded machine)
+    flock -n "$state/lock" true 2> /dev/null || { held=1; break; }
     sleep 0.1
   done
+  [ "$held" -eq 1 ] || { echo "the lock holder did not take the lock within 60 s"; exit 1; }
   expect 5 "$bin" recalibrate --cell "$cell" --state-dir "$state" --simulate-drift-deg 0.3
   kill -0 "$holder" 2> /dev/null || { echo "the second job waited for the lock to be released"; exit 1; }
   pkill -P "$holder" 2> /dev/null || true  # the sleep, if the subshell did not exec it

@@ -359,6 +359,18 @@ std::string Degrees(const std::vector<double>& tilts_rad) {
 
 }  // namespace
 
+bool ShouldReaim(const CalibrationSummary& first, const CalibrationOptions& options,
+                 const ReaimOptions& reaim) {
+  if (first.success || !reaim.enabled) return false;
+  // A first capture with no overlap, or one whose plane the free-space gate rejected (a capture
+  // aimed through the nominal mirror at a mirror far from it; +15 deg tip, -5 deg yaw, seed 2:
+  // a right plane, 0.021 deg off, judged 35.1 % contradicted, limit 35 %).
+  const bool free_space_rejected =
+      first.termination == geometry::Termination::kNoConvergence &&
+      first.free_space_contradiction > options.gates.max_free_space_contradiction;
+  return first.termination == geometry::Termination::kNoOverlap || free_space_rejected;
+}
+
 ReaimedCalibration CalibrateWithReaim(const datasets::CellConfig& cell,
                                       const datasets::SceneState& state,
                                       const std::vector<double>& first_tilts_rad,
@@ -372,15 +384,7 @@ ReaimedCalibration CalibrateWithReaim(const datasets::CellConfig& cell,
   const CalibrationProblem first = MakeCalibrationProblem(cell, {out.capture});
   out.first = Calibrate(first, options);
   out.summary = out.first;
-  // Re-aimed: a first capture with no overlap, or one whose plane the free-space gate rejected
-  // (a capture aimed through the nominal mirror at a mirror far from it; +15 deg tip, -5 deg
-  // yaw, seed 2: a right plane, 0.021 deg off, judged 35.1 % contradicted, limit 35 %).
-  const bool free_space_rejected =
-      out.first.termination == geometry::Termination::kNoConvergence &&
-      out.first.free_space_contradiction > options.gates.max_free_space_contradiction;
-  if (out.first.success || !reaim.enabled ||
-      (out.first.termination != geometry::Termination::kNoOverlap && !free_space_rejected))
-    return out;
+  if (!ShouldReaim(out.first, options, reaim)) return out;
   out.coarse = EstimateMirrorCoarsely(first, options, reaim);
   if (!out.coarse.ok) {
     out.summary.failure_reason += "; no re-aim: the coarse estimate failed (" +

@@ -1066,10 +1066,10 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
       return false;
     }
     if (!solve("calibration")) return false;
-    if (!r.calibration.success && o.reaim.enabled &&
-        r.calibration.termination == geometry::Termination::kNoOverlap) {
-      // The tilts missed the cell: aim them through a coarse mirror from this capture, take the
-      // calibration capture again and calibrate that (calib/reaim.hpp).
+    if (ShouldReaim(r.calibration, o.calibration, o.reaim)) {
+      // The tilts missed the cell, or the free-space gate rejected the plane: aim them through a
+      // coarse mirror from this capture, take the calibration capture again and calibrate that
+      // (calib/reaim.hpp).
       const CoarseMirror coarse = EstimateMirrorCoarsely(problem, o.calibration, o.reaim);
       std::vector<double> reaimed;
       if (coarse.ok) {

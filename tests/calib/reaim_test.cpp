@@ -90,6 +90,36 @@ TEST(ReaimOptions, ValidateNamesTheField) {
   EXPECT_EQ(o.Validate().rfind("tilt_count:", 0), 0u);
 }
 
+// The one trigger of CalibrateWithReaim and the nightly job: no overlap, or the free-space
+// gate's rejection (a no-convergence failure whose contradicted share is over the limit); never
+// a success, another failure, a share at the limit, or with the re-aim disabled.
+TEST(ShouldReaim, NoOverlapOrTheFreeSpaceGateAndNothingElse) {
+  const CalibrationOptions o;
+  const ReaimOptions on;
+  ReaimOptions off;
+  off.enabled = false;
+  const double limit = o.gates.max_free_space_contradiction;
+  CalibrationSummary s;
+  s.success = false;
+  s.termination = geometry::Termination::kNoOverlap;
+  EXPECT_TRUE(ShouldReaim(s, o, on));
+  EXPECT_FALSE(ShouldReaim(s, o, off));
+  s.termination = geometry::Termination::kNoConvergence;
+  s.free_space_contradiction = limit + 0.01;
+  EXPECT_TRUE(ShouldReaim(s, o, on));
+  EXPECT_FALSE(ShouldReaim(s, o, off));
+  s.free_space_contradiction = limit;  // at the limit the gate passes: another reason failed it
+  EXPECT_FALSE(ShouldReaim(s, o, on));
+  s.free_space_contradiction = limit + 0.01;
+  s.termination = geometry::Termination::kInitialisationFailed;
+  EXPECT_FALSE(ShouldReaim(s, o, on));
+  s.termination = geometry::Termination::kResidualTooHigh;
+  EXPECT_FALSE(ShouldReaim(s, o, on));
+  s.success = true;
+  s.termination = geometry::Termination::kConverged;
+  EXPECT_FALSE(ShouldReaim(s, o, on));
+}
+
 TEST(AutoReflectionTilts, ThroughTheNominalPlaneEqualsTheNominalTilts) {
   const datasets::CellConfig cell = datasets::DefaultCell();
   const datasets::SceneState state = datasets::SceneState::FromCell(cell);

@@ -50,6 +50,13 @@ struct ReaimOptions {
   std::string Validate() const;
 };
 
+/// Whether a failed calibration calls for a re-aimed capture: it failed with no overlap (the
+/// tilts missed the cell), or the free-space gate rejected its plane (a capture aimed through the
+/// nominal mirror at a mirror far from it). The one trigger of CalibrateWithReaim and of the
+/// nightly job (RunRecalibration), so that both re-aim on the same failures.
+bool ShouldReaim(const CalibrationSummary& first, const CalibrationOptions& options,
+                 const ReaimOptions& reaim);
+
 /// A coarse mirror estimated from a capture the calibration could not use.
 struct CoarseMirror {
   bool ok = false;

@@ -84,6 +84,25 @@ void CheckCalibrationMatchesCell(const calib::LoadedCalibration& c, const std::s
        << " mm): a calibration of another cell or mirror";
     throw InputError(path, "mirror", os.str());
   }
+  // The fusion corrects the returns for the cell's glass; a plane calibrated for another glass
+  // (or none) is another surface's estimate.
+  const geometry::MirrorGlass cell_glass =
+      cell.mirrors[c.mirror_index].glass.value_or(geometry::MirrorGlass{});
+  auto describe = [](const geometry::MirrorGlass& g) {
+    if (!g.enabled()) return std::string("none (first-surface)");
+    std::ostringstream os;
+    os << g.thickness_m * 1e3 << " mm, n " << g.refractive_index << ", n_g " << g.group_index;
+    return os.str();
+  };
+  const geometry::MirrorGlass& g = c.mirror_glass;
+  if (g.enabled() != cell_glass.enabled() ||
+      (g.enabled() && (std::abs(g.thickness_m - cell_glass.thickness_m) > 1e-9 ||
+                       std::abs(g.refractive_index - cell_glass.refractive_index) > 1e-9 ||
+                       std::abs(g.group_index - cell_glass.group_index) > 1e-9)))
+    throw InputError(path, "mirror.glass",
+                     "calibrated for glass " + describe(g) + ", but mirrors[" +
+                         std::to_string(c.mirror_index) + "].glass of " + cell_path + " is " +
+                         describe(cell_glass) + ": recalibrate with this cell");
 }
 
 }  // namespace mirrorcal::apps

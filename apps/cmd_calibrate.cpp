@@ -71,6 +71,11 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
     os << std::setprecision(4) << "  encoder zero offset " << s.encoder_offset_rad * kRadToDeg
        << " deg (std " << s.encoder_offset_std_rad * kRadToDeg << " deg)\n";
   }
+  if (s.mirror_glass.enabled())
+    os << std::setprecision(4) << "  second-surface glass (the cell's mirrors[i].glass) "
+       << s.mirror_glass.thickness_m * 1e3 << " mm, n " << s.mirror_glass.refractive_index
+       << ", n_g " << s.mirror_glass.group_index
+       << ": the plane is its front face; virtual points are corrected before H_real_virtual\n";
   os << "  H_real_virtual =\n";
   for (int r = 0; r < 4; ++r) {
     os << "    [";

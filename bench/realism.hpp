@@ -14,7 +14,7 @@ namespace mirrorcal::bench {
 // One departure from the model the estimator assumes, at a size a real cell shows
 // (docs/cell.md, "simulation:" and the tilt's true-unit keys).
 inline const char* const kRealismPresets =
-    "none, grazing, flying-pixels, range-error, range-bias, range-scale, glass, bow, tilt-radius, tilt-axis, encoder, "
+    "none, grazing, flying-pixels, range-error, range-bias, range-scale, glass, glass-known, glass-known-3mm, glass-known-5mm, bow, tilt-radius, tilt-axis, encoder, "
     "unorganised";
 
 inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
@@ -33,8 +33,16 @@ inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
     sim.range_error.bias_m = 0.001;
   } else if (name == "range-scale") {
     sim.range_error.scale = 0.001;
-  } else if (name == "glass") {
+  } else if (name == "glass") {  // the estimator does not know the glass
     sim.mirror_glass.thickness_m = 0.004;
+  } else if (name == "glass-known") {  // the cell file's nominal glass is the truth
+    sim.mirror_glass.thickness_m = 0.004;
+    for (datasets::MirrorConfig& m : cell->mirrors) m.glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  } else if (name == "glass-known-3mm" || name == "glass-known-5mm") {  // datasheet off by 1 mm
+    sim.mirror_glass.thickness_m = 0.004;
+    const double nominal = name == "glass-known-3mm" ? 0.003 : 0.005;
+    for (datasets::MirrorConfig& m : cell->mirrors)
+      m.glass = geometry::MirrorGlass{nominal, 1.5, 1.5};
   } else if (name == "bow") {
     sim.mirror_bow.sagitta_height_m = 0.0003;
   } else if (name == "tilt-radius") {
@@ -81,6 +89,12 @@ inline EffectivePlane GlassEffectivePlane(const datasets::SimulatedCalibration& 
   EffectivePlane out;
   const auto& glass = sim.cell.simulation.mirror_glass;
   if (!(glass.thickness_m > 0.0)) return out;
+  // The calibration corrects for the cell's nominal glass (mirrors[0].glass, same indices in the
+  // presets): delta_i is linear in t, so what is left is the glass of the thickness difference.
+  const double nominal_t =
+      sim.cell.mirrors.empty() || !sim.cell.mirrors[0].glass ? 0.0 : sim.cell.mirrors[0].glass->thickness_m;
+  const double t_left = glass.thickness_m - nominal_t;
+  if (t_left == 0.0) return out;
   const geometry::TiltUnitModel tilt = sim.cell.tilt.True();
   const geometry::Plane front = sim.true_plane.Canonical();  // n towards the sensor (d >= 0)
   const Vec3 n = front.n;
@@ -105,7 +119,7 @@ inline EffectivePlane GlassEffectivePlane(const datasets::SimulatedCalibration& 
       const Vec3 hit = o + t_hit * d - c;
       const double eta = 1.0 / glass.refractive_index;
       const double cos_t = std::sqrt(1.0 - eta * eta * (1.0 - cos_i * cos_i));
-      const double delta = glass.group_index * glass.thickness_m * cos_i / cos_t;
+      const double delta = glass.group_index * t_left * cos_i / cos_t;
       const Eigen::Vector3d row(1.0, hit.dot(u), hit.dot(v));
       AtA += row * row.transpose();
       Atb += row * delta;

@@ -3,6 +3,7 @@ mirrorcal_add_library(geometry
     src/aiming.cpp
     src/error.cpp
     src/frames.cpp
+    src/glass.cpp
     src/manifold.cpp
     src/metrics.cpp
     src/mirror.cpp

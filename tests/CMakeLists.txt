@@ -33,7 +33,7 @@ endfunction()
 mirrorcal_add_gtest(geometry_test
   SOURCES geometry/mirror_test.cpp geometry/tilt_test.cpp geometry/manifold_test.cpp
           geometry/aiming_test.cpp geometry/metrics_test.cpp
-          geometry/parallel_test.cpp geometry/log_test.cpp
+          geometry/parallel_test.cpp geometry/log_test.cpp geometry/glass_test.cpp
   DEPS mirrorcal::geometry)
 
 mirrorcal_add_gtest(capture_io_test

@@ -10,11 +10,48 @@
 #include "internal.hpp"
 #include "joint_refinement.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/solvers/projective_index.hpp"
 #include "start_search.hpp"
 
 namespace mirrorcal::calib {
+
+namespace {
+
+// A second-surface mirror's correction is re-applied when the estimate's normal has turned by
+// more than this from the one the points were corrected at (radians): SecondSurfaceOffset
+// changes by about 2 t / (n cos_t) per radian of the normal, 5 um per 1e-3 rad for 4 mm glass.
+constexpr double kGlassReapplyRad = 1e-3;
+
+// The reflection scans of `raw` with every point whose ray from the tilted optical centre
+// crosses the nominal mirror rectangle (no margin: the split's shrunk rectangle is inside it)
+// corrected for the glass at the front face's normal `normal_base` (frame B), written into
+// `out`'s scans (out is a copy of raw). SecondSurfaceOffset is a vector in the frame of its
+// ray, so it is applied in S(theta) with the normal rotated into it: n_S = R_base_tilted^T n_B
+// (the rotation does not depend on the radius, so the nominal one serves).
+void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
+                     CalibrationProblem* out) {
+  const double r0 = raw.nominal_tilt.radius();
+  for (std::size_t k = 0; k < raw.reflection_scans.size(); ++k) {
+    const CalibrationProblem::TiltedScan& in = raw.reflection_scans[k];
+    Points3& P = out->reflection_scans[k].points_tilted;
+    const Mat4 T = geometry::TiltTransform(in.tilt_rad, r0);
+    const Vec3 n_tilted = T.topLeftCorner<3, 3>().transpose() * normal_base;
+    const geometry::RayClassifier classify(raw.nominal_mirror, T.topRightCorner<3, 1>());
+    for (Eigen::Index i = 0; i < in.points_tilted.cols(); ++i) {
+      const Vec3 p = in.points_tilted.col(i);
+      if (!p.allFinite() || classify(Apply(T, p)) != geometry::RayPath::kViaMirror) continue;
+      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, raw.mirror_glass);
+    }
+  }
+}
+
+double AngleBetween(const Vec3& a, const Vec3& b) {
+  return std::atan2(a.cross(b).norm(), std::abs(a.dot(b)));
+}
+
+}  // namespace
 
 using geometry::Termination;
 using internal::Prepared;
@@ -150,6 +187,19 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     out.encoder_offset_rad = enc.offset_rad;
     out.encoder_offset_std_rad = enc.std_rad;
   }
+  // A second-surface mirror: the virtual points corrected for the nominal glass, first at the
+  // nominal normal, again at the start search's and after the rounds at the estimate's when it
+  // turned by more than kGlassReapplyRad (each correction from the uncorrected points).
+  const CalibrationProblem& uncorrected = *problem_ptr;
+  const bool glass = uncorrected.mirror_glass.enabled();
+  CalibrationProblem glass_corrected;
+  Vec3 glass_normal = uncorrected.nominal_mirror.normal;
+  if (glass) {
+    glass_corrected = uncorrected;
+    CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+    problem_ptr = &glass_corrected;
+  }
+  out.mirror_glass = uncorrected.mirror_glass;
   const CalibrationProblem& problem = *problem_ptr;
   out.plane = problem.nominal_mirror.plane().Canonical();
   out.initial_plane = out.plane;
@@ -236,7 +286,30 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     if (const auto gate = internal::CheckStructureSupport(start.support, start.structure, o.gates))
       return finish(internal::Fail(out, gate->termination, gate->reason));
     // Stages 5-6: the joint refinement.
+    const CalibrationSummary before_rounds = out;
+    auto reapply_glass = [&](const Vec3& n) {
+      if (!glass || AngleBetween(n, glass_normal) <= kGlassReapplyRad) return false;
+      std::ostringstream os;
+      os << "glass: re-correcting at a normal " << AngleBetween(n, glass_normal) * 180.0 / M_PI
+         << " deg from the last";
+      Log(LogLevel::kDebug, os.str());
+      glass_normal = n;
+      CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+      StageTimer t("split (glass)");
+      internal::Scene resplit = internal::SplitScans(problem, eff);
+      // The direct scan's samples and index do not depend on the virtual points: kept.
+      for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];
+      resplit.direct_index = scene.direct_index;
+      scene = std::move(resplit);
+      return true;
+    };
+    reapply_glass(start.plane.n);
     internal::RefineJoint(scene, problem, start.plane, o, &out);
+    if (out.success && reapply_glass(out.plane.n)) {
+      CalibrationSummary again = before_rounds;
+      internal::RefineJoint(scene, problem, out.plane, o, &again);
+      out = std::move(again);
+    }
     if (out.success) {
       // The free-space gate on the estimate: every k-th virtual point (about 20 k in all)
       // mapped to real space, judged along the direct rays.

@@ -63,6 +63,14 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
     mirror["normal"] = Document::Vector(s.plane.n);
     mirror["offset_m"] = s.plane.d;
     mirror["H_real_virtual"] = Document::Matrix(s.H_real_virtual);
+    // A second-surface mirror: the plane is the glass's front face, and the virtual points
+    // were corrected for this glass (geometry::CorrectSecondSurface) before H_real_virtual.
+    if (s.mirror_glass.enabled()) {
+      Document& glass = mirror["glass"];
+      glass["thickness_mm"] = s.mirror_glass.thickness_m * 1e3;
+      glass["refractive_index"] = s.mirror_glass.refractive_index;
+      glass["group_index"] = s.mirror_glass.group_index;
+    }
 
     Document& tilt = doc["tilt_unit"];
     tilt["radius_m"] = s.tilt_radius_m;
@@ -198,6 +206,19 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
   }
   if ((out.H_real_virtual - geometry::ReflectionMatrix(out.plane)).norm() > 1e-6)
     throw InputError(path, "mirror.H_real_virtual", "disagrees with mirror.normal/offset_m");
+  if (const YAML::Node glass = mirror["glass"]) {
+    if (!glass.IsMap()) throw InputError(path, "mirror.glass", "must be a mapping");
+    out.mirror_glass.thickness_m =
+        FiniteNumber(glass["thickness_mm"], path, "mirror.glass.thickness_mm") * 1e-3;
+    out.mirror_glass.refractive_index =
+        FiniteNumber(glass["refractive_index"], path, "mirror.glass.refractive_index");
+    out.mirror_glass.group_index =
+        FiniteNumber(glass["group_index"], path, "mirror.glass.group_index");
+    const std::string why = out.mirror_glass.Validate();
+    if (!why.empty())
+      throw InputError(path, "mirror.glass." + why.substr(0, why.find(':')),
+                       why.substr(why.find(':') + 2));
+  }
   const YAML::Node tilt = root["tilt_unit"];
   if (!tilt || !tilt.IsMap()) throw InputError(path, "tilt_unit", "missing");
   out.tilt_radius_m = FiniteNumber(tilt["radius_m"], path, "tilt_unit.radius_m");

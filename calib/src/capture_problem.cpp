@@ -19,6 +19,8 @@ CalibrationProblem MakeCalibrationProblem(const datasets::CellConfig& cell,
   pb.floor_z_base_m = floor.d;
   pb.floor_normal_base = floor.n;
   pb.height_threshold_m = cell.HeightThreshold();
+  // The datasheet's glass (mirrors[i].glass), not the simulator's truth (simulation.mirror_glass).
+  pb.mirror_glass = cell.mirrors[mirror_index].glass.value_or(geometry::MirrorGlass{});
   std::vector<const Points3*> direct;
   Eigen::Index n_direct = 0;
   for (const auto& cap : captures) {

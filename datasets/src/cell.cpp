@@ -264,6 +264,16 @@ MirrorDisplacement ParseDisplacement(Fields& f) {
   return d;
 }
 
+// mirrors[i].glass: the datasheet's glass (thickness required, indices default 1.5).
+geometry::MirrorGlass ParseMirrorGlass(Fields& f) {
+  geometry::MirrorGlass g;
+  g.thickness_m = f.Number("thickness_mm") * 1e-3;
+  g.refractive_index = f.Number("refractive_index", g.refractive_index);
+  g.group_index = f.Number("group_index", g.group_index);
+  f.Finish();
+  return g;
+}
+
 MirrorConfig ParseMirror(Fields& f) {
   MirrorConfig m;
   m.id = f.String("id");
@@ -277,6 +287,10 @@ MirrorConfig ParseMirror(Fields& f) {
   if (f.Has("displacement")) {
     Fields d(f.Get("displacement"), f.Path("displacement"), f.source());
     m.displacement = ParseDisplacement(d);
+  }
+  if (f.Has("glass")) {
+    Fields g(f.Get("glass"), f.Path("glass"), f.source());
+    m.glass = ParseMirrorGlass(g);
   }
   f.Finish();
   return m;
@@ -700,6 +714,13 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
             p + ".displacement.rot_vertical_deg", "must be within +-45 degrees");
     Require(d.translation_m.allFinite() && d.translation_m.norm() < 1.0, src,
             p + ".displacement.translation_mm", "must be finite and below 1000 mm");
+    if (m.glass) {
+      const std::string why = m.glass->Validate();
+      if (!why.empty()) {
+        const std::size_t colon = why.find(':');
+        Require(false, src, p + ".glass." + why.substr(0, colon), why.substr(colon + 2));
+      }
+    }
   }
   ids.clear();
   for (std::size_t i = 0; i < c.robots.size(); ++i) {
@@ -931,7 +952,15 @@ std::string CellToYaml(const CellConfig& c) {
     e << YAML::Key << "rot_vertical_deg" << YAML::Value << m.displacement.rot_vertical_rad * kRadToDeg;
     e << YAML::Key << "translation_mm" << YAML::Value;
     EmitVector(e, m.displacement.translation_m * 1e3);
-    e << YAML::EndMap << YAML::EndMap;
+    e << YAML::EndMap;
+    if (m.glass) {
+      e << YAML::Key << "glass" << YAML::Value << YAML::BeginMap;
+      e << YAML::Key << "thickness_mm" << YAML::Value << m.glass->thickness_m * 1e3;
+      e << YAML::Key << "refractive_index" << YAML::Value << m.glass->refractive_index;
+      e << YAML::Key << "group_index" << YAML::Value << m.glass->group_index;
+      e << YAML::EndMap;
+    }
+    e << YAML::EndMap;
   }
   e << YAML::EndSeq;
   e << YAML::Key << "robots" << YAML::Value << YAML::BeginSeq;

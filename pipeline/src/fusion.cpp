@@ -9,6 +9,7 @@
 #include "mirrorcal/datasets/capture_io.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
 namespace mirrorcal::pipeline {
@@ -68,6 +69,10 @@ FusedCloud FuseCapture(const datasets::CellConfig& cell, const datasets::Capture
       options.frame == FusionFrame::kWorld ? cell.T_world_base() : Mat4::Identity();
   const Mat4 H_m = geometry::ReflectionMatrix(mirror);
   const geometry::MirrorRectangle rect = datasets::NominalMirror(cell, options.mirror_index);
+  // A second-surface mirror (the cell's mirrors[i].glass): `mirror` is the glass's front face and
+  // a return through it is corrected before H_m (geometry::SecondSurfaceOffset).
+  const geometry::MirrorGlass glass =
+      cell.mirrors[options.mirror_index].glass.value_or(geometry::MirrorGlass{});
 
   FusedCloud out;
   out.frame = options.frame;
@@ -97,6 +102,7 @@ FusedCloud FuseCapture(const datasets::CellConfig& cell, const datasets::Capture
       const bool tilted = std::abs(scan.tilt_rad) > 1e-12;
       const Mat4 T_virtual = T_out_base * H_m * T_base_tilted;
       const geometry::RayClassifier via_mirror(rect, T_base_tilted.topRightCorner<3, 1>());
+      const Vec3 n_tilted = T_base_tilted.topLeftCorner<3, 3>().transpose() * mirror.n;
       for (Eigen::Index i = 0; i < scan.points.cols(); ++i) {
         const Vec3 p = scan.points.col(i);
         if (!p.allFinite()) continue;
@@ -105,7 +111,8 @@ FusedCloud FuseCapture(const datasets::CellConfig& cell, const datasets::Capture
           continue;
         }
         if (via_mirror(Apply(T_base_tilted, p)) == geometry::RayPath::kViaMirror)
-          push(Apply(T_virtual, p), PointSource::kViaMirror, scan_id, i);
+          push(Apply(T_virtual, geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, glass)),
+               PointSource::kViaMirror, scan_id, i);
         else
           push(Apply(T_direct, p), PointSource::kDirectInTilted, scan_id, i);
       }

@@ -93,6 +93,33 @@ TEST(CalibrationFile, RobotJointsRoundTripAndAreChecked) {
   }
 }
 
+TEST(CalibrationFile, MirrorGlassRoundTripsAndIsChecked) {
+  const fs::path path = Tmp("glass.yaml");
+  const std::string first_surface = CalibrationToYaml(Example(), Prov());
+  EXPECT_EQ(first_surface.find("glass"), std::string::npos);  // no block for a first-surface mirror
+  datasets::WriteFileAtomically(path.string(), first_surface);
+  EXPECT_FALSE(LoadCalibrationFile(path.string()).mirror_glass.enabled());
+  calib::CalibrationSummary s = Example();
+  s.mirror_glass = geometry::MirrorGlass{0.004, 1.52, 1.54};
+  const std::string yaml = CalibrationToYaml(s, Prov());
+  datasets::WriteFileAtomically(path.string(), yaml);
+  const LoadedCalibration c = LoadCalibrationFile(path.string());
+  EXPECT_NEAR(c.mirror_glass.thickness_m, 0.004, 1e-15);
+  EXPECT_EQ(c.mirror_glass.refractive_index, 1.52);
+  EXPECT_EQ(c.mirror_glass.group_index, 1.54);
+  const std::size_t at = yaml.find("refractive_index: 1.52");
+  ASSERT_NE(at, std::string::npos) << yaml;
+  std::string bad = yaml;
+  bad.replace(at, 22, "refractive_index: 0.5");
+  datasets::WriteFileAtomically(path.string(), bad);
+  try {
+    LoadCalibrationFile(path.string());
+    ADD_FAILURE() << "an index below 1 was accepted";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "mirror.glass.refractive_index");
+  }
+}
+
 TEST(CalibrationFile, RejectsBadFilesNamingTheField) {
   const std::string good = CalibrationToYaml(Example(), Prov());
   struct Bad {

@@ -165,6 +165,36 @@ TEST(CalibrationOnSimulator, ModelCheckFlagsSecondSurfaceGlassAndNotTheCleanScen
   }
 }
 
+// Issue 10 point 4, absorbed: with the mirror's datasheet glass in the cell (mirrors[0].glass =
+// the simulator's 4 mm truth) the calibration corrects the returns through the glass and lands
+// within the acceptance targets of the true front face; the same capture calibrated as a
+// first-surface mirror is centimetres off (grid scene 5: 54 mm, and not flagged).
+TEST(CalibrationOnSimulator, KnownGlassIsAbsorbedAndUnknownGlassIsNot) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.simulation.mirror_glass.thickness_m = 0.004;
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  const datasets::SceneSample scene =
+      datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 5)[0];
+  const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});
+  calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+  ASSERT_NEAR(problem.mirror_glass.thickness_m, 0.004, 1e-15);
+  const calib::CalibrationSummary known = calib::Calibrate(problem);
+  ASSERT_TRUE(known.success) << known.failure_reason << " " << datasets::Describe(scene);
+  EXPECT_NEAR(known.mirror_glass.thickness_m, 0.004, 1e-15);
+  const geometry::MirrorError e = geometry::ComputeMirrorError(known.plane, sim.true_plane);
+  EXPECT_LT(e.rotation_rad, 0.03 * kDegToRad) << datasets::Describe(scene);
+  EXPECT_LT(e.translation_m, 0.001) << datasets::Describe(scene);
+  EXPECT_NEAR(known.tilt_radius_m, sim.true_radius_m, 0.0005);
+  ASSERT_TRUE(known.misfit.computed);
+  EXPECT_FALSE(known.misfit.flagged) << known.misfit.flagged_term << " z " << known.misfit.flagged_z;
+
+  problem.mirror_glass = geometry::MirrorGlass{};  // the same capture as a first-surface mirror
+  const calib::CalibrationSummary unknown = calib::Calibrate(problem);
+  if (unknown.success)
+    EXPECT_GT(geometry::ComputeMirrorError(unknown.plane, sim.true_plane).translation_m, 0.005)
+        << datasets::Describe(scene);
+}
+
 // A range scale s about the sensor is absorbed, in the sensor's own metric: the sensed world is
 // the true one scaled by (1 + s) about B's origin, and the reflection about (n, (1 + s) d) maps
 // the scaled virtual cloud onto the scaled direct one; no mirror calibration can see the

@@ -286,6 +286,41 @@ TEST(CellTest, BadSimulationAndTrueTiltFieldsAreNamed) {
   }
 }
 
+// mirrors[i].glass: the datasheet's glass, apart from the simulator's simulation.mirror_glass.
+TEST(CellTest, MirrorGlassParsesRoundTripsAndNamesBadFields) {
+  const std::string y = ReadDefault();
+  const std::string anchor = "    reflectance: 0.92";
+  EXPECT_FALSE(ParseCell(y, "default").mirrors[0].glass.has_value());
+  const CellConfig c = ParseCell(
+      ReplaceOnce(y, anchor,
+                  anchor + "\n    glass: {thickness_mm: 4, refractive_index: 1.52, group_index: 1.54}"),
+      "glass.yaml");
+  ASSERT_TRUE(c.mirrors[0].glass.has_value());
+  EXPECT_NEAR(c.mirrors[0].glass->thickness_m, 0.004, 1e-15);
+  EXPECT_EQ(c.mirrors[0].glass->refractive_index, 1.52);
+  EXPECT_EQ(c.mirrors[0].glass->group_index, 1.54);
+  EXPECT_EQ(c.simulation.mirror_glass.thickness_m, 0.0);  // the truth is not touched
+  const CellConfig b = ParseCell(CellToYaml(c), "roundtrip");
+  ASSERT_TRUE(b.mirrors[0].glass.has_value());
+  EXPECT_NEAR(b.mirrors[0].glass->thickness_m, 0.004, 1e-15);
+  EXPECT_EQ(b.mirrors[0].glass->group_index, 1.54);
+  // The indices default to 1.5; the thickness is required.
+  const CellConfig d =
+      ParseCell(ReplaceOnce(y, anchor, anchor + "\n    glass: {thickness_mm: 3}"), "glass.yaml");
+  EXPECT_EQ(d.mirrors[0].glass->refractive_index, 1.5);
+  EXPECT_EQ(d.mirrors[0].glass->group_index, 1.5);
+  auto bad = [&](const std::string& block) {
+    return FieldOfError(ReplaceOnce(y, anchor, anchor + "\n    glass: " + block));
+  };
+  EXPECT_EQ(bad("{refractive_index: 1.5}"), "mirrors[0].glass.thickness_mm");
+  EXPECT_EQ(bad("{thickness_mm: -1}"), "mirrors[0].glass.thickness_mm");
+  EXPECT_EQ(bad("{thickness_mm: 60}"), "mirrors[0].glass.thickness_mm");
+  EXPECT_EQ(bad("{thickness_mm: 4, refractive_index: 0.9}"), "mirrors[0].glass.refractive_index");
+  EXPECT_EQ(bad("{thickness_mm: 4, group_index: x}"), "mirrors[0].glass.group_index");
+  EXPECT_EQ(bad("{thickness_mm: 4, index: 1.5}"), "mirrors[0].glass.index");
+  EXPECT_EQ(bad("4"), "mirrors[0].glass");
+}
+
 TEST(CellTest, TrueTiltUnitHasTheOffsetRadiusAndTurnedAxis) {
   CellConfig c = DefaultCell();
   c.tilt.true_radius_offset_m = 0.004;

@@ -87,6 +87,45 @@ TEST_F(FusionTest, TrueMirrorPutsVirtualFloorPointsOnTheFloor) {
   EXPECT_LT(direct_mean / nd, 2e-3);
 }
 
+// A second-surface mirror (4 mm glass, noise-free): with the cell's nominal glass equal to the
+// truth the fusion corrects every return through the glass (geometry::CorrectSecondSurface) and
+// the via-mirror floor lands on z_W = 0 to rounding; without it, millimetres off.
+TEST(FusionGlass, NominalGlassPutsVirtualFloorPointsOnTheFloor) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.sensor.sigma_2m_m = 0.0;
+  cell.simulation.mirror_glass = {0.004, 1.5, 1.53};
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.53};
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 1.0 * kDegToRad;
+  d.translation_m = Vec3(0.01, 0.0, -0.005);
+  datasets::RenderOptions ro;
+  ro.decimation = 4;
+  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, d, {}, 3, ro);
+  auto floor = [&](const datasets::CellConfig& c) {
+    const FusedCloud f = FuseToWorld(c, sim.capture, sim.true_plane, sim.true_radius_m);
+    FloorStats s;
+    for (Eigen::Index i = 0; i < f.points.cols(); ++i) {
+      const auto& truth = sim.capture.truth[f.scan_index[i]];
+      if (f.source[i] != PointSource::kViaMirror || !truth.via_mirror[f.point_index[i]] ||
+          truth.label[f.point_index[i]] != 0)
+        continue;
+      ++s.n;
+      s.mean_abs += std::abs(f.points(2, i));
+      s.max_abs = std::max(s.max_abs, std::abs(f.points(2, i)));
+    }
+    if (s.n) s.mean_abs /= static_cast<double>(s.n);
+    return s;
+  };
+  const FloorStats with = floor(sim.cell);
+  ASSERT_GT(with.n, 1000u);
+  EXPECT_LT(with.max_abs, 1e-9);
+  datasets::CellConfig unknown = sim.cell;
+  unknown.mirrors[0].glass.reset();
+  const FloorStats without = floor(unknown);
+  EXPECT_EQ(without.n, with.n);
+  EXPECT_GT(without.mean_abs, 1e-3) << without.mean_abs;
+}
+
 TEST_F(FusionTest, NominalMirrorMisplacesVirtualFloorPoints) {
   const geometry::Plane nominal = datasets::NominalMirror(sim_.cell, 0).plane().Canonical();
   const FusedCloud f = FuseToWorld(sim_.cell, sim_.capture, nominal, sim_.true_radius_m);

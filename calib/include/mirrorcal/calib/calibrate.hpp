@@ -38,6 +38,7 @@
 #include <vector>
 
 #include "mirrorcal/calib/options.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/termination.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
@@ -76,6 +77,11 @@ struct CalibrationProblem {
   /// no default: Calibrate rejects a robot-only calibration (Method::kRigid or
   /// PointSelection::kRobotOnly) whose threshold is unset; the default selection ignores it.
   double height_threshold_m = std::numeric_limits<double>::quiet_NaN();
+  /// The nominal glass of a second-surface mirror (the cell's mirrors[i].glass; thickness 0, the
+  /// default, is a first-surface mirror). Calibrate estimates the glass's front face and corrects
+  /// the points seen through the mirror for the glass (geometry::SecondSurfaceOffset) before
+  /// matching them, at the current estimate of the normal (docs/accuracy.md, "The glass, traced").
+  geometry::MirrorGlass mirror_glass;
 
   /// Empty when valid, else "<field>: <reason>" (Calibrate throws InputError("<input>", ...)).
   /// `robot_only`: the selection needs height_threshold_m (finite, > 0); otherwise only a set
@@ -172,6 +178,10 @@ struct CalibrationSummary {
 
   geometry::Plane plane;                ///< estimated mirror, canonical (d >= 0), frame B
   Mat4 H_real_virtual = Mat4::Identity();
+  /// The nominal glass the virtual points were corrected for (the problem's mirror_glass):
+  /// `plane` is then the glass's front face, and H_real_virtual maps a virtual point to the real
+  /// one only after geometry::CorrectSecondSurface at `plane`'s normal.
+  geometry::MirrorGlass mirror_glass;
   double tilt_radius_m = 0.0;
   bool radius_estimated = false;        ///< false: r held at its prior
   /// r was estimated and its std is within NlsOptions::radius_max_std_m. False when r was not

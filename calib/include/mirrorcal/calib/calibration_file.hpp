@@ -56,6 +56,9 @@ struct LoadedCalibration {
   Mat4 H_real_virtual = Mat4::Identity();
   double tilt_radius_m = 0.0;
   double encoder_zero_offset_rad = 0.0;
+  /// mirror.glass: the nominal glass the calibration corrected for (thickness 0 when the file
+  /// has none: a first-surface mirror).
+  geometry::MirrorGlass mirror_glass;
   std::string created_utc;
   /// inputs.mirror_index: the cell mirror it calibrates (0 when the file has no inputs block).
   int mirror_index = 0;

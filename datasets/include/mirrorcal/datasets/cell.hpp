@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 #include "mirrorcal/geometry/types.hpp"
@@ -100,6 +101,10 @@ struct MirrorConfig {
   double height_m = 1.2;                 ///< along v = n x u (metres)
   double reflectance = 0.92;             ///< in (0, 1]; a return survives with prob. reflectance^2
   MirrorDisplacement displacement;       ///< true pose = nominal displaced by this
+  /// The nominal glass of a second-surface mirror, from its datasheet (`glass:` in the cell
+  /// file; absent = first-surface). What the calibration and the fusion correct for; the
+  /// simulator's truth is simulation.mirror_glass, kept apart so that the two can differ.
+  std::optional<geometry::MirrorGlass> glass;
 };
 
 /// Number of joints of the COBOTTA arm.

@@ -195,6 +195,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   CalibrationProblem glass_corrected;
   Vec3 glass_normal = uncorrected.nominal_mirror.normal;
   if (glass) {
+    StageTimer t("glass correction");
     glass_corrected = uncorrected;
     CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
     problem_ptr = &glass_corrected;
@@ -293,9 +294,9 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       os << "glass: re-correcting at a normal " << AngleBetween(n, glass_normal) * 180.0 / M_PI
          << " deg from the last";
       Log(LogLevel::kDebug, os.str());
+      StageTimer t("glass correction and split");
       glass_normal = n;
       CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
-      StageTimer t("split (glass)");
       internal::Scene resplit = internal::SplitScans(problem, eff);
       // The direct scan's samples and index do not depend on the virtual points: kept.
       for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];

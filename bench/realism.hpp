@@ -3,6 +3,7 @@
 
 #include <Eigen/Dense>
 #include <cmath>
+#include <cstdlib>
 #include <string>
 
 #include "mirrorcal/datasets/cell.hpp"
@@ -14,7 +15,7 @@ namespace mirrorcal::bench {
 // One departure from the model the estimator assumes, at a size a real cell shows
 // (docs/cell.md, "simulation:" and the tilt's true-unit keys).
 inline const char* const kRealismPresets =
-    "none, grazing, flying-pixels, range-error, range-bias, range-scale, glass, glass-known, glass-known-3mm, glass-known-5mm, bow, tilt-radius, tilt-axis, encoder, "
+    "none, grazing, flying-pixels, range-error, range-bias, range-scale, glass, glass-known, glass-known-<T>mm (e.g. glass-known-3mm), bow, tilt-radius, tilt-axis, encoder, "
     "unorganised";
 
 inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
@@ -38,11 +39,16 @@ inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
   } else if (name == "glass-known") {  // the cell file's nominal glass is the truth
     sim.mirror_glass.thickness_m = 0.004;
     for (datasets::MirrorConfig& m : cell->mirrors) m.glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
-  } else if (name == "glass-known-3mm" || name == "glass-known-5mm") {  // datasheet off by 1 mm
+  } else if (name.rfind("glass-known-", 0) == 0 && name.size() > 14 &&
+             name.compare(name.size() - 2, 2, "mm") == 0) {
+    // glass-known-<T>mm: 4 mm true glass, the cell's datasheet says T mm (T in (0, 50]).
+    const std::string t = name.substr(12, name.size() - 14);
+    char* end = nullptr;
+    const double nominal_mm = std::strtod(t.c_str(), &end);
+    if (end != t.c_str() + t.size() || !(nominal_mm > 0.0 && nominal_mm <= 50.0)) return false;
     sim.mirror_glass.thickness_m = 0.004;
-    const double nominal = name == "glass-known-3mm" ? 0.003 : 0.005;
     for (datasets::MirrorConfig& m : cell->mirrors)
-      m.glass = geometry::MirrorGlass{nominal, 1.5, 1.5};
+      m.glass = geometry::MirrorGlass{nominal_mm * 1e-3, 1.5, 1.5};
   } else if (name == "bow") {
     sim.mirror_bow.sagitta_height_m = 0.0003;
   } else if (name == "tilt-radius") {

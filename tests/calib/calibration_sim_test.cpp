@@ -190,9 +190,10 @@ TEST(CalibrationOnSimulator, KnownGlassIsAbsorbedAndUnknownGlassIsNot) {
 
   problem.mirror_glass = geometry::MirrorGlass{};  // the same capture as a first-surface mirror
   const calib::CalibrationSummary unknown = calib::Calibrate(problem);
-  if (unknown.success)
-    EXPECT_GT(geometry::ComputeMirrorError(unknown.plane, sim.true_plane).translation_m, 0.005)
-        << datasets::Describe(scene);
+  ASSERT_TRUE(unknown.success) << unknown.failure_reason;
+  EXPECT_FALSE(unknown.mirror_glass.enabled());
+  EXPECT_GT(geometry::ComputeMirrorError(unknown.plane, sim.true_plane).translation_m, 0.005)
+      << datasets::Describe(scene);
 }
 
 // A range scale s about the sensor is absorbed, in the sensor's own metric: the sensed world is

@@ -260,6 +260,13 @@ TEST_F(ApplyTest, BadInputsAreNamedAndNothingIsOverwritten) {
   EXPECT_EQ(field_of({"--calibration", c, "--capture", cap, "--out", out, "--cell",
                       (d / "nocell.yaml").string()}),
             "<file>");
+  // A first-surface calibration with a cell whose mirror has a glass: another surface's estimate.
+  datasets::CellConfig glass_cell = cell;
+  glass_cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  datasets::SaveCell(glass_cell, (d / "glass_cell.yaml").string());
+  EXPECT_EQ(field_of({"--calibration", c, "--capture", cap, "--out", out, "--cell",
+                      (d / "glass_cell.yaml").string()}),
+            "mirror.glass");
   EXPECT_FALSE(fs::exists(out));
   // An existing output needs --force; the calibration itself is never an output.
   EXPECT_EQ(field_of({"--calibration", c, "--capture", cap, "--out", out}), "");

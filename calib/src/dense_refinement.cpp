@@ -29,10 +29,15 @@ struct Candidate {
 // Per task: a window's points and the per-point terms of the inverse-depth fits (reused
 // from one direct point to the next).
 struct SurfaceScratch {
-  std::vector<double> x, y, z;
-  std::vector<signed char> ring;  // max(|da|, |db|): the bin ring of the point in the window
+  // A window's points, [0, n) of buffers at least as large as any window so far.
+  std::vector<double> x = std::vector<double>(256), y = x, z = x;
+  std::vector<signed char> ring = std::vector<signed char>(256);  // max(|da|, |db|): its bin ring
   Eigen::ArrayXd range, depth, a, b, inv_depth, a_z, b_z;
-  void Clear() { x.clear(), y.clear(), z.clear(), ring.clear(); }
+  std::vector<int> inner, jac;  // the window points each fit takes, in window order
+  void Grow() {
+    const std::size_t n = 2 * x.size();
+    x.resize(n), y.resize(n), z.resize(n), ring.resize(n);
+  }
 };
 
 // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the
@@ -47,8 +52,7 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
                                 SurfaceScratch* scratch) {
   constexpr double kScale = 1e3;
   using Vec6 = Eigen::Matrix<double, 6, 1>;
-  // Runtime-sized (3 or 6 terms) without a heap allocation per direct point.
-  using MatUpTo6 = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, 6, 6>;
+  // The coefficients (3 or 6 terms) without a heap allocation per direct point.
   using VecUpTo6 = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 6, 1>;
   const int slot = t.slot[j];
   const Points3& P = t.index.points();
@@ -74,12 +78,20 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
   // coordinates for all of them at once (Eigen's packet sqrt and division are IEEE-exact, and
   // the dot products are summed left to right as Vec3::dot sums them), then the sums.
   SurfaceScratch& w_ = *scratch;
-  w_.Clear();
+  // Gathered through raw pointers into buffers kept at least as large as any window so far
+  // (push_back stores each vector's end back to memory, four per point).
+  Eigen::Index n_window = 0;
+  double *wx = w_.x.data(), *wy = w_.y.data(), *wz = w_.z.data();
+  signed char* wring = w_.ring.data();
   t.index.ForEachInWindow(j, outer, [&](int k, int da, int db) {
-    w_.x.push_back(P(0, k)), w_.y.push_back(P(1, k)), w_.z.push_back(P(2, k));
-    w_.ring.push_back(static_cast<signed char>(std::max(std::abs(da), std::abs(db))));
+    if (static_cast<std::size_t>(n_window) == w_.x.size()) {
+      w_.Grow();
+      wx = w_.x.data(), wy = w_.y.data(), wz = w_.z.data(), wring = w_.ring.data();
+    }
+    wx[n_window] = P(0, k), wy[n_window] = P(1, k), wz[n_window] = P(2, k);
+    wring[n_window] = static_cast<signed char>(std::max(std::abs(da), std::abs(db)));
+    ++n_window;
   });
-  const Eigen::Index n_window = static_cast<Eigen::Index>(w_.x.size());
   using Map = Eigen::Map<const Eigen::ArrayXd>;
   const Map X(w_.x.data(), n_window), Y(w_.y.data(), n_window), Z(w_.z.data(), n_window);
   w_.range = ((X * X + Y * Y) + Z * Z).sqrt();
@@ -89,48 +101,83 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
   w_.inv_depth = 1.0 / w_.depth;
   w_.a_z = w_.a / w_.depth;
   w_.b_z = w_.b / w_.depth;
-  // The sums in plain scalars (Eigen's small temporaries here cost store-forwarding stalls):
-  // the upper triangles of row row^T, element (i, k) the sum of row_i row_k in window order as
-  // `A += row * row.transpose()` accumulates it, and the lower ones equal (products commute).
-  int count = 0, jac_count = 0;
+  // Which points enter which sums, in window order: the inner window's (the centred sum and
+  // count take every inner point, the fit only those in front of the sensor) and the
+  // Jacobian's window's, which leaves out points across a range step.
+  int count = 0;
   double sx = 0.0, sy = 0.0, sz = 0.0;
-  double up[21] = {};  // 6 x 6, row-major upper triangle
-  double rhs[6] = {};
-  double up_jac[6] = {};  // 3 x 3: 00 01 02 11 12 22
-  double rhs_jac[3] = {};
+  w_.inner.clear(), w_.jac.clear();
   for (Eigen::Index i = 0; i < n_window; ++i) {
-    const int ring = w_.ring[static_cast<std::size_t>(i)];
+    const int ring = wring[i];
     const bool in_inner = ring <= inner;
-    // The Jacobian's window leaves out points across a range step.
     const bool in_jac =
         jac > 0 && ring <= jac && !(std::abs(w_.range(i) - range) > o.step_jump_m);
     if (in_inner) {
       sx += X(i) - q.x(), sy += Y(i) - q.y(), sz += Z(i) - q.z();  // centred on q
       ++count;
     }
-    if (!in_inner && !in_jac) continue;
-    const double z = w_.depth(i);
-    if (!(z > 0.0)) continue;
-    const double a = w_.a(i), b = w_.b(i);
-    const double iz = w_.inv_depth(i), az = w_.a_z(i), bz = w_.b_z(i);
-    if (in_jac) {
-      up_jac[0] += 1.0, up_jac[1] += a, up_jac[2] += b;  // 1 x = x exactly
-      up_jac[3] += a * a, up_jac[4] += a * b, up_jac[5] += b * b;
-      rhs_jac[0] += iz, rhs_jac[1] += az, rhs_jac[2] += bz;
-      ++jac_count;
+    if ((!in_inner && !in_jac) || !(w_.depth(i) > 0.0)) continue;
+    if (in_inner) w_.inner.push_back(static_cast<int>(i));
+    if (in_jac) w_.jac.push_back(static_cast<int>(i));
+  }
+  // The sums in plain scalars (Eigen's small temporaries here cost store-forwarding stalls):
+  // the upper triangles of row row^T, element (i, k) the sum of row_i row_k in window order as
+  // `A += row * row.transpose()` accumulates it, and the lower ones equal (products commute).
+  // Each sum is a chain of its own, so they are taken in groups of nine, one pass over the
+  // points per group: all 36 at once do not fit the registers and spill to the stack.
+  const int jac_count = static_cast<int>(w_.jac.size());
+  double up[21] = {};  // 6 x 6, row-major upper triangle
+  double rhs[6] = {};
+  double up_jac[6] = {};  // 3 x 3: 00 01 02 11 12 22
+  double rhs_jac[3] = {};
+  const double *wa = w_.a.data(), *wb = w_.b.data(), *wdepth = w_.depth.data();
+  const double *wiz = w_.inv_depth.data(), *waz = w_.a_z.data(), *wbz = w_.b_z.data();
+  {
+    double u0 = 0, u1 = 0, u2 = 0, u3 = 0, u4 = 0, u5 = 0, j0 = 0, j1 = 0, j2 = 0;
+    for (const int i : w_.jac) {
+      const double a = wa[i], b = wb[i];
+      u0 += 1.0, u1 += a, u2 += b;  // 1 x = x exactly
+      u3 += a * a, u4 += a * b, u5 += b * b;
+      j0 += wiz[i], j1 += waz[i], j2 += wbz[i];
     }
-    if (in_inner) {
-      // row = (1, a, b, aa, ab, bb); products with the leading 1 are the factors themselves.
+    up_jac[0] = u0, up_jac[1] = u1, up_jac[2] = u2, up_jac[3] = u3, up_jac[4] = u4, up_jac[5] = u5;
+    rhs_jac[0] = j0, rhs_jac[1] = j1, rhs_jac[2] = j2;
+  }
+  // row = (1, a, b, aa, ab, bb); products with the leading 1 are the factors themselves.
+  {
+    double u0 = 0, u1 = 0, u2 = 0, u3 = 0, u4 = 0, u5 = 0, r0 = 0, r1 = 0, r2 = 0;
+    for (const int i : w_.inner) {
+      const double a = wa[i], b = wb[i];
       const double aa = a * a, ab = a * b, bb = b * b;
-      up[0] += 1.0, up[1] += a, up[2] += b, up[3] += aa, up[4] += ab, up[5] += bb;
-      up[6] += aa, up[7] += a * b, up[8] += a * aa, up[9] += a * ab, up[10] += a * bb;
-      up[11] += bb, up[12] += b * aa, up[13] += b * ab, up[14] += b * bb;
-      up[15] += aa * aa, up[16] += aa * ab, up[17] += aa * bb;
-      up[18] += ab * ab, up[19] += ab * bb;
-      up[20] += bb * bb;
-      rhs[0] += iz, rhs[1] += az, rhs[2] += bz;
-      rhs[3] += aa / z, rhs[4] += ab / z, rhs[5] += bb / z;
+      u0 += 1.0, u1 += a, u2 += b, u3 += aa, u4 += ab, u5 += bb;
+      r0 += wiz[i], r1 += waz[i], r2 += wbz[i];
     }
+    up[0] = u0, up[1] = u1, up[2] = u2, up[3] = u3, up[4] = u4, up[5] = u5;
+    rhs[0] = r0, rhs[1] = r1, rhs[2] = r2;
+  }
+  {
+    double u6 = 0, u7 = 0, u8 = 0, u9 = 0, u10 = 0, u11 = 0, u12 = 0, u13 = 0, u14 = 0;
+    for (const int i : w_.inner) {
+      const double a = wa[i], b = wb[i];
+      const double aa = a * a, ab = a * b, bb = b * b;
+      u6 += aa, u7 += a * b, u8 += a * aa, u9 += a * ab, u10 += a * bb;
+      u11 += bb, u12 += b * aa, u13 += b * ab, u14 += b * bb;
+    }
+    up[6] = u6, up[7] = u7, up[8] = u8, up[9] = u9, up[10] = u10;
+    up[11] = u11, up[12] = u12, up[13] = u13, up[14] = u14;
+  }
+  {
+    double u15 = 0, u16 = 0, u17 = 0, u18 = 0, u19 = 0, u20 = 0, r3 = 0, r4 = 0, r5 = 0;
+    for (const int i : w_.inner) {
+      const double a = wa[i], b = wb[i], z = wdepth[i];
+      const double aa = a * a, ab = a * b, bb = b * b;
+      u15 += aa * aa, u16 += aa * ab, u17 += aa * bb;
+      u18 += ab * ab, u19 += ab * bb;
+      u20 += bb * bb;
+      r3 += aa / z, r4 += ab / z, r5 += bb / z;
+    }
+    up[15] = u15, up[16] = u16, up[17] = u17, up[18] = u18, up[19] = u19, up[20] = u20;
+    rhs[3] = r3, rhs[4] = r4, rhs[5] = r5;
   }
   const Vec3 sum(sx, sy, sz);
   Eigen::Matrix<double, 6, 6> A;
@@ -151,12 +198,22 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
   }
   const Vec3 mean = sum / count;
   const bool curved = count >= 9;
-  const int n_terms = curved ? 6 : 3;
-  const Eigen::LDLT<MatUpTo6> ldlt(A.topLeftCorner(n_terms, n_terms));
-  const VecUpTo6 c = ldlt.solve(rhs_v.head(n_terms));
+  // Fixed-size factorisations: the same LDLT steps as at a runtime size, to the bit
+  // (DenseTangentPlanes.OnePassEqualsTheSeparateLoopsBitForBit), without its loop overhead
+  // (bench_dense_planes: 5 % of the planes' time).
+  VecUpTo6 c;
+  bool solved = false;
+  if (curved) {
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(A);
+    c = ldlt.solve(rhs_v);
+    solved = ldlt.info() == Eigen::Success && ldlt.isPositive();
+  } else {
+    const Eigen::LDLT<Mat3> ldlt(A.topLeftCorner<3, 3>());
+    c = ldlt.solve(rhs_v.head<3>());
+    solved = ldlt.info() == Eigen::Success && ldlt.isPositive();
+  }
   const Vec3 w = c(0) * d + kScale * (c(1) * t1 + c(2) * t2);
-  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() || !c.allFinite() ||
-      !(c(0) > 0.0) || !(w.norm() > 0.0)) {
+  if (!solved || !c.allFinite() || !(c(0) > 0.0) || !(w.norm() > 0.0)) {
     t.usable[slot] = 0;
     return;
   }

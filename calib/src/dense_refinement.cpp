@@ -5,6 +5,11 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#if defined(__GNUC__) && defined(__x86_64__)
+#include <immintrin.h>
+#define MIRRORCAL_WINDOW_TERMS_AVX 1
+#endif
 
 #include "model_misfit.hpp"
 
@@ -39,6 +44,61 @@ struct SurfaceScratch {
     x.resize(n), y.resize(n), z.resize(n), ring.resize(n);
   }
 };
+
+#ifdef MIRRORCAL_WINDOW_TERMS_AVX
+// The window's per-point terms four at a time (ComputeSurfaceInverseDepth), for CPUs with AVX:
+// the same IEEE operations in the same order as the SSE2 array expressions they replace (no
+// FMA: "avx" does not enable it, and -std=c++17 keeps GCC from contracting), so the same bits;
+// a division and a square root cost about as much per 4-wide packet as per 2-wide one.
+__attribute__((target("avx"))) void WindowTermsAvx(const double* x, const double* y,
+                                                   const double* z, Eigen::Index n,
+                                                   const Vec3& d, const Vec3& t1, const Vec3& t2,
+                                                   double scale, double* range, double* depth,
+                                                   double* a, double* b, double* inv_depth,
+                                                   double* a_z, double* b_z) {
+  const __m256d dx = _mm256_set1_pd(d.x()), dy = _mm256_set1_pd(d.y()), dz = _mm256_set1_pd(d.z());
+  const __m256d ux = _mm256_set1_pd(t1.x()), uy = _mm256_set1_pd(t1.y()), uz = _mm256_set1_pd(t1.z());
+  const __m256d vx = _mm256_set1_pd(t2.x()), vy = _mm256_set1_pd(t2.y()), vz = _mm256_set1_pd(t2.z());
+  const __m256d s = _mm256_set1_pd(scale), one = _mm256_set1_pd(1.0);
+  Eigen::Index i = 0;
+  for (; i + 4 <= n; i += 4) {
+    const __m256d X = _mm256_loadu_pd(x + i), Y = _mm256_loadu_pd(y + i), Z = _mm256_loadu_pd(z + i);
+    const __m256d r = _mm256_sqrt_pd(_mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(X, X), _mm256_mul_pd(Y, Y)), _mm256_mul_pd(Z, Z)));
+    const __m256d zz = _mm256_add_pd(
+        _mm256_add_pd(_mm256_mul_pd(X, dx), _mm256_mul_pd(Y, dy)), _mm256_mul_pd(Z, dz));
+    const __m256d A = _mm256_div_pd(
+        _mm256_mul_pd(s, _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(X, ux), _mm256_mul_pd(Y, uy)),
+                                       _mm256_mul_pd(Z, uz))),
+        zz);
+    const __m256d B = _mm256_div_pd(
+        _mm256_mul_pd(s, _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(X, vx), _mm256_mul_pd(Y, vy)),
+                                       _mm256_mul_pd(Z, vz))),
+        zz);
+    _mm256_storeu_pd(range + i, r);
+    _mm256_storeu_pd(depth + i, zz);
+    _mm256_storeu_pd(a + i, A);
+    _mm256_storeu_pd(b + i, B);
+    _mm256_storeu_pd(inv_depth + i, _mm256_div_pd(one, zz));
+    _mm256_storeu_pd(a_z + i, _mm256_div_pd(A, zz));
+    _mm256_storeu_pd(b_z + i, _mm256_div_pd(B, zz));
+  }
+  for (; i < n; ++i) {
+    const double X = x[i], Y = y[i], Z = z[i];
+    range[i] = std::sqrt((X * X + Y * Y) + Z * Z);
+    depth[i] = (X * d.x() + Y * d.y()) + Z * d.z();
+    a[i] = (scale * ((X * t1.x() + Y * t1.y()) + Z * t1.z())) / depth[i];
+    b[i] = (scale * ((X * t2.x() + Y * t2.y()) + Z * t2.z())) / depth[i];
+    inv_depth[i] = 1.0 / depth[i];
+    a_z[i] = a[i] / depth[i];
+    b_z[i] = b[i] / depth[i];
+  }
+}
+
+// Experiment switch: MIRRORCAL_NO_AVX forces the SSE2 path.
+const bool kWindowTermsAvx =
+    __builtin_cpu_supports("avx") && std::getenv("MIRRORCAL_NO_AVX") == nullptr;
+#endif
 
 // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the
 // +-normal_half_bins window, z the depth along q's ray and (a, b) the exact direction
@@ -83,24 +143,37 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
   Eigen::Index n_window = 0;
   double *wx = w_.x.data(), *wy = w_.y.data(), *wz = w_.z.data();
   signed char* wring = w_.ring.data();
+  const double* p_data = P.data();  // column k at 3 k
   t.index.ForEachInWindow(j, outer, [&](int k, int da, int db) {
     if (static_cast<std::size_t>(n_window) == w_.x.size()) {
       w_.Grow();
       wx = w_.x.data(), wy = w_.y.data(), wz = w_.z.data(), wring = w_.ring.data();
     }
-    wx[n_window] = P(0, k), wy[n_window] = P(1, k), wz[n_window] = P(2, k);
+    const double* pk = p_data + 3 * static_cast<std::ptrdiff_t>(k);
+    wx[n_window] = pk[0], wy[n_window] = pk[1], wz[n_window] = pk[2];
     wring[n_window] = static_cast<signed char>(std::max(std::abs(da), std::abs(db)));
     ++n_window;
   });
   using Map = Eigen::Map<const Eigen::ArrayXd>;
   const Map X(w_.x.data(), n_window), Y(w_.y.data(), n_window), Z(w_.z.data(), n_window);
-  w_.range = ((X * X + Y * Y) + Z * Z).sqrt();
-  w_.depth = (X * d.x() + Y * d.y()) + Z * d.z();
-  w_.a = (kScale * ((X * t1.x() + Y * t1.y()) + Z * t1.z())) / w_.depth;
-  w_.b = (kScale * ((X * t2.x() + Y * t2.y()) + Z * t2.z())) / w_.depth;
-  w_.inv_depth = 1.0 / w_.depth;
-  w_.a_z = w_.a / w_.depth;
-  w_.b_z = w_.b / w_.depth;
+#ifdef MIRRORCAL_WINDOW_TERMS_AVX
+  if (kWindowTermsAvx) {
+    for (Eigen::ArrayXd* v : {&w_.range, &w_.depth, &w_.a, &w_.b, &w_.inv_depth, &w_.a_z, &w_.b_z})
+      v->resize(n_window);
+    WindowTermsAvx(w_.x.data(), w_.y.data(), w_.z.data(), n_window, d, t1, t2, kScale,
+                   w_.range.data(), w_.depth.data(), w_.a.data(), w_.b.data(),
+                   w_.inv_depth.data(), w_.a_z.data(), w_.b_z.data());
+  } else
+#endif
+  {
+    w_.range = ((X * X + Y * Y) + Z * Z).sqrt();
+    w_.depth = (X * d.x() + Y * d.y()) + Z * d.z();
+    w_.a = (kScale * ((X * t1.x() + Y * t1.y()) + Z * t1.z())) / w_.depth;
+    w_.b = (kScale * ((X * t2.x() + Y * t2.y()) + Z * t2.z())) / w_.depth;
+    w_.inv_depth = 1.0 / w_.depth;
+    w_.a_z = w_.a / w_.depth;
+    w_.b_z = w_.b / w_.depth;
+  }
   // Which points enter which sums, in window order: the inner window's (the centred sum and
   // count take every inner point, the fit only those in front of the sensor) and the
   // Jacobian's window's, which leaves out points across a range step.

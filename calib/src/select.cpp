@@ -276,8 +276,11 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     // Out-of-range and non-finite points get a NaN height, which excludes them.
     const Points3& D = *scene.direct;
     std::vector<double> h(D.cols());
-    for (Eigen::Index i = 0; i < D.cols(); ++i)
-      h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.select.max_range_m ? height(D.col(i)) : nan;
+    ParallelFor(D.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
+      for (Eigen::Index i = begin; i < end; ++i)
+        h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.select.max_range_m ? height(D.col(i))
+                                                                               : nan;
+    });
     SurfaceSamples(D, h, scene.direct_reference.get(), scene.target_floor_budget,
                    scene.target_structure_budget, o, &t->points, &t->normals);
     cached = finish(std::move(t));
@@ -301,9 +304,13 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   for (const SplitScan& split : scene.scans) {
     const Mat4 T_base_tilted = geometry::TiltTransform(split.tilt_rad, r0);
     const Mat4 H_height_tilted = H_height * T_base_tilted;
+    // The heights point by point on the threads (each one written once: any split gives the
+    // same values).
     std::vector<double> h(split.virtual_points.cols());
-    for (Eigen::Index i = 0; i < split.virtual_points.cols(); ++i)
-      h[i] = height(Apply(H_height_tilted, Vec3(split.virtual_points.col(i))));
+    ParallelFor(split.virtual_points.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
+      for (Eigen::Index i = begin; i < end; ++i)
+        h[i] = height(Apply(H_height_tilted, Vec3(split.virtual_points.col(i))));
+    });
     Source vs;
     vs.tilt_rad = split.tilt_rad;
     vs.via_mirror = true;
@@ -316,8 +323,10 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     prep.counts.tilted_direct_raw += static_cast<int>(split.direct_points.cols());
     if (o.use_direct_in_tilted && o.method == Method::kConstrained) {
       h.resize(split.direct_points.cols());
-      for (Eigen::Index i = 0; i < split.direct_points.cols(); ++i)
-        h[i] = height(Apply(T_base_tilted, Vec3(split.direct_points.col(i))));
+      ParallelFor(split.direct_points.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
+        for (Eigen::Index i = begin; i < end; ++i)
+          h[i] = height(Apply(T_base_tilted, Vec3(split.direct_points.col(i))));
+      });
       Source ds;
       ds.tilt_rad = split.tilt_rad;
       ds.via_mirror = false;

@@ -5,7 +5,6 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #if defined(__GNUC__) && defined(__x86_64__)
 #include <immintrin.h>
 #define MIRRORCAL_WINDOW_TERMS_AVX 1
@@ -95,9 +94,7 @@ __attribute__((target("avx"))) void WindowTermsAvx(const double* x, const double
   }
 }
 
-// Experiment switch: MIRRORCAL_NO_AVX forces the SSE2 path.
-const bool kWindowTermsAvx =
-    __builtin_cpu_supports("avx") && std::getenv("MIRRORCAL_NO_AVX") == nullptr;
+const bool kWindowTermsAvx = __builtin_cpu_supports("avx");
 #endif
 
 // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the

@@ -94,7 +94,12 @@ __attribute__((target("avx"))) void WindowTermsAvx(const double* x, const double
   }
 }
 
-const bool kWindowTermsAvx = __builtin_cpu_supports("avx");
+// Decided at load time; __builtin_cpu_init first, since this initialiser may run before
+// libgcc's own constructor has filled in the CPU's features.
+const bool kWindowTermsAvx = [] {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx") != 0;
+}();
 #endif
 
 // SurfaceFit::kInverseDepth: 1 / z = c0 + c1 a + c2 b (+ c3 a^2 + c4 a b + c5 b^2) over the

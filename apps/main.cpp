@@ -9,6 +9,7 @@
 // stdout never gets an empty document.
 #include <algorithm>
 #include <cstdlib>
+#include <malloc.h>
 #include <iostream>
 #include <new>
 #include <string>
@@ -62,6 +63,14 @@ void CheckSeeds(CLI::App& app) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // glibc returns freed blocks above 128 kB (mmap'ed) and the heap's free top to the system;
+  // the calibration's stages allocate and free clouds of 10-100 MB one after the other, so each
+  // stage paid the kernel for zeroing and mapping fresh pages again (~7 % of a calibration's
+  // samples in perf). Blocks up to 32 MB from the heap and no trimming keep them for the next
+  // stage: the process holds its peak for its (short) life. docs/accuracy.md, "Where the time
+  // goes". Set here, these take precedence over GLIBC_TUNABLES.
+  mallopt(M_MMAP_THRESHOLD, 32 * 1024 * 1024);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
   // Debug messages (per-stage timings) only with MIRRORCAL_LOG=debug.
   const char* env = std::getenv("MIRRORCAL_LOG");
   const bool debug = env != nullptr && std::string(env) == "debug";

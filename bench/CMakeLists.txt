@@ -11,12 +11,6 @@ endfunction()
 
 mirrorcal_add_bench(bench_geometry SOURCES bench_geometry.cpp DEPS mirrorcal::geometry)
 mirrorcal_add_bench(bench_projective_index SOURCES bench_projective_index.cpp DEPS mirrorcal::solvers)
-# KdTree against FLANN's search of the same tree, which it rebuilds (FLANN header-only, lz4 for
-# its serialization).
-find_path(FLANN_INCLUDE_DIR flann/flann.hpp REQUIRED)
-find_library(LZ4_LIBRARY lz4 REQUIRED)
-mirrorcal_add_bench(bench_kdtree SOURCES bench_kdtree.cpp DEPS mirrorcal::solvers ${LZ4_LIBRARY})
-target_include_directories(bench_kdtree SYSTEM PRIVATE ${FLANN_INCLUDE_DIR})
 find_package(benchmark REQUIRED)
 
 add_executable(bench_simulator bench_simulator.cpp)

@@ -71,14 +71,8 @@ mirrorcal_add_gtest(hostile_input_test
 
 mirrorcal_add_gtest(solvers_test
   SOURCES solvers/features_test.cpp solvers/ransac_test.cpp solvers/cloud_test.cpp
-    solvers/projective_index_test.cpp solvers/kdtree_flann_test.cpp
+    solvers/projective_index_test.cpp
   DEPS mirrorcal::solvers)
-# kdtree_flann_test compares KdTree with FLANN's kd-tree, which it rebuilds (header-only; its
-# serialization needs lz4).
-find_path(FLANN_INCLUDE_DIR flann/flann.hpp REQUIRED)
-find_library(LZ4_LIBRARY lz4 REQUIRED)
-target_include_directories(solvers_test SYSTEM PRIVATE ${FLANN_INCLUDE_DIR})
-target_link_libraries(solvers_test PRIVATE ${LZ4_LIBRARY})
 
 mirrorcal_add_gtest(eval_set_test
   SOURCES datasets/eval_set_test.cpp

@@ -1,8 +1,8 @@
 #pragma once
 /// @file kdtree.hpp
-/// Nearest-neighbour search over a 3-D point set: FLANN's single kd-tree, rebuilt in kdtree.cpp
-/// (every answer FLANN's, ties included) behind a pimpl. Exact search (no approximation),
-/// deterministic, and safe to query from several threads at once.
+/// Nearest-neighbour search over a 3-D point set (FLANN's single kd-tree behind a pimpl, so no
+/// FLANN header reaches users). Exact search (no approximation), deterministic, and safe to query
+/// from several threads at once.
 
 #include <memory>
 #include <vector>

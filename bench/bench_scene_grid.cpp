@@ -32,7 +32,8 @@
 //                 (3 scenes unless --scenes), noise on the direct scan only / the reflection
 //                 scans only / both, the oracle estimator against its predicted std;
 //                 --oracle-calibrate runs the calibration on the same captures, --oracle-pca H
-//                 adds the oracle with the normals of the noisy (2H+1)^2 window
+//                 adds the oracle with the normals of the noisy (2H+1)^2 window;
+//                 --oracle-noise direct|reflection|both runs only that split
 //   --misfit-terms  print every statistic of the model check (calib::ModelMisfit, on by default)
 //                 per scene, with its shift of the calibration and the check's time
 //   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential
@@ -95,6 +96,7 @@ struct Flags {
   int dense_rounds = -1;   // --dense-rounds N: dense.rounds
   std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
   int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
+  int oracle_noise = -1;  // --oracle-noise direct|reflection|both: only that split (-1: all)
   int seeds = 1;  // --seeds K: K noise seeds per scene (the first is the grid's own)
 };
 
@@ -149,6 +151,13 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
     } else if (a == "--surface-fit" && i + 1 < argc) {
       f.surface_fit = argv[++i];
       if (f.surface_fit != "pca" && f.surface_fit != "inverse-depth") return false;
+    } else if (a == "--oracle-noise" && i + 1 < argc) {
+      const std::string w = argv[++i];
+      f.oracle_noise = w == "direct" ? 0 : w == "reflection" ? 1 : w == "both" ? 2 : -2;
+      if (f.oracle_noise == -2) {
+        std::fprintf(stderr, "--oracle-noise: expected direct, reflection or both\n");
+        return false;
+      }
     } else if (a == "--oracle-pca" && i + 1 < argc) {
       f.oracle_pca = std::atoi(argv[++i]);
     } else if (a == "--seeds") {
@@ -305,6 +314,7 @@ void RunOracle(const datasets::CellConfig& cell, const std::vector<datasets::Sce
       const datasets::SimulatedCalibration noisy = datasets::SimulateScene(cell, scene, noisy_render);
       std::printf("  seed %d:", s);
       for (int c = 0; c < 3; ++c) {
+        if (flags.oracle_noise >= 0 && c != flags.oracle_noise) continue;
         const bool direct = c != 1, reflection = c != 0;
         const bench::OracleError oe = bench::ComputeOracleError(sim0, noisy, direct, reflection);
         const double p = pred[c]->rotation_std_rad;

@@ -4,6 +4,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "model_misfit.hpp"
@@ -384,6 +385,48 @@ void ComputeTangentPlanes(DenseTarget& target, const std::vector<int>& points,
   });
 }
 
+namespace {
+
+// Rays that meet a tangent plane at less than ~6 deg (|m . u| below this) have no usable foot on
+// it: they keep the partner seen in their own direction (RefineDense's ray-foot association).
+constexpr double kMinRayPlaneCos = 0.1;
+
+// The foot of the ray through x (direction u) on the plane m . X = offset: x - (e / m . u) u with
+// e = m . x - offset, the point the ray reaches the plane at; x itself when the ray is nearly
+// parallel to it.
+Vec3 RayFoot(const Vec3& x, const Vec3& u, const Vec3& m, double offset) {
+  const double mu = m.dot(u);
+  if (std::abs(mu) < kMinRayPlaneCos) return x;
+  return x - ((m.dot(x) - offset) / mu) * u;
+}
+
+// DenseTarget::borders_hole of the direct points `points` (slots already assigned): whether a bin
+// within +-1 of the point's own holds no direct point. The index's bins hold about one point each
+// (ProjectiveIndex), so an empty bin next to a point is a direction the direct view returned
+// nothing for: a dropout (a face seen near grazing, a surface out of range) or the image's border.
+// A tilted-view point of the unsampled surface finds, by direction, the sample next to the hole
+// (grid scene 25, noise-free: ~200 points of box faces 1.5-4 mm above the floor, every one paired
+// with the floor in front of the face's base, residual = its height: 0.0021 of the 0.0021 deg).
+void MarkHoleBorders(DenseTarget& t, const std::vector<int>& points, int threads) {
+  t.borders_hole.resize(t.normal.size(), 0);
+  constexpr int kTask = 2048;
+  const int n = static_cast<int>(points.size());
+  ParallelTasks((n + kTask - 1) / kTask, threads, [&](int task) {
+    const int end = std::min(n, (task + 1) * kTask);
+    for (int i = task * kTask; i < end; ++i) {
+      const int j = points[static_cast<std::size_t>(i)];
+      std::array<bool, 9> occupied{};
+      t.index.ForEachInWindow(j, 1, [&](int, int da, int db) {
+        occupied[static_cast<std::size_t>((db + 1) * 3 + da + 1)] = true;
+      });
+      const bool hole = std::find(occupied.begin(), occupied.end(), false) != occupied.end();
+      t.borders_hole[static_cast<std::size_t>(t.slot[static_cast<std::size_t>(j)])] = hole ? 1 : 0;
+    }
+  });
+}
+
+}  // namespace
+
 DenseResult RefineDense(const Scene& scene, DenseTarget& target, const CalibrationProblem& problem,
                         const State& start, double gate_m, bool estimate_radius,
                         const CalibrationOptions& o) {
@@ -436,22 +479,44 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
       }
     });
     // Tangent planes of the direct points reached for the first time: slots in index order,
-    // then computed in parallel (ComputeTangentPlanes).
-    const std::size_t first_slot = target.normal.size();
-    constexpr int kQueued = -2;
-    for (const auto& c : candidates)
-      for (const Candidate& cand : c)
-        if (target.slot[cand.target] == DenseTarget::kNotComputed) target.slot[cand.target] = kQueued;
-    std::vector<int> todo;
-    for (std::size_t j = 0; j < target.slot.size(); ++j)
-      if (target.slot[j] == kQueued) {
-        target.slot[j] = static_cast<int>(first_slot + todo.size());
-        todo.push_back(static_cast<int>(j));
-      }
-    {
+    // then computed in parallel (ComputeTangentPlanes), and their hole test.
+    auto compute_new_planes = [&]() {
+      const std::size_t first_slot = target.normal.size();
+      constexpr int kQueued = -2;
+      for (const auto& c : candidates)
+        for (const Candidate& cand : c)
+          if (target.slot[cand.target] == DenseTarget::kNotComputed) target.slot[cand.target] = kQueued;
+      std::vector<int> todo;
+      for (std::size_t j = 0; j < target.slot.size(); ++j)
+        if (target.slot[j] == kQueued) {
+          target.slot[j] = static_cast<int>(first_slot + todo.size());
+          todo.push_back(static_cast<int>(j));
+        }
       StageTimer planes_timer("dense: tangent planes");
       ComputeTangentPlanes(target, todo, dense, o.threads);
-    }
+      MarkHoleBorders(target, todo, o.threads);
+    };
+    compute_new_planes();
+    // The ray-foot association (dense_refinement.hpp): each candidate moves to the direct point
+    // seen in the direction of its ray's foot on its first partner's tangent plane.
+    ParallelTasks(n_tasks, o.threads, [&](int ti) {
+      const Task& task = tasks[ti];
+      const SplitScan& s = scene.scans[task.scan];
+      const Points3& P = task.via ? s.virtual_points : s.direct_points;
+      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      for (Candidate& cand : candidates[ti]) {
+        const int slot = target.slot[cand.target];
+        if (!target.usable[slot]) continue;
+        const Vec3 v = P.col(cand.point);
+        const Vec3 u = T.topLeftCorner<3, 3>() * v / v.norm();
+        const Vec3 m = target.normal[slot].cast<double>();
+        if (std::abs(m.dot(u)) < kMinRayPlaneCos) continue;
+        const int j = target.index.NearestInDirection(
+            RayFoot(Apply(T, v), u, m, target.plane_offset[slot]));
+        if (j >= 0) cand.target = j;
+      }
+    });
+    compute_new_planes();
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
       const SplitScan& s = scene.scans[task.scan];
@@ -462,7 +527,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
       kept.reserve(candidates[ti].size());
       for (const Candidate& cand : candidates[ti]) {
         const int slot = target.slot[cand.target];
-        if (!target.usable[slot]) continue;
+        if (!target.usable[slot] || target.borders_hole[slot]) continue;
         const Vec3 v = P.col(cand.point);
         const Vec3 x = Apply(T, v);
         const Vec3 m = target.normal[slot].cast<double>();
@@ -472,9 +537,16 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
         const Vec3 w = x - q;
         const double along = m.dot(w);
         if (std::abs(along) > gate_m) continue;
+        // The tangential distance at the ray's foot, which the point's range noise does not
+        // move (at x it would: on a surface seen obliquely the test then cut the noise of the
+        // residual itself, at ~|e| tan(incidence) < 0.75 spacing, one-sidedly for a point off its
+        // sample's centre).
         if (std::abs(problem.HeightAboveFloor(q)) >= o.select.floor_band_m) {
           const double max_t = dense.tangential_gate_factor * target.spacing[slot];
-          if (w.squaredNorm() - along * along > max_t * max_t) continue;
+          const Vec3 u = T.topLeftCorner<3, 3>() * v / v.norm();
+          const Vec3 wf = RayFoot(x, u, m, target.plane_offset[slot]) - q;
+          const double along_f = m.dot(wf);
+          if (wf.squaredNorm() - along_f * along_f > max_t * max_t) continue;
         }
         kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), target.jacobian_normal[slot],
                                  target.plane_offset[slot], cand.target,

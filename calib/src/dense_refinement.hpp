@@ -12,6 +12,16 @@
 // point's, so each residual carries the noise of both views and the sandwich covariance sees
 // it (a 3-D nearest neighbour in a noisy cloud is chosen partly by its noise: the residuals
 // shrink and the reported std with them).
+// Each point is paired in two steps (the ray-foot association): with the direct point q0 seen in
+// its own direction, then with the direct point seen in the direction of the FOOT of its ray on
+// q0's tangent plane, F = x - (e0 / m0 . u) u (u the point's ray direction in B, e0 its residual
+// against q0's plane). The range noise moves x along u, and F is invariant to that motion: the
+// partner, its tangent plane and the gates (the tangential one is measured at F) do not depend
+// on the point's own noise, as in the oracle that pairs each point with the pixel holding its
+// true surface point (docs/accuracy.md, "The pairs chosen by the noise"). Direct points that
+// border a hole of the direct scan (an empty bin next to theirs) are not paired: a surface the
+// direct view did not sample (a box face seen near grazing from above) pairs, by direction, with
+// the sample across the hole (the floor in front of the face), one-sidedly.
 // Gauss-Newton with the analytic Jacobian of calib::PointToPlaneJacobian (tangent coordinates
 // of geometry::SpherePlus, radians) and Huber weights as in the rounds; the normal equations
 // are summed over fixed-size chunks in a fixed order, so the result does not depend on the
@@ -46,6 +56,9 @@ struct DenseTarget {
   /// window's mean, or the fitted surface at q's ray).
   std::vector<double> plane_offset;
   std::vector<signed char> usable;      ///< per slot: 1 usable, 0 not (a step nearby, ...)
+  /// Per slot: 1 when a bin next to the point's own (+-1) holds no direct point: the point
+  /// borders a hole of the direct scan (RefineDense does not pair it; see there).
+  std::vector<signed char> borders_hole;
 };
 
 // The tangent planes (DenseOptions::surface_fit, anchor, jacobian_half_bins) of direct points

@@ -404,9 +404,10 @@ Vec3 RayFoot(const Vec3& x, const Vec3& u, const Vec3& m, double offset) {
 // within +-1 of the point's own holds no direct point. The index's bins hold about one point each
 // (ProjectiveIndex), so an empty bin next to a point is a direction the direct view returned
 // nothing for: a dropout (a face seen near grazing, a surface out of range) or the image's border.
-// A tilted-view point of the unsampled surface finds, by direction, the sample next to the hole
-// (grid scene 25, noise-free: ~200 points of box faces 1.5-4 mm above the floor, every one paired
-// with the floor in front of the face's base, residual = its height: 0.0021 of the 0.0021 deg).
+// A tilted-view point of the unsampled surface finds, by direction, the sample next to the hole,
+// with a residual of one sign (grid scene 25, noise-free: ~200 points of box faces 1.5-4 mm above
+// the floor, each paired with the floor sample in front of the face's base, its residual its
+// height; they carried the scene's 0.0021 deg bias, which the test takes to 0.0001 deg).
 void MarkHoleBorders(DenseTarget& t, const std::vector<int>& points, int threads) {
   t.borders_hole.resize(t.normal.size(), 0);
   constexpr int kTask = 2048;
@@ -498,7 +499,10 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
     };
     compute_new_planes();
     // The ray-foot association (dense_refinement.hpp): each candidate moves to the direct point
-    // seen in the direction of its ray's foot on its first partner's tangent plane.
+    // seen in the direction of its ray's foot on its first partner's tangent plane. The floor's
+    // pairs too: left with the partner in their own direction (which saves the ~40 % more
+    // tangent planes the feet reach) the first 20 grid scenes x 4 seeds gave a per-scene median
+    // error / bound of 1.47 instead of 1.32 (docs/accuracy.md).
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
       const SplitScan& s = scene.scans[task.scan];

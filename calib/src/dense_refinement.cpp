@@ -208,29 +208,24 @@ void ComputeSurfaceInverseDepth(DenseTarget& t, int j, const DenseOptions& o,
   double rhs_jac[3] = {};
   const double *wa = w_.a.data(), *wb = w_.b.data(), *wdepth = w_.depth.data();
   const double *wiz = w_.inv_depth.data(), *waz = w_.a_z.data(), *wbz = w_.b_z.data();
-  {
-    double u0 = 0, u1 = 0, u2 = 0, u3 = 0, u4 = 0, u5 = 0, j0 = 0, j1 = 0, j2 = 0;
-    for (const int i : w_.jac) {
+  // Over a set of window points, the sums of (1, a, b, aa, ab, bb) (the plane's 3 x 3 normal
+  // matrix, upper triangle, and the first row of the quadric's 6 x 6; products with the leading
+  // 1 are the factors themselves) and of the right-hand side (1/z, a/z, b/z), each accumulated in
+  // window order.
+  auto first_moments = [&](const std::vector<int>& set, double* u, double* r) {
+    double u0 = 0, u1 = 0, u2 = 0, u3 = 0, u4 = 0, u5 = 0, r0 = 0, r1 = 0, r2 = 0;
+    for (const int i : set) {
       const double a = wa[i], b = wb[i];
       u0 += 1.0, u1 += a, u2 += b;  // 1 x = x exactly
       u3 += a * a, u4 += a * b, u5 += b * b;
-      j0 += wiz[i], j1 += waz[i], j2 += wbz[i];
-    }
-    up_jac[0] = u0, up_jac[1] = u1, up_jac[2] = u2, up_jac[3] = u3, up_jac[4] = u4, up_jac[5] = u5;
-    rhs_jac[0] = j0, rhs_jac[1] = j1, rhs_jac[2] = j2;
-  }
-  // row = (1, a, b, aa, ab, bb); products with the leading 1 are the factors themselves.
-  {
-    double u0 = 0, u1 = 0, u2 = 0, u3 = 0, u4 = 0, u5 = 0, r0 = 0, r1 = 0, r2 = 0;
-    for (const int i : w_.inner) {
-      const double a = wa[i], b = wb[i];
-      const double aa = a * a, ab = a * b, bb = b * b;
-      u0 += 1.0, u1 += a, u2 += b, u3 += aa, u4 += ab, u5 += bb;
       r0 += wiz[i], r1 += waz[i], r2 += wbz[i];
     }
-    up[0] = u0, up[1] = u1, up[2] = u2, up[3] = u3, up[4] = u4, up[5] = u5;
-    rhs[0] = r0, rhs[1] = r1, rhs[2] = r2;
-  }
+    u[0] = u0, u[1] = u1, u[2] = u2, u[3] = u3, u[4] = u4, u[5] = u5;
+    r[0] = r0, r[1] = r1, r[2] = r2;
+  };
+  first_moments(w_.jac, up_jac, rhs_jac);
+  // row = (1, a, b, aa, ab, bb).
+  first_moments(w_.inner, up, rhs);
   {
     double u6 = 0, u7 = 0, u8 = 0, u9 = 0, u10 = 0, u11 = 0, u12 = 0, u13 = 0, u14 = 0;
     for (const int i : w_.inner) {

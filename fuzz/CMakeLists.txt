@@ -15,6 +15,7 @@ set(root ${PROJECT_SOURCE_DIR})
 add_library(mirrorcal_fuzz_parsers STATIC
   ${root}/geometry/src/error.cpp
   ${root}/geometry/src/frames.cpp
+  ${root}/geometry/src/glass.cpp
   ${root}/geometry/src/manifold.cpp
   ${root}/geometry/src/mirror.cpp
   ${root}/geometry/src/termination.cpp

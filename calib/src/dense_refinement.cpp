@@ -587,13 +587,21 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
 
   // Association of every tilted-scan point under `state`: candidates by direction, then the
   // tangent planes of the direct points they reached (each computed once), then the tests.
+  // A task's cloud (the scan's virtual points or its directly seen ones) and the transform that
+  // maps it to B under `model` (H_m H_S or H_S).
+  auto points_of = [&](const Task& task) -> const Points3& {
+    const SplitScan& s = scene.scans[task.scan];
+    return task.via ? s.virtual_points : s.direct_points;
+  };
+  auto transform_of = [](const Model& model, const Task& task) -> const Mat4& {
+    return task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+  };
   auto associate = [&](const State& state) {
     const Model model = MakeModel(scene, state);
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
-      const SplitScan& s = scene.scans[task.scan];
-      const Points3& P = task.via ? s.virtual_points : s.direct_points;
-      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      const Points3& P = points_of(task);
+      const Mat4& T = transform_of(model, task);
       const Eigen::Index stride = task.via ? 1 : dense.tilted_direct_stride;
       std::vector<Candidate>& mine = candidates[ti];
       mine.clear();
@@ -632,9 +640,8 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
     // error / bound of 1.47 instead of 1.32 (docs/accuracy.md).
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
-      const SplitScan& s = scene.scans[task.scan];
-      const Points3& P = task.via ? s.virtual_points : s.direct_points;
-      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      const Points3& P = points_of(task);
+      const Mat4& T = transform_of(model, task);
       for (Candidate& cand : candidates[ti]) {
         const int slot = target.slot[cand.target];
         if (!target.usable[slot]) continue;
@@ -650,9 +657,8 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
     compute_new_planes();
     ParallelTasks(n_tasks, o.threads, [&](int ti) {
       const Task& task = tasks[ti];
-      const SplitScan& s = scene.scans[task.scan];
-      const Points3& P = task.via ? s.virtual_points : s.direct_points;
-      const Mat4& T = task.via ? model.scans[task.scan].HH : model.scans[task.scan].H_S;
+      const Points3& P = points_of(task);
+      const Mat4& T = transform_of(model, task);
       std::vector<DensePair>& kept = pairs[ti];
       kept.clear();
       kept.reserve(candidates[ti].size());

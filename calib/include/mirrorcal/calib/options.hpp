@@ -239,7 +239,10 @@ struct DenseOptions {
   /// scan only, grid scene 0 erred 0.0044 deg after 2 rounds, 0.0016 after 8; docs/accuracy.md,
   /// "Why stage 7 stayed at twice the bound"). The residual keeps the local plane.
   int jacobian_half_bins = 4;
-  /// As NlsOptions::tangential_gate_factor, against the full scan's spacing.
+  /// As NlsOptions::tangential_gate_factor, against the full scan's spacing, measured at the
+  /// point's ray foot on its partner's tangent plane (where its own range noise does not move it;
+  /// at the point itself the gate cut the residual's noise: docs/accuracy.md, "The pairs chosen
+  /// by the noise").
   double tangential_gate_factor = 0.75;
   /// Every k-th point seen directly in the tilted views (they constrain r only, and a quarter of
   /// them fix it to a few micrometres; the virtual points are all used).

@@ -2,6 +2,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <optional>
 #include <chrono>
 #include <cmath>
 #include <sstream>
@@ -287,7 +288,9 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     if (const auto gate = internal::CheckStructureSupport(start.support, start.structure, o.gates))
       return finish(internal::Fail(out, gate->termination, gate->reason));
     // Stages 5-6: the joint refinement.
-    const CalibrationSummary before_rounds = out;
+    // Kept only for a glass, whose re-correction after the rounds solves them again from here.
+    std::optional<CalibrationSummary> before_rounds;
+    if (glass) before_rounds = out;
     auto reapply_glass = [&](const Vec3& n) {
       if (!glass || AngleBetween(n, glass_normal) <= kGlassReapplyRad) return false;
       std::ostringstream os;
@@ -307,7 +310,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     reapply_glass(start.plane.n);
     internal::RefineJoint(scene, problem, start.plane, o, &out);
     if (out.success && reapply_glass(out.plane.n)) {
-      CalibrationSummary again = before_rounds;
+      CalibrationSummary again = *before_rounds;
       internal::RefineJoint(scene, problem, out.plane, o, &again);
       out = std::move(again);
     }

@@ -214,10 +214,7 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
         FiniteNumber(glass["refractive_index"], path, "mirror.glass.refractive_index");
     out.mirror_glass.group_index =
         FiniteNumber(glass["group_index"], path, "mirror.glass.group_index");
-    const std::string why = out.mirror_glass.Validate();
-    if (!why.empty())
-      throw InputError(path, "mirror.glass." + why.substr(0, why.find(':')),
-                       why.substr(why.find(':') + 2));
+    ThrowIfInvalid(NestedError("mirror.glass", out.mirror_glass.Validate()), path);
   }
   const YAML::Node tilt = root["tilt_unit"];
   if (!tilt || !tilt.IsMap()) throw InputError(path, "tilt_unit", "missing");

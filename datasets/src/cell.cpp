@@ -476,11 +476,7 @@ std::string SimulationConfig::Validate() const {
     return "mixed_pixels.jump_mm: must be in (0, 10000] mm";
   if (!in(range_error.scale, -0.1, 0.1)) return "range_error.scale_percent: must be within +-10 %";
   if (!in(range_error.bias_m, -0.1, 0.1)) return "range_error.bias_mm: must be within +-100 mm";
-  if (!in(mirror_glass.thickness_m, 0.0, 0.05))
-    return "mirror_glass.thickness_mm: must be in [0, 50] mm";
-  if (!in(mirror_glass.refractive_index, 1.0, 3.0))
-    return "mirror_glass.refractive_index: must be in [1, 3]";
-  if (!in(mirror_glass.group_index, 1.0, 3.0)) return "mirror_glass.group_index: must be in [1, 3]";
+  if (std::string e = NestedError("mirror_glass", mirror_glass.Validate()); !e.empty()) return e;
   if (!in(mirror_bow.sagitta_height_m, -0.02, 0.02))
     return "mirror_bow.sagitta_height_mm: must be within +-20 mm";
   if (!in(mirror_bow.sagitta_width_m, -0.02, 0.02))
@@ -714,13 +710,7 @@ void ValidateCell(const CellConfig& c, const std::string& src) {
             p + ".displacement.rot_vertical_deg", "must be within +-45 degrees");
     Require(d.translation_m.allFinite() && d.translation_m.norm() < 1.0, src,
             p + ".displacement.translation_mm", "must be finite and below 1000 mm");
-    if (m.glass) {
-      const std::string why = m.glass->Validate();
-      if (!why.empty()) {
-        const std::size_t colon = why.find(':');
-        Require(false, src, p + ".glass." + why.substr(0, colon), why.substr(colon + 2));
-      }
-    }
+    if (m.glass) ThrowIfInvalid(NestedError(p + ".glass", m.glass->Validate()), src);
   }
   ids.clear();
   for (std::size_t i = 0; i < c.robots.size(); ++i) {

@@ -179,12 +179,8 @@ struct SimulationConfig {
     double bias_m = 0.0;  ///< metres, within +-0.1
   };
   /// Second-surface mirrors: the reflecting layer lies behind a glass sheet whose front face is
-  /// the mirror plane.
-  struct MirrorGlass {
-    double thickness_m = 0.0;       ///< glass thickness, [0, 0.05] metres; 0 = first-surface
-    double refractive_index = 1.5;  ///< phase index (Snell's law), [1, 3]
-    double group_index = 1.5;       ///< group index (time of flight in the glass), [1, 3]
-  };
+  /// the mirror plane. The same description as the datasheet's mirrors[i].glass (the truth here).
+  using MirrorGlass = geometry::MirrorGlass;
   /// Mirrors that are not flat: the reflecting surface is displaced along the normal by
   /// s(a, b) = sagitta_height (1 - (2 b / h)^2) + sagitta_width (1 - (2 a / w)^2), with a, b the
   /// in-plane coordinates along u (width w) and v (height h) from the centre; positive values

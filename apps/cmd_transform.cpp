@@ -18,6 +18,7 @@
 #include "mirrorcal/datasets/document.hpp"
 #include "mirrorcal/datasets/file_io.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
@@ -55,6 +56,7 @@ struct Transforms {
   geometry::Plane plane;
   double radius_m = 0.0;
   int mirror_index = 0;
+  geometry::MirrorGlass glass;  // a second-surface mirror's glass (disabled: first-surface)
 };
 
 Transforms Compute(const calib::LoadedCalibration& c, double theta_rad) {
@@ -64,6 +66,7 @@ Transforms Compute(const calib::LoadedCalibration& c, double theta_rad) {
   t.plane = c.plane;
   t.radius_m = c.tilt_radius_m;
   t.mirror_index = c.mirror_index;
+  t.glass = c.mirror_glass;
   t.H_real_virtual = geometry::ReflectionMatrix(c.plane);
   t.T_base_tilted = geometry::TiltTransform(t.phi_rad, c.tilt_radius_m);
   t.T_base_virtual = t.H_real_virtual * t.T_base_tilted;
@@ -117,7 +120,15 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
        << ", \"translation_m\": " << Row(trans, 3) << ", \"quaternion_xyzw\": " << Row(q, 4)
        << "}, \"mirror\": {\"frame\": \"base\", \"normal\": " << Row(n, 3)
        << ", \"offset_m\": " << Num(t.plane.d)
-       << ", \"H_real_virtual\": " << MatrixJson(t.H_real_virtual) << "}}\n";
+       << ", \"H_real_virtual\": " << MatrixJson(t.H_real_virtual) << ", \"glass\": ";
+    if (t.glass.enabled())
+      os << "{\"thickness_m\": " << Num(t.glass.thickness_m)
+         << ", \"refractive_index\": " << Num(t.glass.refractive_index)
+         << ", \"group_index\": " << Num(t.glass.group_index)
+         << ", \"correct_first\": \"geometry::CorrectSecondSurface\"}";
+    else
+      os << "null";
+    os << "}}\n";
     return os.str();
   }
   os << "mirrorcal transform: " << path << ", mirror " << t.mirror_index << ", commanded tilt "
@@ -138,6 +149,15 @@ std::string Print(const Transforms& t, const std::string& path, bool json) {
      << "  n " << Row(n, 3) << "\n  d " << Num(t.plane.d) << " m\n"
      << "  H_real_virtual = H_m (T_base_virtual = H_m T_base_tilted):\n"
      << MatrixText(t.H_real_virtual);
+  if (t.glass.enabled())
+    os << "\nsecond-surface mirror: glass " << Num(t.glass.thickness_m * 1e3) << " mm, n "
+       << Num(t.glass.refractive_index) << ", n_g " << Num(t.glass.group_index)
+       << " (mirror.glass).\n"
+       << "  The plane is the glass's front face. Correct each point seen through the mirror for\n"
+       << "  the glass first (geometry::CorrectSecondSurface in S(theta), the normal rotated into\n"
+       << "  it; docs/apply.md); uncorrected, a point lands ~2 t n_g cos_i / cos_t too deep ("
+       << Num(std::round(2.0 * t.glass.thickness_m * t.glass.group_index * 1e4) / 10.0)
+       << " mm\n  at normal incidence).\n";
   return os.str();
 }
 

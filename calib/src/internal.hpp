@@ -206,10 +206,21 @@ RobotPoints SelectRobotPoints(const Scene& scene, const CalibrationProblem& prob
 void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
                     const CalibrationOptions& options, CalibrationSummary* out);
 
+/// `raw`'s reflection scans with every point whose ray from the tilted optical centre crosses
+/// raw.nominal_mirror (no margin: the split's shrunk rectangle is inside it) corrected for
+/// raw.mirror_glass at the front face's normal `normal_base` (frame B), written into `out`'s
+/// scans (out is a copy of raw; it may be another copy than the one read). The offset
+/// (geometry::SecondSurfaceOffset) is a vector in its ray's frame, so it is applied in S(theta)
+/// with the normal rotated into it: n_S = R_base_tilted^T n_B (the rotation does not depend on
+/// the radius, so raw's nominal radius serves).
+void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base, CalibrationProblem* out);
+
 /// The problem as seen under a calibration (plane, tilt radius), which ScoreCalibration and the
 /// report's residuals evaluate (score.cpp): the problem validated and the plane and radius
 /// finite (InputError otherwise), the nominal mirror moved onto the plane (RectangleOnPlane, so
-/// that the split follows the calibrated mirror) and the tilt axis at z_B = -radius.
+/// that the split follows the calibrated mirror), the tilt axis at z_B = -radius, and, for a
+/// second-surface mirror (mirror_glass enabled), the returns through the glass corrected at the
+/// plane's normal (CorrectForGlass), as Calibrate matched them.
 CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem,
                                            const geometry::Plane& plane, double radius_m);
 

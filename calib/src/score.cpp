@@ -5,6 +5,9 @@
 
 #include "internal.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/glass.hpp"
+#include "mirrorcal/geometry/mirror.hpp"
+#include "mirrorcal/geometry/tilt.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
 #include "mirrorcal/solvers/reflection_icp.hpp"
 
@@ -33,6 +36,23 @@ geometry::MirrorRectangle RectangleOnPlane(const geometry::MirrorRectangle& nomi
 
 namespace internal {
 
+void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
+                     CalibrationProblem* out) {
+  const double r0 = raw.nominal_tilt.radius();
+  for (std::size_t k = 0; k < raw.reflection_scans.size(); ++k) {
+    const CalibrationProblem::TiltedScan& in = raw.reflection_scans[k];
+    Points3& P = out->reflection_scans[k].points_tilted;
+    const Mat4 T = geometry::TiltTransform(in.tilt_rad, r0);
+    const Vec3 n_tilted = T.topLeftCorner<3, 3>().transpose() * normal_base;
+    const geometry::RayClassifier classify(raw.nominal_mirror, T.topRightCorner<3, 1>());
+    for (Eigen::Index i = 0; i < in.points_tilted.cols(); ++i) {
+      const Vec3 p = in.points_tilted.col(i);
+      if (!p.allFinite() || classify(Apply(T, p)) != geometry::RayPath::kViaMirror) continue;
+      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, raw.mirror_glass);
+    }
+  }
+}
+
 CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem_in,
                                            const geometry::Plane& plane, double radius_m) {
   ThrowIfInvalid(problem_in.Validate(), "<input>");
@@ -41,6 +61,12 @@ CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem_in,
   CalibrationProblem problem = problem_in;
   problem.nominal_mirror = RectangleOnPlane(problem_in.nominal_mirror, plane);
   problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -radius_m);
+  // A second-surface mirror: the returns through the glass corrected at the calibrated normal,
+  // as Calibrate matched them (the rays classified by the calibrated rectangle and radius).
+  if (problem.mirror_glass.enabled()) {
+    const CalibrationProblem split_by = problem;
+    CorrectForGlass(split_by, problem.nominal_mirror.normal, &problem);
+  }
   return problem;
 }
 

@@ -318,6 +318,42 @@ TEST(Transform, MatrixIsTheLibrarysCompositionWithDeterminantMinusOne) {
               Vec3(H_S.topRightCorner<3, 1>()));
     EXPECT_NEAR(doc["mirror"]["offset_m"].as<double>(), plane.d, 1e-12);
   }
+  // A first-surface calibration says so: no glass.
+  ::testing::internal::CaptureStdout();
+  ASSERT_EQ(RunTransformArgs({"--calibration", c, "--tilt-deg", "10", "--json"}), 0);
+  EXPECT_TRUE(YAML::Load(::testing::internal::GetCapturedStdout())["mirror"]["glass"].IsNull());
+  // A second-surface calibration names its glass in both forms, and the matrix is unchanged
+  // (the glass is a correction of the points before H_m, not a part of it).
+  {
+    calib::CalibrationSummary s;
+    s.success = true;
+    s.plane = plane;
+    s.H_real_virtual = geometry::ReflectionMatrix(plane);
+    s.tilt_radius_m = 0.0612;
+    s.mirror_glass = geometry::MirrorGlass{0.004, 1.52, 1.53};
+    calib::CalibrationProvenance p;
+    p.mirrorcal_version = "test";
+    p.created_utc = "2026-12-17T00:00:00Z";
+    p.cell = "<built-in default>";
+    p.sensor_id = "main";
+    const std::string g = (d / "glass.yaml").string();
+    datasets::WriteFileAtomically(g, calib::CalibrationToYaml(s, p));
+    ::testing::internal::CaptureStdout();
+    ASSERT_EQ(RunTransformArgs({"--calibration", g, "--tilt-deg", "10", "--json"}), 0);
+    const YAML::Node doc = YAML::Load(::testing::internal::GetCapturedStdout());
+    EXPECT_NEAR(doc["mirror"]["glass"]["thickness_m"].as<double>(), 0.004, 1e-15);
+    EXPECT_EQ(doc["mirror"]["glass"]["refractive_index"].as<double>(), 1.52);
+    EXPECT_EQ(doc["mirror"]["glass"]["group_index"].as<double>(), 1.53);
+    const Mat4 expect = geometry::ReflectionMatrix(plane) * geometry::TiltTransform(10 * kDegToRad, 0.0612);
+    for (int r = 0; r < 4; ++r)
+      for (int k = 0; k < 4; ++k)
+        EXPECT_NEAR(doc["T_base_virtual"]["matrix"][r][k].as<double>(), expect(r, k), 1e-12);
+    ::testing::internal::CaptureStdout();
+    ASSERT_EQ(RunTransformArgs({"--calibration", g, "--tilt-deg", "10"}), 0);
+    const std::string text = ::testing::internal::GetCapturedStdout();
+    EXPECT_NE(text.find("second-surface mirror: glass 4 mm"), std::string::npos) << text;
+    EXPECT_NE(text.find("CorrectSecondSurface"), std::string::npos) << text;
+  }
   // The human form says it is improper.
   ::testing::internal::CaptureStdout();
   ASSERT_EQ(RunTransformArgs({"--calibration", c, "--tilt-deg", "45"}), 0);

@@ -16,7 +16,9 @@
 #include <iomanip>
 #include <tuple>
 
+#include "mirrorcal/calib/capture_problem.hpp"
 #include "mirrorcal/calib/score.hpp"
+#include "mirrorcal/datasets/simulated_calibration.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
 
@@ -233,6 +235,46 @@ TEST(ReportCalibrationFile, MalformedCovarianceIsNamed) {
     }
   }
   EXPECT_THROW(LoadReportCalibration(WriteTemp("missing_dir/none.yaml", "")), InputError);
+}
+
+// A second-surface mirror (4 mm glass, noise-free), scored and reported at the true plane and
+// radius: with the cell's glass equal to the truth, the returns through the glass are corrected
+// before they are paired (internal::ProblemUnderCalibration), so the residuals are those of the
+// direct surface's discretisation (median ~0 on the flat floor, mean 3 um); with the glass
+// unknown to the cell they carry the glass's millimetres (2 t n_g cos_i / cos_t, median 4.2 mm
+// scored, 5.2 mm reported). The structure support barely moves (0.638 / 0.631: its 1 cm radius
+// holds the glass's shift), so it is not what this checks.
+TEST(ScoreAndReportGlass, KnownGlassIsCorrectedBeforePairing) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.sensor.sigma_2m_m = 0.0;
+  cell.simulation.mirror_glass = {0.004, 1.5, 1.5};
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  datasets::RenderOptions render;
+  render.decimation = 4;
+  const datasets::SimulatedCalibration sim =
+      datasets::SimulateCalibration(cell, datasets::MirrorDisplacement{}, {}, 3, render);
+  const CalibrationProblem known = MakeCalibrationProblem(sim.cell, {sim.capture});
+  ASSERT_TRUE(known.mirror_glass.enabled());
+  CalibrationProblem unknown = known;
+  unknown.mirror_glass = geometry::MirrorGlass{};
+
+  ScoreOptions so;
+  so.estimate_step = false;
+  const CalibrationScore with = ScoreCalibration(known, sim.true_plane, sim.true_radius_m, {}, so);
+  const CalibrationScore without =
+      ScoreCalibration(unknown, sim.true_plane, sim.true_radius_m, {}, so);
+  ASSERT_TRUE(with.ok) << with.message;
+  ASSERT_TRUE(without.ok) << without.message;
+  EXPECT_LT(with.residual_median_m, 1e-4) << with.residual_median_m;
+  EXPECT_GT(without.residual_median_m, 2e-3) << without.residual_median_m;
+
+  const ResidualReport rw = CalibrationResiduals(known, sim.true_plane, sim.true_radius_m);
+  const ResidualReport ru = CalibrationResiduals(unknown, sim.true_plane, sim.true_radius_m);
+  ASSERT_TRUE(rw.ok) << rw.message;
+  ASSERT_TRUE(ru.ok) << ru.message;
+  EXPECT_LT(rw.median_abs_m, 1e-4) << rw.median_abs_m;
+  EXPECT_GT(ru.median_abs_m, 2e-3) << ru.median_abs_m;
+  EXPECT_LT(std::abs(rw.mean_m), 2e-5) << rw.mean_m;
 }
 
 }  // namespace

@@ -25,29 +25,6 @@ namespace {
 // changes by about 2 t / (n cos_t) per radian of the normal, 5 um per 1e-3 rad for 4 mm glass.
 constexpr double kGlassReapplyRad = 1e-3;
 
-// The reflection scans of `raw` with every point whose ray from the tilted optical centre
-// crosses the nominal mirror rectangle (no margin: the split's shrunk rectangle is inside it)
-// corrected for the glass at the front face's normal `normal_base` (frame B), written into
-// `out`'s scans (out is a copy of raw). SecondSurfaceOffset is a vector in the frame of its
-// ray, so it is applied in S(theta) with the normal rotated into it: n_S = R_base_tilted^T n_B
-// (the rotation does not depend on the radius, so the nominal one serves).
-void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
-                     CalibrationProblem* out) {
-  const double r0 = raw.nominal_tilt.radius();
-  for (std::size_t k = 0; k < raw.reflection_scans.size(); ++k) {
-    const CalibrationProblem::TiltedScan& in = raw.reflection_scans[k];
-    Points3& P = out->reflection_scans[k].points_tilted;
-    const Mat4 T = geometry::TiltTransform(in.tilt_rad, r0);
-    const Vec3 n_tilted = T.topLeftCorner<3, 3>().transpose() * normal_base;
-    const geometry::RayClassifier classify(raw.nominal_mirror, T.topRightCorner<3, 1>());
-    for (Eigen::Index i = 0; i < in.points_tilted.cols(); ++i) {
-      const Vec3 p = in.points_tilted.col(i);
-      if (!p.allFinite() || classify(Apply(T, p)) != geometry::RayPath::kViaMirror) continue;
-      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, raw.mirror_glass);
-    }
-  }
-}
-
 double AngleBetween(const Vec3& a, const Vec3& b) {
   return std::atan2(a.cross(b).norm(), std::abs(a.dot(b)));
 }
@@ -198,7 +175,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   if (glass) {
     StageTimer t("glass correction");
     glass_corrected = uncorrected;
-    CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+    internal::CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
     problem_ptr = &glass_corrected;
   }
   out.mirror_glass = uncorrected.mirror_glass;
@@ -299,7 +276,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       Log(LogLevel::kDebug, os.str());
       StageTimer t("glass correction and split");
       glass_normal = n;
-      CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+      internal::CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
       internal::Scene resplit = internal::SplitScans(problem, eff);
       // The direct scan's samples and index do not depend on the virtual points: kept.
       for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];

@@ -49,6 +49,20 @@ Mat4 TBaseScan(const geometry::Plane& plane, double r, double offset, double the
   return via_mirror ? Mat4(geometry::ReflectionMatrix(plane) * T_base_tilted) : T_base_tilted;
 }
 
+// A calibration applied to points seen at commanded tilt theta: T_base_scan x, and for a
+// second-surface mirror seen through, each x first corrected for the glass in S(theta) with the
+// front face's normal rotated into it, n_S = R_base_tilted^T n_B (as pipeline::FuseCapture does).
+py::array ApplyPoints(const geometry::Plane& plane, double r, double offset,
+                      const geometry::MirrorGlass& glass, const PointsArray& points, double theta,
+                      bool via_mirror, std::optional<py::array> out) {
+  const Mat4 T = TBaseScan(plane, r, offset, theta, via_mirror);
+  if (!via_mirror || !glass.enabled()) return TransformPoints(T, points, out);
+  const Mat3 R_base_tilted = CalibratedTilt(r, offset).TBaseTilted(theta).topLeftCorner<3, 3>();
+  const py::array corrected = CorrectSecondSurfacePoints(
+      points, R_base_tilted.transpose() * plane.n, glass, Vec3::Zero());
+  return TransformPoints(T, PointsArray::ensure(corrected), out);
+}
+
 
 std::vector<datasets::Capture> CapturesArg(py::handle captures, std::vector<std::string>* dirs) {
   // A Capture, a capture directory, or a list of either.
@@ -379,6 +393,9 @@ void BindCalib(py::module_& m) {
       .def_readonly("encoder_offset_rad", &S::encoder_offset_rad)
       .def_readonly("encoder_offset_std_rad", &S::encoder_offset_std_rad)
       .def_readonly("misfit", &S::misfit)
+      .def_readonly("mirror_glass", &S::mirror_glass,
+                    "the glass the virtual points were corrected for (MirrorGlass; "
+                    "thickness 0: first-surface)")
       .def(
           "to_json",
           [](const S& s, const std::string& cell, std::vector<std::string> captures, int mirror_index,
@@ -422,6 +439,9 @@ void BindCalib(py::module_& m) {
       .def_readonly("created_utc", &LoadedCalibration::created_utc)
       .def_readonly("mirror_index", &LoadedCalibration::mirror_index)
       .def_readonly("sensor_id", &LoadedCalibration::sensor_id)
+      .def_readonly("mirror_glass", &LoadedCalibration::mirror_glass,
+                    "mirror.glass (MirrorGlass; thickness 0: first-surface): correct the points "
+                    "seen through the mirror with correct_second_surface before T_base_virtual")
       .def("T_base_virtual",
            [](const LoadedCalibration& c, double theta) {
              return TBaseScan(c.plane, c.tilt_radius_m, c.encoder_zero_offset_rad, theta, true);
@@ -476,14 +496,15 @@ void BindCalib(py::module_& m) {
       "Maps an (N, 3) array of points seen at commanded tilt `tilt_rad` (frame S(theta), m) to "
       "the base frame B: through the mirror (default) X = H_m H_S(theta + offset, r) x, the "
       "paper's Sec. III-C; with via_mirror=False, X = H_S(theta + offset, r) x. No copy of a "
-      "float64 C-contiguous input; written into `out` when given (may be `points`: in place).";
+      "float64 C-contiguous input; written into `out` when given (may be `points`: in place). For a "
+      "second-surface mirror (the calibration's mirror_glass) the points through the mirror are "
+      "first corrected for the glass (correct_second_surface, at the plane's normal in S(theta)).";
   m.def(
       "apply_calibration",
       [](const LoadedCalibration& c, const PointsArray& points, double tilt_rad, bool via_mirror,
          std::optional<py::array> out) {
-        return TransformPoints(
-            TBaseScan(c.plane, c.tilt_radius_m, c.encoder_zero_offset_rad, tilt_rad, via_mirror),
-            points, out);
+        return ApplyPoints(c.plane, c.tilt_radius_m, c.encoder_zero_offset_rad, c.mirror_glass,
+                           points, tilt_rad, via_mirror, out);
       },
       py::arg("calibration"), py::arg("points"), py::arg("tilt_rad"), py::arg("via_mirror") = true,
       py::arg("out") = py::none(), apply_doc);
@@ -493,9 +514,8 @@ void BindCalib(py::module_& m) {
          std::optional<py::array> out) {
         if (!s.success)
           throw InputError("<summary>", "success", "the calibration failed: nothing to apply");
-        return TransformPoints(
-            TBaseScan(s.plane, s.tilt_radius_m, s.encoder_offset_rad, tilt_rad, via_mirror), points,
-            out);
+        return ApplyPoints(s.plane, s.tilt_radius_m, s.encoder_offset_rad, s.mirror_glass, points,
+                           tilt_rad, via_mirror, out);
       },
       py::arg("calibration"), py::arg("points"), py::arg("tilt_rad"), py::arg("via_mirror") = true,
       py::arg("out") = py::none());

@@ -234,6 +234,15 @@ void BindDatasets(py::module_& m) {
                              "the nominal tilt unit (TiltUnitModel) calibration starts from")
       .def("nominal_mirror", &datasets::NominalMirror, py::arg("index") = 0,
            "the mirror as designed (MirrorRectangle in B)")
+      .def(
+          "mirror_glass",
+          [](const CellConfig& c, int index) {
+            if (index < 0 || index >= static_cast<int>(c.mirrors.size()))
+              throw InputError("<cell>", "mirrors", "no mirror " + std::to_string(index));
+            return c.mirrors[index].glass.value_or(geometry::MirrorGlass{});
+          },
+          py::arg("index") = 0,
+          "mirrors[index].glass (MirrorGlass; thickness 0 when the cell gives none: first-surface)")
       .def("to_yaml", [](const CellConfig& c) { return datasets::CellToYaml(c); })
       .def("copy", [](const CellConfig& c) { return CellConfig(c); })
       .def("__repr__", [](const CellConfig& c) {

@@ -3,6 +3,7 @@
 #include <optional>
 
 #include "common.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/metrics.hpp"
 #include "mirrorcal/geometry/mirror.hpp"
 #include "mirrorcal/geometry/tilt.hpp"
@@ -28,6 +29,26 @@ py::array TransformPoints(const Mat4& T, const PointsArray& points, std::optiona
       const Vec3 p = P.col(i);
       Q.col(i) = A * p + t;
     }
+  }
+  return result;
+}
+
+// Every row of `points` (virtual points in the frame of the optical centre `origin`) corrected
+// for a second-surface mirror's glass at the front face's `normal` (geometry::CorrectSecondSurface,
+// all in one frame: the tilted sensor frame S(theta) with the normal rotated into it, docs/apply.md).
+py::array CorrectSecondSurfacePoints(const PointsArray& points, const Vec3& normal,
+                                     const geometry::MirrorGlass& glass, const Vec3& origin) {
+  if (!normal.allFinite() || !(normal.norm() > 0.0))
+    throw InputError("<array>", "normal", "must be a finite non-zero 3-vector");
+  ThrowIfInvalid(glass.Validate(), "<glass>");
+  const Eigen::Map<const Points3> P = MapPoints(points, "points");
+  py::array result = py::array_t<double>({static_cast<py::ssize_t>(P.cols()), py::ssize_t{3}});
+  Eigen::Map<Points3> Q = MapOutputPoints(result, P.cols(), "out");
+  const Vec3 n = normal.normalized();
+  {
+    py::gil_scoped_release release;
+    for (Eigen::Index i = 0; i < P.cols(); ++i)
+      Q.col(i) = geometry::CorrectSecondSurface(origin, P.col(i), n, glass);
   }
   return result;
 }
@@ -59,6 +80,28 @@ void BindGeometry(py::module_& m) {
       .def_readwrite("half_height", &geometry::MirrorRectangle::half_height, "m, along v = n x u")
       .def_property_readonly("v", &geometry::MirrorRectangle::v)
       .def_property_readonly("plane", &geometry::MirrorRectangle::plane);
+
+  py::class_<geometry::MirrorGlass>(
+      m, "MirrorGlass",
+      "A second-surface mirror's glass (datasheet values; the cell's mirrors[i].glass, a "
+      "calibration's mirror.glass). thickness_m = 0 is a first-surface mirror.")
+      .def(py::init([](double t, double n, double ng) {
+             const geometry::MirrorGlass g{t, n, ng};
+             ThrowIfInvalid(g.Validate(), "<glass>");
+             return g;
+           }),
+           py::arg("thickness_m") = 0.0, py::arg("refractive_index") = 1.5,
+           py::arg("group_index") = 1.5, "Checks the ranges (InputError naming the field).")
+      .def_readwrite("thickness_m", &geometry::MirrorGlass::thickness_m)
+      .def_readwrite("refractive_index", &geometry::MirrorGlass::refractive_index, "phase index n")
+      .def_readwrite("group_index", &geometry::MirrorGlass::group_index, "group index n_g")
+      .def_property_readonly("enabled", &geometry::MirrorGlass::enabled, "thickness > 0")
+      .def("validate", &geometry::MirrorGlass::Validate)
+      .def("__repr__", [](const geometry::MirrorGlass& g) {
+        return "MirrorGlass(thickness_m=" + std::to_string(g.thickness_m) +
+               ", refractive_index=" + std::to_string(g.refractive_index) +
+               ", group_index=" + std::to_string(g.group_index) + ")";
+      });
 
   py::class_<geometry::TiltUnitModel>(
       m, "TiltUnitModel",
@@ -101,6 +144,15 @@ void BindGeometry(py::module_& m) {
   m.def("mirror_error", &geometry::ComputeMirrorError, py::arg("estimate"), py::arg("truth"),
         "Rotational / translational error of E = H_est^-1 H_true, normal angle, offset difference");
   m.def("transform_error", &geometry::TransformError, py::arg("H_est"), py::arg("H_true"));
+  m.def("second_surface_offset", &geometry::SecondSurfaceOffset, py::arg("ray_dir"),
+        py::arg("normal"), py::arg("glass"),
+        "Delta (m) to add to a virtual point measured along the unit ray through the glass, so "
+        "that the front face's H_m maps it to the real hit (geometry::SecondSurfaceOffset)");
+  m.def("correct_second_surface", &CorrectSecondSurfacePoints, py::arg("points"),
+        py::arg("normal"), py::arg("glass"), py::arg("origin") = Vec3::Zero().eval(),
+        "Each row of an (N, 3) array of virtual points seen from `origin` corrected for the "
+        "glass at the front face's normal, all in one frame (the tilted sensor frame, the "
+        "normal rotated into it): a new (N, 3) array. Apply before T_base_virtual.");
   m.def("transform_points", &TransformPoints, py::arg("T"), py::arg("points"),
         py::arg("out") = py::none(),
         "T (4x4) applied to each row of an (N, 3) array. No copy of a float64 C-contiguous "

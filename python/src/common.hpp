@@ -21,6 +21,7 @@
 
 #include "mirrorcal/datasets/capture.hpp"
 #include "mirrorcal/geometry/error.hpp"
+#include "mirrorcal/geometry/glass.hpp"
 #include "mirrorcal/geometry/types.hpp"
 
 PYBIND11_MAKE_OPAQUE(std::vector<mirrorcal::datasets::Scan>);
@@ -70,6 +71,12 @@ std::vector<T> ToVector(const py::array_t<T, py::array::c_style | py::array::for
 /// T (4x4) applied to every row of `points`, into `out` when given (may alias `points`), else
 /// into a new (N, 3) array.
 py::array TransformPoints(const Mat4& T, const PointsArray& points, std::optional<py::array> out);
+
+/// Every row of `points` (virtual points seen from `origin`) corrected for the glass at the
+/// front face's `normal`, all in one frame (geometry::CorrectSecondSurface): a new (N, 3) array.
+/// InputError for a zero or non-finite normal or an invalid glass.
+py::array CorrectSecondSurfacePoints(const PointsArray& points, const Vec3& normal,
+                                     const geometry::MirrorGlass& glass, const Vec3& origin);
 
 /// Sets the fields named in `kwargs` on an options object bound with OptionsClass; a dict
 /// value sets the fields of a nested options object ("nls={'huber_m': 0.003}"). Unknown

@@ -179,3 +179,29 @@ def test_numerical_failure_is_a_summary_not_an_exception(simulated, tmp_path):
     assert not (tmp_path / "c.yaml").exists()
     with pytest.raises(mc.InputError):
         mc.apply_calibration(s, junk, 0.3)
+
+
+def test_apply_calibration_corrects_for_the_calibrations_glass(calibrated, tmp_path):
+    yaml = pytest.importorskip("yaml")
+    path = tmp_path / "first_surface.yaml"
+    mc.save_calibration(calibrated, str(path))
+    doc = yaml.safe_load(path.read_text())
+    doc["mirror"]["glass"] = {"thickness_mm": 4.0, "refractive_index": 1.52, "group_index": 1.53}
+    glass_path = tmp_path / "glass.yaml"
+    glass_path.write_text(yaml.safe_dump(doc))
+    plain, glassy = mc.load_calibration(str(path)), mc.load_calibration(str(glass_path))
+    assert not plain.mirror_glass.enabled
+    assert glassy.mirror_glass.thickness_m == pytest.approx(0.004)
+    rng = np.random.default_rng(9)
+    P = rng.normal(size=(500, 3)) * 0.3 + [0.0, 0.0, 2.0]
+    tilt = np.deg2rad(40.0)
+    # Through the mirror: corrected in S(theta) at the plane's normal rotated into it, then H_m H_S.
+    R = glassy.T_base_tilted(tilt)[:3, :3]
+    expected = mc.transform_points(glassy.T_base_virtual(tilt),
+                                   mc.correct_second_surface(P, R.T @ glassy.plane.n, glassy.mirror_glass))
+    np.testing.assert_allclose(mc.apply_calibration(glassy, P, tilt), expected, atol=1e-12)
+    # The glass moves them by millimetres; seen directly, nothing changes.
+    shift = np.linalg.norm(mc.apply_calibration(glassy, P, tilt) - mc.apply_calibration(plain, P, tilt), axis=1)
+    assert shift.min() > 5e-3 and shift.max() < 2e-2
+    np.testing.assert_array_equal(mc.apply_calibration(glassy, P, tilt, via_mirror=False),
+                                  mc.apply_calibration(plain, P, tilt, via_mirror=False))

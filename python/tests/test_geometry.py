@@ -46,3 +46,55 @@ def test_transform_points_in_place_and_conversions():
     with pytest.raises(mc.InputError) as e:
         mc.transform_points(T, np.zeros((5, 4)))
     assert (e.value.file, e.value.field) == ("<array>", "points")
+
+
+def _trace_second_surface(u, n, d, glass, s2):
+    """Interface by interface: the ray u from the origin enters the front face n.x + d = 0
+    (the origin on its positive side), refracts, reflects at the back face thickness_m behind,
+    leaves, and runs s2 metres on to the real hit. Returns (measured virtual point, real hit):
+    the sensor measures the optical path, air + n_g x the path in the glass, along u."""
+    s1 = -d / n.dot(u)
+    front = s1 * u
+    cos_i = -n.dot(u)
+    eta = 1.0 / glass.refractive_index
+    cos_t = np.sqrt(1.0 - eta * eta * (1.0 - cos_i * cos_i))
+    t_dir = eta * u + (eta * cos_i - cos_t) * n
+    inside = glass.thickness_m / cos_t
+    back = front + inside * t_dir
+    t_back = t_dir - 2.0 * t_dir.dot(n) * n
+    exit_point = back + inside * t_back
+    u_out = u - 2.0 * u.dot(n) * n  # leaves as a first-surface reflection would
+    real = exit_point + s2 * u_out
+    measured = (s1 + 2.0 * glass.group_index * inside + s2) * u
+    return measured, real
+
+
+def test_second_surface_correction_matches_a_trace():
+    rng = np.random.default_rng(5)
+    glass = mc.MirrorGlass(0.004, 1.52, 1.53)
+    assert glass.enabled and not mc.MirrorGlass().enabled
+    for _ in range(200):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        d = rng.uniform(0.3, 2.0)
+        # A ray toward the face, up to 80 deg of incidence.
+        while True:
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+            if -n.dot(u) > np.cos(np.deg2rad(80.0)):
+                break
+        measured, real = _trace_second_surface(u, n, d, glass, rng.uniform(0.2, 2.0))
+        H = mc.reflection_matrix(mc.Plane(n, d))
+        corrected = mc.correct_second_surface(measured[None, :], n, glass)[0]
+        np.testing.assert_allclose(H[:3, :3] @ corrected + H[:3, 3], real, atol=1e-9)
+        np.testing.assert_allclose(corrected - measured,
+                                   mc.second_surface_offset(u, -n, glass), atol=1e-12)
+    # A first-surface glass changes nothing; bad input names its field.
+    P = rng.normal(size=(10, 3))
+    np.testing.assert_array_equal(mc.correct_second_surface(P, [0, 0, 1], mc.MirrorGlass()), P)
+    with pytest.raises(mc.InputError) as e:
+        mc.MirrorGlass(0.004, 0.5)
+    assert e.value.field == "refractive_index"
+    with pytest.raises(mc.InputError) as e:
+        mc.correct_second_surface(P, [0, 0, 0], glass)
+    assert e.value.field == "normal"

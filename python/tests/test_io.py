@@ -126,3 +126,16 @@ def test_cell_files(tmp_path):
     with pytest.raises(mc.InputError) as e:
         mc.load_cell(str(tmp_path / "nope.yaml"))
     assert e.value.file == str(tmp_path / "nope.yaml")
+
+
+def test_cell_mirror_glass():
+    yaml = pytest.importorskip("yaml")
+    cell = mc.default_cell()
+    assert not cell.mirror_glass(0).enabled
+    doc = yaml.safe_load(cell.to_yaml())
+    doc["mirrors"][0]["glass"] = {"thickness_mm": 4, "refractive_index": 1.52, "group_index": 1.53}
+    g = mc.parse_cell(yaml.safe_dump(doc), "glass.yaml").mirror_glass(0)
+    assert (g.thickness_m, g.refractive_index, g.group_index) == pytest.approx((0.004, 1.52, 1.53))
+    with pytest.raises(mc.InputError) as e:
+        cell.mirror_glass(cell.num_mirrors)
+    assert e.value.field == "mirrors"

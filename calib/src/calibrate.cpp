@@ -295,27 +295,13 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       // The free-space gate on the estimate: every k-th virtual point (about 20 k in all)
       // mapped to real space, judged along the direct rays.
       StageTimer timer("free-space gate");
-      Eigen::Index total = 0;
-      for (const internal::SplitScan& sc : scene.scans) total += sc.virtual_points.cols();
-      const Eigen::Index stride = std::max<Eigen::Index>(1, total / 20000);
-      std::vector<Vec3> xs;
-      const Mat4 H = geometry::ReflectionMatrix(out.plane);
-      for (const internal::SplitScan& sc : scene.scans) {
-        const Mat4 T = H * geometry::TiltTransform(sc.tilt_rad, out.tilt_radius_m);
-        for (Eigen::Index i = 0; i < sc.virtual_points.cols(); i += stride)
-          xs.push_back(Apply(T, Vec3(sc.virtual_points.col(i))));
-      }
-      Points3 X(3, static_cast<Eigen::Index>(xs.size()));
-      for (std::size_t i = 0; i < xs.size(); ++i) X.col(static_cast<Eigen::Index>(i)) = xs[i];
-      // Stage 7's index of the full direct scan (built here when stage 7 is off).
-      const solvers::ProjectiveIndex& direct = *internal::DirectIndex(scene, problem, o.threads);
-      const internal::FreeSpaceCounts fs =
-          internal::CountFreeSpace(direct, X, o.gates.free_space_gate_m);
+      const internal::FreeSpaceCounts fs = internal::FreeSpaceOfPlane(
+          scene, problem, out.plane, out.tilt_radius_m, o.gates.free_space_gate_m, o.threads);
       out.free_space_contradiction = fs.contradiction();
       out.free_space_judged = fs.consistent + fs.in_front;
       std::ostringstream os;
       os << "free space: " << fs.consistent << " consistent, " << fs.in_front << " in front, "
-         << fs.behind << " behind of " << X.cols() << " virtual points";
+         << fs.behind << " behind, " << fs.at_hole << " at a hole of the direct scan";
       Log(LogLevel::kDebug, os.str());
       // Reported with the model check, not judged: the share of the judged virtual points in
       // front of the direct surface. The pair statistics see only the pairs stage 7 kept; a

@@ -4,6 +4,10 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <vector>
+
+#include "internal.hpp"
+#include "mirrorcal/geometry/tilt.hpp"
 
 namespace mirrorcal::calib::internal {
 
@@ -61,14 +65,43 @@ FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Poi
     // edge) the nearest ray may have passed the edge that x lies on.
     const double rx = x.norm(), rq = q.norm();
     double nearest_range = rq;
-    direct.ForEachInWindow(j, 1, [&](int k, int, int) {
+    unsigned occupied = 0;  // bit (da + 1) * 3 + (db + 1): a bin of the 3 x 3 window holds a return
+    direct.ForEachInWindow(j, 1, [&](int k, int da, int db) {
       nearest_range = std::min(nearest_range, Vec3(direct.points().col(k)).norm());
+      occupied |= 1u << ((da + 1) * 3 + (db + 1));
     });
-    if (std::abs(rq - rx) <= gate_m) ++c.consistent;
-    else if (rx < nearest_range - gate_m) ++c.in_front;
-    else if (rx > rq) ++c.behind;
+    if (std::abs(rq - rx) <= gate_m) {
+      ++c.consistent;
+    } else if (occupied != 0x1FFu) {
+      // A hole of the direct scan next to q: its rays returned nothing, which on a cell with a
+      // floor means a surface the sensor dropped (a face seen at grazing incidence: a box's or a
+      // link's side near the sensor's foot, which the mirror sees face-on), not empty space.
+      ++c.at_hole;
+    } else if (rx < nearest_range - gate_m) {
+      ++c.in_front;
+    } else if (rx > rq) {
+      ++c.behind;
+    }
   }
   return c;
+}
+
+FreeSpaceCounts FreeSpaceOfPlane(Scene& scene, const CalibrationProblem& problem,
+                                 const geometry::Plane& plane, double radius_m, double gate_m,
+                                 int threads) {
+  Eigen::Index total = 0;
+  for (const SplitScan& sc : scene.scans) total += sc.virtual_points.cols();
+  const Eigen::Index stride = std::max<Eigen::Index>(1, total / 20000);
+  std::vector<Vec3> xs;
+  const Mat4 H = geometry::ReflectionMatrix(plane);
+  for (const SplitScan& sc : scene.scans) {
+    const Mat4 T = H * geometry::TiltTransform(sc.tilt_rad, radius_m);
+    for (Eigen::Index i = 0; i < sc.virtual_points.cols(); i += stride)
+      xs.push_back(Apply(T, Vec3(sc.virtual_points.col(i))));
+  }
+  Points3 X(3, static_cast<Eigen::Index>(xs.size()));
+  for (std::size_t i = 0; i < xs.size(); ++i) X.col(static_cast<Eigen::Index>(i)) = xs[i];
+  return CountFreeSpace(*DirectIndex(scene, problem, threads), X, gate_m);
 }
 
 std::optional<GateFailure> CheckFreeSpace(const FreeSpaceCounts& counts,

@@ -60,11 +60,15 @@ std::optional<GateFailure> CheckRigidProjection(const geometry::ReflectionProjec
 ///    step's near edge from counting against the far side's ray;
 ///  - behind when |x| > |q| + gate_m: occluded from the direct view (a robot's side), neither
 ///    for nor against. (In front of q but not of its whole window: not counted.)
+/// Not consistent and a bin of the 3 x 3 window about q empty (a hole of the direct scan: rays
+/// that returned nothing, on a cell with a floor a surface the sensor dropped, such as a side
+/// face seen at grazing incidence): at_hole, not judged.
 /// Points outside the direct image or without a direct return nearby are not counted.
 struct FreeSpaceCounts {
   int consistent = 0;
   int in_front = 0;
   int behind = 0;
+  int at_hole = 0;
   /// in_front / (consistent + in_front): the share of the points the direct view can judge that
   /// contradict it (0 when none can be judged).
   double contradiction() const {
@@ -73,6 +77,14 @@ struct FreeSpaceCounts {
 };
 FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Points3& X_base,
                                double gate_m);
+
+struct Scene;
+/// CountFreeSpace of a plane and tilt radius on the scene: every k-th virtual point of the
+/// split (about 20 k in all) mapped to real space by H_m H_S(theta, r), judged against the full
+/// direct scan's projective index (DirectIndex, built here if not yet).
+FreeSpaceCounts FreeSpaceOfPlane(Scene& scene, const CalibrationProblem& problem,
+                                 const geometry::Plane& plane, double radius_m, double gate_m,
+                                 int threads);
 
 /// The free-space gate: fails (kNoConvergence) when more than gates.max_free_space_contradiction
 /// of the judged points lie in front of the direct surface (checked when at least

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "gates.hpp"
 #include "internal.hpp"
 #include "mirrorcal/geometry/error.hpp"
 #include "mirrorcal/geometry/glass.hpp"
@@ -131,6 +132,13 @@ CalibrationScore ScoreCalibration(const CalibrationProblem& problem_in,
   }
   out.structure_support =
       out.structure_points > 0 ? double(out.structure_supported) / out.structure_points : 0.0;
+  if (so.free_space) {
+    const internal::FreeSpaceCounts fs = internal::FreeSpaceOfPlane(
+        scene, problem, state.plane, radius_m, o.gates.free_space_gate_m, o.threads);
+    out.free_space_judged = fs.consistent + fs.in_front;
+    out.free_space_contradiction = fs.contradiction();
+    out.free_space_at_hole = fs.at_hole;
+  }
   if (out.pairs < o.gates.min_overlap_points) {
     std::ostringstream os;
     os << "only " << out.pairs << " pairs within " << so.gate_m * 1e3

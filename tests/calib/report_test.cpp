@@ -1,6 +1,7 @@
 // The report's numbers (calib/report.hpp): the first-order displacement of a point seen through
 // the mirror against a Monte Carlo over the covariance, the uncertainty map's figures against
-// the same Monte Carlo, and the loader of the optional blocks.
+// the same Monte Carlo, and the loader of the optional blocks; and what ScoreCalibration and the
+// report's residuals judge (score.hpp): the known glass corrected, the free-space figures.
 #include "mirrorcal/calib/report.hpp"
 
 #include <gtest/gtest.h>
@@ -275,6 +276,52 @@ TEST(ScoreAndReportGlass, KnownGlassIsCorrectedBeforePairing) {
   EXPECT_LT(rw.median_abs_m, 1e-4) << rw.median_abs_m;
   EXPECT_GT(ru.median_abs_m, 2e-3) << ru.median_abs_m;
   EXPECT_LT(std::abs(rw.mean_m), 2e-5) << rw.mean_m;
+}
+
+// The free-space figures of ScoreCalibration on a +15 deg tip with -5 deg of yaw (the basin's
+// corner whose right plane the free-space gate once rejected at 35.1 %), decimation 2: at the
+// true plane the virtual points on the links' and boxes' sides next to the direct scan's holes
+// (faces it sees at grazing incidence and drops) are not judged, so the right plane reads 1.1 %
+// (25.7 % without the hole test); planes tipped or turned by 2-5 deg, or shifted 5 cm away
+// from the sensor, put the floor and the robot in space the direct scan saw empty (53-96 %,
+// unchanged by the hole test within 3 points). Shifted 5 cm toward it the plane pushes most
+// points behind the surfaces (18 %, 21 % without the hole test): below the gate's 35 %, left
+// to the structure-support and inlier gates, as before.
+TEST(ScoreFreeSpace, RightPlaneIsConsistentWrongPlanesAreNot) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  datasets::MirrorDisplacement d;
+  d.rot_horizontal_rad = 15.0 * kDegToRad;
+  d.rot_vertical_rad = -5.0 * kDegToRad;
+  datasets::RenderOptions render;
+  render.decimation = 2;
+  const datasets::SimulatedCalibration sim = datasets::SimulateCalibration(cell, d, {}, 1, render);
+  const CalibrationProblem problem = MakeCalibrationProblem(sim.cell, {sim.capture});
+  ScoreOptions so;
+  so.estimate_step = false;
+  auto score = [&](const geometry::Plane& p) {
+    return ScoreCalibration(problem, p, sim.true_radius_m, {}, so);
+  };
+  const double limit = GateOptions{}.max_free_space_contradiction;
+  const CalibrationScore right = score(sim.true_plane);
+  ASSERT_TRUE(right.ok) << right.message;
+  EXPECT_GT(right.free_space_judged, 1000);
+  EXPECT_GT(right.free_space_at_hole, 300);
+  EXPECT_LT(right.free_space_contradiction, 0.05) << right.free_space_at_hole << " at a hole";
+  const geometry::MirrorRectangle m = RectangleOnPlane(problem.nominal_mirror, sim.true_plane);
+  auto turned = [&](const Vec3& axis, double deg, double shift) {
+    const Vec3 n = Eigen::AngleAxisd(deg * kDegToRad, axis) * sim.true_plane.n;
+    return geometry::Plane{n, -n.dot(m.center) + shift}.Canonical();
+  };
+  for (const auto& [name, p] :
+       {std::pair{"tip +2", turned(m.u, 2.0, 0.0)}, {"tip -2", turned(m.u, -2.0, 0.0)},
+        {"tip +5", turned(m.u, 5.0, 0.0)}, {"tip -5", turned(m.u, -5.0, 0.0)},
+        {"yaw +5", turned(Vec3::UnitZ(), 5.0, 0.0)}, {"yaw -5", turned(Vec3::UnitZ(), -5.0, 0.0)},
+        {"shift away 5 cm", turned(m.u, 0.0, 0.05)}}) {
+    const CalibrationScore s = score(p);
+    EXPECT_GT(s.free_space_contradiction, limit) << name << ": " << s.free_space_judged << " judged";
+  }
+  const CalibrationScore toward = score(turned(m.u, 0.0, -0.05));
+  EXPECT_GT(toward.free_space_contradiction, 5.0 * right.free_space_contradiction);
 }
 
 }  // namespace

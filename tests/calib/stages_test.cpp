@@ -443,6 +443,48 @@ TEST(Gates, FreeSpaceAcceptsARightPlaneWithLittleOverlapAndRejectsWrongOnes) {
   EXPECT_FALSE(internal::CheckFreeSpace(internal::FreeSpaceCounts{10, 100, 0}, g));
 }
 
+
+// A hole of the direct scan is not free space. The direct sensor at the origin looks along +z at
+// a floor 2 m away over which a slab is held 30 cm up (a robot link: 1.6 < z < 1.7, image-plane
+// 0.3 < a < 0.4, |b| < 0.1). Its face toward the sensor's foot (x = 0.48 m, 1.6 < z < 1.7) is
+// seen at 16-17 deg of grazing from the zenith: the rays toward it (0.282 < a < 0.3) are
+// dropped, as a depth sensor drops grazing returns. A mirror sees that face head-on. With the
+// true plane its points are where a surface is, but next to the hole the nearest direct rays
+// returned the floor 30 cm behind them: without the hole test they counted against the right
+// plane (in front of the floor); now they are at_hole. Points 10 cm above the open floor, with
+// no hole about them, still count as in front.
+TEST(Gates, FreeSpaceDoesNotJudgeAtAHoleOfTheDirectScan) {
+  std::vector<Vec3> cols;
+  const double a_face = 0.48 / 1.7;
+  for (int j = 0; j <= 200; ++j)
+    for (int i = 0; i <= 200; ++i) {
+      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;
+      const bool slab_rows = std::abs(b) < 0.1;
+      if (slab_rows && a > a_face && a <= 0.3) continue;  // the dropped face
+      const double z = slab_rows && a > 0.3 && a < 0.4 ? 1.6 : 2.0;
+      cols.emplace_back(a * z, b * z, z);
+    }
+  Points3 direct(3, static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t k = 0; k < cols.size(); ++k) direct.col(static_cast<Eigen::Index>(k)) = cols[k];
+  const solvers::ProjectiveIndex index(direct);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  Points3 face(3, 4000);
+  for (int k = 0; k < 4000; ++k)
+    face.col(k) = Vec3(0.48, 1.65 * (-0.095 + 0.19 * U(rng)), 1.6 + 0.1 * U(rng));
+  const GateOptions g;
+  const internal::FreeSpaceCounts c = internal::CountFreeSpace(index, face, g.free_space_gate_m);
+  EXPECT_EQ(c.in_front, 0) << c.consistent << " consistent, " << c.at_hole << " at a hole";
+  EXPECT_GT(c.at_hole, 500) << c.consistent << " consistent, " << c.behind << " behind";
+  // Points 10 cm above the open floor (no hole about them) are in front.
+  Points3 floating(3, 500);
+  for (int k = 0; k < 500; ++k) {
+    const double a = -0.4 + 0.6 * U(rng), b = -0.4 + 0.8 * U(rng);
+    floating.col(k) = Vec3(a * 1.9, b * 1.9, 1.9);
+  }
+  const internal::FreeSpaceCounts f = internal::CountFreeSpace(index, floating, g.free_space_gate_m);
+  EXPECT_GT(f.in_front, 480) << f.at_hole << " at a hole, " << f.consistent << " consistent";
+}
 TEST(Gates, StructureSupport) {
   const GateOptions g;  // 150 points, 2 %
   EXPECT_FALSE(internal::CheckStructureSupport(1, 100, g));     // too few to judge

@@ -32,6 +32,9 @@ struct ScoreOptions {
   /// with those pairs fixed. One round under-reads a pull of more than a few millimetres (the
   /// pairs were gated at the old plane); three follow it most of the way.
   int step_rounds = 3;
+  /// Judge the calibration's virtual points against the space the direct scan saw empty (the
+  /// free-space gate's counts, gates.hpp): ~20 k points and the full direct scan's index.
+  bool free_space = true;
 
   /// "" or "<field>: <reason>".
   std::string Validate() const;
@@ -50,6 +53,15 @@ struct CalibrationScore {
   int structure_points = 0;        ///< virtual points mapped above the floor band
   int structure_supported = 0;     ///< ... landing on the direct surface
   double structure_support = 0.0;  ///< structure_supported / structure_points (0 when none)
+
+  /// The free-space gate's figures under the calibration (ScoreOptions::free_space): of the
+  /// virtual points the direct view can judge (consistent with its surface or in front of it),
+  /// the share in front, i.e. in space the direct scan saw empty; points at a hole of the
+  /// direct scan are not judged (counted apart). Calibrate fails a plane above
+  /// GateOptions::max_free_space_contradiction.
+  int free_space_judged = 0;
+  double free_space_contradiction = 0.0;
+  int free_space_at_hole = 0;
 
   bool step_ok = false;            ///< the one-step solve ran and is usable
   geometry::Plane step_plane;      ///< its plane (canonical)

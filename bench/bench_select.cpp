@@ -6,6 +6,11 @@
 //    2 (real time; the ratio means something only on an idle machine with 2 free cores), on
 //    the feature cloud (3 cm voxels) of 250 k points shaped like a scan (a floor 2.1 m away
 //    with a box on it, 1 mm noise).
+//  - solvers::KdTree's queries as the calibration makes them, one thread, 20 k queries per
+//    iteration: the build over the selection's normal reference (the scan at 25 / 3 mm voxels),
+//    the normals' 24 nearest neighbours of scan points in it, and the associations' bounded
+//    nearest point (query 0-30 mm off the surface, gate 60 and 8 mm). Compare builds by running
+//    the same binary against the old and new libmirrorcal_solvers (LD_LIBRARY_PATH).
 #include <benchmark/benchmark.h>
 #include <ceres/ceres.h>
 
@@ -106,8 +111,59 @@ void BM_MatchFeatures(benchmark::State& state) {
     benchmark::DoNotOptimize(solvers::MatchFeatures(f, g, true, static_cast<int>(state.range(0))));
 }
 
+// The selection's normal reference: the scan at normal_radius_m / 3 voxels.
+const Points3& ReferenceCloud() {
+  static const Points3 P = solvers::VoxelDownsample(Cloud(), 0.025 / 3.0);
+  return P;
+}
+
+constexpr int kQueries = 20000;
+
+void BM_KdTreeBuild(benchmark::State& state) {
+  for (auto _ : state) {
+    const solvers::KdTree tree(ReferenceCloud());
+    benchmark::DoNotOptimize(tree.size());
+  }
+  state.SetItemsProcessed(state.iterations() * ReferenceCloud().cols());
+}
+
+void BM_KdTreeKNearest24(benchmark::State& state) {
+  const solvers::KdTree tree(ReferenceCloud());
+  std::vector<int> idx;
+  std::vector<double> d2;
+  const Eigen::Index stride = Cloud().cols() / kQueries;
+  for (auto _ : state) {
+    std::size_t found = 0;
+    for (int q = 0; q < kQueries; ++q) {
+      tree.KNearest(Cloud().col(q * stride), 24, &idx, &d2);
+      found += idx.size();
+    }
+    benchmark::DoNotOptimize(found);
+  }
+  state.SetItemsProcessed(state.iterations() * kQueries);
+}
+
+void BM_KdTreeNearestWithin(benchmark::State& state) {
+  const double gate_m = 1e-3 * static_cast<double>(state.range(0));
+  const solvers::KdTree tree(ReferenceCloud());
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> off(0.0, 0.03);
+  const Eigen::Index stride = Cloud().cols() / kQueries;
+  Points3 Q(3, kQueries);
+  for (int q = 0; q < kQueries; ++q) Q.col(q) = Cloud().col(q * stride) + Vec3(0.0, 0.0, off(rng));
+  for (auto _ : state) {
+    int found = 0;
+    for (int q = 0; q < kQueries; ++q) found += tree.NearestWithin(Q.col(q), gate_m, nullptr) >= 0;
+    benchmark::DoNotOptimize(found);
+  }
+  state.SetItemsProcessed(state.iterations() * kQueries);
+}
+
 }  // namespace
 
+BENCHMARK(BM_KdTreeBuild)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_KdTreeKNearest24)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_KdTreeNearestWithin)->Arg(60)->Arg(8)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_CeresProblem_Owned)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_CeresProblem_Borrowed)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_EstimateNormals)->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);

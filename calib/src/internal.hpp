@@ -3,6 +3,7 @@
 // start_search.cpp, joint_refinement.cpp, nls.cpp, gates.cpp, rigid.cpp) and calibrate.cpp.
 // Not installed.
 #include <chrono>
+#include <ctime>
 #include <memory>
 #include <sstream>
 #include <vector>
@@ -19,21 +20,37 @@ namespace mirrorcal::calib::internal {
 // flatter than this from the origin cannot be matched in the direct scan.
 constexpr double kMinDirectViewAngleRad = 25.0 * M_PI / 180.0;
 
-// Logs the wall time of a stage at debug level when it goes out of scope.
+// Logs the wall time of a stage at debug level when it goes out of scope, with the CPU time over
+// it of the process (all threads) and of the calling thread. On a machine shared with other jobs
+// the CPU times are the steadier measure of a stage's cost; on idle cores its wall time is about
+// the larger of the calling thread's CPU and the process's CPU over the threads (the calling
+// thread's share above that is serial work).
 class StageTimer {
  public:
-  explicit StageTimer(const char* name) : name_(name), t0_(std::chrono::steady_clock::now()) {}
+  explicit StageTimer(const char* name)
+      : name_(name),
+        t0_(std::chrono::steady_clock::now()),
+        cpu0_(CpuMs(CLOCK_PROCESS_CPUTIME_ID)),
+        thread0_(CpuMs(CLOCK_THREAD_CPUTIME_ID)) {}
   ~StageTimer() {
     const double ms =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0_).count();
     std::ostringstream os;
-    os << "calibrate: " << name_ << " " << ms << " ms";
+    os << "calibrate: " << name_ << " " << ms << " ms (CPU "
+       << CpuMs(CLOCK_PROCESS_CPUTIME_ID) - cpu0_ << " ms, this thread "
+       << CpuMs(CLOCK_THREAD_CPUTIME_ID) - thread0_ << " ms)";
     Log(LogLevel::kDebug, os.str());
   }
 
  private:
+  static double CpuMs(clockid_t clock) {
+    timespec ts{};
+    clock_gettime(clock, &ts);
+    return 1e3 * static_cast<double>(ts.tv_sec) + 1e-6 * static_cast<double>(ts.tv_nsec);
+  }
   const char* name_;
   std::chrono::steady_clock::time_point t0_;
+  double cpu0_, thread0_;
 };
 
 

@@ -14,8 +14,11 @@ namespace mirrorcal::solvers {
 class KdTree {
  public:
   /// Builds the tree over the columns of `points` (copied). Non-finite columns are skipped but
-  /// keep their indices (they are never returned).
-  explicit KdTree(const Points3& points, int leaf_size = 10);
+  /// keep their indices (they are never returned). `leaf_size`: the most points a leaf holds
+  /// (FLANN's leaf_max_size). The search is exact for any size; 24 instead of FLANN's 10 took
+  /// 0.95x the CPU time of the normals' 24 nearest neighbours and 0.88x of the associations'
+  /// bounded nearest point (bench_select, BM_KdTree*).
+  explicit KdTree(const Points3& points, int leaf_size = 24);
   ~KdTree();
   KdTree(KdTree&&) noexcept;
   KdTree& operator=(KdTree&&) noexcept;

@@ -20,12 +20,19 @@ using geometry::Termination;
 // factor).
 constexpr double kMadToSigma = 1.4826;
 
-// Residual statistics of the pairs under a state.
+// Residual statistics of the pairs under a state: Residual's values, with each source's
+// transform formed once rather than per pair (a sine and a cosine each, on the calling thread).
 solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pairs,
                                const State& state) {
+  std::vector<Mat4> to_real(prep.sources.size());
+  for (std::size_t k = 0; k < prep.sources.size(); ++k)
+    to_real[k] = SourceToReal(prep.sources[k], state);
   std::vector<double> abs_res;
   abs_res.reserve(pairs.size());
-  for (const Pair& p : pairs) abs_res.push_back(std::abs(Residual(prep, p, state)));
+  for (const Pair& p : pairs) {
+    const Vec3 x = Apply(to_real[static_cast<std::size_t>(p.source)], p.p);
+    abs_res.push_back(std::abs(prep.surface(p.target).Residual(x.data())));
+  }
   return solvers::ComputeStats(std::move(abs_res));
 }
 

@@ -10,6 +10,25 @@
 
 namespace mirrorcal::solvers {
 
+namespace {
+
+// floor(x) as an int, for x within int's range (static_cast<int>(std::floor(x)) to the bit),
+// without the call to libm's floor (the build targets x86-64 without SSE4.1's round
+// instruction) and inlined: a member defined in a shared library's .cpp is not inlined by its
+// callers there (it may be interposed), and the queries call this per point.
+inline int FloorToInt(double x) {
+  const int i = static_cast<int>(x);  // truncates toward zero
+  return static_cast<double>(i) > x ? i - 1 : i;
+}
+
+// BinOf's arithmetic, for the queries here to inline.
+inline void Bin(double u, double v, double u0, double v0, double bin, int* a, int* b) {
+  *a = FloorToInt((u - u0) / bin);
+  *b = FloorToInt((v - v0) / bin);
+}
+
+}  // namespace
+
 ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size, int threads)
     : points_(&points) {
   MIRRORCAL_CHECK(std::isfinite(bin_size) && bin_size >= 0.0, "bin_size " << bin_size);
@@ -59,7 +78,7 @@ ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size, int thr
     for (Eigen::Index i = begin; i < end; ++i) {
       if (cell_of_[i] < 0) continue;
       int a = 0, b = 0;
-      BinOf(uv[2 * i], uv[2 * i + 1], &a, &b);
+      Bin(uv[2 * i], uv[2 * i + 1], u0_, v0_, bin_, &a, &b);
       a = std::clamp(a, 0, nu_ - 1), b = std::clamp(b, 0, nv_ - 1);  // float rounding at the rim
       cell_of_[i] = b * nu_ + a;
     }
@@ -77,8 +96,7 @@ ProjectiveIndex::ProjectiveIndex(const Points3& points, double bin_size, int thr
 }
 
 void ProjectiveIndex::BinOf(double u, double v, int* a, int* b) const {
-  *a = static_cast<int>(std::floor((u - u0_) / bin_));
-  *b = static_cast<int>(std::floor((v - v0_) / bin_));
+  Bin(u, v, u0_, v0_, bin_, a, b);
 }
 
 int ProjectiveIndex::Nearest(const Vec3& q, double max_distance, double* squared_distance) const {
@@ -89,7 +107,7 @@ int ProjectiveIndex::Nearest(const Vec3& q, double max_distance, double* squared
   const double reach = max_distance / (q.z() - max_distance);
   const int k = static_cast<int>(std::ceil(reach / bin_));
   int a0 = 0, b0 = 0;
-  BinOf(q.x() / q.z(), q.y() / q.z(), &a0, &b0);
+  Bin(q.x() / q.z(), q.y() / q.z(), u0_, v0_, bin_, &a0, &b0);
   double best = max_distance * max_distance;
   int best_i = -1;
   for (int b = std::max(0, b0 - k); b <= std::min(nv_ - 1, b0 + k); ++b) {
@@ -111,7 +129,7 @@ int ProjectiveIndex::NearestInDirection(const Vec3& q) const {
   if (count_ == 0 || !q.allFinite() || !(q.z() > 0.0)) return -1;
   const double u = q.x() / q.z(), v = q.y() / q.z();
   int a0 = 0, b0 = 0;
-  BinOf(u, v, &a0, &b0);
+  Bin(u, v, u0_, v0_, bin_, &a0, &b0);
   double best = INFINITY;
   int best_i = -1;
   for (int b = std::max(0, b0 - 1); b <= std::min(nv_ - 1, b0 + 1); ++b) {

@@ -36,19 +36,23 @@ inline bool ApplyRealism(const std::string& name, datasets::CellConfig* cell) {
     sim.range_error.scale = 0.001;
   } else if (name == "glass") {  // the estimator does not know the glass
     sim.mirror_glass.thickness_m = 0.004;
-  } else if (name == "glass-known") {  // the cell file's nominal glass is the truth
+  } else if (name == "glass-known") {
+    // The cell file's glass is the truth, its thickness measured (tolerance 0: nothing to
+    // propagate). glass-known-4mm is the same datasheet with EN 572-2's +-0.2 mm.
     sim.mirror_glass.thickness_m = 0.004;
-    for (datasets::MirrorConfig& m : cell->mirrors) m.glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+    for (datasets::MirrorConfig& m : cell->mirrors)
+      m.glass = geometry::MirrorGlass{0.004, 1.5, 1.5, 0.0};
   } else if (name.rfind("glass-known-", 0) == 0 && name.size() > 14 &&
              name.compare(name.size() - 2, 2, "mm") == 0) {
-    // glass-known-<T>mm: 4 mm true glass, the cell's datasheet says T mm (T in (0, 50]).
+    // glass-known-<T>mm: 4 mm true glass, the cell's datasheet says T mm (T in (0, 50]), its
+    // tolerance EN 572-2's (geometry::MirrorGlass::ThicknessTolerance: +-0.2 mm up to 6 mm).
     const std::string t = name.substr(12, name.size() - 14);
     char* end = nullptr;
     const double nominal_mm = std::strtod(t.c_str(), &end);
     if (end != t.c_str() + t.size() || !(nominal_mm > 0.0 && nominal_mm <= 50.0)) return false;
     sim.mirror_glass.thickness_m = 0.004;
     for (datasets::MirrorConfig& m : cell->mirrors)
-      m.glass = geometry::MirrorGlass{nominal_mm * 1e-3, 1.5, 1.5};
+      m.glass = geometry::MirrorGlass{nominal_mm * 1e-3, 1.5, 1.5, std::nullopt};
   } else if (name == "bow") {
     sim.mirror_bow.sagitta_height_m = 0.0003;
   } else if (name == "tilt-radius") {

@@ -27,12 +27,12 @@ constexpr double kGlassReapplyRad = 1e-3;
 
 // The reflection scans of `raw` with every point whose ray from the tilted optical centre
 // crosses the nominal mirror rectangle (no margin: the split's shrunk rectangle is inside it)
-// corrected for the glass at the front face's normal `normal_base` (frame B), written into
+// corrected for `glass` at the front face's normal `normal_base` (frame B), written into
 // `out`'s scans (out is a copy of raw). SecondSurfaceOffset is a vector in the frame of its
 // ray, so it is applied in S(theta) with the normal rotated into it: n_S = R_base_tilted^T n_B
 // (the rotation does not depend on the radius, so the nominal one serves).
-void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
-                     CalibrationProblem* out) {
+void CorrectForGlass(const CalibrationProblem& raw, const geometry::MirrorGlass& glass,
+                     const Vec3& normal_base, CalibrationProblem* out) {
   const double r0 = raw.nominal_tilt.radius();
   for (std::size_t k = 0; k < raw.reflection_scans.size(); ++k) {
     const CalibrationProblem::TiltedScan& in = raw.reflection_scans[k];
@@ -43,7 +43,7 @@ void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
     for (Eigen::Index i = 0; i < in.points_tilted.cols(); ++i) {
       const Vec3 p = in.points_tilted.col(i);
       if (!p.allFinite() || classify(Apply(T, p)) != geometry::RayPath::kViaMirror) continue;
-      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, raw.mirror_glass);
+      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, glass);
     }
   }
 }
@@ -198,7 +198,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   if (glass) {
     StageTimer t("glass correction");
     glass_corrected = uncorrected;
-    CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+    CorrectForGlass(uncorrected, uncorrected.mirror_glass, glass_normal, &glass_corrected);
     problem_ptr = &glass_corrected;
   }
   out.mirror_glass = uncorrected.mirror_glass;
@@ -299,7 +299,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       Log(LogLevel::kDebug, os.str());
       StageTimer t("glass correction and split");
       glass_normal = n;
-      CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+      CorrectForGlass(uncorrected, uncorrected.mirror_glass, glass_normal, &glass_corrected);
       internal::Scene resplit = internal::SplitScans(problem, eff);
       // The direct scan's samples and index do not depend on the virtual points: kept.
       for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];
@@ -308,11 +308,93 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       return true;
     };
     reapply_glass(start.plane.n);
-    internal::RefineJoint(scene, problem, start.plane, o, &out);
+    Vec3 covariance_normal = Vec3::Zero();
+    internal::RefineJoint(scene, problem, start.plane, o, &out, &covariance_normal);
     if (out.success && reapply_glass(out.plane.n)) {
       CalibrationSummary again = *before_rounds;
-      internal::RefineJoint(scene, problem, out.plane, o, &again);
+      internal::RefineJoint(scene, problem, out.plane, o, &again, &covariance_normal);
       out = std::move(again);
+    }
+    // The datasheet's thickness tolerance, propagated. The data do not pin the thickness: its
+    // column in the residuals is nearly the offset's along the floor (a floor seen in a
+    // near-vertical mirror pins d only through n_z, and the minimum slides with the thickness;
+    // the slid minimum's pairs agree with it: docs/accuracy.md, "The glass, known"). So the
+    // estimate keeps the datasheet's thickness t0 and the covariance gets the thickness's
+    // share. The response x(t) of the estimate x = (n, d, r) is measured, not linearised at
+    // fixed pairs (the slide is a change of pairs, which a fixed-pair derivative misses): the
+    // joint refinement (stages 5-7) re-run from the start search's plane on the points
+    // corrected for t0 - tol and for t0 + tol, s_-+ = (x(t0 -+ tol) - x(t0)) / (-+tol). It is
+    // not linear (4.2 mm datasheet over 4 mm glass: d moves -1.5 to -7 mm/mm towards the
+    // thinner side on 5 scenes, +0.7 to +2.9 towards the thicker on 3), so each side keeps
+    // its own slope: the truth lies on one side, unknown, and with t uniform over the band
+    // (GUM's rectangular reading of a +- tolerance, sigma_t = tol / sqrt(3)) the second moment
+    // of x(t) - x(t0) on a side is sigma_t^2 s s^T for that side's s; their sum covers either:
+    //   C += sigma_t^2 (s_- s_-^T + s_+ s_+^T)
+    // (conservative by up to sqrt(2) in std where the response is linear).
+    const double thickness_std = uncorrected.mirror_glass.ThicknessStd();
+    if (out.success && glass && thickness_std > 0.0) {
+      StageTimer t("glass thickness sensitivity");
+      const double tol = uncorrected.mirror_glass.ThicknessTolerance();
+      auto slope = [&](double dt, Eigen::Matrix<double, 5, 1>* s_out) {
+        geometry::MirrorGlass moved = uncorrected.mirror_glass;
+        moved.thickness_m += dt;
+        if (!moved.enabled()) return false;
+        CalibrationProblem probe_problem = uncorrected;
+        CorrectForGlass(uncorrected, moved, glass_normal, &probe_problem);
+        internal::Scene probe_scene = internal::SplitScans(probe_problem, eff);
+        for (int k = 0; k < 2; ++k) probe_scene.target[k] = scene.target[k];
+        probe_scene.direct_index = scene.direct_index;
+        CalibrationOptions probe_o = o;
+        probe_o.misfit.enabled = false;  // only the estimate is wanted
+        CalibrationSummary probe = *before_rounds;
+        internal::RefineJoint(probe_scene, probe_problem, start.plane, probe_o, &probe);
+        std::ostringstream os;
+        os << "glass: thickness " << moved.thickness_m * 1e3 << " mm: ";
+        if (!probe.success) {
+          os << "failed (" << probe.failure_reason << ")";
+          Log(LogLevel::kDebug, os.str());
+          return false;
+        }
+        const double dr = out.radius_estimated && probe.radius_estimated
+                              ? probe.tilt_radius_m - out.tilt_radius_m
+                              : 0.0;
+        // Both planes canonical (d >= 0), so their difference is the ambient one.
+        s_out->head<3>() = (probe.plane.n - out.plane.n) / dt;
+        (*s_out)(3) = (probe.plane.d - out.plane.d) / dt;
+        (*s_out)(4) = dr / dt;
+        os << "d " << (*s_out)(3) << " mm/mm, the normal "
+           << s_out->head<3>().norm() * 1e-3 * kRadToDeg << " deg/mm, r " << (*s_out)(4)
+           << " mm/mm; residual median " << probe.residual_median_m * 1e3 << " mm (t0: "
+           << out.residual_median_m * 1e3 << " mm)";
+        Log(LogLevel::kDebug, os.str());
+        return true;
+      };
+      Eigen::Matrix<double, 5, 1> s_minus, s_plus;
+      if (slope(-tol, &s_minus) && slope(tol, &s_plus)) {
+        // Recorded: the side that moves d more.
+        out.glass_thickness_sensitivity =
+            std::abs(s_plus(3)) >= std::abs(s_minus(3)) ? s_plus : s_minus;
+        out.glass_thickness_std_m = thickness_std;
+        const double var = thickness_std * thickness_std;
+        // The tangent form in covariance_tangent's coordinates: the basis at the state's normal
+        // before canonicalisation, whose sign (that of its d) the tangent's d shares.
+        const double sign = covariance_normal.dot(out.plane.n) < 0.0 ? -1.0 : 1.0;
+        const Eigen::Matrix<double, 3, 2> B = internal::NormalTangentBasis(covariance_normal);
+        for (const Eigen::Matrix<double, 5, 1>* s : {&s_minus, &s_plus}) {
+          out.covariance += var * (*s) * s->transpose();
+          Eigen::Vector4d st;
+          st << sign * (B.transpose() * s->head<3>()), sign * (*s)(3), (*s)(4);
+          out.covariance_tangent += var * st * st.transpose();
+        }
+        out.normal_std_rad =
+            std::sqrt(out.covariance_tangent(0, 0) + out.covariance_tangent(1, 1));
+        out.offset_std_m = std::sqrt(out.covariance_tangent(2, 2));
+        if (out.radius_estimated) out.radius_std_m = std::sqrt(out.covariance_tangent(3, 3));
+      } else {
+        Log(LogLevel::kWarning,
+            "glass: the thickness sensitivity could not be measured (a re-run at the "
+            "tolerance's edge failed): the covariance does not include the thickness tolerance");
+      }
     }
     if (out.success) {
       // The free-space gate on the estimate: every k-th virtual point (about 20 k in all)

@@ -70,6 +70,9 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
       glass["thickness_mm"] = s.mirror_glass.thickness_m * 1e3;
       glass["refractive_index"] = s.mirror_glass.refractive_index;
       glass["group_index"] = s.mirror_glass.group_index;
+      glass["thickness_tolerance_mm"] = s.mirror_glass.ThicknessTolerance() * 1e3;
+      // The thickness's std the uncertainty block includes (0: not propagated).
+      glass["thickness_std_mm"] = s.glass_thickness_std_m * 1e3;
     }
 
     Document& tilt = doc["tilt_unit"];
@@ -88,6 +91,13 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
     u["covariance"] = Document::Matrix(s.covariance);
     u["covariance_tangent_order"] = Document::Strings({"dn1_rad", "dn2_rad", "d_m", "r_m"});
     u["covariance_tangent"] = Document::Matrix(s.covariance_tangent);
+    if (s.glass_thickness_std_m > 0.0) {
+      // d(n_x, n_y, n_z, d_m, r_m)/d(thickness_m): what the glass's thickness std contributes
+      // to the covariance above (std^2 s s^T).
+      u["glass_thickness_sensitivity_order"] =
+          Document::Strings({"n_x", "n_y", "n_z", "d_m", "r_m"});
+      u["glass_thickness_sensitivity"] = Document::Vector(s.glass_thickness_sensitivity);
+    }
   }
 
   Document& q = doc["quality"];
@@ -214,6 +224,11 @@ LoadedCalibration LoadCalibrationFile(const std::string& path) {
         FiniteNumber(glass["refractive_index"], path, "mirror.glass.refractive_index");
     out.mirror_glass.group_index =
         FiniteNumber(glass["group_index"], path, "mirror.glass.group_index");
+    if (glass["thickness_tolerance_mm"])
+      out.mirror_glass.thickness_tolerance_m =
+          FiniteNumber(glass["thickness_tolerance_mm"], path,
+                       "mirror.glass.thickness_tolerance_mm") *
+          1e-3;
     ThrowIfInvalid(NestedError("mirror.glass", out.mirror_glass.Validate()), path);
   }
   const YAML::Node tilt = root["tilt_unit"];

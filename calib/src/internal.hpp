@@ -174,6 +174,11 @@ Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pair
                              const State& state, bool estimate_radius, const NlsOptions& options,
                              int threads = 1);
 
+/// The orthonormal basis (3 x 2) of the tangent plane at the unit normal `n` in which
+/// Covariance::tangent's (dn1, dn2) are expressed (Ceres' SphereManifold at n, in radians):
+/// a small turn dn of the normal has tangent coordinates B^T dn.
+Eigen::Matrix<double, 3, 2> NormalTangentBasis(const Vec3& n);
+
 }  // namespace mirrorcal::calib::internal
 
 namespace mirrorcal::calib::internal {

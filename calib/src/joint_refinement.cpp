@@ -36,7 +36,8 @@ double NormalStd(const Covariance& c) { return std::sqrt(c.tangent(0, 0) + c.tan
 }  // namespace
 
 void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry::Plane& start,
-                 const CalibrationOptions& o, CalibrationSummary* out) {
+                 const CalibrationOptions& o, CalibrationSummary* out,
+                 Vec3* covariance_normal) {
   const NlsOptions& nls_o = o.nls;
   const double r_prior = problem.nominal_tilt.radius();
   State state{start, r_prior};
@@ -186,6 +187,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     if (!finish_estimate(false)) return;
   }
   out->radius_estimated = estimate_r;
+  if (covariance_normal) *covariance_normal = state.plane.n;
   out->plane = state.plane.Canonical();
   out->tilt_radius_m = state.r;
   if (cov.ok) {

@@ -28,7 +28,11 @@ namespace mirrorcal::calib::internal {
 /// Refines from `start` (the start search's plane, r at its prior) and fills the estimate,
 /// covariance, residual figures, counts, iterations and termination of `out`; on failure
 /// `out` is marked failed (success = false) with the estimate fields as far as they got.
+/// `covariance_normal`, when given, receives the normal at which covariance_tangent's (dn1, dn2)
+/// are taken (NormalTangentBasis): the final state's, before canonicalisation (either sign of
+/// out->plane.n).
 void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry::Plane& start,
-                 const CalibrationOptions& o, CalibrationSummary* out);
+                 const CalibrationOptions& o, CalibrationSummary* out,
+                 Vec3* covariance_normal = nullptr);
 
 }  // namespace mirrorcal::calib::internal

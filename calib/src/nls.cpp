@@ -159,4 +159,13 @@ Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pair
   return out;
 }
 
+Eigen::Matrix<double, 3, 2> NormalTangentBasis(const Vec3& n) {
+  // PlusJacobian is half an orthonormal basis (Plus moves by half the tangent step's norm; the
+  // covariance halves the tangent coordinates for the same reason, ComputeCovariance).
+  const double x[3] = {n.x(), n.y(), n.z()};
+  Eigen::Matrix<double, 3, 2, Eigen::RowMajor> Jp;
+  ceres::SphereManifold<3>().PlusJacobian(x, Jp.data());
+  return 2.0 * Jp;
+}
+
 }  // namespace mirrorcal::calib::internal

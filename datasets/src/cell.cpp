@@ -264,12 +264,15 @@ MirrorDisplacement ParseDisplacement(Fields& f) {
   return d;
 }
 
-// mirrors[i].glass: the datasheet's glass (thickness required, indices default 1.5).
+// mirrors[i].glass: the datasheet's glass (thickness required, indices default 1.5, the
+// thickness tolerance EN 572-2's when absent: geometry::MirrorGlass::ThicknessTolerance).
 geometry::MirrorGlass ParseMirrorGlass(Fields& f) {
   geometry::MirrorGlass g;
   g.thickness_m = f.Number("thickness_mm") * 1e-3;
   g.refractive_index = f.Number("refractive_index", g.refractive_index);
   g.group_index = f.Number("group_index", g.group_index);
+  if (f.Has("thickness_tolerance_mm"))
+    g.thickness_tolerance_m = f.Number("thickness_tolerance_mm") * 1e-3;
   f.Finish();
   return g;
 }
@@ -948,6 +951,9 @@ std::string CellToYaml(const CellConfig& c) {
       e << YAML::Key << "thickness_mm" << YAML::Value << m.glass->thickness_m * 1e3;
       e << YAML::Key << "refractive_index" << YAML::Value << m.glass->refractive_index;
       e << YAML::Key << "group_index" << YAML::Value << m.glass->group_index;
+      if (m.glass->thickness_tolerance_m)
+        e << YAML::Key << "thickness_tolerance_mm" << YAML::Value
+          << *m.glass->thickness_tolerance_m * 1e3;
       e << YAML::EndMap;
     }
     e << YAML::EndMap;

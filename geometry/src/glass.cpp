@@ -12,8 +12,27 @@ std::string MirrorGlass::Validate() const {
     return "refractive_index: must be in [1, 3]";
   if (!(std::isfinite(group_index) && group_index >= 1.0 && group_index <= 3.0))
     return "group_index: must be in [1, 3]";
+  if (thickness_tolerance_m &&
+      !(std::isfinite(*thickness_tolerance_m) && *thickness_tolerance_m >= 0.0 &&
+        *thickness_tolerance_m <= 0.01))
+    return "thickness_tolerance_mm: must be in [0, 10] mm";
   return "";
 }
+
+double MirrorGlass::ThicknessTolerance() const {
+  if (!enabled()) return 0.0;
+  if (thickness_tolerance_m) return *thickness_tolerance_m;
+  // EN 572-2:2012, Table 1 (float glass): nominal 2, 3, 4, 5, 6 mm +-0.2; 8, 10, 12 mm +-0.3;
+  // 15 mm +-0.5; 19, 25 mm +-1.0. A nominal thickness between two classes takes the thicker
+  // class's tolerance; below 2 mm (not in the standard) the thinnest class's.
+  const double t_mm = thickness_m * 1e3;
+  if (t_mm <= 6.0) return 0.2e-3;
+  if (t_mm <= 12.0) return 0.3e-3;
+  if (t_mm <= 15.0) return 0.5e-3;
+  return 1.0e-3;
+}
+
+double MirrorGlass::ThicknessStd() const { return ThicknessTolerance() / std::sqrt(3.0); }
 
 // Derivation. A ray leaves the optical centre o along the unit direction u and meets the front
 // face (unit normal n toward the sensor, cos_i = -n.u > 0) at p_f = o + s u. Refraction

@@ -263,7 +263,7 @@ TEST_F(ApplyTest, BadInputsAreNamedAndNothingIsOverwritten) {
             "<file>");
   // A first-surface calibration with a cell whose mirror has a glass: another surface's estimate.
   datasets::CellConfig glass_cell = cell;
-  glass_cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  glass_cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5, std::nullopt};
   datasets::SaveCell(glass_cell, (d / "glass_cell.yaml").string());
   EXPECT_EQ(field_of({"--calibration", c, "--capture", cap, "--out", out, "--cell",
                       (d / "glass_cell.yaml").string()}),

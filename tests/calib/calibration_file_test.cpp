@@ -100,7 +100,7 @@ TEST(CalibrationFile, MirrorGlassRoundTripsAndIsChecked) {
   datasets::WriteFileAtomically(path.string(), first_surface);
   EXPECT_FALSE(LoadCalibrationFile(path.string()).mirror_glass.enabled());
   calib::CalibrationSummary s = Example();
-  s.mirror_glass = geometry::MirrorGlass{0.004, 1.52, 1.54};
+  s.mirror_glass = geometry::MirrorGlass{0.004, 1.52, 1.54, std::nullopt};
   const std::string yaml = CalibrationToYaml(s, Prov());
   datasets::WriteFileAtomically(path.string(), yaml);
   const LoadedCalibration c = LoadCalibrationFile(path.string());

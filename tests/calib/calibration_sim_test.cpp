@@ -172,7 +172,7 @@ TEST(CalibrationOnSimulator, ModelCheckFlagsSecondSurfaceGlassAndNotTheCleanScen
 TEST(CalibrationOnSimulator, KnownGlassIsAbsorbedAndUnknownGlassIsNot) {
   datasets::CellConfig cell = datasets::DefaultCell();
   cell.simulation.mirror_glass.thickness_m = 0.004;
-  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5, 0.0};  // measured: exact
   const datasets::SceneSample scene =
       datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 5)[0];
   const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});

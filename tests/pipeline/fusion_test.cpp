@@ -94,7 +94,7 @@ TEST(FusionGlass, NominalGlassPutsVirtualFloorPointsOnTheFloor) {
   datasets::CellConfig cell = datasets::DefaultCell();
   cell.sensor.sigma_2m_m = 0.0;
   cell.simulation.mirror_glass = {0.004, 1.5, 1.53};
-  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.53};
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.53, std::nullopt};
   datasets::MirrorDisplacement d;
   d.rot_horizontal_rad = 1.0 * kDegToRad;
   d.translation_m = Vec3(0.01, 0.0, -0.005);

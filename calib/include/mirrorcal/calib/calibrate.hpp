@@ -182,6 +182,16 @@ struct CalibrationSummary {
   /// `plane` is then the glass's front face, and H_real_virtual maps a virtual point to the real
   /// one only after geometry::CorrectSecondSurface at `plane`'s normal.
   geometry::MirrorGlass mirror_glass;
+  /// The std of the glass's thickness (metres) the covariance includes,
+  /// mirror_glass.ThicknessStd() (the datasheet's tolerance band read as uniform); 0 for a
+  /// first-surface mirror, a tolerance of 0 or a sensitivity that could not be measured.
+  /// The thickness itself is mirror_glass.thickness_m: the data do not pin it (a floor seen in
+  /// a near-vertical mirror trades it against d; docs/accuracy.md, "The glass, known").
+  double glass_thickness_std_m = 0.0;
+  /// d(n_x, n_y, n_z, d, r)/dt per metre of thickness (the canonical plane): the difference of
+  /// the joint refinement re-run with the glass one tolerance thicker, over the tolerance.
+  /// covariance += glass_thickness_std_m^2 s s^T (and its tangent form). Zero when not measured.
+  Eigen::Matrix<double, 5, 1> glass_thickness_sensitivity = Eigen::Matrix<double, 5, 1>::Zero();
   double tilt_radius_m = 0.0;
   bool radius_estimated = false;        ///< false: r held at its prior
   /// r was estimated and its std is within NlsOptions::radius_max_std_m. False when r was not

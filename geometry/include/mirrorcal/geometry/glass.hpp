@@ -6,6 +6,7 @@
 /// displacement in the virtual (mirror-image) space, so that
 /// H_m (measured_virtual + offset) = real hit, with H_m the front face's Householder reflection.
 
+#include <optional>
 #include <string>
 
 #include "mirrorcal/geometry/types.hpp"
@@ -18,11 +19,22 @@ struct MirrorGlass {
   double thickness_m = 0.0;       ///< glass thickness (metres), in [0, 0.05]; 0 = first-surface
   double refractive_index = 1.5;  ///< phase index n (Snell's law), in [1, 3]
   double group_index = 1.5;       ///< group index n_g (time of flight in the glass), in [1, 3]
+  /// The datasheet's thickness tolerance (metres, +-, in [0, 0.01]); empty: EN 572-2's for
+  /// float glass of `thickness_m` (ThicknessTolerance). 0: the thickness is known exactly
+  /// (measured). The calibration propagates it into its covariance.
+  std::optional<double> thickness_tolerance_m;
 
   /// True for a second-surface mirror (thickness > 0).
   bool enabled() const { return thickness_m > 0.0; }
+  /// The +- tolerance of thickness_m (metres): thickness_tolerance_m when given, else EN 572-2
+  /// (float glass, Table 1): +-0.2 mm up to 6 mm nominal, +-0.3 mm for 8-12 mm, +-0.5 mm for
+  /// 15 mm, +-1 mm for 19 and 25 mm (thicknesses between two classes take the thicker class's).
+  double ThicknessTolerance() const;
+  /// The standard deviation of the thickness (metres): the tolerance band read as a uniform
+  /// distribution, ThicknessTolerance() / sqrt(3). 0 for a first-surface mirror.
+  double ThicknessStd() const;
   /// Empty when valid, else "<field>: <reason>" with the field as named in the cell file
-  /// (thickness_mm, refractive_index, group_index).
+  /// (thickness_mm, refractive_index, group_index, thickness_tolerance_mm).
   std::string Validate() const;
 };
 

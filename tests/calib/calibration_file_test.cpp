@@ -5,6 +5,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cmath>
 #include <filesystem>
 #include <set>
 
@@ -107,6 +108,16 @@ TEST(CalibrationFile, MirrorGlassRoundTripsAndIsChecked) {
   EXPECT_NEAR(c.mirror_glass.thickness_m, 0.004, 1e-15);
   EXPECT_EQ(c.mirror_glass.refractive_index, 1.52);
   EXPECT_EQ(c.mirror_glass.group_index, 1.54);
+  // The tolerance (EN 572-2's for 4 mm) and the thickness's std the covariance includes.
+  ASSERT_TRUE(c.mirror_glass.thickness_tolerance_m.has_value());
+  EXPECT_NEAR(*c.mirror_glass.thickness_tolerance_m, 0.2e-3, 1e-15);
+  EXPECT_NE(yaml.find("thickness_std_mm: 0\n"), std::string::npos) << yaml;
+  EXPECT_EQ(yaml.find("glass_thickness_sensitivity"), std::string::npos);
+  s.glass_thickness_std_m = 0.2e-3 / std::sqrt(3.0);
+  s.glass_thickness_sensitivity << 0.001, 0.0, -0.002, -7.5, -0.5;
+  const std::string with_std = CalibrationToYaml(s, Prov());
+  EXPECT_NE(with_std.find("thickness_std_mm: 0.11547"), std::string::npos) << with_std;
+  EXPECT_NE(with_std.find("glass_thickness_sensitivity:"), std::string::npos) << with_std;
   const std::size_t at = yaml.find("refractive_index: 1.52");
   ASSERT_NE(at, std::string::npos) << yaml;
   std::string bad = yaml;

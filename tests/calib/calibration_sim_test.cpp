@@ -3,6 +3,7 @@
 // bench/bench_calibration (docs/accuracy.md).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 
 #include "mirrorcal/geometry/frames.hpp"
@@ -194,6 +195,34 @@ TEST(CalibrationOnSimulator, KnownGlassIsAbsorbedAndUnknownGlassIsNot) {
   EXPECT_FALSE(unknown.mirror_glass.enabled());
   EXPECT_GT(geometry::ComputeMirrorError(unknown.plane, sim.true_plane).translation_m, 0.005)
       << datasets::Describe(scene);
+}
+
+// Issue 10 point 4, a datasheet within its tolerance but not the truth: 4.2 mm in the cell
+// (EN 572-2: +-0.2 mm) over 4 mm glass. The data do not pin the thickness (the minimum slides
+// along the floor), so the offset errs by millimetres (grid scene 4: 3.1 mm, over the 1 mm
+// target); the calibration propagates the tolerance, and the reported std contains the error
+// (measured: offset z 1.75; before the propagation 14.6, a confident wrong figure).
+TEST(CalibrationOnSimulator, GlassThicknessToleranceIsInTheReportedStd) {
+  datasets::CellConfig cell = datasets::DefaultCell();
+  cell.simulation.mirror_glass.thickness_m = 0.004;
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.0042, 1.5, 1.5, std::nullopt};
+  const datasets::SceneSample scene =
+      datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 4)[0];
+  const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});
+  const calib::CalibrationSummary s =
+      calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+  ASSERT_TRUE(s.success) << s.failure_reason << " " << datasets::Describe(scene);
+  EXPECT_NEAR(s.mirror_glass.thickness_m, 0.0042, 1e-15);  // the datasheet's, not re-estimated
+  EXPECT_NEAR(s.glass_thickness_std_m, 0.2e-3 / std::sqrt(3.0), 1e-12);
+  EXPECT_GT(std::abs(s.glass_thickness_sensitivity(3)), 1.0);  // d moves > 1 mm per mm
+  const geometry::Plane truth = sim.true_plane.Canonical();
+  const double offset_error = std::abs(s.plane.d - truth.d);
+  EXPECT_GT(offset_error, 0.001) << datasets::Describe(scene);  // the tolerance matters here
+  EXPECT_LT(offset_error / s.offset_std_m, 2.5)
+      << offset_error * 1e3 << " mm against a std of " << s.offset_std_m * 1e3 << " mm";
+  const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, truth);
+  EXPECT_LT(e.rotation_rad / s.normal_std_rad, 3.0);
+  EXPECT_LT(std::abs(s.tilt_radius_m - sim.true_radius_m) / s.radius_std_m, 3.0);
 }
 
 // A range scale s about the sensor is absorbed, in the sensor's own metric: the sensed world is

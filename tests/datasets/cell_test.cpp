@@ -167,7 +167,7 @@ CellConfig RealisticCell() {
   s.grazing_returns = {true, 7.5 * kDegToRad, 4.0};
   s.mixed_pixels = {0.4, 0.03};
   s.range_error = {0.001, 0.0012};
-  s.mirror_glass = {0.006, 1.51, 1.53};
+  s.mirror_glass = {0.006, 1.51, 1.53, std::nullopt};
   s.mirror_bow = {0.0015, -0.0005};
   s.unorganised = true;
   return c;
@@ -309,6 +309,19 @@ TEST(CellTest, MirrorGlassParsesRoundTripsAndNamesBadFields) {
       ParseCell(ReplaceOnce(y, anchor, anchor + "\n    glass: {thickness_mm: 3}"), "glass.yaml");
   EXPECT_EQ(d.mirrors[0].glass->refractive_index, 1.5);
   EXPECT_EQ(d.mirrors[0].glass->group_index, 1.5);
+  // The thickness tolerance: EN 572-2's when absent (not written back), the datasheet's when
+  // given (and round-tripped).
+  EXPECT_FALSE(d.mirrors[0].glass->thickness_tolerance_m.has_value());
+  EXPECT_NEAR(d.mirrors[0].glass->ThicknessTolerance(), 0.2e-3, 1e-15);
+  EXPECT_EQ(CellToYaml(d).find("thickness_tolerance_mm"), std::string::npos);
+  const CellConfig tol = ParseCell(
+      ReplaceOnce(y, anchor, anchor + "\n    glass: {thickness_mm: 4, thickness_tolerance_mm: 0.1}"),
+      "glass.yaml");
+  ASSERT_TRUE(tol.mirrors[0].glass->thickness_tolerance_m.has_value());
+  EXPECT_NEAR(*tol.mirrors[0].glass->thickness_tolerance_m, 0.1e-3, 1e-15);
+  const CellConfig tol_back = ParseCell(CellToYaml(tol), "roundtrip");
+  ASSERT_TRUE(tol_back.mirrors[0].glass->thickness_tolerance_m.has_value());
+  EXPECT_NEAR(*tol_back.mirrors[0].glass->thickness_tolerance_m, 0.1e-3, 1e-15);
   auto bad = [&](const std::string& block) {
     return FieldOfError(ReplaceOnce(y, anchor, anchor + "\n    glass: " + block));
   };
@@ -318,6 +331,8 @@ TEST(CellTest, MirrorGlassParsesRoundTripsAndNamesBadFields) {
   EXPECT_EQ(bad("{thickness_mm: 4, refractive_index: 0.9}"), "mirrors[0].glass.refractive_index");
   EXPECT_EQ(bad("{thickness_mm: 4, group_index: x}"), "mirrors[0].glass.group_index");
   EXPECT_EQ(bad("{thickness_mm: 4, index: 1.5}"), "mirrors[0].glass.index");
+  EXPECT_EQ(bad("{thickness_mm: 4, thickness_tolerance_mm: -0.1}"),
+            "mirrors[0].glass.thickness_tolerance_mm");
   EXPECT_EQ(bad("4"), "mirrors[0].glass");
 }
 

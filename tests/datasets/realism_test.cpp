@@ -223,7 +223,7 @@ TEST(RealismTest, SecondSurfaceMirrorShiftsTheLegAndAddsTheGlassPath) {
   const Simulator first(c);
   const double theta = MirrorTilt(first);
   const double t = 0.006;
-  c.simulation.mirror_glass = {t, 1.5, 1.53};
+  c.simulation.mirror_glass = {t, 1.5, 1.53, std::nullopt};
   const Simulator second(c);
   const RenderedScan a = first.Render(theta, o), b = second.Render(theta, o);
   const Vec3 n = first.true_mirrors()[0].normal;

@@ -90,7 +90,7 @@ TEST(SecondSurface, CorrectedVirtualPointReflectsToTheRealHit) {
 
 TEST(SecondSurface, DependsOnTheNormalOnlyAndNotOnItsSignOrOffset) {
   std::mt19937_64 rng(12);
-  const MirrorGlass g{0.004, 1.5, 1.52};
+  const MirrorGlass g{0.004, 1.5, 1.52, std::nullopt};
   for (int trial = 0; trial < 200; ++trial) {
     const RandomSetup r = Random(rng, 80.0 * M_PI / 180.0);
     const Vec3 delta = SecondSurfaceOffset(r.u, r.front.n, g);
@@ -106,7 +106,7 @@ TEST(SecondSurface, DependsOnTheNormalOnlyAndNotOnItsSignOrOffset) {
 
 TEST(SecondSurface, ZeroThicknessIsTheIdentity) {
   std::mt19937_64 rng(13);
-  const MirrorGlass first_surface{0.0, 1.5, 1.5};
+  const MirrorGlass first_surface{0.0, 1.5, 1.5, std::nullopt};
   for (int trial = 0; trial < 100; ++trial) {
     const RandomSetup r = Random(rng, 85.0 * M_PI / 180.0);
     const Vec3 p = r.o + 2.0 * r.u;
@@ -114,13 +114,13 @@ TEST(SecondSurface, ZeroThicknessIsTheIdentity) {
     EXPECT_EQ(SecondSurfaceOffset(r.u, r.front.n, first_surface), Vec3::Zero());
   }
   // The optical centre itself (no ray) is left alone.
-  const MirrorGlass g{0.004, 1.5, 1.5};
+  const MirrorGlass g{0.004, 1.5, 1.5, std::nullopt};
   EXPECT_EQ(CorrectSecondSurface(Vec3(1, 2, 3), Vec3(1, 2, 3), Vec3::UnitX(), g), Vec3(1, 2, 3));
 }
 
 TEST(SecondSurface, NormalIncidenceIsAPureRangeShift) {
   // cos_i = cos_t = 1: the ray is along -n, no sideways shift; the range reads 2 n_g t long.
-  const MirrorGlass g{0.004, 1.5, 1.53};
+  const MirrorGlass g{0.004, 1.5, 1.53, std::nullopt};
   const Vec3 u(0.0, 0.0, 1.0), n(0.0, 0.0, -1.0);
   const Vec3 delta = SecondSurfaceOffset(u, n, g);
   EXPECT_NEAR(delta.x(), 0.0, 1e-15);
@@ -131,7 +131,7 @@ TEST(SecondSurface, NormalIncidenceIsAPureRangeShift) {
 TEST(SecondSurface, GrazingIncidenceStaysFiniteAndExact) {
   // cos_i -> 0: the refracted ray keeps cos_t = sqrt(1 - 1 / n^2) > 0 for n > 1, so the offset
   // is finite and the trace still agrees.
-  const MirrorGlass g{0.004, 1.5, 1.5};
+  const MirrorGlass g{0.004, 1.5, 1.5, std::nullopt};
   const Plane front{Vec3::UnitZ(), -1.0};  // z = 1; the optical centre above it
   const Vec3 o(0.0, 0.0, 1.5);
   for (const double cos_i : {1e-3, 1e-6, 1e-9}) {
@@ -152,9 +152,34 @@ TEST(SecondSurface, GrazingIncidenceStaysFiniteAndExact) {
 
 TEST(SecondSurface, ValidateNamesTheField) {
   EXPECT_EQ(MirrorGlass{}.Validate(), "");
-  EXPECT_EQ(MirrorGlass({-0.001, 1.5, 1.5}).Validate().rfind("thickness_mm:", 0), 0u);
-  EXPECT_EQ(MirrorGlass({0.004, 0.9, 1.5}).Validate().rfind("refractive_index:", 0), 0u);
-  EXPECT_EQ(MirrorGlass({0.004, 1.5, NAN}).Validate().rfind("group_index:", 0), 0u);
+  EXPECT_EQ(MirrorGlass({-0.001, 1.5, 1.5, std::nullopt}).Validate().rfind("thickness_mm:", 0), 0u);
+  EXPECT_EQ(MirrorGlass({0.004, 0.9, 1.5, std::nullopt}).Validate().rfind("refractive_index:", 0), 0u);
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, NAN, std::nullopt}).Validate().rfind("group_index:", 0), 0u);
+}
+
+// The thickness tolerance: the datasheet's when given, else EN 572-2's for float glass of the
+// nominal thickness (+-0.2 mm to 6 mm, +-0.3 to 12, +-0.5 to 15, +-1 above); its std is the
+// band read as uniform, tol / sqrt(3); a first-surface mirror has none.
+TEST(SecondSurface, ThicknessToleranceDefaultsToEn572) {
+  struct Case {
+    double thickness_mm, tolerance_mm;
+  };
+  for (const Case& c : {Case{2, 0.2}, Case{4, 0.2}, Case{6, 0.2}, Case{8, 0.3}, Case{12, 0.3},
+                        Case{15, 0.5}, Case{19, 1.0}, Case{25, 1.0}, Case{1, 0.2}}) {
+    const MirrorGlass g{c.thickness_mm * 1e-3, 1.5, 1.5, std::nullopt};
+    EXPECT_NEAR(g.ThicknessTolerance(), c.tolerance_mm * 1e-3, 1e-15) << c.thickness_mm;
+    EXPECT_NEAR(g.ThicknessStd(), c.tolerance_mm * 1e-3 / std::sqrt(3.0), 1e-15);
+  }
+  EXPECT_NEAR(MirrorGlass({0.004, 1.5, 1.5, 0.05e-3}).ThicknessTolerance(), 0.05e-3, 1e-15);
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, 1.5, 0.0}).ThicknessStd(), 0.0);  // measured: exact
+  EXPECT_EQ(MirrorGlass{}.ThicknessTolerance(), 0.0);                  // first-surface
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, 1.5, -1e-4}).Validate().rfind("thickness_tolerance_mm:", 0),
+            0u);
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, 1.5, 0.02}).Validate().rfind("thickness_tolerance_mm:", 0),
+            0u);
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, 1.5, NAN}).Validate().rfind("thickness_tolerance_mm:", 0),
+            0u);
+  EXPECT_EQ(MirrorGlass({0.004, 1.5, 1.5, 0.0003}).Validate(), "");
 }
 
 }  // namespace

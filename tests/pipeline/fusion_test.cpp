@@ -93,7 +93,7 @@ TEST_F(FusionTest, TrueMirrorPutsVirtualFloorPointsOnTheFloor) {
 TEST(FusionGlass, NominalGlassPutsVirtualFloorPointsOnTheFloor) {
   datasets::CellConfig cell = datasets::DefaultCell();
   cell.sensor.sigma_2m_m = 0.0;
-  cell.simulation.mirror_glass = {0.004, 1.5, 1.53};
+  cell.simulation.mirror_glass = {0.004, 1.5, 1.53, std::nullopt};
   cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.53, std::nullopt};
   datasets::MirrorDisplacement d;
   d.rot_horizontal_rad = 1.0 * kDegToRad;

@@ -324,9 +324,9 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     // fixed pairs (the slide is a change of pairs, which a fixed-pair derivative misses): the
     // joint refinement (stages 5-7) re-run from the start search's plane on the points
     // corrected for t0 - tol and for t0 + tol, s_-+ = (x(t0 -+ tol) - x(t0)) / (-+tol). It is
-    // not linear (4.2 mm datasheet over 4 mm glass: d moves -1.5 to -7 mm/mm towards the
-    // thinner side on 5 scenes, +0.7 to +2.9 towards the thicker on 3), so each side keeps
-    // its own slope: the truth lies on one side, unknown, and with t uniform over the band
+    // not linear (4.2 mm datasheet over 4 mm glass, grid scenes 1-4: d's slope towards 4.0
+    // mm -9.1, -8.4, +3.0, -7.6 mm/mm, towards 4.4 mm +2.0, +2.9, -3.5, +0.7), so each side
+    // keeps its own slope: the truth lies on one side, unknown, and with t uniform over the band
     // (GUM's rectangular reading of a +- tolerance, sigma_t = tol / sqrt(3)) the second moment
     // of x(t) - x(t0) on a side is sigma_t^2 s s^T for that side's s; their sum covers either:
     //   C += sigma_t^2 (s_- s_-^T + s_+ s_+^T)

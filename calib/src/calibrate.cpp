@@ -175,7 +175,8 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
   if (glass) {
     StageTimer t("glass correction");
     glass_corrected = uncorrected;
-    internal::CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+    internal::CorrectForGlass(uncorrected, uncorrected.mirror_glass, glass_normal,
+                              &glass_corrected);
     problem_ptr = &glass_corrected;
   }
   out.mirror_glass = uncorrected.mirror_glass;
@@ -276,7 +277,8 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       Log(LogLevel::kDebug, os.str());
       StageTimer t("glass correction and split");
       glass_normal = n;
-      internal::CorrectForGlass(uncorrected, glass_normal, &glass_corrected);
+      internal::CorrectForGlass(uncorrected, uncorrected.mirror_glass, glass_normal,
+                                &glass_corrected);
       internal::Scene resplit = internal::SplitScans(problem, eff);
       // The direct scan's samples and index do not depend on the virtual points: kept.
       for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];
@@ -285,11 +287,93 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       return true;
     };
     reapply_glass(start.plane.n);
-    internal::RefineJoint(scene, problem, start.plane, o, &out);
+    Vec3 covariance_normal = Vec3::Zero();
+    internal::RefineJoint(scene, problem, start.plane, o, &out, &covariance_normal);
     if (out.success && reapply_glass(out.plane.n)) {
       CalibrationSummary again = *before_rounds;
-      internal::RefineJoint(scene, problem, out.plane, o, &again);
+      internal::RefineJoint(scene, problem, out.plane, o, &again, &covariance_normal);
       out = std::move(again);
+    }
+    // The datasheet's thickness tolerance, propagated. The data do not pin the thickness: its
+    // column in the residuals is nearly the offset's along the floor (a floor seen in a
+    // near-vertical mirror pins d only through n_z, and the minimum slides with the thickness;
+    // the slid minimum's pairs agree with it: docs/accuracy.md, "The glass, known"). So the
+    // estimate keeps the datasheet's thickness t0 and the covariance gets the thickness's
+    // share. The response x(t) of the estimate x = (n, d, r) is measured, not linearised at
+    // fixed pairs (the slide is a change of pairs, which a fixed-pair derivative misses): the
+    // joint refinement (stages 5-7) re-run from the start search's plane on the points
+    // corrected for t0 - tol and for t0 + tol, s_-+ = (x(t0 -+ tol) - x(t0)) / (-+tol). It is
+    // not linear (4.2 mm datasheet over 4 mm glass, grid scenes 1-4: d's slope towards 4.0
+    // mm -9.1, -8.4, +3.0, -7.6 mm/mm, towards 4.4 mm +2.0, +2.9, -3.5, +0.7), so each side
+    // keeps its own slope: the truth lies on one side, unknown, and with t uniform over the band
+    // (GUM's rectangular reading of a +- tolerance, sigma_t = tol / sqrt(3)) the second moment
+    // of x(t) - x(t0) on a side is sigma_t^2 s s^T for that side's s; their sum covers either:
+    //   C += sigma_t^2 (s_- s_-^T + s_+ s_+^T)
+    // (conservative by up to sqrt(2) in std where the response is linear).
+    const double thickness_std = uncorrected.mirror_glass.ThicknessStd();
+    if (out.success && glass && thickness_std > 0.0) {
+      StageTimer t("glass thickness sensitivity");
+      const double tol = uncorrected.mirror_glass.ThicknessTolerance();
+      auto slope = [&](double dt, Eigen::Matrix<double, 5, 1>* s_out) {
+        geometry::MirrorGlass moved = uncorrected.mirror_glass;
+        moved.thickness_m += dt;
+        if (!moved.enabled()) return false;
+        CalibrationProblem probe_problem = uncorrected;
+        internal::CorrectForGlass(uncorrected, moved, glass_normal, &probe_problem);
+        internal::Scene probe_scene = internal::SplitScans(probe_problem, eff);
+        for (int k = 0; k < 2; ++k) probe_scene.target[k] = scene.target[k];
+        probe_scene.direct_index = scene.direct_index;
+        CalibrationOptions probe_o = o;
+        probe_o.misfit.enabled = false;  // only the estimate is wanted
+        CalibrationSummary probe = *before_rounds;
+        internal::RefineJoint(probe_scene, probe_problem, start.plane, probe_o, &probe);
+        std::ostringstream os;
+        os << "glass: thickness " << moved.thickness_m * 1e3 << " mm: ";
+        if (!probe.success) {
+          os << "failed (" << probe.failure_reason << ")";
+          Log(LogLevel::kDebug, os.str());
+          return false;
+        }
+        const double dr = out.radius_estimated && probe.radius_estimated
+                              ? probe.tilt_radius_m - out.tilt_radius_m
+                              : 0.0;
+        // Both planes canonical (d >= 0), so their difference is the ambient one.
+        s_out->head<3>() = (probe.plane.n - out.plane.n) / dt;
+        (*s_out)(3) = (probe.plane.d - out.plane.d) / dt;
+        (*s_out)(4) = dr / dt;
+        os << "d " << (*s_out)(3) << " mm/mm, the normal "
+           << s_out->head<3>().norm() * 1e-3 * kRadToDeg << " deg/mm, r " << (*s_out)(4)
+           << " mm/mm; residual median " << probe.residual_median_m * 1e3 << " mm (t0: "
+           << out.residual_median_m * 1e3 << " mm)";
+        Log(LogLevel::kDebug, os.str());
+        return true;
+      };
+      Eigen::Matrix<double, 5, 1> s_minus, s_plus;
+      if (slope(-tol, &s_minus) && slope(tol, &s_plus)) {
+        // Recorded: the side that moves d more.
+        out.glass_thickness_sensitivity =
+            std::abs(s_plus(3)) >= std::abs(s_minus(3)) ? s_plus : s_minus;
+        out.glass_thickness_std_m = thickness_std;
+        const double var = thickness_std * thickness_std;
+        // The tangent form in covariance_tangent's coordinates: the basis at the state's normal
+        // before canonicalisation, whose sign (that of its d) the tangent's d shares.
+        const double sign = covariance_normal.dot(out.plane.n) < 0.0 ? -1.0 : 1.0;
+        const Eigen::Matrix<double, 3, 2> B = internal::NormalTangentBasis(covariance_normal);
+        for (const Eigen::Matrix<double, 5, 1>* s : {&s_minus, &s_plus}) {
+          out.covariance += var * (*s) * s->transpose();
+          Eigen::Vector4d st;
+          st << sign * (B.transpose() * s->head<3>()), sign * (*s)(3), (*s)(4);
+          out.covariance_tangent += var * st * st.transpose();
+        }
+        out.normal_std_rad =
+            std::sqrt(out.covariance_tangent(0, 0) + out.covariance_tangent(1, 1));
+        out.offset_std_m = std::sqrt(out.covariance_tangent(2, 2));
+        if (out.radius_estimated) out.radius_std_m = std::sqrt(out.covariance_tangent(3, 3));
+      } else {
+        Log(LogLevel::kWarning,
+            "glass: the thickness sensitivity could not be measured (a re-run at the "
+            "tolerance's edge failed): the covariance does not include the thickness tolerance");
+      }
     }
     if (out.success) {
       // The free-space gate on the estimate: every k-th virtual point (about 20 k in all)

@@ -191,6 +191,11 @@ Covariance ComputeCovariance(const Prepared& prep, const std::vector<Pair>& pair
                              const State& state, bool estimate_radius, const NlsOptions& options,
                              int threads = 1);
 
+/// The orthonormal basis (3 x 2) of the tangent plane at the unit normal `n` in which
+/// Covariance::tangent's (dn1, dn2) are expressed (Ceres' SphereManifold at n, in radians):
+/// a small turn dn of the normal has tangent coordinates B^T dn.
+Eigen::Matrix<double, 3, 2> NormalTangentBasis(const Vec3& n);
+
 }  // namespace mirrorcal::calib::internal
 
 namespace mirrorcal::calib::internal {
@@ -225,12 +230,14 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
 
 /// `raw`'s reflection scans with every point whose ray from the tilted optical centre crosses
 /// raw.nominal_mirror (no margin: the split's shrunk rectangle is inside it) corrected for
-/// raw.mirror_glass at the front face's normal `normal_base` (frame B), written into `out`'s
+/// `glass` (raw.mirror_glass, or another thickness of it) at the front face's normal
+/// `normal_base` (frame B), written into `out`'s
 /// scans (out is a copy of raw; it may be another copy than the one read). The offset
 /// (geometry::SecondSurfaceOffset) is a vector in its ray's frame, so it is applied in S(theta)
 /// with the normal rotated into it: n_S = R_base_tilted^T n_B (the rotation does not depend on
 /// the radius, so raw's nominal radius serves).
-void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base, CalibrationProblem* out);
+void CorrectForGlass(const CalibrationProblem& raw, const geometry::MirrorGlass& glass,
+                     const Vec3& normal_base, CalibrationProblem* out);
 
 /// The problem as seen under a calibration (plane, tilt radius), which ScoreCalibration and the
 /// report's residuals evaluate (score.cpp): the problem validated and the plane and radius

@@ -37,8 +37,8 @@ geometry::MirrorRectangle RectangleOnPlane(const geometry::MirrorRectangle& nomi
 
 namespace internal {
 
-void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
-                     CalibrationProblem* out) {
+void CorrectForGlass(const CalibrationProblem& raw, const geometry::MirrorGlass& glass,
+                     const Vec3& normal_base, CalibrationProblem* out) {
   const double r0 = raw.nominal_tilt.radius();
   for (std::size_t k = 0; k < raw.reflection_scans.size(); ++k) {
     const CalibrationProblem::TiltedScan& in = raw.reflection_scans[k];
@@ -49,7 +49,7 @@ void CorrectForGlass(const CalibrationProblem& raw, const Vec3& normal_base,
     for (Eigen::Index i = 0; i < in.points_tilted.cols(); ++i) {
       const Vec3 p = in.points_tilted.col(i);
       if (!p.allFinite() || classify(Apply(T, p)) != geometry::RayPath::kViaMirror) continue;
-      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, raw.mirror_glass);
+      P.col(i) = geometry::CorrectSecondSurface(Vec3::Zero(), p, n_tilted, glass);
     }
   }
 }
@@ -66,7 +66,7 @@ CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem_in,
   // as Calibrate matched them (the rays classified by the calibrated rectangle and radius).
   if (problem.mirror_glass.enabled()) {
     const CalibrationProblem split_by = problem;
-    CorrectForGlass(split_by, problem.nominal_mirror.normal, &problem);
+    CorrectForGlass(split_by, problem.mirror_glass, problem.nominal_mirror.normal, &problem);
   }
   return problem;
 }

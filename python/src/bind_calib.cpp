@@ -396,6 +396,10 @@ void BindCalib(py::module_& m) {
       .def_readonly("mirror_glass", &S::mirror_glass,
                     "the glass the virtual points were corrected for (MirrorGlass; "
                     "thickness 0: first-surface)")
+      .def_readonly("glass_thickness_std_m", &S::glass_thickness_std_m,
+                    "the thickness std the covariance includes (m)")
+      .def_readonly("glass_thickness_sensitivity", &S::glass_thickness_sensitivity,
+                    "d(n_x, n_y, n_z, d, r)/dt per metre of thickness")
       .def(
           "to_json",
           [](const S& s, const std::string& cell, std::vector<std::string> captures, int mirror_index,

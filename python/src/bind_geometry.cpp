@@ -85,17 +85,23 @@ void BindGeometry(py::module_& m) {
       m, "MirrorGlass",
       "A second-surface mirror's glass (datasheet values; the cell's mirrors[i].glass, a "
       "calibration's mirror.glass). thickness_m = 0 is a first-surface mirror.")
-      .def(py::init([](double t, double n, double ng) {
-             const geometry::MirrorGlass g{t, n, ng};
+      .def(py::init([](double t, double n, double ng, std::optional<double> tol) {
+             const geometry::MirrorGlass g{t, n, ng, tol};
              ThrowIfInvalid(g.Validate(), "<glass>");
              return g;
            }),
            py::arg("thickness_m") = 0.0, py::arg("refractive_index") = 1.5,
-           py::arg("group_index") = 1.5, "Checks the ranges (InputError naming the field).")
+           py::arg("group_index") = 1.5, py::arg("thickness_tolerance_m") = py::none(),
+           "Checks the ranges (InputError naming the field). thickness_tolerance_m None: "
+           "EN 572-2's for the thickness; 0: measured.")
       .def_readwrite("thickness_m", &geometry::MirrorGlass::thickness_m)
       .def_readwrite("refractive_index", &geometry::MirrorGlass::refractive_index, "phase index n")
       .def_readwrite("group_index", &geometry::MirrorGlass::group_index, "group index n_g")
+      .def_readwrite("thickness_tolerance_m", &geometry::MirrorGlass::thickness_tolerance_m,
+                     "+- tolerance of the thickness (m); None: EN 572-2's")
       .def_property_readonly("enabled", &geometry::MirrorGlass::enabled, "thickness > 0")
+      .def_property_readonly("thickness_std_m", &geometry::MirrorGlass::ThicknessStd,
+                             "the tolerance band read as uniform: tolerance / sqrt(3)")
       .def("validate", &geometry::MirrorGlass::Validate)
       .def("__repr__", [](const geometry::MirrorGlass& g) {
         return "MirrorGlass(thickness_m=" + std::to_string(g.thickness_m) +

@@ -73,6 +73,9 @@ def test_second_surface_correction_matches_a_trace():
     rng = np.random.default_rng(5)
     glass = mc.MirrorGlass(0.004, 1.52, 1.53)
     assert glass.enabled and not mc.MirrorGlass().enabled
+    # EN 572-2's +-0.2 mm for 4 mm float glass, read as a uniform band; 0 = measured.
+    assert glass.thickness_std_m == pytest.approx(0.0002 / np.sqrt(3))
+    assert mc.MirrorGlass(0.004, 1.52, 1.53, 0.0).thickness_std_m == 0.0
     for _ in range(200):
         n = rng.normal(size=3)
         n /= np.linalg.norm(n)

@@ -248,8 +248,8 @@ TEST(ReportCalibrationFile, MalformedCovarianceIsNamed) {
 TEST(ScoreAndReportGlass, KnownGlassIsCorrectedBeforePairing) {
   datasets::CellConfig cell = datasets::DefaultCell();
   cell.sensor.sigma_2m_m = 0.0;
-  cell.simulation.mirror_glass = {0.004, 1.5, 1.5};
-  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5};
+  cell.simulation.mirror_glass = {0.004, 1.5, 1.5, std::nullopt};
+  cell.mirrors[0].glass = geometry::MirrorGlass{0.004, 1.5, 1.5, 0.0};  // measured
   datasets::RenderOptions render;
   render.decimation = 4;
   const datasets::SimulatedCalibration sim =

@@ -14,6 +14,11 @@
 // (RefineDense) alone from two starts, the rounds' estimate and the truth, with 2, 8 and 30
 // rounds: where the two starts meet is stage 7's fixed point, how fast they get there its
 // convergence (docs/accuracy.md, "Stage 7 converged: the fixed point, not the search").
+// With --noise-where direct|reflection|all each draw is first calibrated with the SAME draw's
+// noise on the direct scan only, on the reflection scans only, or (all) both and each alone: which
+// scans' noise a bad draw's error comes from (docs/accuracy.md, "Stage 7 weighted");
+// --seed-index K takes only the K-th seed, --calibrate-only skips the runs of stage 7 alone.
+// --dense-weights P sets dense.weight_range_exponent (0: unweighted).
 //
 // Usage: bench_bias [--scenes N] [--first K] [--seed S] [--noise] [--stage7 K] ...
 #include <cmath>
@@ -62,10 +67,14 @@ int main(int argc, char** argv) {
   bool noise = false;
   int spread = 0;
   int stage7 = 0;
+  int only_seed = -1;           // --seed-index K: with --stage7, only that noise seed
+  bool calibrate_only = false;  // --calibrate-only: with --stage7, no runs of stage 7 alone
   bool verbose = false;
   bool support_profile = false;
   std::string realism = "none";
-  std::string noise_where = "both";  // with --spread: which scans get range noise  // > 0: per scene, this many noise seeds, only the full calibration
+  // With --spread: which scans get range noise (direct, reflection, both); with --stage7 the
+  // calibration of each draw with its noise on those scans (or "all": the three in turn).
+  std::string noise_where = "both";
   calib::CalibrationOptions o;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -91,6 +100,9 @@ int main(int argc, char** argv) {
     else if (a == "--spread" && i + 1 < argc) spread = std::atoi(argv[++i]);
     else if (a == "--huber-mm" && i + 1 < argc) o.nls.huber_m = 1e-3 * std::atof(argv[++i]);
     else if (a == "--stage7" && i + 1 < argc) stage7 = std::atoi(argv[++i]);
+    else if (a == "--seed-index" && i + 1 < argc) only_seed = std::atoi(argv[++i]);
+    else if (a == "--calibrate-only") calibrate_only = true;
+    else if (a == "--dense-weights" && i + 1 < argc) o.dense.weight_range_exponent = std::atof(argv[++i]);
     else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
     else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);
     else if (a == "--normal-radius-mm" && i + 1 < argc) o.select.normal_radius_m = 1e-3 * std::atof(argv[++i]);
@@ -123,11 +135,35 @@ int main(int argc, char** argv) {
       const std::uint64_t base_seed = s.noise_seed;
       for (int k = 0; k < stage7; ++k) {
         s.noise_seed = base_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(k);
+        if (only_seed >= 0 && k != only_seed) continue;
         datasets::RenderOptions ro = render;
         ro.noise = true;
-        const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, ro);
-        const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
+        datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, ro);
         std::printf(" seed index %d\n", k);
+        for (const char* where_c : {"both", "direct", "reflection"}) {
+          const std::string where = where_c;
+          if (noise_where != "all" && where != noise_where) continue;
+          // The same draw with the noise of some scans only (the per-pixel noise hash depends
+          // on the scan, not on the other scans: the noise kept is the full draw's).
+          datasets::SimulatedCalibration part = sim;
+          if (where != "both") {
+            const datasets::Simulator simulator(sim.cell);
+            for (std::size_t sc = 0; sc < part.capture.scans.size(); ++sc) {
+              datasets::RenderOptions rs = ro;
+              rs.noise = (sc == 0) == (where == "direct");
+              rs.scan_index = sc;
+              datasets::RenderedScan r = simulator.Render(part.capture.scans[sc].tilt_rad, rs);
+              part.capture.scans[sc] = std::move(r.scan);
+              part.capture.truth[sc] = std::move(r.truth);
+            }
+          }
+          const calib::CalibrationSummary c =
+              calib::Calibrate(calib::MakeCalibrationProblem(part.cell, {part.capture}), o);
+          Print(("calibrate, noise " + where).c_str(), c.plane, sim.true_plane, c.tilt_radius_m,
+                sim.true_radius_m);
+        }
+        if (calibrate_only) continue;
+        const calib::CalibrationProblem problem = calib::MakeCalibrationProblem(sim.cell, {sim.capture});
         const calib::CalibrationSummary full = calib::Calibrate(problem, o);
         Print("calibrate", full.plane, sim.true_plane, full.tilt_radius_m, sim.true_radius_m);
         calib::CalibrationOptions no_dense = o;

@@ -83,7 +83,8 @@ find_package(Ceres REQUIRED)
 mirrorcal_add_gtest(calib_test
   SOURCES calib/calibrate_test.cpp calib/cost_test.cpp calib/stages_test.cpp
           calib/capture_problem_test.cpp calib/model_check_test.cpp calib/dense_planes_test.cpp
-  DEPS mirrorcal::calib Ceres::ceres)
+          calib/dense_weights_test.cpp
+  DEPS mirrorcal::calib mirrorcal::datasets Ceres::ceres)
 target_include_directories(calib_test PRIVATE ${PROJECT_SOURCE_DIR}/calib/src)
 
 # The reported standard deviations against the spread over noise seeds (Monte Carlo, heavy).

@@ -467,6 +467,22 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
   return m.dot(X) - p.mq;
 }
 
+// var e = (s(|v|) m . u)^2 + share (s(|q|) m . d)^2 with s(L) = (L / 2 m)^p, the range noise in
+// units of sigma_2m (sigma_2m cancels: the Gauss-Newton step and the sandwich are invariant to
+// the weights' scale). |v| in the tilted frame is the point's range, for a virtual point its
+// optical path via the mirror; the range noise moves it along its ray, u = R v / |v| in B, and
+// the direct point along d = q / |q| (B's origin is the direct view's optical centre). To first
+// order the residual m . (X - q) moves by the two noises' components along m.
+double RangeNoiseWeight(const Vec3& v_tilted, const Mat3& R_base_tilted, const Vec3& m,
+                        const Vec3& q_base, const DenseOptions& o) {
+  const double p = o.weight_range_exponent;
+  if (p == 0.0) return 1.0;
+  const double L_v = v_tilted.norm(), L_q = q_base.norm();
+  const double s_v = std::pow(0.5 * L_v, p) * std::abs(m.dot(R_base_tilted * v_tilted)) / L_v;
+  const double s_q = std::pow(0.5 * L_q, p) * std::abs(m.dot(q_base)) / L_q;
+  return 1.0 / (s_v * s_v + o.weight_direct_share * s_q * s_q);
+}
+
 double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }
 
 const std::shared_ptr<const solvers::ProjectiveIndex>& DirectIndex(
@@ -685,9 +701,10 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
           const double along_f = m.dot(wf);
           if (wf.squaredNorm() - along_f * along_f > max_t * max_t) continue;
         }
+        const double weight = RangeNoiseWeight(v, T.topLeftCorner<3, 3>(), m, q, dense);
         kept.push_back(DensePair{v.cast<float>(), m.cast<float>(), target.jacobian_normal[slot],
-                                 target.plane_offset[slot], cand.target,
-                                 static_cast<short>(task.scan), task.via});
+                                 target.plane_offset[slot], static_cast<float>(weight),
+                                 cand.target, static_cast<short>(task.scan), task.via});
       }
     });
   };
@@ -716,7 +733,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
         Eigen::Matrix<double, 1, 4> J;
         for (const DensePair& p : pairs[ti]) {
           const double e = Evaluate(model, p, &J);
-          const double w = HuberWeight(e, huber);
+          const double w = p.weight * HuberWeight(e, huber);
           part[ti].A.noalias() += w * J.transpose() * J;
           part[ti].b.noalias() += w * e * J.transpose();
         }
@@ -754,7 +771,7 @@ DenseResult RefineDense(const Scene& scene, DenseTarget& target, const Calibrati
   for (const auto& task_pairs : pairs)
     for (const DensePair& p : task_pairs) {
       const double e = Evaluate(model, p, &J);
-      const double sw = std::sqrt(HuberWeight(e, huber));
+      const double sw = std::sqrt(p.weight * HuberWeight(e, huber));
       res.push_back(std::abs(e));
       const int tile = target.index.Tile(p.target, dense.cluster_tile_bins);
       if (tile >= static_cast<int>(tile_score.size()))

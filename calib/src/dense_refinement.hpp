@@ -23,10 +23,12 @@
 // direct view did not sample (a box face seen near grazing from above) pairs, by direction, with
 // the sample across the hole (the floor in front of the face), one-sidedly.
 // Gauss-Newton with the analytic Jacobian of calib::PointToPlaneJacobian (tangent coordinates
-// of geometry::SpherePlus, radians) and Huber weights as in the rounds; the normal equations
+// of geometry::SpherePlus, radians), each residual weighted by 1 / its predicted variance under
+// the sensor's range-noise model (RangeNoiseWeight: the reflection paths are longer than the
+// direct ones, their noise larger) times its Huber weight as in the rounds; the normal equations
 // are summed over fixed-size chunks in a fixed order, so the result does not depend on the
-// thread count. The covariance is the cluster-robust sandwich of stage 6, clustered by direct
-// point.
+// thread count. The covariance is the cluster-robust sandwich of stage 6 with the same weights
+// (bread sum w J^T J, meat the tiles' sums of w e J), clustered by tiles of the direct image.
 #include <memory>
 
 #include "internal.hpp"
@@ -74,6 +76,9 @@ struct DensePair {
   Eigen::Vector3f m;
   Eigen::Vector3f m_jacobian;  // the Jacobian's normal (DenseOptions::jacobian_half_bins)
   double mq;
+  // 1 / the residual's predicted variance under the range-noise model, in units of sigma_2m^2
+  // (DenseOptions::weight_range_exponent; 1 when unweighted)
+  float weight;
   int target;  // column of the full direct scan (the covariance's clusters)
   short scan;  // index into scene.scans
   bool via;    // virtual point (else seen directly in the tilted view)
@@ -105,6 +110,13 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
 /// `fallback` when it cannot be fitted. Used by the PCA surface fit and as the reference of the
 /// one-pass fit (dense_planes_reference.hpp).
 Vec3 JacobianNormal(const DenseTarget& t, int j, const DenseOptions& o, const Vec3& fallback);
+
+/// A pair's weight (DenseOptions::weight_range_exponent, weight_direct_share): 1 / the
+/// predicted variance of its residual m . (X - q) in units of sigma_2m^2, from the range noise
+/// of the tilted-view point v (its frame; R_base_tilted the rotation of the transform that maps
+/// it to B, H_m H_S or H_S) and of the direct point q (B). 1 when the exponent is 0.
+double RangeNoiseWeight(const Vec3& v_tilted, const Mat3& R_base_tilted, const Vec3& m,
+                        const Vec3& q_base, const DenseOptions& o);
 
 /// Huber's weight of residual e with threshold k (1 inside, k / |e| outside).
 double HuberWeight(double e, double k);

@@ -249,6 +249,21 @@ struct DenseOptions {
   int tilted_direct_stride = 4;
   /// The covariance's clusters: tiles of this many bins (pixels) square of the direct image.
   int cluster_tile_bins = 16;
+  /// Each residual's weight, 1 / its predicted variance under the sensor's range-noise model
+  /// sigma(L) = sigma_2m (L / 2 m)^p (datasets::SensorConfig::Sigma; the range noise moves a
+  /// point along its ray): var e = (sigma(|v|) m . u)^2 + weight_direct_share (sigma(|q|) m . d)^2,
+  /// |v| the tilted-view point's optical path (through the mirror: the path via the mirror), u
+  /// its ray in B, q the direct point, d its ray, m the tangent plane's normal. sigma_2m cancels
+  /// (the estimate and the sandwich covariance do not depend on the weights' scale), so only the
+  /// exponent p is needed: 2 for the quadratic model (triangulation sensors, the simulator's
+  /// default), 1 for the linear one; 0 weights every residual alike (Huber only, as before).
+  /// The reflection paths are longer than the direct ones: their variances differ by up to ~20x
+  /// (docs/accuracy.md, "Stage 7 weighted").
+  double weight_range_exponent = 2.0;
+  /// The direct point's share of its range variance in the residual: the tangent plane's
+  /// offset is a quadric fitted over the +-normal_half_bins window (anchor kQuadric), whose value
+  /// at the centre of a full 5x5 window has 0.15 of one sample's variance; in [0, 1].
+  double weight_direct_share = 0.25;
 
   std::string Validate() const;
 };

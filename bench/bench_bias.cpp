@@ -59,6 +59,22 @@ void Print(const char* what, const geometry::Plane& est, const geometry::Plane& 
               (r - r_true) * 1e3);
 }
 
+// `sim` re-rendered with the noise of one side only: the direct scan (direct) or the reflection
+// scans. The per-pixel noise hash depends on the scan, not on the other scans, so the noise kept
+// is the full draw's.
+void KeepNoiseOf(datasets::SimulatedCalibration& sim, const datasets::RenderOptions& render,
+                 bool direct) {
+  const datasets::Simulator simulator(sim.cell);
+  for (std::size_t sc = 0; sc < sim.capture.scans.size(); ++sc) {
+    datasets::RenderOptions ro = render;
+    ro.noise = (sc == 0) == direct;
+    ro.scan_index = sc;
+    datasets::RenderedScan r = simulator.Render(sim.capture.scans[sc].tilt_rad, ro);
+    sim.capture.scans[sc] = std::move(r.scan);
+    sim.capture.truth[sc] = std::move(r.truth);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -143,20 +159,9 @@ int main(int argc, char** argv) {
         for (const char* where_c : {"both", "direct", "reflection"}) {
           const std::string where = where_c;
           if (noise_where != "all" && where != noise_where) continue;
-          // The same draw with the noise of some scans only (the per-pixel noise hash depends
-          // on the scan, not on the other scans: the noise kept is the full draw's).
+          // The same draw with the noise of some scans only.
           datasets::SimulatedCalibration part = sim;
-          if (where != "both") {
-            const datasets::Simulator simulator(sim.cell);
-            for (std::size_t sc = 0; sc < part.capture.scans.size(); ++sc) {
-              datasets::RenderOptions rs = ro;
-              rs.noise = (sc == 0) == (where == "direct");
-              rs.scan_index = sc;
-              datasets::RenderedScan r = simulator.Render(part.capture.scans[sc].tilt_rad, rs);
-              part.capture.scans[sc] = std::move(r.scan);
-              part.capture.truth[sc] = std::move(r.truth);
-            }
-          }
+          if (where != "both") KeepNoiseOf(part, ro, where == "direct");
           const calib::CalibrationSummary c =
               calib::Calibrate(calib::MakeCalibrationProblem(part.cell, {part.capture}), o);
           Print(("calibrate, noise " + where).c_str(), c.plane, sim.true_plane, c.tilt_radius_m,
@@ -198,20 +203,7 @@ int main(int argc, char** argv) {
       for (int k = 0; k < spread; ++k) {
         s.noise_seed = 1000 + k;
         datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, s, render);
-        if (noise_where != "both") {
-          // Re-render: noise only on the direct scan or only on the reflection scans.
-          datasets::RenderOptions on = render, off = render;
-          on.noise = true;
-          off.noise = false;
-          const datasets::Simulator simulator(sim.cell);
-          for (std::size_t sc = 0; sc < sim.capture.scans.size(); ++sc) {
-            datasets::RenderOptions ro = ((sc == 0) == (noise_where == "direct")) ? on : off;
-            ro.scan_index = sc;
-            datasets::RenderedScan r = simulator.Render(sim.capture.scans[sc].tilt_rad, ro);
-            sim.capture.scans[sc] = std::move(r.scan);
-            sim.capture.truth[sc] = std::move(r.truth);
-          }
-        }
+        if (noise_where != "both") KeepNoiseOf(sim, render, noise_where == "direct");
         const calib::CalibrationSummary sum =
             calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}), o);
         if (!sum.success) continue;

@@ -480,7 +480,10 @@ double RangeNoiseWeight(const Vec3& v_tilted, const Mat3& R_base_tilted, const V
   const double L_v = v_tilted.norm(), L_q = q_base.norm();
   const double s_v = std::pow(0.5 * L_v, p) * std::abs(m.dot(R_base_tilted * v_tilted)) / L_v;
   const double s_q = std::pow(0.5 * L_q, p) * std::abs(m.dot(q_base)) / L_q;
-  return 1.0 / (s_v * s_v + o.weight_direct_share * s_q * s_q);
+  const double var = s_v * s_v + o.weight_direct_share * s_q * s_q;
+  // Both rays exactly in the tangent plane (or a point at the optical centre): the pair says
+  // nothing the noise model can weigh; it is left out rather than given an infinite weight.
+  return var > 0.0 && std::isfinite(var) ? 1.0 / var : 0.0;
 }
 
 double HuberWeight(double e, double k) { return std::abs(e) <= k ? 1.0 : k / std::abs(e); }

@@ -32,6 +32,14 @@ SurfaceAnchor ParseAnchor(const std::string& s) {
   if (s == "quadric") return SurfaceAnchor::kQuadric;
   throw InputError("<options>", "dense.anchor", "'" + s + "' (expected point, mean or quadric)");
 }
+const char* SurfaceFitName(SurfaceFit f) {
+  return f == SurfaceFit::kPca ? "pca" : "inverse-depth";
+}
+SurfaceFit ParseSurfaceFit(const std::string& s) {
+  if (s == "pca") return SurfaceFit::kPca;
+  if (s == "inverse-depth") return SurfaceFit::kInverseDepth;
+  throw InputError("<options>", "dense.surface_fit", "'" + s + "' (expected pca or inverse-depth)");
+}
 
 // The tilt unit a calibration describes: the paper's H_S with the calibrated radius and the
 // encoder zero offset (physical = commanded + offset), continuous angles (the commanded angles
@@ -169,9 +177,19 @@ void BindCalib(py::module_& m) {
       .property("anchor", [](const DenseOptions& o) { return std::string(AnchorName(o.anchor)); },
                 [](DenseOptions& o, const std::string& s) { o.anchor = ParseAnchor(s); },
                 "'point', 'mean' or 'quadric'")
+      .property("surface_fit",
+                [](const DenseOptions& o) { return std::string(SurfaceFitName(o.surface_fit)); },
+                [](DenseOptions& o, const std::string& s) { o.surface_fit = ParseSurfaceFit(s); },
+                "'inverse-depth' or 'pca'")
+      .field("jacobian_half_bins", &DenseOptions::jacobian_half_bins, "")
       .field("tangential_gate_factor", &DenseOptions::tangential_gate_factor, "")
       .field("tilted_direct_stride", &DenseOptions::tilted_direct_stride, "")
       .field("cluster_tile_bins", &DenseOptions::cluster_tile_bins, "")
+      .field("weight_range_exponent", &DenseOptions::weight_range_exponent,
+             "p of the pairs' weights 1 / var, sigma(L) ~ (L / 2 m)^p: 2 quadratic, 1 linear sensor, "
+             "0 unweighted")
+      .field("weight_direct_share", &DenseOptions::weight_direct_share,
+             "share of the direct point's range variance the residual takes")
       .validate().finish();
   OptionsClass<MisfitOptions>(m, "MisfitOptions",
                               "The model check (on by default): significance and size")

@@ -11,6 +11,11 @@ def test_options_keywords_nested_and_validation():
     o = mc.CalibrationOptions(method="rigid", threads=1, nls={"huber_m": 0.003})
     assert (o.method, o.threads, o.nls.huber_m) == ("rigid", 1, 0.003)
     assert o.dense.anchor == "quadric"
+    assert (o.dense.weight_range_exponent, o.dense.weight_direct_share) == (2.0, 0.25)
+    assert (o.dense.surface_fit, o.dense.jacobian_half_bins) == ("inverse-depth", 4)
+    with pytest.raises(mc.InputError) as e:
+        mc.CalibrationOptions(dense={"surface_fit": "magic"})
+    assert e.value.field == "dense.surface_fit"
     assert o.validate() == ""
     o.nls.huber_m = 0.002  # nested options are live references
     assert o.to_dict()["nls"]["huber_m"] == 0.002

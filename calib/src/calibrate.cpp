@@ -269,6 +269,14 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
     // Kept only for a glass, whose re-correction after the rounds solves them again from here.
     std::optional<CalibrationSummary> before_rounds;
     if (glass) before_rounds = out;
+    // The split of glass-corrected points; the direct scan's samples and index do not depend on
+    // the virtual points, so the scene's are kept.
+    auto resplit = [&](const CalibrationProblem& glass_problem) {
+      internal::Scene s = internal::SplitScans(glass_problem, eff);
+      for (int k = 0; k < 2; ++k) s.target[k] = scene.target[k];
+      s.direct_index = scene.direct_index;
+      return s;
+    };
     auto reapply_glass = [&](const Vec3& n) {
       if (!glass || AngleBetween(n, glass_normal) <= kGlassReapplyRad) return false;
       std::ostringstream os;
@@ -279,11 +287,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       glass_normal = n;
       internal::CorrectForGlass(uncorrected, uncorrected.mirror_glass, glass_normal,
                                 &glass_corrected);
-      internal::Scene resplit = internal::SplitScans(problem, eff);
-      // The direct scan's samples and index do not depend on the virtual points: kept.
-      for (int k = 0; k < 2; ++k) resplit.target[k] = scene.target[k];
-      resplit.direct_index = scene.direct_index;
-      scene = std::move(resplit);
+      scene = resplit(problem);
       return true;
     };
     reapply_glass(start.plane.n);
@@ -320,9 +324,7 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
         if (!moved.enabled()) return false;
         CalibrationProblem probe_problem = uncorrected;
         internal::CorrectForGlass(uncorrected, moved, glass_normal, &probe_problem);
-        internal::Scene probe_scene = internal::SplitScans(probe_problem, eff);
-        for (int k = 0; k < 2; ++k) probe_scene.target[k] = scene.target[k];
-        probe_scene.direct_index = scene.direct_index;
+        internal::Scene probe_scene = resplit(probe_problem);
         CalibrationOptions probe_o = o;
         probe_o.misfit.enabled = false;  // only the estimate is wanted
         CalibrationSummary probe = *before_rounds;

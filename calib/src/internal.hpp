@@ -231,8 +231,8 @@ void CalibrateRigid(const Scene& scene, const CalibrationProblem& problem,
 /// `raw`'s reflection scans with every point whose ray from the tilted optical centre crosses
 /// raw.nominal_mirror (no margin: the split's shrunk rectangle is inside it) corrected for
 /// `glass` (raw.mirror_glass, or another thickness of it) at the front face's normal
-/// `normal_base` (frame B), written into `out`'s
-/// scans (out is a copy of raw; it may be another copy than the one read). The offset
+/// `normal_base` (frame B), written into `out`'s scans. `out` is a copy of raw (its scans of
+/// the same sizes) or raw itself: each point is read before it is written. The offset
 /// (geometry::SecondSurfaceOffset) is a vector in its ray's frame, so it is applied in S(theta)
 /// with the normal rotated into it: n_S = R_base_tilted^T n_B (the rotation does not depend on
 /// the radius, so raw's nominal radius serves).

@@ -64,10 +64,8 @@ CalibrationProblem ProblemUnderCalibration(const CalibrationProblem& problem_in,
   problem.nominal_tilt.axis_point = Vec3(0.0, 0.0, -radius_m);
   // A second-surface mirror: the returns through the glass corrected at the calibrated normal,
   // as Calibrate matched them (the rays classified by the calibrated rectangle and radius).
-  if (problem.mirror_glass.enabled()) {
-    const CalibrationProblem split_by = problem;
-    CorrectForGlass(split_by, problem.mirror_glass, problem.nominal_mirror.normal, &problem);
-  }
+  if (problem.mirror_glass.enabled())
+    CorrectForGlass(problem, problem.mirror_glass, problem.nominal_mirror.normal, &problem);
   return problem;
 }
 

@@ -56,6 +56,8 @@ sensor:
   fov_deg: [60.0, 50.0]       # [horizontal, vertical] field of view, degrees (datasheet)
   range_m: [0.3, 4.5]         # [min, max] range with a return, metres (datasheet)
   height_m: 2.1               # MEASURE: optical centre above the floor, metres
+  # range_noise_exponent: 2.0 # range noise ~ L^p: 2 stereo / structured light (the default),
+  #                           # 1 or less for time of flight (datasheet: noise against distance)
   # A sensor that does not look straight down: replace height_m by its mount, T_world_base
   # (B into W). Straight down (image x along x_W) is rpy_deg [180, 0, 0].
   # mounting:

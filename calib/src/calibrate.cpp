@@ -62,6 +62,8 @@ std::string CalibrationProblem::Validate(bool robot_only) const {
            "the cell's height threshold, datasets::CellConfig::HeightThreshold())";
   if (!std::isnan(height_threshold_m) && !(std::isfinite(height_threshold_m) && height_threshold_m > 0.0))
     return "height_threshold_m: must be finite and > 0 (metres above the floor)";
+  if (!(range_noise_exponent >= 0.0 && range_noise_exponent <= 4.0))
+    return "range_noise_exponent: must be in [0, 4] (sigma ~ L^p: 2 quadratic, 1 linear)";
   return "";
 }
 
@@ -129,14 +131,20 @@ EncoderOffsetEstimate EstimateEncoderOffset(const CalibrationProblem& problem) {
   return out;
 }
 
-CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const CalibrationOptions& o) {
-  ThrowIfInvalid(o.Validate(), "<options>");
-  ThrowIfInvalid(problem_in.Validate(o.method == Method::kRigid ||
-                                      o.selection == PointSelection::kRobotOnly),
+CalibrationSummary Calibrate(const CalibrationProblem& problem_in,
+                             const CalibrationOptions& options) {
+  ThrowIfInvalid(options.Validate(), "<options>");
+  ThrowIfInvalid(problem_in.Validate(options.method == Method::kRigid ||
+                                      options.selection == PointSelection::kRobotOnly),
                  "<input>");
+  // Stage 7's weights follow the sensor unless the options say otherwise.
+  CalibrationOptions o = options;
+  if (!o.dense.weight_range_exponent)
+    o.dense.weight_range_exponent = problem_in.range_noise_exponent;
   const auto t0 = std::chrono::steady_clock::now();
   CalibrationSummary out;
   out.method = o.method;
+  out.weight_range_exponent = *o.dense.weight_range_exponent;
   out.selection = o.method == Method::kRigid ? PointSelection::kRobotOnly : o.selection;
   auto finish = [&](CalibrationSummary s) {
     s.H_real_virtual = geometry::ReflectionMatrix(s.plane);

@@ -56,6 +56,7 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
   }
   doc["method"] = calib::ToString(s.method);
   doc["point_selection"] = calib::ToString(s.selection);
+  doc["weight_range_exponent"] = s.weight_range_exponent;
 
   if (s.success) {  // a failure has no estimate: the three blocks are left out
     Document& mirror = doc["mirror"];

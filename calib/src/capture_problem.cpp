@@ -21,6 +21,9 @@ CalibrationProblem MakeCalibrationProblem(const datasets::CellConfig& cell,
   pb.height_threshold_m = cell.HeightThreshold();
   // The datasheet's glass (mirrors[i].glass), not the simulator's truth (simulation.mirror_glass).
   pb.mirror_glass = cell.mirrors[mirror_index].glass.value_or(geometry::MirrorGlass{});
+  const bool second = cell.second_sensor && cell.second_sensor->sensor.id == sensor_id;
+  pb.range_noise_exponent =
+      (second ? cell.second_sensor->sensor : cell.sensor).RangeNoiseExponent();
   std::vector<const Points3*> direct;
   Eigen::Index n_direct = 0;
   for (const auto& cap : captures) {

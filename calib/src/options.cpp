@@ -150,8 +150,9 @@ std::string DenseOptions::Validate() const {
   c.AtLeast(cluster_tile_bins, 1, "cluster_tile_bins");
   c.AtLeast(tilted_direct_stride, 1, "tilted_direct_stride");
   c.Positive(tangential_gate_factor, "tangential_gate_factor");
-  c.Require(weight_range_exponent >= 0.0 && weight_range_exponent <= 4.0, "weight_range_exponent",
-            "must be in [0, 4]");
+  c.Require(!weight_range_exponent ||
+                (*weight_range_exponent >= 0.0 && *weight_range_exponent <= 4.0),
+            "weight_range_exponent", "must be in [0, 4] (or unset: the sensor's)");
   c.Require(weight_direct_share >= 0.0 && weight_direct_share <= 1.0, "weight_direct_share",
             "must be in [0, 1]");
   return c.error();

@@ -249,6 +249,11 @@ SensorConfig ParseSensor(Fields& f, bool main_sensor, std::set<std::string>* pre
   const Vec2 range = f.Vector2("range_m");
   s.min_range_m = range.x();
   s.max_range_m = range.y();
+  if (f.Has("range_noise_exponent")) {
+    s.range_noise_exponent = f.NonNegative("range_noise_exponent");
+    if (!(*s.range_noise_exponent <= 4.0))
+      f.Fail("range_noise_exponent", "must be in [0, 4] (sigma ~ L^p: 2 quadratic, 1 linear)");
+  }
   std::set<std::string> found;
   ParseSensorSimulationKeys(f, &s, &found);
   if (present) *present = found;
@@ -418,6 +423,10 @@ void ValidateSensor(const SensorConfig& s, const std::string& src, const std::st
           src, p + ".range_m", "need 0 <= min < max");
   Require(std::isfinite(s.sigma_2m_m) && s.sigma_2m_m >= 0.0 && s.sigma_2m_m < 0.1, src,
           p + ".sigma_2m_mm", "must be in [0, 100) mm");
+  if (s.range_noise_exponent)
+    Require(std::isfinite(*s.range_noise_exponent) && *s.range_noise_exponent >= 0.0 &&
+                *s.range_noise_exponent <= 4.0,
+            src, p + ".range_noise_exponent", "must be in [0, 4]");
   Require(
       std::isfinite(s.min_grazing_rad) && s.min_grazing_rad >= 0.0 && s.min_grazing_rad < M_PI / 2,
       src, p + ".min_grazing_deg", "must be in [0, 90) degrees");
@@ -435,6 +444,11 @@ double SensorConfig::fy() const { return 0.5 * height_px / std::tan(0.5 * vfov_r
 double SensorConfig::Sigma(double range_m) const {
   const double x = range_m / 2.0;
   return noise_model == NoiseModel::kQuadratic ? sigma_2m_m * x * x : sigma_2m_m * x;
+}
+
+double SensorConfig::RangeNoiseExponent() const {
+  if (range_noise_exponent) return *range_noise_exponent;
+  return noise_model == NoiseModel::kQuadratic ? 2.0 : 1.0;
 }
 
 geometry::TiltUnitModel TiltConfig::Nominal() const {
@@ -867,6 +881,9 @@ void EmitSensor(YAML::Emitter& e, const SensorConfig& s, bool with_height) {
   if (with_height) e << YAML::Key << "height_m" << YAML::Value << s.height_m;
   e << YAML::Key << "range_m" << YAML::Value;
   EmitVector(e, Vec2(s.min_range_m, s.max_range_m));
+  // Only when set: the text (and the studies' cell hash) of a cell without it stays as it was.
+  if (s.range_noise_exponent)
+    e << YAML::Key << "range_noise_exponent" << YAML::Value << *s.range_noise_exponent;
   e << YAML::Key << "noise_model" << YAML::Value
     << (s.noise_model == NoiseModel::kQuadratic ? "quadratic" : "linear");
   e << YAML::Key << "sigma_2m_mm" << YAML::Value << s.sigma_2m_m * 1e3;

@@ -187,7 +187,7 @@ void BindCalib(py::module_& m) {
       .field("cluster_tile_bins", &DenseOptions::cluster_tile_bins, "")
       .field("weight_range_exponent", &DenseOptions::weight_range_exponent,
              "p of the pairs' weights 1 / var, sigma(L) ~ (L / 2 m)^p: 2 quadratic, 1 linear sensor, "
-             "0 unweighted")
+             "0 unweighted; None (the default): the problem's range_noise_exponent")
       .field("weight_direct_share", &DenseOptions::weight_direct_share,
              "share of the direct point's range variance the residual takes")
       .validate().finish();
@@ -315,6 +315,9 @@ void BindCalib(py::module_& m) {
       .def_readwrite("nominal_tilt", &CalibrationProblem::nominal_tilt)
       .def_readwrite("floor_z_base_m", &CalibrationProblem::floor_z_base_m)
       .def_readwrite("height_threshold_m", &CalibrationProblem::height_threshold_m)
+      .def_readwrite("range_noise_exponent", &CalibrationProblem::range_noise_exponent,
+                     "p of the sensor's range noise sigma ~ L^p (the cell's "
+                     "sensor.range_noise_exponent, else its noise model's): stage 7's weights")
       .def("validate", &CalibrationProblem::Validate, py::arg("robot_only") = false);
   m.def(
       "make_problem",
@@ -373,6 +376,8 @@ void BindCalib(py::module_& m) {
       .def_readonly("failure_reason", &S::failure_reason)
       .def_property_readonly("method", [](const S& s) { return std::string(ToString(s.method)); })
       .def_property_readonly("selection", [](const S& s) { return std::string(ToString(s.selection)); })
+      .def_readonly("weight_range_exponent", &S::weight_range_exponent,
+                    "the exponent p stage 7 weighted its pairs by")
       .def_property_readonly("termination",
                              [](const S& s) { return std::string(geometry::ToString(s.termination)); },
                              "'converged', 'max_iterations', 'no_overlap', ...")

@@ -11,7 +11,7 @@ def test_options_keywords_nested_and_validation():
     o = mc.CalibrationOptions(method="rigid", threads=1, nls={"huber_m": 0.003})
     assert (o.method, o.threads, o.nls.huber_m) == ("rigid", 1, 0.003)
     assert o.dense.anchor == "quadric"
-    assert (o.dense.weight_range_exponent, o.dense.weight_direct_share) == (2.0, 0.25)
+    assert (o.dense.weight_range_exponent, o.dense.weight_direct_share) == (None, 0.25)
     assert (o.dense.surface_fit, o.dense.jacobian_half_bins) == ("inverse-depth", 4)
     with pytest.raises(mc.InputError) as e:
         mc.CalibrationOptions(dense={"surface_fit": "magic"})
@@ -86,6 +86,9 @@ def test_calibrate_from_arrays_equals_calibrate_from_capture(simulated, calibrat
     finally:
         mc.set_log_sink(None)
     assert s.success
+    # The default cell's quadratic sensor: stage 7 weighted with p = 2 both ways.
+    assert p.range_noise_exponent == 2.0
+    assert s.weight_range_exponent == calibrated.weight_range_exponent == 2.0
     # The library's log reached Python (stage timings at debug level, from worker threads too).
     assert messages and {lvl for lvl, _ in messages} <= {"debug", "info", "warning", "error"}
     np.testing.assert_allclose(s.plane.n, calibrated.plane.n, atol=1e-12)

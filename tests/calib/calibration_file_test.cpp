@@ -98,6 +98,8 @@ TEST(CalibrationFile, MirrorGlassRoundTripsAndIsChecked) {
   const fs::path path = Tmp("glass.yaml");
   const std::string first_surface = CalibrationToYaml(Example(), Prov());
   EXPECT_EQ(first_surface.find("glass"), std::string::npos);  // no block for a first-surface mirror
+  // Stage 7's weight exponent is recorded (the default summary's: the quadratic sensor's 2).
+  EXPECT_NE(first_surface.find("\nweight_range_exponent: 2\n"), std::string::npos) << first_surface;
   datasets::WriteFileAtomically(path.string(), first_surface);
   EXPECT_FALSE(LoadCalibrationFile(path.string()).mirror_glass.enabled());
   calib::CalibrationSummary s = Example();

@@ -415,6 +415,39 @@ TEST(CellTest, BadHeightThresholdIsRejectedNamingTheField) {
   }
 }
 
+TEST(CellTest, RangeNoiseExponentIsTheSensorsOrItsNoiseModels) {
+  const std::string y = ReadDefault();
+  // Absent: the noise model's (the default file is quadratic), and the text has no such key.
+  const CellConfig quadratic = ParseCell(y, "default.yaml");
+  EXPECT_FALSE(quadratic.sensor.range_noise_exponent.has_value());
+  EXPECT_EQ(quadratic.sensor.RangeNoiseExponent(), 2.0);
+  EXPECT_EQ(CellToYaml(quadratic).find("range_noise_exponent"), std::string::npos);
+  const CellConfig linear = ParseCell(
+      ReplaceOnce(y, "noise_model: quadratic", "noise_model: linear"), "linear.yaml");
+  EXPECT_EQ(linear.sensor.RangeNoiseExponent(), 1.0);
+  // Given: it wins over the simulated model, and it round-trips.
+  const std::string given = ReplaceOnce(y, "range_m: [0.3, 4.5]",
+                                        "range_m: [0.3, 4.5]\n  range_noise_exponent: 0.5");
+  const CellConfig set = ParseCell(given, "tof.yaml");
+  ASSERT_TRUE(set.sensor.range_noise_exponent.has_value());
+  EXPECT_EQ(set.sensor.RangeNoiseExponent(), 0.5);
+  EXPECT_EQ(ParseCell(CellToYaml(set), "roundtrip").sensor.RangeNoiseExponent(), 0.5);
+  for (const char* bad : {"-1", "4.5", ".nan", "steep"})
+    EXPECT_EQ(FieldOfError(ReplaceOnce(y, "range_m: [0.3, 4.5]",
+                                       std::string("range_m: [0.3, 4.5]\n  range_noise_exponent: ") +
+                                           bad)),
+              "sensor.range_noise_exponent")
+        << bad;
+  CellConfig c = DefaultCell();
+  c.sensor.range_noise_exponent = 5.0;
+  try {
+    ValidateCell(c, "mem");
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_EQ(e.field(), "sensor.range_noise_exponent");
+  }
+}
+
 TEST(CellTest, MirrorFacingAwayIsRejected) {
   CellConfig c = DefaultCell();
   c.mirrors[0].normal = -Vec3::UnitX();

@@ -82,6 +82,11 @@ struct CalibrationProblem {
   /// the points seen through the mirror for the glass (geometry::SecondSurfaceOffset) before
   /// matching them, at the current estimate of the normal (docs/accuracy.md, "The glass, traced").
   geometry::MirrorGlass mirror_glass;
+  /// The exponent p of the sensor's range noise, sigma(L) ~ L^p (datasets::SensorConfig::
+  /// RangeNoiseExponent, which MakeCalibrationProblem copies): stage 7 weights each pair by its
+  /// predicted variance under it (DenseOptions::weight_range_exponent, unless that is set).
+  /// Default: 2, the quadratic model of triangulation sensors; in [0, 4].
+  double range_noise_exponent = 2.0;
 
   /// Empty when valid, else "<field>: <reason>" (Calibrate throws InputError("<input>", ...)).
   /// `robot_only`: the selection needs height_threshold_m (finite, > 0); otherwise only a set
@@ -175,6 +180,9 @@ struct CalibrationSummary {
   std::string failure_reason;           ///< empty on success
   Method method = Method::kConstrained;
   PointSelection selection = PointSelection::kStaticSurfaces;
+  /// The exponent p stage 7 weighted its pairs by (DenseOptions::weight_range_exponent if set,
+  /// else the problem's range_noise_exponent; 0: unweighted).
+  double weight_range_exponent = 2.0;
 
   geometry::Plane plane;                ///< estimated mirror, canonical (d >= 0), frame B
   Mat4 H_real_virtual = Mat4::Identity();

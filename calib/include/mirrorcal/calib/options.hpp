@@ -7,6 +7,7 @@
 /// options with InputError("<options>", <field path>, <reason>).
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -258,8 +259,10 @@ struct DenseOptions {
   /// exponent p is needed: 2 for the quadratic model (triangulation sensors, the simulator's
   /// default), 1 for the linear one; 0 weights every residual alike (Huber only, as before).
   /// The reflection paths are longer than the direct ones: their variances differ by up to ~20x
-  /// (docs/accuracy.md, "Stage 7 weighted").
-  double weight_range_exponent = 2.0;
+  /// (docs/accuracy.md, "Stage 7 weighted"). Unset (the default): the sensor's own exponent,
+  /// CalibrationProblem::range_noise_exponent (the cell's sensor.range_noise_exponent, or its
+  /// noise model's); set, it overrides the sensor's.
+  std::optional<double> weight_range_exponent;
   /// The direct point's share of its range variance in the residual: the tangent plane's
   /// offset is a quadric fitted over the +-normal_half_bins window (anchor kQuadric), whose value
   /// at the centre of a full 5x5 window has 0.15 of one sample's variance; in [0, 1].

@@ -48,12 +48,21 @@ struct SensorConfig {
   /// (radians): structured light fails at grazing incidence.
   double min_grazing_rad = 30.0 * M_PI / 180.0;
   std::uint64_t seed = 1;  ///< seed of the per-pixel noise and dropout hash
+  /// The exponent p of how the sensor's range noise grows with the optical path L,
+  /// sigma(L) ~ L^p: a physical property (`sensor.range_noise_exponent`, in [0, 4]; about 2 for
+  /// triangulation sensors, stereo and structured light; 0-1 for time of flight). The
+  /// calibration weights stage 7's pairs by it (calib::CalibrationProblem::range_noise_exponent).
+  /// Unset: noise_model's exponent (RangeNoiseExponent), since the twin's sensor is the
+  /// simulated one.
+  std::optional<double> range_noise_exponent;
 
   /// Focal lengths in pixels from the field of view: f = (size / 2) / tan(fov / 2).
   double fx() const;
   double fy() const;
   /// Range noise standard deviation (metres) at a given optical path length (metres).
   double Sigma(double range_m) const;
+  /// range_noise_exponent if set, else noise_model's: 2 quadratic, 1 linear.
+  double RangeNoiseExponent() const;
 };
 
 /// The pan-tilt unit (FLIR PTU-E46 step by default) carrying the main sensor.

@@ -57,7 +57,6 @@
 #include <chrono>
 #include <functional>
 #include <sstream>
-#include <unordered_map>
 #include <cmath>
 
 #include "mirrorcal/geometry/manifold.hpp"
@@ -117,7 +116,8 @@ Mat4 AxisTurned(double theta, double r, double alpha, double beta) {
 // scan, and every tilt, by delta about the tilt axis while the model takes commanded for
 // physical: the floor then leans by delta about y. Jackknife over `blocks` runs of consecutive
 // points (rows of an organised scan). Not computed when the floor normal is nearly y_B.
-bool FloorTiltAboutY(const CalibrationProblem& problem, int blocks, MisfitTerm* term) {
+bool FloorTiltAboutY(const CalibrationProblem& problem, int blocks, int threads,
+                     MisfitTerm* term) {
   const Vec3& nb = problem.floor_normal_base;
   if (std::hypot(nb.x(), nb.z()) < 0.1) return false;
   const Points3& D = problem.direct_points_base;
@@ -135,20 +135,42 @@ bool FloorTiltAboutY(const CalibrationProblem& problem, int blocks, MisfitTerm* 
     *normal = eig.eigenvectors().col(0);
     return true;
   };
+  // Which points each pass takes is decided on the threads (a test per point of the full scan);
+  // the sums run in point order, the whole scan's and the blocks' side by side, so they are
+  // the same for any thread count.
+  const Eigen::Index n_points = D.cols();
+  std::vector<unsigned char> take(static_cast<std::size_t>(n_points));
+  constexpr Eigen::Index kTask = 65536;
+  const int n_tasks = static_cast<int>((n_points + kTask - 1) / kTask);
+  auto select = [&](auto&& keep) {
+    ParallelTasks(n_tasks, threads, [&](int t) {
+      const Eigen::Index end = std::min(n_points, (t + 1) * kTask);
+      for (Eigen::Index i = t * kTask; i < end; ++i)
+        take[static_cast<std::size_t>(i)] = D.col(i).allFinite() && keep(D.col(i));
+    });
+  };
+  select([&](const auto& p) { return std::abs(problem.HeightAboveFloor(p)) < 0.05; });
   Moments all;
-  for (Eigen::Index i = 0; i < D.cols(); ++i)
-    if (D.col(i).allFinite() && std::abs(problem.HeightAboveFloor(D.col(i))) < 0.05)
-      all.Add(D.col(i));
+  for (Eigen::Index i = 0; i < n_points; ++i)
+    if (take[static_cast<std::size_t>(i)]) all.Add(D.col(i));
   Vec3 n0, m0;
   if (!fit(all, &n0, &m0)) return false;
   std::vector<Moments> block(blocks);
-  const Eigen::Index per = std::max<Eigen::Index>(1, (D.cols() + blocks - 1) / blocks);
+  const Eigen::Index per = std::max<Eigen::Index>(1, (n_points + blocks - 1) / blocks);
   Moments total;
-  for (Eigen::Index i = 0; i < D.cols(); ++i) {
-    if (!D.col(i).allFinite() || std::abs(n0.dot(D.col(i) - m0)) >= 0.01) continue;
-    block[std::min<Eigen::Index>(blocks - 1, i / per)].Add(D.col(i));
-    total.Add(D.col(i));
-  }
+  select([&](const auto& p) { return std::abs(n0.dot(p - m0)) < 0.01; });
+  // Task 0 the whole scan's sums; task b + 1 block b's (its run of points).
+  ParallelTasks(blocks + 1, threads, [&](int t) {
+    if (t == 0) {
+      for (Eigen::Index i = 0; i < n_points; ++i)
+        if (take[static_cast<std::size_t>(i)]) total.Add(D.col(i));
+      return;
+    }
+    const int b = t - 1;
+    const Eigen::Index end = b == blocks - 1 ? n_points : std::min(n_points, (b + 1) * per);
+    for (Eigen::Index i = b * per; i < end; ++i)
+      if (take[static_cast<std::size_t>(i)]) block[b].Add(D.col(i));
+  });
   const double ref = std::atan2(-nb.x(), -nb.z());
   auto angle = [&](const Moments& m, double* a) {
     Vec3 n, mean;
@@ -262,7 +284,10 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
   // number of threads.
   std::vector<int> scan_slot(scene.scans.size(), -1);
   std::vector<int> scans;  // scene.scans indices that hold pairs
-  std::unordered_map<int, int> group_of_tile;
+  // Per tile (index tile + 1: Tile returns -1 for a point outside the image), its group in order
+  // of first appearance, -1 before; the tiles of the pairs are looked up on the threads first.
+  std::vector<int> group_of_tile;
+  int n_groups = 0;
   struct Block {
     Square A = Square::Zero();
     Column b = Column::Zero();
@@ -274,6 +299,12 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
   std::size_t n_pairs = 0;
   for (const auto& task : pairs) n_pairs += task.size();
   refs.reserve(n_pairs);
+  std::vector<std::vector<int>> tile_of(pairs.size());
+  ParallelTasks(static_cast<int>(pairs.size()), o.threads, [&](int ti) {
+    tile_of[ti].resize(pairs[ti].size());
+    for (std::size_t pi = 0; pi < pairs[ti].size(); ++pi)
+      tile_of[ti][pi] = target.index.Tile(pairs[ti][pi].target, mo.tile_bins) + 1;
+  });
   for (std::size_t ti = 0; ti < pairs.size(); ++ti)
     for (std::size_t pi = 0; pi < pairs[ti].size(); ++pi) {
       const DensePair& p = pairs[ti][pi];
@@ -281,13 +312,11 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
         scan_slot[p.scan] = static_cast<int>(scans.size());
         scans.push_back(p.scan);
       }
-      const int tile = target.index.Tile(p.target, mo.tile_bins);
-      auto it = group_of_tile.find(tile);
-      if (it == group_of_tile.end())
-        it = group_of_tile.emplace(tile, static_cast<int>(group_of_tile.size())).first;
-      refs.push_back({static_cast<int>(ti), static_cast<int>(pi), it->second});
+      const std::size_t tile = static_cast<std::size_t>(tile_of[ti][pi]);
+      if (tile >= group_of_tile.size()) group_of_tile.resize(tile + 1, -1);
+      if (group_of_tile[tile] < 0) group_of_tile[tile] = n_groups++;
+      refs.push_back({static_cast<int>(ti), static_cast<int>(pi), group_of_tile[tile]});
     }
-  const int n_groups = static_cast<int>(group_of_tile.size());
   // Pairs by group, stably (pair order within a group): a counting sort.
   std::vector<int> group_start(n_groups + 1, 0);
   for (const Ref& r : refs) ++group_start[r.group + 1];
@@ -301,27 +330,26 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
   // scan's pairs on the floor and off it, the tilted views' direct pairs (which pin r) in both.
   const int n_slots = static_cast<int>(scans.size());
   std::vector<std::vector<Block>> blocks(n_groups, std::vector<Block>(n_slots + 2));
-  const int T = std::max(1, std::min(o.threads, n_groups));
-  ParallelTasks(T, T, [&](int t) {
+  // One task per group, handed out as threads come free (a tile holds from a few pairs to thousands).
+  ParallelTasks(n_groups, o.threads, [&](int gi) {
     Row g;
-    for (int gi = t * n_groups / T; gi < (t + 1) * n_groups / T; ++gi)
-      for (int i = group_start[gi]; i < group_start[gi + 1]; ++i) {
-        const Ref& r = refs[order[i]];
-        const DensePair& p = pairs[r.task][r.index];
-        const double e = row(p, &g);
-        const double w = HuberWeight(e, huber_m);
-        const Square A = w * g.transpose() * g;
-        const Column b = (w * e) * g.transpose();
-        Block& blk = blocks[gi][scan_slot[p.scan]];
-        blk.A += A, blk.b += b;
-        const bool on_floor =
-            std::abs(problem.HeightAboveFloor(D.col(p.target))) < mo.floor_band_m;
-        for (int c = 0; c < 2; ++c)
-          if (!p.via || on_floor == (c == 0)) {
-            Block& split = blocks[gi][n_slots + c];
-            split.A += A, split.b += b;
-          }
-      }
+    for (int i = group_start[gi]; i < group_start[gi + 1]; ++i) {
+      const Ref& r = refs[order[i]];
+      const DensePair& p = pairs[r.task][r.index];
+      const double e = row(p, &g);
+      const double w = HuberWeight(e, huber_m);
+      const Square A = w * g.transpose() * g;
+      const Column b = (w * e) * g.transpose();
+      Block& blk = blocks[gi][scan_slot[p.scan]];
+      blk.A += A, blk.b += b;
+      const bool on_floor =
+          std::abs(problem.HeightAboveFloor(D.col(p.target))) < mo.floor_band_m;
+      for (int c = 0; c < 2; ++c)
+        if (!p.via || on_floor == (c == 0)) {
+          Block& split = blocks[gi][n_slots + c];
+          split.A += A, split.b += b;
+        }
+    }
   });
   const int G = n_groups;
   const int S = static_cast<int>(scans.size());
@@ -492,7 +520,7 @@ ModelMisfit CheckModelMisfit(const Scene& scene, const CalibrationProblem& probl
     if (ok[si]) out.terms.push_back(computed[si]);
   {
     MisfitTerm term;
-    if (FloorTiltAboutY(problem, mo.floor_blocks, &term)) {
+    if (FloorTiltAboutY(problem, mo.floor_blocks, o.threads, &term)) {
       term.tested = std::find(mo.tested.begin(), mo.tested.end(), term.name) != mo.tested.end();
       // An encoder zero offset delta turns every view by delta about the tilt axis and the
       // reflection doubles a turn: the calibration's rotation moves by ~2 delta (measured: a

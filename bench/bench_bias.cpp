@@ -18,7 +18,8 @@
 // noise on the direct scan only, on the reflection scans only, or (all) both and each alone: which
 // scans' noise a bad draw's error comes from (docs/accuracy.md, "Stage 7 weighted");
 // --seed-index K takes only the K-th seed, --calibrate-only skips the runs of stage 7 alone.
-// --dense-weights P sets dense.weight_range_exponent (0: unweighted).
+// --dense-weights P sets dense.weight_range_exponent (0: unweighted), --direct-share S
+// dense.weight_direct_share.
 //
 // Usage: bench_bias [--scenes N] [--first K] [--seed S] [--noise] [--stage7 K] ...
 #include <cmath>
@@ -119,6 +120,7 @@ int main(int argc, char** argv) {
     else if (a == "--seed-index" && i + 1 < argc) only_seed = std::atoi(argv[++i]);
     else if (a == "--calibrate-only") calibrate_only = true;
     else if (a == "--dense-weights" && i + 1 < argc) o.dense.weight_range_exponent = std::atof(argv[++i]);
+    else if (a == "--direct-share" && i + 1 < argc) o.dense.weight_direct_share = std::atof(argv[++i]);
     else if (a == "--max-structure" && i + 1 < argc) o.select.max_structure_points = std::atoi(argv[++i]);
     else if (a == "--max-target" && i + 1 < argc) o.select.max_target_points = std::atoi(argv[++i]);
     else if (a == "--normal-radius-mm" && i + 1 < argc) o.select.normal_radius_m = 1e-3 * std::atof(argv[++i]);

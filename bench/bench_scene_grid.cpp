@@ -33,7 +33,9 @@
 //                 scans only / both, the oracle estimator against its predicted std;
 //                 --oracle-calibrate runs the calibration on the same captures, --oracle-pca H
 //                 adds the oracle with the normals of the noisy (2H+1)^2 window;
-//                 --oracle-noise direct|reflection|both runs only that split
+//                 --oracle-noise direct|reflection|both runs only that split;
+//                 --oracle-grid-seeds draws the N seeds as --seeds N does (the grid's own, then
+//                 the others), so the oracle runs on exactly the draws of the efficiency run
 //   --misfit-terms  print every statistic of the model check (calib::ModelMisfit, on by default)
 //                 per scene, with its shift of the calibration and the check's time
 //   --rounds-only, --no-tangential-gate  the estimator without stage 7 / without the tangential
@@ -97,6 +99,7 @@ struct Flags {
   std::string surface_fit;  // --surface-fit pca|inverse-depth: dense.surface_fit
   int oracle_pca = 0;  // --oracle-pca H: also the oracle with stage 7's estimated normals
   int oracle_noise = -1;  // --oracle-noise direct|reflection|both: only that split (-1: all)
+  bool oracle_grid_seeds = false;  // --oracle-grid-seeds: the seeds of --seeds, not others
   int seeds = 1;  // --seeds K: K noise seeds per scene (the first is the grid's own)
 };
 
@@ -165,6 +168,8 @@ bool ParseFlags(int argc, char** argv, Flags& f) {
       f.seeds = static_cast<int>(v);
     } else if (a == "--oracle-calibrate") {
       f.oracle_calibrate = true;
+    } else if (a == "--oracle-grid-seeds") {
+      f.oracle_grid_seeds = true;
     } else if (a == "--noise-free") {
       f.noise_free = true;
     } else if (a == "--quick") {
@@ -308,7 +313,11 @@ void RunOracle(const datasets::CellConfig& cell, const std::vector<datasets::Sce
                 pred[2]->rotation_std_rad * kRadToDeg * 1e3);
     for (int s = 0; s < flags.oracle_seeds; ++s) {
       datasets::SceneSample scene = base;
-      scene.noise_seed = base.noise_seed + 7919ull * static_cast<std::uint64_t>(s + 1);
+      // The grid run's draws (--seeds) or seeds of their own.
+      scene.noise_seed =
+          flags.oracle_grid_seeds
+              ? base.noise_seed + 0x9E3779B97F4A7C15ULL * static_cast<std::uint64_t>(s)
+              : base.noise_seed + 7919ull * static_cast<std::uint64_t>(s + 1);
       datasets::RenderOptions noisy_render = clean;
       noisy_render.noise = true;
       const datasets::SimulatedCalibration noisy = datasets::SimulateScene(cell, scene, noisy_render);

@@ -242,9 +242,15 @@ int main(int argc, char** argv) {
           std::fprintf(stderr, "; coarse off by %.3f deg, %.1f mm", ec.rotation_rad * kRadToDeg,
                        ec.translation_m * 1e3);
         }
-        std::fprintf(stderr, "\n  -> %s | inliers %d, inlier ratio %.4f, overlap %.4f, free-space contradiction %.4f of %d, "
-                     "normal std %.4f deg | coarse: %s\n", reason.c_str(), s.inliers, s.inlier_ratio,
-                     s.overlap, s.free_space_contradiction, s.free_space_judged, s.normal_std_rad * kRadToDeg, rc.coarse.message.c_str());
+        // The model check's free-space share (the margin along both rays), when it ran.
+        double misfit_free_space = NAN;
+        for (const calib::MisfitTerm& t : s.misfit.terms)
+          if (t.name == "free_space_in_front") misfit_free_space = t.value;
+        std::fprintf(stderr, "\n  -> %s | inliers %d, inlier ratio %.4f, overlap %.4f, free-space contradiction %.4f of %d "
+                     "(model check's free_space_in_front %.3f %%%s), normal std %.4f deg | coarse: %s\n", reason.c_str(),
+                     s.inliers, s.inlier_ratio, s.overlap, s.free_space_contradiction, s.free_space_judged,
+                     misfit_free_space, s.misfit.flagged ? ", MODEL MISFIT" : "", s.normal_std_rad * kRadToDeg,
+                     rc.coarse.message.c_str());
       }
       if (reason.size() > 110) reason = reason.substr(0, 107) + "...";
       std::printf("  %+6.1f  %+6.1f  %+8.0f | %4d | %14zu | %-7s | %12.4f %13.3f | %11.2f | %2s | %7.2f | %s\n",

@@ -387,21 +387,40 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
       out.free_space_judged = fs.consistent + fs.in_front;
       std::ostringstream os;
       os << "free space: " << fs.consistent << " consistent, " << fs.in_front << " in front, "
-         << fs.behind << " behind, " << fs.at_hole << " at a hole of the direct scan";
+         << fs.behind << " behind, " << fs.at_hole << " at a hole of the direct scan, "
+         << fs.at_edge << " of those in front only within the margin along their own ray";
       Log(LogLevel::kDebug, os.str());
-      // Reported with the model check, not judged: the share of the judged virtual points in
+      // The model check's free-space statistic: the share of the judged virtual points in
       // front of the direct surface. The pair statistics see only the pairs stage 7 kept; a
       // minimum that moved to absorb a departure keeps the pairs that agree with it and drops
       // the structure that does not, which is left in space the direct scan saw empty (4 mm
-      // glass, grid scenes 5 and 6: 5.1 and 6.1 %, 54 and 62 mm off). Not a test: clean
-      // captures read 0.17-5.7 % (occlusion edges; docs/accuracy.md, "Model misfit").
+      // glass unknown to the cell, grid scenes 5 and 6: 54 and 62 mm off, every pair statistic
+      // quiet). No std (the judged points are not a sample of independent errors: a wrong
+      // minimum moves whole surfaces), so it is judged against a limit, not a z:
+      // MisfitOptions::max_free_space_in_front_percent (docs/accuracy.md, "Model misfit").
       if (out.misfit.computed) {
+        const MisfitOptions& mo = o.misfit;
         MisfitTerm term;
         term.name = "free_space_in_front";
         term.unit = "%";
-        term.value = 100.0 * out.free_space_contradiction;
-        term.tested = false;
+        term.value = 100.0 * fs.contradiction_along_rays();
+        term.tested = std::find(mo.tested.begin(), mo.tested.end(), term.name) != mo.tested.end();
         out.misfit.terms.push_back(term);
+        if (term.tested) {
+          out.misfit.max_free_space_in_front_percent = mo.max_free_space_in_front_percent;
+          if (term.value > mo.max_free_space_in_front_percent && !out.misfit.flagged) {
+            out.misfit.flagged = true;
+            out.misfit.flagged_term = term.name;
+            out.misfit.flagged_z = 0.0;
+            std::ostringstream warn;
+            warn << "model misfit: " << term.value << " % of the " << out.free_space_judged
+                 << " judged virtual points lie in space the direct scan saw empty (limit "
+                 << mo.max_free_space_in_front_percent
+                 << " %): the minimum left structure behind, the estimate and its reported "
+                    "standard deviations do not hold";
+            Log(LogLevel::kWarning, warn.str());
+          }
+        }
       }
       if (const auto gate = internal::CheckFreeSpace(fs, o.gates))
         out = internal::Fail(out, gate->termination, gate->reason);

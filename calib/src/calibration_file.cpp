@@ -132,6 +132,7 @@ datasets::Document CalibrationToDocument(const calib::CalibrationSummary& s,
     mm["min_rotation_deg"] = m.min_rotation_deg;
     mm["min_translation_mm"] = m.min_translation_mm;
     mm["min_radius_mm"] = m.min_radius_mm;
+    mm["max_free_space_in_front_percent"] = m.max_free_space_in_front_percent;
     mm["groups"] = m.groups;
     mm["seconds"] = m.seconds;
     Document& terms = mm["statistics"] = Document::Object();

@@ -69,14 +69,28 @@ struct FreeSpaceCounts {
   int in_front = 0;
   int behind = 0;
   int at_hole = 0;
+  /// Of in_front: not in front when moved by gate_m along its own (virtual) ray either way,
+  /// the virtual point's range error at a depth step of the direct image (counted only when
+  /// the rays are given).
+  int at_edge = 0;
   /// in_front / (consistent + in_front): the share of the points the direct view can judge that
   /// contradict it (0 when none can be judged).
   double contradiction() const {
     return consistent + in_front > 0 ? double(in_front) / (consistent + in_front) : 0.0;
   }
+  /// The same share with the margin along both rays: the points at_edge not judged. The model
+  /// check's free_space_in_front; the gate keeps contradiction(), which rejects wrong planes
+  /// with a wider margin (the +15 deg corners' right planes: at most 7.2 % against its 35 %).
+  double contradiction_along_rays() const {
+    const int front = in_front - at_edge;
+    return consistent + front > 0 ? double(front) / (consistent + front) : 0.0;
+  }
 };
+/// `ray_base` (optional, one unit column per point): the direction of the ray each point was
+/// measured along, mapped to B (the reflected leg); with it the in-front points that are not in
+/// front when moved by gate_m either way along that ray are counted at_edge.
 FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Points3& X_base,
-                               double gate_m);
+                               double gate_m, const Points3* ray_base = nullptr);
 
 struct Scene;
 /// CountFreeSpace of a plane and tilt radius on the scene: every k-th virtual point of the

@@ -202,6 +202,8 @@ std::string MisfitOptions::Validate() const {
   c.Require(floor_band_m > 0.0 && floor_band_m <= 0.5, "floor_band_m", "must be in (0, 0.5] m");
   c.AtLeast(glass_refractive_index, 1.0, "glass_refractive_index");
   c.AtLeast(glass_group_index, 1.0, "glass_group_index");
+  c.Require(max_free_space_in_front_percent > 0.0 && max_free_space_in_front_percent <= 100.0,
+            "max_free_space_in_front_percent", "must be in (0, 100] %");
   return c.error();
 }
 

@@ -197,6 +197,51 @@ TEST(CalibrationOnSimulator, KnownGlassIsAbsorbedAndUnknownGlassIsNot) {
       << datasets::Describe(scene);
 }
 
+// Issue 10 point 4, never a confident wrong figure: grid scene 5 with a 4 mm glass the cell
+// does not declare lands 54 mm off with every pair statistic quiet (the final pairs agree with
+// the wrong plane; the structure that would contradict it was dropped). The dropped structure
+// lies in space the direct scan saw empty: the model check's free_space_in_front flags it,
+// alone. The same scene without the glass is within the targets and not flagged.
+TEST(CalibrationOnSimulator, UnknownGlassIsFlaggedByTheFreeSpaceStatistic) {
+  datasets::CellConfig glass = datasets::DefaultCell();
+  glass.simulation.mirror_glass.thickness_m = 0.004;
+  for (const bool with_glass : {true, false}) {
+    const datasets::CellConfig cell = with_glass ? glass : datasets::DefaultCell();
+    const datasets::SceneSample scene =
+        datasets::DrawScenes(cell, datasets::SceneGridOptions{}, 1, 5)[0];
+    const datasets::SimulatedCalibration sim = datasets::SimulateScene(cell, scene, {});
+    const calib::CalibrationSummary s =
+        calib::Calibrate(calib::MakeCalibrationProblem(sim.cell, {sim.capture}));
+    ASSERT_TRUE(s.success) << s.failure_reason << " " << datasets::Describe(scene);
+    ASSERT_TRUE(s.misfit.computed);
+    const geometry::MirrorError e = geometry::ComputeMirrorError(s.plane, sim.true_plane);
+    const calib::MisfitOptions mo;
+    double free_space = -1.0;
+    for (const calib::MisfitTerm& t : s.misfit.terms) {
+      if (t.name == "free_space_in_front") {
+        free_space = t.value;
+        EXPECT_TRUE(t.tested);
+      } else {
+        EXPECT_FALSE(t.flagged(mo.z_limit)) << t.name << " z " << t.z();  // no pair statistic
+      }
+    }
+    EXPECT_DOUBLE_EQ(s.misfit.max_free_space_in_front_percent,
+                     mo.max_free_space_in_front_percent);
+    if (with_glass) {
+      EXPECT_GT(e.translation_m, 0.02) << datasets::Describe(scene);  // a wrong figure ...
+      EXPECT_TRUE(s.misfit.flagged);                                   // ... that says so
+      EXPECT_EQ(s.misfit.flagged_term, "free_space_in_front");
+      EXPECT_GT(free_space, mo.max_free_space_in_front_percent);
+    } else {
+      EXPECT_LT(e.rotation_rad, 0.03 * kDegToRad) << datasets::Describe(scene);
+      EXPECT_LT(e.translation_m, 0.001) << datasets::Describe(scene);
+      EXPECT_FALSE(s.misfit.flagged) << s.misfit.flagged_term << " z " << s.misfit.flagged_z;
+      EXPECT_GE(free_space, 0.0);
+      EXPECT_LT(free_space, mo.max_free_space_in_front_percent);
+    }
+  }
+}
+
 // Issue 10 point 4, a datasheet within its tolerance but not the truth: 4.2 mm in the cell
 // (EN 572-2: +-0.2 mm) over 4 mm glass. The data do not pin the thickness (the minimum slides
 // along the floor), so the offset errs by millimetres (grid scene 4: 3.1 mm, over the 1 mm

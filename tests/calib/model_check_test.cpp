@@ -164,6 +164,11 @@ TEST(ModelCheck, OptionsValidateNamesTheField) {
   o = MisfitOptions();
   o.floor_band_m = 0.0;
   EXPECT_NE(o.Validate().find("floor_band_m"), std::string::npos);
+  for (const double limit : {0.0, 101.0, double(NAN)}) {
+    o = MisfitOptions();
+    o.max_free_space_in_front_percent = limit;
+    EXPECT_NE(o.Validate().find("max_free_space_in_front_percent"), std::string::npos) << limit;
+  }
 }
 
 }  // namespace

@@ -485,6 +485,58 @@ TEST(Gates, FreeSpaceDoesNotJudgeAtAHoleOfTheDirectScan) {
   const internal::FreeSpaceCounts f = internal::CountFreeSpace(index, floating, g.free_space_gate_m);
   EXPECT_GT(f.in_front, 480) << f.at_hole << " at a hole, " << f.consistent << " consistent";
 }
+// A virtual point's range error moves it along its own ray. The direct sensor at the origin
+// looks along +z at a floor 2 m away with a box on it (top 10 cm up, z = 1.9, image-plane
+// 0.05 < a < 0.15, |b| < 0.1: 0.095 < x < 0.285). The box's face away from the sensor's foot
+// (x = 0.285) is hidden from the direct view behind the top; a mirror on the +x side sees it
+// head-on, its rays travelling along -x, so its range noise moves the face's points along x,
+// across the box's silhouette in the direct image. Measured 2 cm outward (as a noisy return
+// is, a few sigma of a long reflected path; the +15 deg tip corners: 1.5-3 pixels beyond the
+// silhouette), the nearest direct rays return the floor 4-9 cm behind them: in front for the
+// gate, and at_edge (not in the model check's share) with the ray, since 3 cm back along it
+// they lie behind the box's top. Points 10 cm above the open floor stay in front along it.
+TEST(Gates, FreeSpaceMovesAVirtualPointAlongItsOwnRay) {
+  std::vector<Vec3> cols;
+  for (int j = 0; j <= 200; ++j)
+    for (int i = 0; i <= 200; ++i) {
+      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;
+      const double z = std::abs(b) < 0.1 && a > 0.05 && a < 0.15 ? 1.9 : 2.0;
+      cols.emplace_back(a * z, b * z, z);
+    }
+  Points3 direct(3, static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t k = 0; k < cols.size(); ++k) direct.col(static_cast<Eigen::Index>(k)) = cols[k];
+  const solvers::ProjectiveIndex index(direct);
+  std::mt19937 rng(13);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const int n = 2000;
+  Points3 face(3, n), along(3, n);
+  for (int k = 0; k < n; ++k) {
+    face.col(k) = Vec3(0.285 + 0.02, 1.9 * (-0.09 + 0.18 * U(rng)), 1.905 + 0.05 * U(rng));
+    along.col(k) = -Vec3::UnitX();  // the reflected leg, from the mirror at +x
+  }
+  const GateOptions g;
+  const internal::FreeSpaceCounts without =
+      internal::CountFreeSpace(index, face, g.free_space_gate_m);
+  EXPECT_GT(without.in_front, 0.9 * n) << without.consistent << " consistent, " << without.behind
+                                       << " behind, " << without.at_hole << " at a hole";
+  const internal::FreeSpaceCounts with =
+      internal::CountFreeSpace(index, face, g.free_space_gate_m, &along);
+  EXPECT_EQ(with.in_front, without.in_front);  // the gate's count is unchanged
+  EXPECT_EQ(with.at_edge, with.in_front);      // none in front along the ray
+  EXPECT_EQ(with.contradiction_along_rays(), 0.0);
+  EXPECT_GT(with.contradiction(), 0.9);
+  Points3 floating(3, 500), floating_along(3, 500);
+  for (int k = 0; k < 500; ++k) {
+    const double a = -0.45 + 0.4 * U(rng), b = -0.4 + 0.8 * U(rng);
+    floating.col(k) = Vec3(a * 1.9, b * 1.9, 1.9);
+    floating_along.col(k) = -Vec3::UnitX();
+  }
+  const internal::FreeSpaceCounts f =
+      internal::CountFreeSpace(index, floating, g.free_space_gate_m, &floating_along);
+  EXPECT_GT(f.in_front - f.at_edge, 480) << f.at_edge << " at an edge, " << f.consistent
+                                          << " consistent";
+}
+
 TEST(Gates, StructureSupport) {
   const GateOptions g;  // 150 points, 2 %
   EXPECT_FALSE(internal::CheckStructureSupport(1, 100, g));     // too few to judge

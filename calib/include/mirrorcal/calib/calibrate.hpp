@@ -119,8 +119,9 @@ struct MisfitTerm {
   /// mirror and r free: range_bias, range_scale, tilt_axis_x, tilt_axis_z, encoder_offset,
   /// mirror_bow_height, mirror_bow_width, mirror_glass; surfaces_{normal_a,normal_b,offset}:
   /// the refit on the virtual points off the floor minus the refit on those on it;
-  /// floor_tilt_about_y; free_space_in_front (reported, not judged, no std: the share of the
-  /// free-space gate's judged virtual points in front of the direct surface, %).
+  /// floor_tilt_about_y; free_space_in_front (no std, judged against
+  /// MisfitOptions::max_free_space_in_front_percent: the share of the free-space gate's judged
+  /// virtual points in front of the direct surface, %).
   std::string name;
   std::string unit;    ///< of value and std: mm, ppm, deg
   double value = 0.0;
@@ -168,6 +169,9 @@ struct ModelMisfit {
   double seconds = 0.0;         ///< wall time of the check (part of CalibrationSummary::seconds)
   /// The limits the verdict used (MisfitOptions), carried into the calibration file.
   double z_limit = 0.0, min_rotation_deg = 0.0, min_translation_mm = 0.0, min_radius_mm = 0.0;
+  /// free_space_in_front's limit (%; 0 when that statistic is not tested). It has no std: when
+  /// it alone flags, flagged_term names it and flagged_z is 0.
+  double max_free_space_in_front_percent = 0.0;
 };
 
 struct CalibrationSummary {

@@ -301,18 +301,27 @@ struct MisfitOptions {
   /// off it refit (n, d, r) apart, against each other), and the one-effect-at-a-time terms range_bias,
   /// range_scale, tilt_axis_x, tilt_axis_z, encoder_offset, mirror_bow_height,
   /// mirror_bow_width, mirror_glass, and floor_tilt_about_y (the direct scan's floor leaning
-  /// about the tilt axis: an encoder zero offset). The others are reported, not judged:
+  /// about the tilt axis: an encoder zero offset), and free_space_in_front (against
+  /// max_free_space_in_front_percent, not a z). The others are reported, not judged:
   /// encoder_offset's column is nearly a turn of the mirror (|z| ~ 10 on clean captures),
   /// range_scale's nearly the offset's.
   std::vector<std::string> tested = {"tilts", "surfaces", "tilt_axis_x", "tilt_axis_z", "range_bias",
                                      "mirror_bow_height", "mirror_bow_width", "mirror_glass",
-                                     "floor_tilt_about_y"};
+                                     "floor_tilt_about_y", "free_space_in_front"};
   /// The surfaces' split ("surfaces" family): a virtual point's pair is on the floor when its
   /// direct point lies within this of the cell's floor (m), (0, 0.5].
   double floor_band_m = 0.01;
   /// The glass term's shape: a sheet of this phase and group index (soda-lime glass 1.5).
   double glass_refractive_index = 1.5;
   double glass_group_index = 1.5;
+  /// The free-space statistic free_space_in_front (%; the free-space gate's share of judged
+  /// virtual points in front of the direct surface, no std): a misfit above this, in (0, 100].
+  /// It sees the structure stage 7 dropped, which no pair statistic can: a 4 mm glass unknown
+  /// to the cell reads 3.5-5.5 % on the grid scenes it moves the minimum on, clean captures
+  /// 0.00 %, the absorbed departures at most 0.31 % (flying pixels); the limit is about their
+  /// geometric mean (docs/accuracy.md, "Model misfit"). Tested when "free_space_in_front" is in
+  /// `tested`.
+  double max_free_space_in_front_percent = 1.0;
 
   std::string Validate() const;
 };

@@ -413,8 +413,8 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in, const Calibra
             out.misfit.flagged_term = term.name;
             out.misfit.flagged_z = 0.0;
             std::ostringstream warn;
-            warn << "model misfit: " << term.value << " % of the " << out.free_space_judged
-                 << " judged virtual points lie in space the direct scan saw empty (limit "
+            warn << "model misfit: " << term.value << " % of the "
+                 << fs.consistent + fs.in_front - fs.at_edge << " judged virtual points lie in space the direct scan saw empty (limit "
                  << mo.max_free_space_in_front_percent
                  << " %): the minimum left structure behind, the estimate and its reported "
                     "standard deviations do not hold";

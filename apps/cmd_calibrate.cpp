@@ -105,14 +105,21 @@ void PrintHuman(const calib::CalibrationSummary& s, const calib::CalibrationProv
     if (m.flagged) {
       const calib::MisfitTerm* t = term_of(m.flagged_term);
       os << std::setprecision(3) << "  model check: THE MODEL DOES NOT FIT: " << m.flagged_term;
-      if (t)
-        os << " " << t->value << " +- " << t->std << " " << t->unit << " (z "
-           << std::setprecision(1) << t->z() << "), which moves the calibration by "
-           << shift(*t);
-      os << std::setprecision(3) << " (limits: |z| > " << m.z_limit << " and more than "
-         << m.min_rotation_deg << " deg / " << m.min_translation_mm << " mm / r "
-         << m.min_radius_mm << " mm); the plane and its stds above do not hold "
-         << "(docs/accuracy.md, \"Model misfit\")\n";
+      if (t && t->std == 0.0) {
+        // A share judged against a limit, not a z (free_space_in_front).
+        os << " " << t->value << " " << t->unit
+           << " of the judged virtual points in space the direct scan saw empty (limit "
+           << m.max_free_space_in_front_percent << " %)";
+      } else {
+        if (t)
+          os << " " << t->value << " +- " << t->std << " " << t->unit << " (z "
+             << std::setprecision(1) << t->z() << "), which moves the calibration by "
+             << shift(*t);
+        os << std::setprecision(3) << " (limits: |z| > " << m.z_limit << " and more than "
+           << m.min_rotation_deg << " deg / " << m.min_translation_mm << " mm / r "
+           << m.min_radius_mm << " mm)";
+      }
+      os << "; the plane and its stds above do not hold (docs/accuracy.md, \"Model misfit\")\n";
     } else {
       const calib::MisfitTerm* t = term_of(m.worst);
       os << std::setprecision(1) << "  model check: fits (largest tested statistic " << m.worst

@@ -422,7 +422,8 @@ CalibrationSummary Calibrate(const CalibrationProblem& problem_in,
             out.misfit.flagged_z = 0.0;
             std::ostringstream warn;
             warn << "model misfit: " << term.value << " % of the "
-                 << fs.consistent + fs.in_front - fs.at_edge << " judged virtual points lie in space the direct scan saw empty (limit "
+                 << fs.consistent + fs.in_front - fs.at_edge
+                 << " judged virtual points lie in space the direct scan saw empty (limit "
                  << mo.max_free_space_in_front_percent
                  << " %): the minimum left structure behind, the estimate and its reported "
                     "standard deviations do not hold";

@@ -20,15 +20,6 @@ using geometry::Termination;
 // factor).
 constexpr double kMadToSigma = 1.4826;
 
-// With stage 7 after them, the rounds end once a round moves the state by less than this
-// (|PlaneMinus| + |delta r|, rad + m: 0.003 deg or 0.05 mm), well below what stage 7 resolves
-// (its normal std ~0.002 deg, offset ~0.1 mm) and re-pairs from anyway. Past it the rounds only
-// wander by the re-association's noise (the demo: steps 6.5e-4, 9.8e-5, 3.0e-5, 1.3e-5, 1.2e-5,
-// 5.4e-6 over the six rounds, never below convergence_step), and each costs a Ceres solve: 30
-// grid scenes with noise and 30 without gave the same errors within noise with three rounds
-// as with six (docs/accuracy.md, "Where the time goes", session 13).
-constexpr double kDenseHandoverStep = 5e-5;
-
 // Residual statistics of the pairs under a state: Residual's values, with each source's
 // transform formed once rather than per pair (a sine and a cosine each, on the calling thread).
 solvers::RobustStats PairStats(const Prepared& prep, const std::vector<Pair>& pairs,
@@ -100,7 +91,7 @@ void RefineJoint(Scene& scene, const CalibrationProblem& problem, const geometry
     gate = std::clamp(nls_o.gate_residual_factor * kMadToSigma * st.median, nls_o.min_gate_m,
                       gate);
     if (outer > 0 && (moved < nls_o.convergence_step ||
-                      (o.dense.enabled && moved < kDenseHandoverStep))) {
+                      (o.dense.enabled && moved < nls_o.dense_handover_step))) {
       rounds_converged = true;
       break;
     }

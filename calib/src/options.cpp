@@ -129,6 +129,7 @@ std::string NlsOptions::Validate() const {
   c.AtLeast(tangential_gate_factor, 0.0, "tangential_gate_factor");
   c.AtLeast(max_outer_iterations, 1, "max_outer_iterations");
   c.AtLeast(convergence_step, 0.0, "convergence_step");
+  c.AtLeast(dense_handover_step, 0.0, "dense_handover_step");
   c.AtLeast(ceres_max_iterations, 1, "ceres_max_iterations");
   c.AtLeast(ceres_function_tolerance, 0.0, "ceres_function_tolerance");
   c.AtLeast(ceres_parameter_tolerance, 0.0, "ceres_parameter_tolerance");

@@ -1213,12 +1213,17 @@ void RunNight(const datasets::CellConfig& cell, const std::string& cell_source,
     return reject(3, os.str());
   }
   if (o.reject_model_misfit && s.misfit.flagged) {
-    os << "model check: the model does not fit (" << s.misfit.flagged_term << " at "
-       << std::abs(s.misfit.flagged_z) << " std";
-    for (const MisfitTerm& t : s.misfit.terms)
-      if (t.name == s.misfit.flagged_term)
-        os << ", " << t.value << " " << t.unit << ", moving the calibration by "
-           << t.shift_rotation_deg << " deg / " << t.shift_translation_mm << " mm";
+    os << "model check: the model does not fit (" << s.misfit.flagged_term;
+    for (const MisfitTerm& t : s.misfit.terms) {
+      if (t.name != s.misfit.flagged_term) continue;
+      if (t.std == 0.0)  // a share judged against a limit, not a z (free_space_in_front)
+        os << " " << t.value << " " << t.unit << ", limit "
+           << s.misfit.max_free_space_in_front_percent << " %";
+      else
+        os << " at " << std::abs(s.misfit.flagged_z) << " std, " << t.value << " " << t.unit
+           << ", moving the calibration by " << t.shift_rotation_deg << " deg / "
+           << t.shift_translation_mm << " mm";
+    }
     os << "): the estimate and its stds do not hold";
     return reject(3, os.str());
   }

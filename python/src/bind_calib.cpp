@@ -159,6 +159,8 @@ void BindCalib(py::module_& m) {
       .field("tangential_gate_factor", &NlsOptions::tangential_gate_factor, "")
       .field("max_outer_iterations", &NlsOptions::max_outer_iterations, "")
       .field("convergence_step", &NlsOptions::convergence_step, "(rad + m)")
+      .field("dense_handover_step", &NlsOptions::dense_handover_step,
+             "(rad + m) the rounds end below it when stage 7 follows")
       .field("ceres_max_iterations", &NlsOptions::ceres_max_iterations, "")
       .field("ceres_function_tolerance", &NlsOptions::ceres_function_tolerance, "")
       .field("ceres_parameter_tolerance", &NlsOptions::ceres_parameter_tolerance, "")
@@ -198,6 +200,8 @@ void BindCalib(py::module_& m) {
       .field("min_rotation_deg", &MisfitOptions::min_rotation_deg, "")
       .field("min_translation_mm", &MisfitOptions::min_translation_mm, "")
       .field("min_radius_mm", &MisfitOptions::min_radius_mm, "")
+      .field("max_free_space_in_front_percent", &MisfitOptions::max_free_space_in_front_percent,
+             "free_space_in_front above this share (%) flags a misfit")
       .field("tile_bins", &MisfitOptions::tile_bins, "")
       .field("min_groups", &MisfitOptions::min_groups, "")
       .field("glass_refractive_index", &MisfitOptions::glass_refractive_index, "")

@@ -13,6 +13,7 @@ def test_options_keywords_nested_and_validation():
     assert o.dense.anchor == "quadric"
     assert (o.dense.weight_range_exponent, o.dense.weight_direct_share) == (None, 0.25)
     assert (o.dense.surface_fit, o.dense.jacobian_half_bins) == ("inverse-depth", 4)
+    assert o.misfit.max_free_space_in_front_percent == 1.0
     with pytest.raises(mc.InputError) as e:
         mc.CalibrationOptions(dense={"surface_fit": "magic"})
     assert e.value.field == "dense.surface_fit"

@@ -154,6 +154,12 @@ struct NlsOptions {
   /// The rounds have converged when the state moves less than this between two rounds
   /// (|PlaneMinus| + |delta r|, rad + m).
   double convergence_step = 1e-7;
+  /// With stage 7 after them (DenseOptions::enabled), the rounds end once a round moves the
+  /// state by less than this (rad + m: 0.003 deg or 0.05 mm), well below what stage 7 resolves
+  /// and re-pairs from anyway; past it the rounds only wander by the re-association's noise,
+  /// one Ceres solve each (docs/accuracy.md, "Where the time goes", session 13: 30 grid scenes
+  /// with and without noise gave the same errors with three rounds as with six).
+  double dense_handover_step = 5e-5;
   int ceres_max_iterations = 30;        ///< per Ceres solve
   double ceres_function_tolerance = 1e-10;   ///< Ceres' relative cost decrease tolerance
   double ceres_parameter_tolerance = 1e-10;  ///< Ceres' relative step tolerance

@@ -97,10 +97,10 @@ FreeSpaceCounts CountFreeSpace(const solvers::ProjectiveIndex& direct, const Poi
     // a depth step of the direct image is across the step: a box's side faces the mirror
     // head-on (its range noise is the face's normal) and the direct view edge-on, so a point of
     // the face a few millimetres outward lands beyond the box's silhouette, over the floor 5-10
-    // cm below (docs/accuracy.md, "The free-space margin along the virtual ray"). In front only if it stays in
-    // front when moved by the same margin either way along its ray (else at_edge, still
-    // counted in front by the gate: moving wrong planes' points along their rays took a plane
-    // tipped by 2 deg from 56 % to 32 %, under the gate's 35 %).
+    // cm below (docs/accuracy.md, "The free-space margin along the virtual ray"). In front only
+    // if it stays in front when moved by the same margin either way along its ray (else
+    // at_edge, still counted in front by the gate: moving wrong planes' points along their rays
+    // took a plane tipped by 2 deg from 56 % to 32 %, under the gate's 35 %).
     if (cls == FreeSpaceClass::kInFront && ray_base != nullptr) {
       const Vec3 u = ray_base->col(i);
       for (const double s : {-gate_m, gate_m}) {

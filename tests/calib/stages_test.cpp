@@ -443,6 +443,22 @@ TEST(Gates, FreeSpaceAcceptsARightPlaneWithLittleOverlapAndRejectsWrongOnes) {
   EXPECT_FALSE(internal::CheckFreeSpace(internal::FreeSpaceCounts{10, 100, 0}, g));
 }
 
+// A synthetic direct scan from the origin along +z: 201 x 201 rays over the image plane
+// [-0.5, 0.5]^2 (step 0.005), each returning at depth z = depth(a, b) (metres), or nothing where
+// depth is NaN (a dropped return).
+template <typename Depth>
+Points3 SyntheticDirectScan(Depth depth) {
+  std::vector<Vec3> cols;
+  for (int j = 0; j <= 200; ++j)
+    for (int i = 0; i <= 200; ++i) {
+      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;
+      const double z = depth(a, b);
+      if (std::isfinite(z)) cols.emplace_back(a * z, b * z, z);
+    }
+  Points3 direct(3, static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t k = 0; k < cols.size(); ++k) direct.col(static_cast<Eigen::Index>(k)) = cols[k];
+  return direct;
+}
 
 // A hole of the direct scan is not free space. The direct sensor at the origin looks along +z at
 // a floor 2 m away over which a slab is held 30 cm up (a robot link: 1.6 < z < 1.7, image-plane
@@ -454,19 +470,13 @@ TEST(Gates, FreeSpaceAcceptsARightPlaneWithLittleOverlapAndRejectsWrongOnes) {
 // plane (in front of the floor); now they are at_hole. Points 10 cm above the open floor, with
 // no hole about them, still count as in front.
 TEST(Gates, FreeSpaceDoesNotJudgeAtAHoleOfTheDirectScan) {
-  std::vector<Vec3> cols;
   const double a_face = 0.48 / 1.7;
-  for (int j = 0; j <= 200; ++j)
-    for (int i = 0; i <= 200; ++i) {
-      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;
-      const bool slab_rows = std::abs(b) < 0.1;
-      if (slab_rows && a > a_face && a <= 0.3) continue;  // the dropped face
-      const double z = slab_rows && a > 0.3 && a < 0.4 ? 1.6 : 2.0;
-      cols.emplace_back(a * z, b * z, z);
-    }
-  Points3 direct(3, static_cast<Eigen::Index>(cols.size()));
-  for (std::size_t k = 0; k < cols.size(); ++k) direct.col(static_cast<Eigen::Index>(k)) = cols[k];
-  const solvers::ProjectiveIndex index(direct);
+  const Points3 direct = SyntheticDirectScan([&](double a, double b) {
+    const bool slab_rows = std::abs(b) < 0.1;
+    if (slab_rows && a > a_face && a <= 0.3) return std::nan("");  // the dropped face
+    return slab_rows && a > 0.3 && a < 0.4 ? 1.6 : 2.0;
+  });
+  const solvers::ProjectiveIndex index(direct);  // keeps a reference to the points
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> U(0.0, 1.0);
   Points3 face(3, 4000);
@@ -496,15 +506,9 @@ TEST(Gates, FreeSpaceDoesNotJudgeAtAHoleOfTheDirectScan) {
 // gate, and at_edge (not in the model check's share) with the ray, since 3 cm back along it
 // they lie behind the box's top. Points 10 cm above the open floor stay in front along it.
 TEST(Gates, FreeSpaceMovesAVirtualPointAlongItsOwnRay) {
-  std::vector<Vec3> cols;
-  for (int j = 0; j <= 200; ++j)
-    for (int i = 0; i <= 200; ++i) {
-      const double a = -0.5 + 0.005 * i, b = -0.5 + 0.005 * j;
-      const double z = std::abs(b) < 0.1 && a > 0.05 && a < 0.15 ? 1.9 : 2.0;
-      cols.emplace_back(a * z, b * z, z);
-    }
-  Points3 direct(3, static_cast<Eigen::Index>(cols.size()));
-  for (std::size_t k = 0; k < cols.size(); ++k) direct.col(static_cast<Eigen::Index>(k)) = cols[k];
+  const Points3 direct = SyntheticDirectScan([](double a, double b) {
+    return std::abs(b) < 0.1 && a > 0.05 && a < 0.15 ? 1.9 : 2.0;
+  });
   const solvers::ProjectiveIndex index(direct);
   std::mt19937 rng(13);
   std::uniform_real_distribution<double> U(0.0, 1.0);

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <memory>
 
 #include "internal.hpp"
 #include "mirrorcal/solvers/cloud.hpp"
@@ -34,7 +35,7 @@ void KeepSurfacePoints(Points3* points, Points3* normals, const std::vector<doub
 // max_structure). `heights` are the points' heights above the floor (metres); a NaN height
 // excludes the point. Every k-th point of each group (no voxel grid: it would bias the noise,
 // see StrideSubsample). Returns the picked columns, floor first.
-std::vector<int> FloorAndStructureIndices(const Points3& points, const std::vector<double>& heights,
+std::vector<int> FloorAndStructureIndices(const Points3& points, const double* heights,
                                           double floor_band_m, Eigen::Index max_floor,
                                           Eigen::Index max_structure) {
   Eigen::Index n_floor = 0, n_structure = 0;
@@ -89,10 +90,10 @@ std::shared_ptr<const solvers::KdTree> NormalReference(const Points3& full,
 // The samples of a cloud the estimators use: floor and structure subsampled separately, normals
 // on the metric scale (oriented toward the origin of the cloud's frame, the sensor), edges and
 // clutter dropped.
-void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
+void SurfaceSamples(const Points3& full, const double* heights,
                     const solvers::KdTree* reference, Eigen::Index max_floor,
-                    Eigen::Index max_structure, const CalibrationOptions& o, Points3* points,
-                    Points3* normals) {
+                    Eigen::Index max_structure, const CalibrationOptions& o, int threads,
+                    Points3* points, Points3* normals) {
   *points = Gather(full, FloorAndStructureIndices(full, heights, o.select.floor_band_m, max_floor,
                                                   max_structure));
   if (points->cols() < 3 || reference == nullptr) {
@@ -102,7 +103,7 @@ void SurfaceSamples(const Points3& full, const std::vector<double>& heights,
   }
   std::vector<double> spread;
   *normals = solvers::EstimateNormalsRadius(*points, *reference, o.select.normal_radius_m, 24,
-                                            Vec3::Zero(), &spread, o.threads);
+                                            Vec3::Zero(), &spread, threads);
   KeepSurfacePoints(points, normals, spread, o.select.max_normal_spread_m);
 }
 
@@ -250,12 +251,14 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
   // budgets (the coarse one) takes every k-th of those samples, with their normals. (A dense
   // target slows the early ICP iterations, whose queries lie centimetres off the surface.)
   std::shared_ptr<const TargetSamples>& cached = scene.target[robot_only ? 1 : 0];
-  auto finish = [&](std::shared_ptr<TargetSamples> t) {
+  auto finish = [&](std::shared_ptr<TargetSamples> t, bool with_spacing) {
     t->tree = std::make_shared<const solvers::KdTree>(t->points);
     const Eigen::Index n = t->points.cols();
     t->surfaces.resize(n);
-    // The spacing only serves the rounds' tangential gate: not computed when it is off.
-    const bool spacing = o.nls.tangential_gate_factor > 0.0;
+    // The spacing only serves the rounds' tangential gate: not computed when it is off, nor for
+    // a thinned target (the coarse pass's, which RANSAC and the start search use without it;
+    // AssociateAll checks that the spacing is there when it gates).
+    const bool spacing = with_spacing && o.nls.tangential_gate_factor > 0.0;
     if (spacing) t->spacing.assign(n, std::numeric_limits<double>::infinity());
     ParallelFor(n, o.threads, [&](Eigen::Index begin, Eigen::Index end) {
       std::vector<int> idx;
@@ -275,15 +278,17 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     auto t = std::make_shared<TargetSamples>();
     // Out-of-range and non-finite points get a NaN height, which excludes them.
     const Points3& D = *scene.direct;
-    std::vector<double> h(D.cols());
+    // Every entry is written before it is read: not value-initialised (a zeroed vector was a
+    // serial memset of ~10 MB with its page faults).
+    const std::unique_ptr<double[]> h(new double[static_cast<std::size_t>(D.cols())]);
     ParallelFor(D.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
       for (Eigen::Index i = begin; i < end; ++i)
         h[i] = D.col(i).allFinite() && D.col(i).norm() <= o.select.max_range_m ? height(D.col(i))
                                                                                : nan;
     });
-    SurfaceSamples(D, h, scene.direct_reference.get(), scene.target_floor_budget,
-                   scene.target_structure_budget, o, &t->points, &t->normals);
-    cached = finish(std::move(t));
+    SurfaceSamples(D, h.get(), scene.direct_reference.get(), scene.target_floor_budget,
+                   scene.target_structure_budget, o, o.threads, &t->points, &t->normals);
+    cached = finish(std::move(t), true);
   }
   prep.target_samples = cached;
   const Eigen::Index floor_budget = o.select.max_target_points;
@@ -293,48 +298,68 @@ Prepared Prepare(Scene& scene, const CalibrationProblem& problem, const Calibrat
     std::vector<double> h(full.points.cols());
     for (Eigen::Index i = 0; i < full.points.cols(); ++i) h[i] = height(full.points.col(i));
     const std::vector<int> idx =
-        FloorAndStructureIndices(full.points, h, o.select.floor_band_m, floor_budget, structure_budget);
+        FloorAndStructureIndices(full.points, h.data(), o.select.floor_band_m, floor_budget, structure_budget);
     auto t = std::make_shared<TargetSamples>();
     t->points = Gather(full.points, idx);
     t->normals = Gather(full.normals, idx);
-    prep.target_samples = finish(std::move(t));
+    prep.target_samples = finish(std::move(t), false);
   }
   prep.counts.target = static_cast<int>(prep.target().cols());
 
+  // The sources (each scan's virtual cloud, then its tilted-direct one: the order of
+  // prep.sources), one task each, handed out as threads come free, the largest clouds first.
+  // A task computes its cloud's heights, picks and normals on its own thread(s) and writes only
+  // its own slot, and a normal depends only on its point and the reference cloud, so the
+  // sources do not depend on the thread count. (Source after source, each spread over the
+  // threads, left a core idle during each cloud's serial pick and paid a thread start per
+  // loop.)
+  const bool tilted_direct = o.use_direct_in_tilted && o.method == Method::kConstrained;
+  struct SourceJob {
+    const SplitScan* split = nullptr;
+    bool via_mirror = true;
+    Source source;
+  };
+  std::vector<SourceJob> jobs;
   for (const SplitScan& split : scene.scans) {
+    jobs.push_back(SourceJob{&split, true, {}});
+    if (tilted_direct) jobs.push_back(SourceJob{&split, false, {}});
+  }
+  std::vector<int> order(jobs.size());
+  for (std::size_t j = 0; j < jobs.size(); ++j) order[j] = static_cast<int>(j);
+  auto raw = [](const SourceJob& job) {
+    return job.via_mirror ? job.split->virtual_points.cols() : job.split->direct_points.cols();
+  };
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return raw(jobs[a]) > raw(jobs[b]); });
+  const int n_jobs = static_cast<int>(jobs.size());
+  const int inner_threads = std::max(1, o.threads / std::max(1, n_jobs));
+  ParallelTasks(n_jobs, o.threads, [&](int task) {
+    SourceJob& job = jobs[static_cast<std::size_t>(order[static_cast<std::size_t>(task)])];
+    const SplitScan& split = *job.split;
+    const Points3& P = job.via_mirror ? split.virtual_points : split.direct_points;
     const Mat4 T_base_tilted = geometry::TiltTransform(split.tilt_rad, r0);
-    const Mat4 H_height_tilted = H_height * T_base_tilted;
-    // The heights point by point on the threads (each one written once: any split gives the
-    // same values).
-    std::vector<double> h(split.virtual_points.cols());
-    ParallelFor(split.virtual_points.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
-      for (Eigen::Index i = begin; i < end; ++i)
-        h[i] = height(Apply(H_height_tilted, Vec3(split.virtual_points.col(i))));
+    const Mat4 T_height = job.via_mirror ? Mat4(H_height * T_base_tilted) : T_base_tilted;
+    // Every entry is written before it is read: not value-initialised (a zeroed vector per
+    // cloud was a memset and the page faults of up to ~9 MB on the calling thread).
+    const std::unique_ptr<double[]> h(new double[static_cast<std::size_t>(P.cols())]);
+    ParallelFor(P.cols(), inner_threads, [&](Eigen::Index begin, Eigen::Index end) {
+      for (Eigen::Index i = begin; i < end; ++i) h[i] = height(Apply(T_height, Vec3(P.col(i))));
     });
-    Source vs;
-    vs.tilt_rad = split.tilt_rad;
-    vs.via_mirror = true;
-    SurfaceSamples(split.virtual_points, h, split.virtual_reference.get(), o.select.max_source_points,
-                   o.select.max_structure_points, o, &vs.points, &vs.normals);
+    job.source.tilt_rad = split.tilt_rad;
+    job.source.via_mirror = job.via_mirror;
+    SurfaceSamples(P, h.get(),
+                   job.via_mirror ? split.virtual_reference.get() : split.direct_reference.get(),
+                   o.select.max_source_points, o.select.max_structure_points, o, inner_threads,
+                   &job.source.points, &job.source.normals);
+  });
+  for (const SplitScan& split : scene.scans) {
     prep.counts.virtual_raw += static_cast<int>(split.virtual_points.cols());
-    prep.counts.virtual_selected += static_cast<int>(vs.points.cols());
-    prep.sources.push_back(std::move(vs));
-
     prep.counts.tilted_direct_raw += static_cast<int>(split.direct_points.cols());
-    if (o.use_direct_in_tilted && o.method == Method::kConstrained) {
-      h.resize(split.direct_points.cols());
-      ParallelFor(split.direct_points.cols(), o.threads, [&](Eigen::Index begin, Eigen::Index end) {
-        for (Eigen::Index i = begin; i < end; ++i)
-          h[i] = height(Apply(T_base_tilted, Vec3(split.direct_points.col(i))));
-      });
-      Source ds;
-      ds.tilt_rad = split.tilt_rad;
-      ds.via_mirror = false;
-      SurfaceSamples(split.direct_points, h, split.direct_reference.get(), o.select.max_source_points,
-                     o.select.max_structure_points, o, &ds.points, &ds.normals);
-      prep.counts.tilted_direct_selected += static_cast<int>(ds.points.cols());
-      prep.sources.push_back(std::move(ds));
-    }
+  }
+  for (SourceJob& job : jobs) {
+    (job.via_mirror ? prep.counts.virtual_selected : prep.counts.tilted_direct_selected) +=
+        static_cast<int>(job.source.points.cols());
+    prep.sources.push_back(std::move(job.source));
   }
   return prep;
 }

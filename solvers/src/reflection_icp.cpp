@@ -120,7 +120,12 @@ ReflectionIcpSummary ReflectionIcp(const Points3& source, const Points3& source_
     }
     plane = geometry::PlanePlus(plane, delta);
     // Shrink the gate to a multiple of the robust residual scale (1.4826 * MAD ~ sigma).
-    const double scale = 1.4826 * ComputeStats(abs_res).median;
+    // The median of |e| (ComputeStats' median: the element of rank floor(n / 2)), selected in
+    // place: abs_res is not used after it, and the copy, RMS and p95 ComputeStats adds are not.
+    const auto mid = abs_res.begin() + static_cast<std::ptrdiff_t>(
+                                           std::min(abs_res.size() - 1, abs_res.size() / 2));
+    std::nth_element(abs_res.begin(), mid, abs_res.end());
+    const double scale = 1.4826 * *mid;
     gate = std::clamp(options.gate_residual_factor * scale, options.min_gate_m, gate);
     if (delta.head<2>().norm() < options.convergence_rotation_rad &&
         std::abs(delta.z()) < options.convergence_offset_m) {

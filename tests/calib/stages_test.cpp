@@ -476,7 +476,7 @@ TEST(Gates, FreeSpaceDoesNotJudgeAtAHoleOfTheDirectScan) {
     if (slab_rows && a > a_face && a <= 0.3) return std::nan("");  // the dropped face
     return slab_rows && a > 0.3 && a < 0.4 ? 1.6 : 2.0;
   });
-  const solvers::ProjectiveIndex index(direct);  // keeps a reference to the points
+  const solvers::ProjectiveIndex index(direct);
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> U(0.0, 1.0);
   Points3 face(3, 4000);

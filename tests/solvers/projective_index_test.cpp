@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <type_traits>
 
 #include "mirrorcal/solvers/kdtree.hpp"
 
@@ -141,6 +142,12 @@ TEST(ProjectiveIndex, SkipsPointsItCannotProjectAndHandlesEmptyClouds) {
   EXPECT_EQ(empty.NearestInDirection(Vec3(0.0, 0.0, 1.0)), -1);
   EXPECT_EQ(empty.Nearest(Vec3(0.0, 0.0, 1.0), 0.1), -1);
 }
+
+// The index points into its cloud: it takes a named cloud, never a temporary one (which would
+// dangle after the statement that built it).
+static_assert(std::is_constructible_v<ProjectiveIndex, const Points3&>);
+static_assert(!std::is_constructible_v<ProjectiveIndex, Points3&&>);
+static_assert(!std::is_constructible_v<ProjectiveIndex, Points3>);
 
 }  // namespace
 }  // namespace mirrorcal::solvers

@@ -26,6 +26,9 @@ class ProjectiveIndex {
   ///        0 = estimated from the cloud (the bin that holds one point on average)
   /// @param threads threads of the projection passes (>= 1); the index does not depend on it
   explicit ProjectiveIndex(const Points3& points, double bin_size = 0.0, int threads = 1);
+  /// The index keeps a pointer to `points` (points()), so they must outlive it: a temporary
+  /// cloud would dangle at the end of the statement.
+  ProjectiveIndex(Points3&& points, double bin_size = 0.0, int threads = 1) = delete;
 
   /// Nearest indexed point within max_distance (metres) of `query` among the bins the query's
   /// distance sphere can reach, or -1; writes the squared distance when asked.

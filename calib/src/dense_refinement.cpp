@@ -476,7 +476,10 @@ double Evaluate(const Model& model, const DensePair& p, Eigen::Matrix<double, 1,
 double RangeNoiseWeight(const Vec3& v_tilted, const Mat3& R_base_tilted, const Vec3& m,
                         const Vec3& q_base, const DenseOptions& o) {
   // Calibrate sets it from the problem's sensor when unset; a direct caller gets the default.
-  const double p = o.weight_range_exponent.value_or(CalibrationProblem{}.range_noise_exponent);
+  // (Not value_or: its argument, a whole default problem, would be built on every call of this
+  // per-pair function.)
+  const double p = o.weight_range_exponent ? *o.weight_range_exponent
+                                           : CalibrationProblem{}.range_noise_exponent;
   if (p == 0.0) return 1.0;
   const double L_v = v_tilted.norm(), L_q = q_base.norm();
   const double s_v = std::pow(0.5 * L_v, p) * std::abs(m.dot(R_base_tilted * v_tilted)) / L_v;
